@@ -1,0 +1,39 @@
+//! # firmware-core — the embedded half of Dynamic Tube MPC
+//!
+//! `#![no_std]`, no `alloc`, every capacity a const generic, generic over the float
+//! ([`Real`]: `f32` on a microcontroller, `f64` on a host), and panic-free on every input:
+//! bad input returns an error or a status, never a panic and never a NaN command
+//! (the crate denies `unwrap`, `expect`, `panic!` and slice indexing).
+//!
+//! Map of the crate (one module per mathematical object; SPEC = `shared/SPEC.md`):
+//!
+//! | module | object | SPEC / thesis |
+//! |---|---|---|
+//! | [`real`] | the scalar type, rounding constants | — |
+//! | [`model`] | system class `ÿ = F0 + φᵀθ + B u + d`, parameter box Θ, uncertainty bounds | §1, (3.1) |
+//! | [`models`] | `Drag3d` (thesis 4.1) and `WingRock` (thesis 4.5) | §8 |
+//! | [`boundary_layer`] | the boundary-layer sliding controller | §2, (3.17), (3.18), (3.23) |
+//! | [`tube`] | Φ, Ω propagation (sound exponential step) and the tube monitor | §3, (3.22), (3.25) |
+//! | [`lp`] | small dense LP (active-set simplex, Bland's rule, no heap) | §6 |
+//! | [`smid`] | bounded-window set-membership identification with dual certificates | §6, Alg. 1 |
+//!
+//! The corrected forms of SPEC §9 are implemented; where this crate deviates from the SPEC
+//! text itself (input-gain gain `(I − Δ_B)⁻¹`, see [`boundary_layer`]) the reason is written
+//! beside the code.
+#![no_std]
+#![deny(missing_docs)]
+// The panic contract (Cargo.toml [lints]) binds the library, not its unit tests.
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic))]
+
+pub mod boundary_layer;
+pub mod error;
+pub mod lp;
+pub mod model;
+pub mod models;
+pub mod real;
+pub mod reference;
+pub mod smid;
+pub mod tube;
+
+pub use error::InputError;
+pub use real::Real;

@@ -1,0 +1,480 @@
+//! A small dense linear program, without heap: `min cᵀx  s.t.  a_iᵀ x ≤ b_i (i < m)`, `x ∈ Rᴺ`.
+//!
+//! SMID (SPEC §6) solves `2p` of these per update with `p ≤` a handful of variables and a
+//! few dozen rows, so the solver stores only `O(N²)` numbers: rows are read on demand
+//! through [`LpRows`] (the SMID window computes them from its samples), and the only state
+//! is the current point, a working set of at most `N` active rows and its QR factors.
+//!
+//! **Algorithm** — a primal active-set method (the simplex method in inequality form,
+//! started from points that need not be vertices):
+//! - the direction is the negative gradient projected onto the null space of the active
+//!   rows; a ratio test finds the first blocking row, which joins the working set;
+//! - when the projected gradient vanishes, the multipliers `μ` of `A_Wᵀμ = −c` decide:
+//!   all `μ ≥ −tol` is optimal (KKT), otherwise the row with a negative multiplier leaves;
+//! - **Bland's rule** breaks every tie by the smallest row index (the leaving row with a
+//!   negative multiplier of smallest index; among blocking rows within the tie tolerance of
+//!   the minimum ratio, the smallest index), which prevents cycling on degenerate vertices;
+//! - **phase 1** is incremental: rows are enforced one at a time; a violated row `i` is
+//!   driven to feasibility by minimising `a_iᵀx` over rows `0..i` from the current point,
+//!   stopping on its hyperplane. If that minimum stays above `b_i`, rows `0..=i` are
+//!   infeasible.
+//!
+//! **Tolerances** ([`LpSettings::for_type`]), on rows scaled to unit norm (distances in the
+//! units of `x`): a row is satisfied when `a_iᵀx − b_i ≤ feasibility_tol (1 + |b_i|)`
+//! (`100 ε`); a multiplier is non-negative when `μ ≥ −optimality_tol` (`10⁴ ε`); a row
+//! blocks a unit direction `d` only when `a_iᵀd > pivot_tol` (`√ε / 100`), which keeps
+//! nearly parallel rows out of the working set; a projected gradient is zero below
+//! `direction_tol ‖c‖` (`10³ ε`). Callers that need a *sound* bound from the optimum (SMID)
+//! must not rely on these tolerances: they get the multipliers ([`LpSolution::multipliers`])
+//! and build a dual certificate (see [`crate::smid`]).
+
+use crate::Real;
+use heapless::Vec;
+use nalgebra::SVector;
+
+/// Outcome of a solve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LpStatus {
+    /// An optimal point was found (KKT within tolerance).
+    Optimal,
+    /// No point satisfies all rows (within the feasibility tolerance).
+    Infeasible,
+    /// The objective decreases without bound along a feasible ray.
+    Unbounded,
+    /// The iteration limit was hit first; the point returned is feasible but not optimal
+    /// (or, in phase 1, not yet feasible).
+    IterationLimit,
+}
+
+/// A malformed problem (as opposed to a solver outcome, which is an [`LpStatus`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LpError {
+    /// The objective has a NaN/±∞ entry.
+    NonFiniteObjective,
+    /// Row `i` has a NaN/±∞ entry.
+    NonFiniteRow(usize),
+    /// Row `i` was announced by [`LpRows::len`] but not delivered by [`LpRows::row`].
+    MissingRow(usize),
+    /// The warm-start point or working set is malformed.
+    BadStart,
+}
+
+/// The rows `(a_i, b_i)` of `a_iᵀx ≤ b_i`, read on demand.
+pub trait LpRows<T: Real, const N: usize> {
+    /// Number of rows.
+    fn count(&self) -> usize;
+    /// Row `i < count()`.
+    fn row(&self, i: usize) -> Option<(SVector<T, N>, T)>;
+}
+
+/// Solver tolerances and limits (see the module docs for their meaning).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LpSettings<T: Real> {
+    /// Relative feasibility tolerance on unit-norm rows.
+    pub feasibility_tol: T,
+    /// Multiplier tolerance.
+    pub optimality_tol: T,
+    /// Smallest `a_iᵀd` (unit `a_i`, `d`) for a row to block a direction.
+    pub pivot_tol: T,
+    /// Relative size below which a projected gradient counts as zero.
+    pub direction_tol: T,
+    /// Iteration limit (each iteration is one ratio test or one multiplier check).
+    pub max_iterations: usize,
+}
+
+impl<T: Real> LpSettings<T> {
+    /// The documented defaults for the float type (`ε` its machine epsilon).
+    pub fn for_type() -> Self {
+        let eps = T::default_epsilon();
+        Self {
+            feasibility_tol: eps * T::lit(100.0),
+            optimality_tol: eps * T::lit(1.0e4),
+            pivot_tol: eps.sqrt() * T::lit(0.01),
+            direction_tol: eps * T::lit(1.0e3),
+            max_iterations: 10_000,
+        }
+    }
+}
+
+impl<T: Real> Default for LpSettings<T> {
+    fn default() -> Self {
+        Self::for_type()
+    }
+}
+
+/// A feasible point with its working set of active rows (a warm start for [`minimize`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FeasiblePoint<T: Real, const N: usize> {
+    /// The point.
+    pub x: SVector<T, N>,
+    /// Indices of linearly independent rows active at `x`.
+    pub active: Vec<usize, N>,
+}
+
+/// The result of a solve.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LpSolution<T: Real, const N: usize> {
+    /// Outcome.
+    pub status: LpStatus,
+    /// Final point (feasible unless `status` is `Infeasible`, or `IterationLimit` in phase 1).
+    pub x: SVector<T, N>,
+    /// `cᵀx`.
+    pub objective: T,
+    /// Active rows at `x` (the working set).
+    pub active: Vec<usize, N>,
+    /// At `Optimal`: multipliers `μ_j ≥ 0` of the active rows **as given by the caller**
+    /// (not normalised), with `c + Σ μ_j a_j ≈ 0`; empty otherwise.
+    pub multipliers: Vec<T, N>,
+    /// Iterations used (phase 1 and phase 2).
+    pub iterations: usize,
+    /// In phase 1, the first row found infeasible (with rows before it); `None` otherwise.
+    pub infeasible_row: Option<usize>,
+}
+
+/// A dense problem with at most `M` rows stored inline (const-generic capacity).
+#[derive(Clone, Debug, Default)]
+pub struct DenseLp<T: Real, const N: usize, const M: usize> {
+    rows: Vec<(SVector<T, N>, T), M>,
+}
+
+impl<T: Real, const N: usize, const M: usize> DenseLp<T, N, M> {
+    /// An empty problem.
+    pub fn new() -> Self {
+        Self { rows: Vec::new() }
+    }
+    /// Adds `aᵀx ≤ b`; hands the row back when the capacity `M` is full.
+    pub fn push(&mut self, a: SVector<T, N>, b: T) -> Result<(), (SVector<T, N>, T)> {
+        self.rows.push((a, b))
+    }
+    /// Adds `lo ≤ x_j ≤ hi` as two rows; hands the bounds back when there is no room for both.
+    pub fn push_bounds(&mut self, j: usize, lo: T, hi: T) -> Result<(), (T, T)> {
+        if j >= N || self.rows.len() + 2 > M {
+            return Err((lo, hi));
+        }
+        let e = SVector::<T, N>::from_fn(|i, _| if i == j { T::one() } else { T::zero() });
+        self.push(-e, -lo).map_err(|_| (lo, hi))?;
+        self.push(e, hi).map_err(|_| (lo, hi))
+    }
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+    /// `true` without rows.
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+    /// Solves `min cᵀx` over the stored rows from `x = 0`.
+    pub fn solve(&self, c: &SVector<T, N>, settings: &LpSettings<T>) -> Result<LpSolution<T, N>, LpError> {
+        solve(c, self, &SVector::zeros(), settings)
+    }
+}
+
+impl<T: Real, const N: usize, const M: usize> LpRows<T, N> for DenseLp<T, N, M> {
+    fn count(&self) -> usize {
+        self.rows.len()
+    }
+    fn row(&self, i: usize) -> Option<(SVector<T, N>, T)> {
+        self.rows.get(i).copied()
+    }
+}
+
+/// Solves `min cᵀx` over `rows`: phase 1 from `x0`, then phase 2.
+pub fn solve<T: Real, const N: usize>(
+    c: &SVector<T, N>,
+    rows: &impl LpRows<T, N>,
+    x0: &SVector<T, N>,
+    settings: &LpSettings<T>,
+) -> Result<LpSolution<T, N>, LpError> {
+    let mut iterations = 0;
+    match find_feasible(rows, x0, settings, &mut iterations)? {
+        Ok(start) => {
+            let mut sol = minimize(c, rows, &start, settings)?;
+            sol.iterations += iterations;
+            Ok(sol)
+        }
+        Err(mut sol) => {
+            sol.objective = c.dot(&sol.x);
+            Ok(sol)
+        }
+    }
+}
+
+/// Phase 1: a feasible point (with its active rows) or, as `Err`, an `Infeasible` or
+/// `IterationLimit` solution. `iterations` accumulates the work done.
+pub fn find_feasible<T: Real, const N: usize>(
+    rows: &impl LpRows<T, N>,
+    x0: &SVector<T, N>,
+    settings: &LpSettings<T>,
+    iterations: &mut usize,
+) -> Result<Result<FeasiblePoint<T, N>, LpSolution<T, N>>, LpError> {
+    if !x0.iter().all(|v| v.is_finite()) {
+        return Err(LpError::BadStart);
+    }
+    let mut state = Active { x: *x0, w: Vec::new() };
+    let m = rows.count();
+    for i in 0..m {
+        let row = normalized(rows, i)?;
+        let Some((a, b, _)) = row else {
+            // A zero row: `0 ≤ b` must hold.
+            let (_, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
+            if b < -settings.feasibility_tol {
+                return Ok(Err(state.into_failure(LpStatus::Infeasible, *iterations, Some(i))));
+            }
+            continue;
+        };
+        if violation(&a, b, &state.x, settings) <= T::zero() {
+            continue;
+        }
+        match state.descend(rows, &a, i, Some((a, b)), settings, iterations)? {
+            Descent::Reached => {
+                if state.w.push(i).is_err() {
+                    // Cannot happen (the projected gradient was non-zero, so |W| < N);
+                    // dropping the hint keeps the point feasible and the solver correct.
+                }
+            }
+            Descent::Optimal(_) => {
+                return Ok(Err(state.into_failure(LpStatus::Infeasible, *iterations, Some(i))));
+            }
+            Descent::Unbounded | Descent::IterationLimit => {
+                return Ok(Err(state.into_failure(LpStatus::IterationLimit, *iterations, None)));
+            }
+        }
+    }
+    Ok(Ok(FeasiblePoint { x: state.x, active: state.w }))
+}
+
+/// Phase 2: `min cᵀx` from a feasible point (e.g. from [`find_feasible`] or a previous solve).
+pub fn minimize<T: Real, const N: usize>(
+    c: &SVector<T, N>,
+    rows: &impl LpRows<T, N>,
+    start: &FeasiblePoint<T, N>,
+    settings: &LpSettings<T>,
+) -> Result<LpSolution<T, N>, LpError> {
+    if !c.iter().all(|v| v.is_finite()) {
+        return Err(LpError::NonFiniteObjective);
+    }
+    let m = rows.count();
+    if !start.x.iter().all(|v| v.is_finite()) || start.active.iter().any(|&j| j >= m) {
+        return Err(LpError::BadStart);
+    }
+    let mut state = Active { x: start.x, w: start.active.clone() };
+    let mut iterations = 0;
+    let outcome = state.descend(rows, c, m, None, settings, &mut iterations)?;
+    let (status, multipliers) = match outcome {
+        Descent::Optimal(mu) => (LpStatus::Optimal, mu),
+        Descent::Unbounded => (LpStatus::Unbounded, Vec::new()),
+        Descent::Reached | Descent::IterationLimit => (LpStatus::IterationLimit, Vec::new()),
+    };
+    Ok(LpSolution {
+        status,
+        objective: c.dot(&state.x),
+        x: state.x,
+        active: state.w,
+        multipliers,
+        iterations,
+        infeasible_row: None,
+    })
+}
+
+/// Row `i` scaled to unit norm: `(a/‖a‖, b/‖a‖, ‖a‖)`; `None` for a zero row.
+fn normalized<T: Real, const N: usize>(rows: &impl LpRows<T, N>, i: usize) -> Result<Option<(SVector<T, N>, T, T)>, LpError> {
+    let (a, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
+    if !(a.iter().all(|v| v.is_finite()) && b.is_finite()) {
+        return Err(LpError::NonFiniteRow(i));
+    }
+    let norm = a.norm();
+    let tiny = T::min_value().unwrap_or_else(T::zero) * T::lit(1.0e6);
+    if !norm.is_finite() || norm <= tiny {
+        return Ok(None);
+    }
+    Ok(Some((a / norm, b / norm, norm)))
+}
+
+/// Violation of a unit row beyond its tolerance (`≤ 0` means satisfied).
+fn violation<T: Real, const N: usize>(a: &SVector<T, N>, b: T, x: &SVector<T, N>, s: &LpSettings<T>) -> T {
+    a.dot(x) - b - s.feasibility_tol * (T::one() + b.abs())
+}
+
+enum Descent<T: Real, const N: usize> {
+    /// Optimal over the rows considered, with multipliers of the working set (caller units).
+    Optimal(Vec<T, N>),
+    /// A feasible descent ray without a blocking row.
+    Unbounded,
+    /// Phase 1: the target row's hyperplane was reached.
+    Reached,
+    /// Out of iterations.
+    IterationLimit,
+}
+
+/// Orthonormal basis `Q` of the working-set rows and `R` with `a_j = Σ_l R[l][j] q_l`.
+struct Basis<T: Real, const N: usize> {
+    q: Vec<SVector<T, N>, N>,
+    r: [[T; N]; N],
+}
+
+struct Active<T: Real, const N: usize> {
+    x: SVector<T, N>,
+    w: Vec<usize, N>,
+}
+
+impl<T: Real, const N: usize> Active<T, N> {
+    fn into_failure(self, status: LpStatus, iterations: usize, infeasible_row: Option<usize>) -> LpSolution<T, N> {
+        LpSolution {
+            status,
+            objective: T::zero(),
+            x: self.x,
+            active: self.w,
+            multipliers: Vec::new(),
+            iterations,
+            infeasible_row,
+        }
+    }
+
+    /// Modified Gram–Schmidt (twice) on the unit working-set rows. A row that is
+    /// numerically dependent on earlier ones is dropped from the working set (it is
+    /// active but redundant).
+    fn basis(&mut self, rows: &impl LpRows<T, N>) -> Result<Basis<T, N>, LpError> {
+        let mut basis = Basis { q: Vec::new(), r: [[T::zero(); N]; N] };
+        let mut kept: Vec<usize, N> = Vec::new();
+        let dependent = T::default_epsilon().sqrt();
+        for &j in self.w.iter() {
+            let Some((a, _, _)) = normalized(rows, j)? else { continue };
+            let mut v = a;
+            let k = basis.q.len();
+            let mut coeffs = [T::zero(); N];
+            for _pass in 0..2 {
+                for (q, c) in basis.q.iter().zip(coeffs.iter_mut()) {
+                    let proj = q.dot(&v);
+                    v -= q * proj;
+                    *c += proj;
+                }
+            }
+            let norm = v.norm();
+            if norm <= dependent {
+                continue;
+            }
+            if basis.q.push(v / norm).is_err() || kept.push(j).is_err() {
+                continue;
+            }
+            // Column k of R (in the order rows were kept).
+            for (l, c) in coeffs.iter().enumerate().take(k) {
+                if let Some(cell) = basis.r.get_mut(l).and_then(|r| r.get_mut(k)) {
+                    *cell = *c;
+                }
+            }
+            if let Some(cell) = basis.r.get_mut(k).and_then(|r| r.get_mut(k)) {
+                *cell = norm;
+            }
+        }
+        self.w = kept;
+        Ok(basis)
+    }
+
+    /// Minimises `gᵀx` over rows `0..limit` from the current feasible point. In phase 1,
+    /// `target` is the unit row being enforced and the descent stops on its hyperplane.
+    fn descend(
+        &mut self,
+        rows: &impl LpRows<T, N>,
+        g: &SVector<T, N>,
+        limit: usize,
+        target: Option<(SVector<T, N>, T)>,
+        s: &LpSettings<T>,
+        iterations: &mut usize,
+    ) -> Result<Descent<T, N>, LpError> {
+        let g_norm = g.norm();
+        loop {
+            if *iterations >= s.max_iterations {
+                return Ok(Descent::IterationLimit);
+            }
+            *iterations += 1;
+            let basis = self.basis(rows)?;
+            let mut p = *g;
+            for q in basis.q.iter() {
+                p -= q * q.dot(&p);
+            }
+            let p_norm = p.norm();
+            if p_norm > s.direction_tol * g_norm {
+                let d = -p / p_norm;
+                let mut best: Option<(usize, T)> = None;
+                for j in 0..limit {
+                    if self.w.contains(&j) {
+                        continue;
+                    }
+                    let Some((a, b, _)) = normalized(rows, j)? else { continue };
+                    let ad = a.dot(&d);
+                    if ad <= s.pivot_tol {
+                        continue;
+                    }
+                    let t = ((b - a.dot(&self.x)) / ad).max(T::zero());
+                    let tie = s.feasibility_tol * (T::one() + b.abs()) / ad;
+                    match best {
+                        Some((_, bt)) if t >= bt - tie => {}
+                        _ => best = Some((j, t)),
+                    }
+                }
+                if let Some((a_t, b_t)) = target {
+                    let ad = a_t.dot(&d);
+                    if ad < T::zero() {
+                        let t = ((a_t.dot(&self.x) - b_t) / -ad).max(T::zero());
+                        if best.is_none_or(|(_, bt)| t <= bt) {
+                            self.x += d * t;
+                            return Ok(Descent::Reached);
+                        }
+                    }
+                }
+                match best {
+                    None => return Ok(Descent::Unbounded),
+                    Some((j, t)) => {
+                        self.x += d * t;
+                        if self.w.push(j).is_err() {
+                            return Ok(Descent::IterationLimit);
+                        }
+                    }
+                }
+            } else {
+                // Multipliers: A_Wᵀ μ = −g with A_Wᵀ = Q R  ⇒  R μ = −Qᵀ g (back substitution).
+                let k = basis.q.len();
+                let mut mu = [T::zero(); N];
+                for i in (0..k).rev() {
+                    let rhs = -basis.q.get(i).map_or(T::zero(), |q| q.dot(g));
+                    let row = basis.r.get(i).copied().unwrap_or([T::zero(); N]);
+                    let tail = row
+                        .iter()
+                        .zip(mu.iter())
+                        .skip(i + 1)
+                        .take(k.saturating_sub(i + 1))
+                        .fold(T::zero(), |acc, (r, m)| acc + *r * *m);
+                    let diag = row.get(i).copied().unwrap_or_else(T::one);
+                    if let Some(m) = mu.get_mut(i) {
+                        *m = (rhs - tail) / diag;
+                    }
+                }
+                // Bland: the leaving row is the smallest row index with a negative multiplier.
+                let leaving = self
+                    .w
+                    .iter()
+                    .zip(mu.iter())
+                    .filter(|(_, m)| **m < -s.optimality_tol * g_norm.max(T::one()))
+                    .map(|(j, _)| *j)
+                    .min();
+                match leaving {
+                    Some(j) => self.w.retain(|&i| i != j),
+                    None => {
+                        let mut out = Vec::new();
+                        for (&j, m) in self.w.iter().zip(mu.iter()) {
+                            let scale = match normalized(rows, j)? {
+                                Some((_, _, norm)) => norm,
+                                None => T::one(),
+                            };
+                            // μ for the unit row is μ/‖a‖ for the caller's row.
+                            if out.push(m.max(T::zero()) / scale).is_err() {
+                                break;
+                            }
+                        }
+                        return Ok(Descent::Optimal(out));
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,369 @@
+//! Bounded-window set-membership identification (SPEC §6, thesis Algorithm 1 with the
+//! intersection corrected, SPEC §9.2).
+//!
+//! Every sample `k` (state `x_k`, the input `u_k` **applied when the acceleration was
+//! measured**, measured acceleration `a_k = ÿ(t_k) + n_k`, `|n_k| ≤ N`) and output `i`
+//! gives a slab that contains the true `θ`:
+//!
+//! ```text
+//! | a_{k,i} − F0_i(x_k) − (B̂ u_k)_i − φ_i(x_k)ᵀ θ | ≤ D_i + N_i + (Δ_B |B̂ u_k|)_i + ρ_{k,i}
+//! ```
+//!
+//! (`Δ_B` enters because `B u = B̂u + B̃B̂u`; `ρ` is the rounding allowance below). Outputs
+//! that share parameters all contribute slabs (the drag model's three axes all bound `C_d`).
+//! The window keeps the last `W` samples (const generic). An update solves, for each
+//! parameter `j`, `min θ_j` and `max θ_j` over the window's slabs and the previous box
+//! (`2p` LPs, [`crate::lp`]), then intersects: `θ_lo ← max(new, old)`,
+//! `θ_hi ← min(new, old)` — monotone by construction.
+//!
+//! **Soundness against rounding, and the outward tolerance.** The new bounds are not the
+//! LP's optimal values. Each is a *dual certificate*: for the multipliers `μ ≥ 0` of the
+//! active rows `(a_j, b_j)` at the optimum and `r = c + Σ μ_j a_j`, weak duality gives, for
+//! every `θ` in the slabs and the previous box,
+//! `cᵀθ ≥ −Σ μ_j b_j − Σ_l |r_l| max(|θ_lo,l|, |θ_hi,l|)`, whatever the accuracy of the
+//! LP. The floating-point evaluation of that bound is rounded outward by
+//! `γ_{k+p+2} (Σ μ_j |b_j| + Σ_l (|r_l| + e_l) max|θ_l|)` with `e_l = γ_{k+1}(|c_l| + Σ μ_j|a_jl|)`
+//! the error bound of `r_l` (Higham's `γ_n = nu/(1 − nu)`). The slab itself is widened by
+//! `ρ = γ_{4(p+m)+16} (|a_i| + |F0_i| + Σ_j |B̂_ij u_j| + |φ_i|ᵀ max|θ|)`, which covers the
+//! rounding of its evaluation and of the state and measurement to the working precision.
+//! This is the whole "outward rounding": nothing is tuned.
+//!
+//! An empty feasible set (phase 1 infeasible, or certified bounds that cross) means the
+//! bounds `D`, `N` or the model were violated: the update reports
+//! [`SmidStatus::Inconsistent`], counts a fault and leaves the box unchanged.
+
+use crate::error::{check_finite, check_nonnegative, InputError};
+use crate::lp::{find_feasible, minimize, FeasiblePoint, LpRows, LpSettings, LpStatus};
+use crate::model::{Model, OutputState, ParamBox, Uncertainty};
+use crate::Real;
+use heapless::Deque;
+use nalgebra::SVector;
+
+/// `|center − φᵀθ| ≤ half_width`: one output's constraint from one sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Slab<T: Real, const P: usize> {
+    /// Regressor `φ_i(x_k)`.
+    pub regressor: SVector<T, P>,
+    /// `a_{k,i} − F0_i(x_k) − (B̂u_k)_i`.
+    pub center: T,
+    /// `D_i + N_i + (Δ_B|B̂u_k|)_i + ρ_{k,i}`.
+    pub half_width: T,
+    /// `false` once the slab contains the whole current box (it can never cut again).
+    pub useful: bool,
+}
+
+impl<T: Real, const P: usize> Slab<T, P> {
+    /// Range `[min, max]` of `φᵀθ` over a box.
+    fn range(&self, b: &ParamBox<T, P>) -> (T, T) {
+        let mid = self.regressor.dot(&b.estimate());
+        let rad = self.regressor.abs().dot(&b.half_width());
+        (mid - rad, mid + rad)
+    }
+    /// `true` when the slab contains the whole box.
+    fn contains_box(&self, b: &ParamBox<T, P>) -> bool {
+        let (lo, hi) = self.range(b);
+        lo >= self.center - self.half_width && hi <= self.center + self.half_width
+    }
+}
+
+/// One identification sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample<T: Real, const M: usize> {
+    /// State `x_k` at the measurement instant.
+    pub x: OutputState<T, M>,
+    /// Input applied at that instant (under zero-order hold: the previous command).
+    pub u: SVector<T, M>,
+    /// Measured output acceleration `a_k`.
+    pub accel: SVector<T, M>,
+}
+
+/// Result of one [`Smid::update`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SmidStatus {
+    /// All `2p` LPs solved; `shrunk` tells whether any bound moved.
+    Updated {
+        /// Some bound moved inward.
+        shrunk: bool,
+    },
+    /// No sample in the window can cut the box; nothing to do.
+    NothingToDo,
+    /// Some LPs hit the iteration limit; their bounds were kept (still sound).
+    SolverLimit,
+    /// The slabs and the box have no common point: a fault, the box is unchanged.
+    Inconsistent,
+}
+
+/// Work done by one update.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SmidReport {
+    /// Outcome.
+    pub status: SmidStatus,
+    /// LP iterations (phase 1 and all `2p` phase-2 solves).
+    pub lp_iterations: usize,
+    /// Slabs that could still cut the box (entered the LPs).
+    pub useful_slabs: usize,
+}
+
+/// Bounded-window SMID for `m` outputs and `p` parameters, window capacity `W` samples.
+#[derive(Clone, Debug)]
+pub struct Smid<T: Real, const M: usize, const P: usize, const W: usize> {
+    theta: ParamBox<T, P>,
+    noise_bound: SVector<T, M>,
+    window: Deque<[Slab<T, P>; M], W>,
+    settings: LpSettings<T>,
+    faults: u32,
+    updates: u32,
+}
+
+/// The LP rows of an update: the box (`2p` rows) first, then two rows per slab.
+struct WindowRows<'a, T: Real, const M: usize, const P: usize, const W: usize> {
+    smid: &'a Smid<T, M, P, W>,
+}
+
+impl<T: Real, const M: usize, const P: usize, const W: usize> LpRows<T, P> for WindowRows<'_, T, M, P, W> {
+    fn count(&self) -> usize {
+        2 * P + 2 * M * self.smid.window.len()
+    }
+    fn row(&self, i: usize) -> Option<(SVector<T, P>, T)> {
+        if i < 2 * P {
+            let j = i / 2;
+            let e = SVector::<T, P>::from_fn(|l, _| if l == j { T::one() } else { T::zero() });
+            return if i % 2 == 0 {
+                Some((-e, -self.smid.theta.lo().get(j).copied()?))
+            } else {
+                Some((e, self.smid.theta.hi().get(j).copied()?))
+            };
+        }
+        let k = i - 2 * P;
+        let slab = self.smid.window.iter().nth(k / (2 * M))?.get((k / 2) % M)?;
+        if !slab.useful {
+            return Some((SVector::zeros(), T::one()));
+        }
+        if k % 2 == 0 {
+            Some((slab.regressor, slab.center + slab.half_width))
+        } else {
+            Some((-slab.regressor, slab.half_width - slab.center))
+        }
+    }
+}
+
+impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
+    /// SMID starting from `theta` with sensor-noise bound `N ≥ 0` per output.
+    pub fn new(theta: ParamBox<T, P>, noise_bound: SVector<T, M>) -> Result<Self, InputError> {
+        check_nonnegative("noise_bound", noise_bound.iter())?;
+        Ok(Self {
+            theta,
+            noise_bound,
+            window: Deque::new(),
+            settings: LpSettings::for_type(),
+            faults: 0,
+            updates: 0,
+        })
+    }
+    /// The current box `Θ^j`.
+    pub fn theta(&self) -> &ParamBox<T, P> {
+        &self.theta
+    }
+    /// Samples in the window.
+    pub fn window_len(&self) -> usize {
+        self.window.len()
+    }
+    /// Inconsistent updates so far (each one a fault: `D`, `N` or the model was violated).
+    pub fn faults(&self) -> u32 {
+        self.faults
+    }
+    /// Updates so far.
+    pub fn updates(&self) -> u32 {
+        self.updates
+    }
+
+    /// Adds a sample (evicting the oldest when the window is full). The slab uses the
+    /// uncertainty's `D` and `Δ_B`; its parameter box is ignored (SMID owns the box).
+    /// Rejects non-finite samples without touching the window.
+    pub fn push(&mut self, model: &impl Model<T, M, P>, unc: &Uncertainty<T, M, P>, sample: &Sample<T, M>) -> Result<(), InputError> {
+        sample.x.check("sample_state")?;
+        check_finite("sample_input", sample.u.iter())?;
+        check_finite("sample_accel", sample.accel.iter())?;
+        let f0 = model.known_part(&sample.x);
+        let b_hat = model.input_matrix(&sample.x);
+        let phi = model.regressor(&sample.x);
+        let bu = b_hat * sample.u;
+        let bu_abs = b_hat.abs() * sample.u.abs();
+        let theta_abs = self.theta.max_abs();
+        let rho = T::gamma(4 * (P + M) + 16);
+        let mut slabs = [Slab { regressor: SVector::zeros(), center: T::zero(), half_width: T::zero(), useful: false }; M];
+        for (i, slab) in slabs.iter_mut().enumerate() {
+            let get = |v: &SVector<T, M>| v.get(i).copied().unwrap_or_else(T::zero);
+            let regressor: SVector<T, P> = phi.row(i).transpose();
+            let gain_term = unc.input_gain.row(i).dot(&bu.abs().transpose());
+            let magnitude = get(&sample.accel).abs() + get(&f0).abs() + get(&bu_abs) + regressor.abs().dot(&theta_abs);
+            let half_width = (get(&unc.disturbance) + get(&self.noise_bound)) * (T::one() + T::gamma(2)) + gain_term + rho * magnitude;
+            *slab = Slab {
+                regressor,
+                center: get(&sample.accel) - get(&f0) - get(&bu),
+                half_width,
+                useful: true,
+            };
+            slab.useful = !slab.contains_box(&self.theta);
+        }
+        if !slabs.iter().all(|s| s.regressor.iter().all(|v| v.is_finite()) && s.center.is_finite() && s.half_width.is_finite()) {
+            return Err(InputError::NonFinite("sample"));
+        }
+        if self.window.is_full() {
+            self.window.pop_front();
+        }
+        // Cannot fail after the pop; a failure would only drop this sample (still sound).
+        let _ = self.window.push_back(slabs);
+        Ok(())
+    }
+
+    /// One SMID update over the window (2p LPs). See the module docs for soundness.
+    pub fn update(&mut self) -> SmidReport {
+        self.updates = self.updates.saturating_add(1);
+        let theta = self.theta;
+        let mut useful = 0;
+        for sample in self.window.iter_mut() {
+            for slab in sample.iter_mut() {
+                slab.useful = slab.useful && !slab.contains_box(&theta);
+                useful += usize::from(slab.useful);
+            }
+        }
+        let mut report = SmidReport { status: SmidStatus::NothingToDo, lp_iterations: 0, useful_slabs: useful };
+        if useful == 0 {
+            return report;
+        }
+        let rows = WindowRows { smid: self };
+        let mut iterations = 0;
+        let start = match find_feasible(&rows, &theta.estimate(), &self.settings, &mut iterations) {
+            Ok(Ok(start)) => start,
+            Ok(Err(sol)) if sol.status == LpStatus::Infeasible => {
+                report.lp_iterations = iterations;
+                report.status = SmidStatus::Inconsistent;
+                self.faults = self.faults.saturating_add(1);
+                return report;
+            }
+            _ => {
+                report.lp_iterations = iterations;
+                report.status = SmidStatus::SolverLimit;
+                return report;
+            }
+        };
+        let theta_abs = theta.max_abs();
+        let (mut lo, mut hi) = (*theta.lo(), *theta.hi());
+        let mut limited = false;
+        let mut warm: FeasiblePoint<T, P> = start;
+        for j in 0..P {
+            for sign in [T::one(), -T::one()] {
+                let c = SVector::<T, P>::from_fn(|l, _| if l == j { sign } else { T::zero() });
+                let bound = match minimize(&c, &rows, &warm, &self.settings) {
+                    Ok(sol) => {
+                        iterations += sol.iterations;
+                        let cert = if sol.status == LpStatus::Optimal { certified_lower_bound(&rows, &c, &sol.active, &sol.multipliers, &theta_abs) } else { None };
+                        if sol.status == LpStatus::Optimal || sol.status == LpStatus::IterationLimit {
+                            warm = FeasiblePoint { x: sol.x, active: sol.active };
+                        }
+                        cert
+                    }
+                    Err(_) => None,
+                };
+                match (bound, sign > T::zero()) {
+                    (Some(b), true) => {
+                        if let Some(l) = lo.get_mut(j) {
+                            *l = l.max(b);
+                        }
+                    }
+                    (Some(b), false) => {
+                        if let Some(h) = hi.get_mut(j) {
+                            *h = h.min(-b);
+                        }
+                    }
+                    (None, _) => limited = true,
+                }
+            }
+        }
+        report.lp_iterations = iterations;
+        match ParamBox::new(lo, hi) {
+            Ok(new_box) => {
+                let shrunk = new_box != theta;
+                self.theta = new_box;
+                report.status = if limited { SmidStatus::SolverLimit } else { SmidStatus::Updated { shrunk } };
+            }
+            Err(_) => {
+                // Certified bounds crossed: the feasible set is empty.
+                self.faults = self.faults.saturating_add(1);
+                report.status = SmidStatus::Inconsistent;
+            }
+        }
+        report
+    }
+}
+
+/// The dual certificate of the module docs: a rigorous lower bound of `cᵀθ` over the rows
+/// and the previous box, from the active rows and their multipliers.
+fn certified_lower_bound<T: Real, const P: usize>(
+    rows: &impl LpRows<T, P>,
+    c: &SVector<T, P>,
+    active: &[usize],
+    multipliers: &[T],
+    theta_abs: &SVector<T, P>,
+) -> Option<T> {
+    let k = active.len();
+    let mut r = *c;
+    let mut r_err = c.abs();
+    let mut mu_b = T::zero();
+    let mut mu_b_abs = T::zero();
+    for (&j, &mu) in active.iter().zip(multipliers.iter()) {
+        let (a, b) = rows.row(j)?;
+        let mu = mu.max(T::zero());
+        r += a * mu;
+        r_err += a.abs() * mu;
+        mu_b += mu * b;
+        mu_b_abs += mu * b.abs();
+    }
+    let e = r_err * T::gamma(k + 1);
+    let r_bar = r.abs() + e;
+    let residual = r_bar.dot(theta_abs);
+    let value = -mu_b - residual;
+    let allowance = T::gamma(k + P + 2) * (mu_b_abs + residual) * T::lit(2.0);
+    let bound = value - allowance;
+    bound.is_finite().then_some(bound)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::models::WingRock;
+    use nalgebra::{Vector1, Vector4};
+
+    fn wing_rock_box() -> ParamBox<f64, 4> {
+        ParamBox::from_center(Vector4::new(-32.7, 1.43, -5.48, 0.1), Vector4::new(2.5, 0.5, 1.2, 0.02)).unwrap()
+    }
+
+    #[test]
+    fn inconsistent_samples_are_a_fault_and_leave_the_box_unchanged() {
+        let b = wing_rock_box();
+        let unc = Uncertainty::new(b, Vector1::new(0.1)).unwrap();
+        let mut smid: Smid<f64, 1, 4, 8> = Smid::new(b, Vector1::new(0.0)).unwrap();
+        let x = OutputState::new(Vector1::new(0.5), Vector1::new(0.2));
+        // Two measurements of the same state whose slabs cannot both hold.
+        smid.push(&WingRock, &unc, &Sample { x, u: Vector1::new(0.0), accel: Vector1::new(-16.0) }).unwrap();
+        smid.push(&WingRock, &unc, &Sample { x, u: Vector1::new(0.0), accel: Vector1::new(-17.0) }).unwrap();
+        let report = smid.update();
+        assert_eq!(report.status, SmidStatus::Inconsistent);
+        assert_eq!(*smid.theta(), b);
+        assert_eq!(smid.faults(), 1);
+    }
+
+    #[test]
+    fn non_finite_samples_are_rejected_and_nothing_is_lost() {
+        let b = wing_rock_box();
+        let unc = Uncertainty::new(b, Vector1::new(0.1)).unwrap();
+        let mut smid: Smid<f64, 1, 4, 8> = Smid::new(b, Vector1::new(0.0)).unwrap();
+        let x = OutputState::new(Vector1::new(0.5), Vector1::new(0.2));
+        smid.push(&WingRock, &unc, &Sample { x, u: Vector1::new(0.0), accel: Vector1::new(-16.0) }).unwrap();
+        let bad = Sample { x, u: Vector1::new(f64::NAN), accel: Vector1::new(-16.0) };
+        assert!(smid.push(&WingRock, &unc, &bad).is_err());
+        assert_eq!(smid.window_len(), 1);
+        assert!(Smid::<f64, 1, 4, 8>::new(b, Vector1::new(-1.0)).is_err());
+    }
+}
