@@ -20,8 +20,10 @@
 //!   infeasible.
 //!
 //! **Tolerances** ([`LpSettings::for_type`]), on rows scaled to unit norm (distances in the
-//! units of `x`): a row is satisfied when `a_iᵀx − b_i ≤ feasibility_tol (1 + |b_i|)`
-//! (`100 ε`); a multiplier is non-negative when `μ ≥ −optimality_tol` (`10⁴ ε`); a row
+//! units of `x`): a row is satisfied when `a_iᵀx − b_i ≤ feasibility_tol (1 + |b_i| + ‖x‖∞)`
+//! (`ε^{2/3}`: 3.7e-11 in f64, 2.4e-5 in f32 — about the accuracy of a vertex of moderately
+//! conditioned rows; 100 ε was too tight, as the degenerate-vertex property test showed);
+//! a multiplier is non-negative when `μ ≥ −optimality_tol` (`10⁴ ε`); a row
 //! blocks a unit direction `d` only when `a_iᵀd > pivot_tol` (`√ε / 100`), which keeps
 //! nearly parallel rows out of the working set; a projected gradient is zero below
 //! `direction_tol ‖c‖` (`10³ ε`). Callers that need a *sound* bound from the optimum (SMID)
@@ -87,7 +89,7 @@ impl<T: Real> LpSettings<T> {
     pub fn for_type() -> Self {
         let eps = T::default_epsilon();
         Self {
-            feasibility_tol: eps * T::lit(100.0),
+            feasibility_tol: eps.powf(T::lit(2.0 / 3.0)),
             optimality_tol: eps * T::lit(1.0e4),
             pivot_tol: eps.sqrt() * T::lit(0.01),
             direction_tol: eps * T::lit(1.0e3),
@@ -233,7 +235,13 @@ pub fn find_feasible<T: Real, const N: usize>(
                 }
             }
             Descent::Optimal(_) => {
-                return Ok(Err(state.into_failure(LpStatus::Infeasible, *iterations, Some(i))));
+                // The minimum of a_iᵀx over rows 0..i. On a degenerate vertex it can sit
+                // exactly on b_i (within tolerance): then row i is satisfied and active.
+                if violation(&a, b, &state.x, settings) > T::zero() {
+                    return Ok(Err(state.into_failure(LpStatus::Infeasible, *iterations, Some(i))));
+                }
+                // A full working set already spans Rᴺ; the row is then redundant in it.
+                let _ = state.w.push(i);
             }
             Descent::Unbounded | Descent::IterationLimit => {
                 return Ok(Err(state.into_failure(LpStatus::IterationLimit, *iterations, None)));
@@ -283,7 +291,8 @@ fn normalized<T: Real, const N: usize>(rows: &impl LpRows<T, N>, i: usize) -> Re
         return Err(LpError::NonFiniteRow(i));
     }
     let norm = a.norm();
-    let tiny = T::min_value().unwrap_or_else(T::zero) * T::lit(1.0e6);
+    // Rows shorter than this are treated as `0 ≤ b` (representable in f32 and f64).
+    let tiny = T::lit(1.0e-30);
     if !norm.is_finite() || norm <= tiny {
         return Ok(None);
     }
@@ -292,7 +301,7 @@ fn normalized<T: Real, const N: usize>(rows: &impl LpRows<T, N>, i: usize) -> Re
 
 /// Violation of a unit row beyond its tolerance (`≤ 0` means satisfied).
 fn violation<T: Real, const N: usize>(a: &SVector<T, N>, b: T, x: &SVector<T, N>, s: &LpSettings<T>) -> T {
-    a.dot(x) - b - s.feasibility_tol * (T::one() + b.abs())
+    a.dot(x) - b - s.feasibility_tol * (T::one() + b.abs() + x.amax())
 }
 
 enum Descent<T: Real, const N: usize> {
@@ -416,7 +425,8 @@ impl<T: Real, const N: usize> Active<T, N> {
                     let ad = a_t.dot(&d);
                     if ad < T::zero() {
                         let t = ((a_t.dot(&self.x) - b_t) / -ad).max(T::zero());
-                        if best.is_none_or(|(_, bt)| t <= bt) {
+                        let tie = s.feasibility_tol * (T::one() + b_t.abs()) / -ad;
+                        if best.is_none_or(|(_, bt)| t <= bt + tie) {
                             self.x += d * t;
                             return Ok(Descent::Reached);
                         }

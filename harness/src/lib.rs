@@ -1,1 +1,25 @@
-//! harness
+//! # harness — the plant side of the DTMPC project
+//!
+//! Simulates the true plants, disturbances and sensor, closes the loop around
+//! [`firmware_core`] (in `f32` or `f64`) and checks the tube on a fine grid.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`plant`] | true dynamics (drag, wing rock) and RK4 |
+//! | [`disturbance`] | zero, constant, sinusoid, uniform, white noise, bang-bang, `D·sign(s)` |
+//! | [`sensor`] | acceleration sensor with bounded noise |
+//! | [`reference`] | reference trajectories with jerk bounds, bandwidth profiles |
+//! | [`closed_loop`] | the runner: ZOH control, plant sub-steps, fine-grid tube check, SMID |
+//! | [`scenarios`] | built-in scenarios (the demo, SPEC §8 parameters) and random ones |
+//! | [`montecarlo`] | Monte Carlo campaigns over random scenarios |
+//! | [`csvlog`] | CSV logging of runs |
+#![deny(missing_docs)]
+
+pub mod closed_loop;
+pub mod csvlog;
+pub mod disturbance;
+pub mod montecarlo;
+pub mod plant;
+pub mod reference;
+pub mod scenarios;
+pub mod sensor;

@@ -1,1 +1,163 @@
-fn main() {}
+//! `harness` — the command-line front door of the DTMPC project.
+
+use clap::{Parser, Subcommand, ValueEnum};
+use harness::closed_loop::{run, LogRow, RunSummary};
+use harness::csvlog::write_log;
+use harness::montecarlo::{campaign, FloatKind, ModelKind};
+use harness::scenarios::{demo, DEG};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+#[derive(Parser)]
+#[command(name = "harness", version, about = "Host harness for the Dynamic Tube MPC firmware core")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModelArg {
+    WingRock,
+    Drag3d,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FloatArg {
+    F32,
+    F64,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Built-in default scenario: wing rock flying a roll manoeuvre with SMID running.
+    Demo {
+        /// Folder for demo.csv and summary.json.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+        /// Firmware float type.
+        #[arg(long, value_enum, default_value = "f32")]
+        float: FloatArg,
+        /// Print the summary as JSON on the last line.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Monte Carlo tube-invariance campaign over random scenarios.
+    Montecarlo {
+        /// Model to fly.
+        #[arg(long, value_enum)]
+        model: ModelArg,
+        /// Number of runs.
+        #[arg(long, default_value_t = 100)]
+        runs: usize,
+        /// Campaign seed (run i uses ChaCha8 stream i of it).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Firmware float type.
+        #[arg(long, value_enum, default_value = "f32")]
+        float: FloatArg,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Print the summary as a JSON object on the last stdout line.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Demo { out, float, json } => run_demo(&out, float, json),
+        Command::Montecarlo { model, runs, seed, float, threads, json } => {
+            if let Some(t) = threads {
+                if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(t).build_global() {
+                    eprintln!("error: cannot set {t} threads: {e}");
+                    return std::process::ExitCode::FAILURE;
+                }
+            }
+            let model = match model {
+                ModelArg::WingRock => ModelKind::WingRock,
+                ModelArg::Drag3d => ModelKind::Drag3d,
+            };
+            let float = match float {
+                FloatArg::F32 => FloatKind::F32,
+                FloatArg::F64 => FloatKind::F64,
+            };
+            let done = AtomicUsize::new(0);
+            let progress = || {
+                let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                if !json && (n % 100 == 0 || n == runs) {
+                    eprintln!("  {n}/{runs} runs");
+                }
+            };
+            let s = campaign(model, float, runs, seed, &progress);
+            println!("Monte Carlo: {:?}, firmware in {:?}, seed {}", s.model, s.float, s.seed);
+            println!("  runs                     {}", s.runs);
+            println!("  runs with a violation    {}", s.violations);
+            println!("  max |s|/Phi              {:.4}", s.max_s_over_phi);
+            println!("  max |e|/Omega            {:.4}", s.max_err_over_omega);
+            println!("  max |de/dt|/(Phi+lam Om) {:.4}", s.max_rate_ratio);
+            println!("  adversarial runs         {}", s.adversarial_runs);
+            println!("  input-gain-uncertain     {}", s.input_gain_runs);
+            println!("  firmware error runs      {}", s.firmware_error_runs);
+            println!("  SMID truth excluded      {}  box grew {}  faults {}", s.smid_truth_excluded, s.smid_box_grew, s.smid_faults);
+            println!("  fine-grid points         {}", s.fine_points);
+            println!("  wall time                {:.1} s", s.wall_seconds);
+            if json {
+                println!("{}", serde_json::to_string(&s).unwrap_or_default());
+            }
+            if s.violations == 0 && s.firmware_error_runs == 0 && s.smid_truth_excluded == 0 && s.smid_box_grew == 0 {
+                std::process::ExitCode::SUCCESS
+            } else {
+                std::process::ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+fn run_demo(out: &PathBuf, float: FloatArg, json: bool) -> std::process::ExitCode {
+    let (sc, cfg) = demo();
+    let mut rows: Vec<LogRow<1, 4>> = Vec::new();
+    let start = std::time::Instant::now();
+    let summary: RunSummary = match float {
+        FloatArg::F32 => run::<f32, 1, 4, _, _>(sc, &cfg, |r| rows.push(r)),
+        FloatArg::F64 => run::<f64, 1, 4, _, _>(sc, &cfg, |r| rows.push(r)),
+    };
+    let wall = start.elapsed().as_secs_f64();
+    if let Err(e) = std::fs::create_dir_all(out) {
+        eprintln!("error: cannot create {}: {e}", out.display());
+        return std::process::ExitCode::FAILURE;
+    }
+    let csv_path = out.join("demo.csv");
+    if let Err(e) = write_log(&csv_path, &rows) {
+        eprintln!("error: cannot write {}: {e}", csv_path.display());
+        return std::process::ExitCode::FAILURE;
+    }
+    let max_omega = rows.iter().map(|r| r.omega[0]).fold(0.0, f64::max);
+    let max_err = rows.iter().map(|r| (r.x.y[0] - r.r.y[0]).abs()).fold(0.0, f64::max);
+    println!("DTMPC demo: wing rock, SPEC §8 roll manoeuvre (0 → 30° → −30° → 0), 12 s");
+    println!("  controller 1 kHz ({} RK4 sub-steps), alpha = 10 (alpha_hi), D = 1 rad/s² sinusoid, N = 0.1 D", cfg.substeps);
+    println!("  tube check on {} fine-grid points: {} violations", summary.fine_points, summary.violations);
+    println!("  max |s|/Phi = {:.3}, max |e|/Omega = {:.3}", summary.max_s_over_phi, summary.max_err_over_omega);
+    println!("  max tracking error {:.2}° (bound Omega peaked at {:.2}°; requirement 10°)", max_err / DEG, max_omega / DEG);
+    println!("  RMS error {:.3}°, effort ∫u² dt = {:.1}", summary.rms_error / DEG, summary.effort);
+    println!("  SMID: {} updates, {} faults, truth always inside: {}", summary.smid_updates, summary.smid_faults, summary.smid_truth_excluded == 0);
+    let names = ["a1", "a2", "a3", "a4"];
+    for (j, red) in summary.reduction().iter().enumerate() {
+        println!("    {} in [{:+.4}, {:+.4}]  (was [{:+.4}, {:+.4}], width reduced {:.1} %)", names[j], summary.theta_lo[j], summary.theta_hi[j], summary.theta_lo0[j], summary.theta_hi0[j], 100.0 * red);
+    }
+    println!("  wrote {} ({} rows); wall time {:.2} s", csv_path.display(), rows.len(), wall);
+    let json_text = serde_json::to_string(&summary).unwrap_or_default();
+    if let Err(e) = std::fs::write(out.join("summary.json"), &json_text) {
+        eprintln!("error: cannot write summary.json: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
+    if json {
+        println!("{json_text}");
+    }
+    if summary.inside() {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
+}

@@ -1,0 +1,178 @@
+//! Disturbance generators `d(t)` with `|d_i| ≤ D_i` by construction (every value is clamped
+//! to the bound), deterministic from a seed. Random kinds are pre-generated on a hold grid
+//! at construction, so a value never depends on how often or in which order it is queried.
+
+use nalgebra::SVector;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// The kind of disturbance (each output gets its own realisation).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum DisturbanceKind {
+    /// `d = 0`.
+    Zero,
+    /// `d_i = c_i D_i` with a fixed `c_i ∈ [−1, 1]` drawn from the seed.
+    Constant,
+    /// `d_i = D_i sin(2π f t + ϕ_i)`: reaches `±D` (exciting, as in thesis Figs. 6-1, 6-9).
+    Sinusoid {
+        /// Frequency `f` (Hz).
+        frequency_hz: f64,
+    },
+    /// Uniform in `[−D, D]`, held for `hold_s`.
+    UniformRandom {
+        /// Hold time (s).
+        hold_s: f64,
+    },
+    /// Gaussian with standard deviation `sigma · D`, clipped to `±D`, held for `hold_s`.
+    WhiteNoise {
+        /// Hold time (s): the noise bandwidth is about `1 / (2 hold_s)`.
+        hold_s: f64,
+        /// Standard deviation as a fraction of `D`.
+        sigma: f64,
+    },
+    /// `±D`, switching sign at random times (exponential gaps with mean `mean_switch_s`).
+    BangBang {
+        /// Mean time between switches (s).
+        mean_switch_s: f64,
+    },
+    /// The adversary `d = D · sign(s)`: always pushes the sliding variable outward.
+    SignOfS,
+}
+
+impl DisturbanceKind {
+    /// `true` for the kinds that act against the controller.
+    pub fn is_adversarial(&self) -> bool {
+        matches!(self, DisturbanceKind::BangBang { .. } | DisturbanceKind::SignOfS)
+    }
+}
+
+/// A realised disturbance over `[0, horizon]`.
+#[derive(Clone, Debug)]
+pub struct Disturbance<const M: usize> {
+    kind: DisturbanceKind,
+    bound: SVector<f64, M>,
+    /// Per output: constants, phases, or the held values on the hold grid.
+    levels: Vec<SVector<f64, M>>,
+    /// Bang-bang switching times per output (sorted).
+    switches: Vec<Vec<f64>>,
+    hold: f64,
+}
+
+impl<const M: usize> Disturbance<M> {
+    /// Realises `kind` with bound `D` over `[0, horizon]` from `seed`.
+    pub fn new(kind: DisturbanceKind, bound: SVector<f64, M>, horizon: f64, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut levels = Vec::new();
+        let mut switches = vec![Vec::new(); M];
+        let mut hold = 1.0;
+        match kind {
+            DisturbanceKind::Zero | DisturbanceKind::SignOfS => {}
+            DisturbanceKind::Constant => levels.push(SVector::from_fn(|_, _| rng.random_range(-1.0..=1.0))),
+            DisturbanceKind::Sinusoid { .. } => levels.push(SVector::from_fn(|_, _| rng.random_range(0.0..std::f64::consts::TAU))),
+            DisturbanceKind::UniformRandom { hold_s } => {
+                hold = hold_s.max(1e-6);
+                let n = (horizon / hold).ceil() as usize + 2;
+                levels = (0..n).map(|_| SVector::from_fn(|_, _| rng.random_range(-1.0..=1.0))).collect();
+            }
+            DisturbanceKind::WhiteNoise { hold_s, sigma } => {
+                hold = hold_s.max(1e-6);
+                let n = (horizon / hold).ceil() as usize + 2;
+                levels = (0..n)
+                    .map(|_| {
+                        SVector::from_fn(|_, _| {
+                            let g: f64 = StandardNormal.sample(&mut rng);
+                            (g * sigma).clamp(-1.0, 1.0)
+                        })
+                    })
+                    .collect();
+            }
+            DisturbanceKind::BangBang { mean_switch_s } => {
+                for out in switches.iter_mut() {
+                    let mut t = 0.0;
+                    while t < horizon {
+                        let gap: f64 = -mean_switch_s.max(1e-6) * (1.0 - rng.random::<f64>()).ln();
+                        t += gap;
+                        out.push(t);
+                    }
+                }
+                levels.push(SVector::from_fn(|_, _| if rng.random::<bool>() { 1.0 } else { -1.0 }));
+            }
+        }
+        Self { kind, bound, levels, switches, hold }
+    }
+
+    /// The kind.
+    pub fn kind(&self) -> DisturbanceKind {
+        self.kind
+    }
+
+    /// `d(t)`; `s` is the sliding variable at that instant (used by [`DisturbanceKind::SignOfS`]).
+    pub fn value(&self, t: f64, s: &SVector<f64, M>) -> SVector<f64, M> {
+        let unit: SVector<f64, M> = match self.kind {
+            DisturbanceKind::Zero => SVector::zeros(),
+            DisturbanceKind::Constant => self.levels.first().copied().unwrap_or_else(SVector::zeros),
+            DisturbanceKind::Sinusoid { frequency_hz } => {
+                let phases = self.levels.first().copied().unwrap_or_else(SVector::zeros);
+                phases.map(|p| (std::f64::consts::TAU * frequency_hz * t + p).sin())
+            }
+            DisturbanceKind::UniformRandom { .. } | DisturbanceKind::WhiteNoise { .. } => {
+                let k = (t.max(0.0) / self.hold) as usize;
+                self.levels.get(k.min(self.levels.len().saturating_sub(1))).copied().unwrap_or_else(SVector::zeros)
+            }
+            DisturbanceKind::BangBang { .. } => {
+                let start = self.levels.first().copied().unwrap_or_else(SVector::zeros);
+                SVector::from_fn(|i, _| {
+                    let flips = self.switches.get(i).map_or(0, |sw| sw.partition_point(|&ts| ts <= t));
+                    if flips % 2 == 0 {
+                        start[i]
+                    } else {
+                        -start[i]
+                    }
+                })
+            }
+            DisturbanceKind::SignOfS => s.map(|v| if v > 0.0 { 1.0 } else if v < 0.0 { -1.0 } else { 0.0 }),
+        };
+        unit.map(|v| v.clamp(-1.0, 1.0)).component_mul(&self.bound)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kind_respects_its_bound() {
+        let d = SVector::<f64, 3>::new(0.5, 1.0, 0.25);
+        let kinds = [
+            DisturbanceKind::Zero,
+            DisturbanceKind::Constant,
+            DisturbanceKind::Sinusoid { frequency_hz: 0.3 },
+            DisturbanceKind::UniformRandom { hold_s: 0.05 },
+            DisturbanceKind::WhiteNoise { hold_s: 0.01, sigma: 2.0 },
+            DisturbanceKind::BangBang { mean_switch_s: 0.2 },
+            DisturbanceKind::SignOfS,
+        ];
+        for (seed, kind) in kinds.into_iter().enumerate() {
+            let dist = Disturbance::new(kind, d, 5.0, seed as u64);
+            for k in 0..5000 {
+                let t = k as f64 * 1e-3;
+                let v = dist.value(t, &SVector::<f64, 3>::new(1.0, -2.0, 0.0));
+                assert!(v.iter().zip(d.iter()).all(|(x, b)| x.abs() <= *b), "{kind:?} at {t}");
+            }
+        }
+    }
+
+    #[test]
+    fn bang_bang_switches_and_sign_of_s_opposes() {
+        let d = SVector::<f64, 1>::new(1.0);
+        let bb = Disturbance::new(DisturbanceKind::BangBang { mean_switch_s: 0.1 }, d, 2.0, 7);
+        let values: Vec<f64> = (0..2000).map(|k| bb.value(k as f64 * 1e-3, &d).x).collect();
+        assert!(values.iter().all(|v| v.abs() == 1.0));
+        assert!(values.windows(2).filter(|w| w[0] != w[1]).count() > 5);
+        let adv = Disturbance::new(DisturbanceKind::SignOfS, d, 1.0, 0);
+        assert_eq!(adv.value(0.0, &SVector::<f64, 1>::new(-0.3)).x, -1.0);
+    }
+}

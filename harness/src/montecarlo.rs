@@ -1,0 +1,135 @@
+//! Monte Carlo campaigns: many random scenarios ([`crate::scenarios`]), run in parallel
+//! (rayon), each from its own deterministic stream, summarised into one record.
+
+use crate::closed_loop::{run, RunSummary};
+use crate::scenarios::{random_drag3d, random_wing_rock, RandomTraits};
+use firmware_core::Real;
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Which model a campaign flies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    /// Wing rock (thesis 4.5).
+    WingRock,
+    /// Drag double integrator (thesis 4.1).
+    Drag3d,
+}
+
+/// Firmware float type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FloatKind {
+    /// Single precision (the microcontroller's).
+    F32,
+    /// Double precision.
+    F64,
+}
+
+/// A campaign's result.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CampaignSummary {
+    /// Model.
+    pub model: ModelKind,
+    /// Float type of the firmware.
+    pub float: FloatKind,
+    /// Seed.
+    pub seed: u64,
+    /// Runs.
+    pub runs: usize,
+    /// Runs where `|s| > Φ` or `|ỹ| > Ω` anywhere on the fine grid.
+    pub violations: usize,
+    /// Largest `|s|/Φ` over all runs.
+    pub max_s_over_phi: f64,
+    /// Largest `|ỹ|/Ω` over all runs.
+    pub max_err_over_omega: f64,
+    /// Largest `|dỹ/dt| / (Φ + λΩ)` over all runs.
+    pub max_rate_ratio: f64,
+    /// Runs whose firmware returned an error.
+    pub firmware_error_runs: usize,
+    /// SMID updates after which the truth was outside the box (all runs).
+    pub smid_truth_excluded: usize,
+    /// SMID updates after which the box grew (all runs).
+    pub smid_box_grew: usize,
+    /// SMID faults (inconsistent windows) over all runs.
+    pub smid_faults: u64,
+    /// Runs with an adversarial disturbance (`D·sign(s)` or bang-bang).
+    pub adversarial_runs: usize,
+    /// Runs with an uncertain input gain.
+    pub input_gain_runs: usize,
+    /// Fine-grid points checked over all runs.
+    pub fine_points: usize,
+    /// Run index of the largest `|s|/Φ`.
+    pub worst_run: usize,
+    /// Wall-clock time (s).
+    pub wall_seconds: f64,
+}
+
+fn run_one<T: Real>(model: ModelKind, seed: u64, i: u64) -> (RunSummary, RandomTraits) {
+    match model {
+        ModelKind::WingRock => {
+            let (sc, mut cfg, traits) = random_wing_rock::<T>(seed, i);
+            cfg.log_every = 0;
+            (run::<T, 1, 4, _, _>(sc, &cfg, |_| {}), traits)
+        }
+        ModelKind::Drag3d => {
+            let (sc, mut cfg, traits) = random_drag3d::<T>(seed, i);
+            cfg.log_every = 0;
+            (run::<T, 3, 1, _, _>(sc, &cfg, |_| {}), traits)
+        }
+    }
+}
+
+/// Runs `runs` random scenarios of `model` from `seed`; `progress` is called after each run.
+pub fn campaign(model: ModelKind, float: FloatKind, runs: usize, seed: u64, progress: &(dyn Fn() + Sync)) -> CampaignSummary {
+    let start = std::time::Instant::now();
+    let results: Vec<(RunSummary, RandomTraits)> = (0..runs as u64)
+        .into_par_iter()
+        .map(|i| {
+            let r = match float {
+                FloatKind::F32 => run_one::<f32>(model, seed, i),
+                FloatKind::F64 => run_one::<f64>(model, seed, i),
+            };
+            progress();
+            r
+        })
+        .collect();
+    let mut s = CampaignSummary {
+        model,
+        float,
+        seed,
+        runs,
+        violations: 0,
+        max_s_over_phi: 0.0,
+        max_err_over_omega: 0.0,
+        max_rate_ratio: 0.0,
+        firmware_error_runs: 0,
+        smid_truth_excluded: 0,
+        smid_box_grew: 0,
+        smid_faults: 0,
+        adversarial_runs: 0,
+        input_gain_runs: 0,
+        fine_points: 0,
+        worst_run: 0,
+        wall_seconds: 0.0,
+    };
+    for (i, (r, traits)) in results.iter().enumerate() {
+        s.violations += usize::from(r.violations > 0);
+        if r.max_s_over_phi > s.max_s_over_phi {
+            s.max_s_over_phi = r.max_s_over_phi;
+            s.worst_run = i;
+        }
+        s.max_err_over_omega = s.max_err_over_omega.max(r.max_err_over_omega);
+        s.max_rate_ratio = s.max_rate_ratio.max(r.max_rate_ratio);
+        s.firmware_error_runs += usize::from(r.firmware_errors > 0);
+        s.smid_truth_excluded += r.smid_truth_excluded;
+        s.smid_box_grew += r.smid_box_grew;
+        s.smid_faults += u64::from(r.smid_faults);
+        s.adversarial_runs += usize::from(traits.disturbance.is_adversarial());
+        s.input_gain_runs += usize::from(traits.input_gain_uncertain);
+        s.fine_points += r.fine_points;
+    }
+    s.wall_seconds = start.elapsed().as_secs_f64();
+    s
+}
