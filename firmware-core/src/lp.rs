@@ -24,9 +24,12 @@
 //! (`ε^{2/3}`: 3.7e-11 in f64, 2.4e-5 in f32 — about the accuracy of a vertex of moderately
 //! conditioned rows; 100 ε was too tight, as the degenerate-vertex property test showed);
 //! a multiplier is non-negative when `μ ≥ −optimality_tol` (`10⁴ ε`); a row
-//! blocks a unit direction `d` only when `a_iᵀd > pivot_tol` (`√ε / 100`), which keeps
-//! nearly parallel rows out of the working set; a projected gradient is zero below
-//! `direction_tol ‖c‖` (`10³ ε`). Callers that need a *sound* bound from the optimum (SMID)
+//! blocks a unit direction `d` only when `a_iᵀd > pivot_tol` (`√ε`), which keeps
+//! nearly parallel rows out of the working set, and a working-set row whose component
+//! orthogonal to the others is below `pivot_tol / 2` counts as dependent and is dropped
+//! (the two thresholds must nest, or a dropped row is re-added at once — a cycle the
+//! SMID Monte Carlo found); a projected gradient is zero below
+//! `direction_tol ‖c‖` (`√ε`), and the direction is re-orthogonalised against the working set. Callers that need a *sound* bound from the optimum (SMID)
 //! must not rely on these tolerances: they get the multipliers ([`LpSolution::multipliers`])
 //! and build a dual certificate (see [`crate::smid`]).
 
@@ -91,8 +94,8 @@ impl<T: Real> LpSettings<T> {
         Self {
             feasibility_tol: eps.powf(T::lit(2.0 / 3.0)),
             optimality_tol: eps * T::lit(1.0e4),
-            pivot_tol: eps.sqrt() * T::lit(0.01),
-            direction_tol: eps * T::lit(1.0e3),
+            pivot_tol: eps.sqrt(),
+            direction_tol: eps.sqrt(),
             max_iterations: 10_000,
         }
     }
@@ -342,10 +345,10 @@ impl<T: Real, const N: usize> Active<T, N> {
     /// Modified Gram–Schmidt (twice) on the unit working-set rows. A row that is
     /// numerically dependent on earlier ones is dropped from the working set (it is
     /// active but redundant).
-    fn basis(&mut self, rows: &impl LpRows<T, N>) -> Result<Basis<T, N>, LpError> {
+    fn basis(&mut self, rows: &impl LpRows<T, N>, s: &LpSettings<T>) -> Result<Basis<T, N>, LpError> {
         let mut basis = Basis { q: Vec::new(), r: [[T::zero(); N]; N] };
         let mut kept: Vec<usize, N> = Vec::new();
-        let dependent = T::default_epsilon().sqrt();
+        let dependent = s.pivot_tol * T::lit(0.5);
         for &j in self.w.iter() {
             let Some((a, _, _)) = normalized(rows, j)? else { continue };
             let mut v = a;
@@ -396,14 +399,25 @@ impl<T: Real, const N: usize> Active<T, N> {
                 return Ok(Descent::IterationLimit);
             }
             *iterations += 1;
-            let basis = self.basis(rows)?;
+            let basis = self.basis(rows, s)?;
             let mut p = *g;
             for q in basis.q.iter() {
                 p -= q * q.dot(&p);
             }
             let p_norm = p.norm();
             if p_norm > s.direction_tol * g_norm {
-                let d = -p / p_norm;
+                // Re-orthogonalise: a short p carries relative rounding error ε‖g‖/‖p‖, and a
+                // direction not orthogonal to the working set would let a row that `basis`
+                // prunes as dependent block it again (a cycle found in f32).
+                let mut d = -p / p_norm;
+                for q in basis.q.iter() {
+                    d -= q * q.dot(&d);
+                }
+                let d_norm = d.norm();
+                if !d_norm.is_finite() || d_norm <= T::zero() {
+                    return Ok(Descent::IterationLimit);
+                }
+                let d = d / d_norm;
                 let mut best: Option<(usize, T)> = None;
                 for j in 0..limit {
                     if self.w.contains(&j) {

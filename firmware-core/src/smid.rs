@@ -115,8 +115,9 @@ pub struct Smid<T: Real, const M: usize, const P: usize, const W: usize> {
     updates: u32,
 }
 
-/// The LP rows of an update: the box (`2p` rows) first, then two rows per slab.
-struct WindowRows<'a, T: Real, const M: usize, const P: usize, const W: usize> {
+/// The LP rows of an update: the box (`2p` rows) first, then two rows per slab
+/// (`φᵀθ ≤ c + r`, `−φᵀθ ≤ r − c`); a slab that can no longer cut the box is a zero row.
+pub struct WindowRows<'a, T: Real, const M: usize, const P: usize, const W: usize> {
     smid: &'a Smid<T, M, P, W>,
 }
 
@@ -175,6 +176,10 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
     /// Updates so far.
     pub fn updates(&self) -> u32 {
         self.updates
+    }
+    /// The LP rows an update would solve over (for diagnostics and tests).
+    pub fn lp_rows(&self) -> WindowRows<'_, T, M, P, W> {
+        WindowRows { smid: self }
     }
 
     /// Adds a sample (evicting the oldest when the window is full). The slab uses the

@@ -123,6 +123,10 @@ pub struct RunSummary {
     pub smid_updates: u32,
     /// SMID inconsistent updates (faults).
     pub smid_faults: u32,
+    /// SMID updates where some LP hit its iteration limit (bounds kept; still sound).
+    pub smid_solver_limits: usize,
+    /// Largest number of LP iterations in one SMID update.
+    pub smid_max_lp_iterations: usize,
     /// Updates after which the true θ was outside the box (must be 0).
     pub smid_truth_excluded: usize,
     /// Updates after which the box was not inside the previous box (must be 0).
@@ -196,6 +200,8 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
         first_error: None,
         smid_updates: 0,
         smid_faults: 0,
+        smid_solver_limits: 0,
+        smid_max_lp_iterations: 0,
         smid_truth_excluded: 0,
         smid_box_grew: 0,
         theta_lo0: box0.lo().iter().copied().collect(),
@@ -274,6 +280,8 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
                 if smid_samples % cfg.smid_update_every.max(1) == 0 {
                     let before = *smid.theta();
                     let rep = smid.update();
+                    summary.smid_max_lp_iterations = summary.smid_max_lp_iterations.max(rep.lp_iterations);
+                    summary.smid_solver_limits += usize::from(rep.status == SmidStatus::SolverLimit);
                     let after = *smid.theta();
                     let after64 = ParamBox::new(uncast(after.lo()), uncast(after.hi()));
                     if !after64.as_ref().is_ok_and(|b| b.contains(&sc.true_theta)) {

@@ -101,6 +101,7 @@ fn main() -> std::process::ExitCode {
             println!("  input-gain-uncertain     {}", s.input_gain_runs);
             println!("  firmware error runs      {}", s.firmware_error_runs);
             println!("  SMID truth excluded      {}  box grew {}  faults {}", s.smid_truth_excluded, s.smid_box_grew, s.smid_faults);
+            println!("  SMID LP iteration limits {}  max LP iterations/update {}", s.smid_solver_limits, s.smid_max_lp_iterations);
             println!("  fine-grid points         {}", s.fine_points);
             println!("  wall time                {:.1} s", s.wall_seconds);
             if json {
@@ -141,7 +142,14 @@ fn run_demo(out: &PathBuf, float: FloatArg, json: bool) -> std::process::ExitCod
     println!("  max |s|/Phi = {:.3}, max |e|/Omega = {:.3}", summary.max_s_over_phi, summary.max_err_over_omega);
     println!("  max tracking error {:.2}° (bound Omega peaked at {:.2}°; requirement 10°)", max_err / DEG, max_omega / DEG);
     println!("  RMS error {:.3}°, effort ∫u² dt = {:.1}", summary.rms_error / DEG, summary.effort);
-    println!("  SMID: {} updates, {} faults, truth always inside: {}", summary.smid_updates, summary.smid_faults, summary.smid_truth_excluded == 0);
+    println!(
+        "  SMID: {} updates, {} faults, {} solver limits, max {} LP iterations per update, truth always inside: {}",
+        summary.smid_updates,
+        summary.smid_faults,
+        summary.smid_solver_limits,
+        summary.smid_max_lp_iterations,
+        summary.smid_truth_excluded == 0
+    );
     let names = ["a1", "a2", "a3", "a4"];
     for (j, red) in summary.reduction().iter().enumerate() {
         println!("    {} in [{:+.4}, {:+.4}]  (was [{:+.4}, {:+.4}], width reduced {:.1} %)", names[j], summary.theta_lo[j], summary.theta_hi[j], summary.theta_lo0[j], summary.theta_hi0[j], 100.0 * red);

@@ -54,6 +54,10 @@ pub struct CampaignSummary {
     pub smid_box_grew: usize,
     /// SMID faults (inconsistent windows) over all runs.
     pub smid_faults: u64,
+    /// SMID updates where an LP hit its iteration limit (all runs).
+    pub smid_solver_limits: usize,
+    /// Largest LP iteration count of one SMID update (all runs).
+    pub smid_max_lp_iterations: usize,
     /// Runs with an adversarial disturbance (`D·sign(s)` or bang-bang).
     pub adversarial_runs: usize,
     /// Runs with an uncertain input gain.
@@ -108,6 +112,8 @@ pub fn campaign(model: ModelKind, float: FloatKind, runs: usize, seed: u64, prog
         smid_truth_excluded: 0,
         smid_box_grew: 0,
         smid_faults: 0,
+        smid_solver_limits: 0,
+        smid_max_lp_iterations: 0,
         adversarial_runs: 0,
         input_gain_runs: 0,
         fine_points: 0,
@@ -126,6 +132,8 @@ pub fn campaign(model: ModelKind, float: FloatKind, runs: usize, seed: u64, prog
         s.smid_truth_excluded += r.smid_truth_excluded;
         s.smid_box_grew += r.smid_box_grew;
         s.smid_faults += u64::from(r.smid_faults);
+        s.smid_solver_limits += r.smid_solver_limits;
+        s.smid_max_lp_iterations = s.smid_max_lp_iterations.max(r.smid_max_lp_iterations);
         s.adversarial_runs += usize::from(traits.disturbance.is_adversarial());
         s.input_gain_runs += usize::from(traits.input_gain_uncertain);
         s.fine_points += r.fine_points;

@@ -11,6 +11,7 @@ use crate::reference::{AlphaProfile, MinJerkSteps, SumOfSines};
 use crate::sensor::{AccelSensor, NoiseMode};
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
+use firmware_core::reference::Reference;
 use firmware_core::models::{Drag3d, WingRock};
 use firmware_core::Real;
 use nalgebra::{SMatrix, SVector, Vector1, Vector3, Vector4};
@@ -96,6 +97,34 @@ pub struct RandomTraits {
     pub input_gain_uncertain: bool,
 }
 
+/// Every random choice of a scenario, as plain numbers (fractions in `[0, 1]` unless said
+/// otherwise), so that a property-test strategy can generate and shrink them and a
+/// campaign can draw them from a seeded stream ([`Draw::from_rng`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Draw {
+    /// True θ as fractions of the box (per parameter, up to 4).
+    pub theta: [f64; 4],
+    /// Use the wider parameter box (drag: Table 6.1's `[0, 0.5]` instead of Table 4.1's `[0, 0.2]`).
+    pub wide_box: bool,
+    /// Input-gain uncertainty: `(Δ_B as a fraction of its range, true b̃ in [−1, 1] of Δ_B)`.
+    pub input_gain: Option<(f64, f64)>,
+    /// Disturbance kind index `0..7` (zero, constant, sinusoid, uniform, white noise,
+    /// bang-bang, `D·sign(s)`) and its parameter fraction.
+    pub disturbance: (usize, f64),
+    /// Reference components: amplitude fractions per output, frequency fraction, phases (rad).
+    pub reference: Vec<([f64; 3], f64, [f64; 3])>,
+    /// Bandwidth profile per output: mean, amplitude, frequency fractions and phase (rad).
+    pub alpha: [(f64, f64, f64, f64); 3],
+    /// `Φ0` and `Ω0` fractions of their ranges, per output.
+    pub tube0: [(f64, f64); 3],
+    /// Initial errors as fractions in `[−1, 1]` of the tube: `(ỹ0/Ω0, s0/Φ0)` per output.
+    pub initial: [(f64, f64); 3],
+    /// Sensor noise level index `0..4` and whether the noise sits at its bound.
+    pub noise: (usize, bool),
+    /// Seeds of the disturbance and sensor realisations.
+    pub seeds: (u64, u64),
+}
+
 /// The per-run generator: run `i` of a campaign with seed `seed` draws from ChaCha8 stream
 /// `i` of that seed, so a run is reproducible on its own and independent of threading.
 pub fn run_rng(seed: u64, run: u64) -> ChaCha8Rng {
@@ -104,88 +133,111 @@ pub fn run_rng(seed: u64, run: u64) -> ChaCha8Rng {
     rng
 }
 
-fn random_disturbance_kind(rng: &mut ChaCha8Rng, dt: f64) -> DisturbanceKind {
-    if rng.random_bool(1.0 / 3.0) {
-        if rng.random_bool(0.5) {
-            DisturbanceKind::SignOfS
-        } else {
-            DisturbanceKind::BangBang { mean_switch_s: rng.random_range(0.02..0.5) }
-        }
-    } else {
-        match rng.random_range(0..5) {
+impl Draw {
+    /// Draws every choice; a third of the disturbances are adversarial, a quarter of the
+    /// runs have an uncertain input gain (half of those with the true gain at a bound).
+    pub fn from_rng(rng: &mut impl Rng) -> Self {
+        let mut u = || rng.random_range(0.0..=1.0);
+        let theta = [u(), u(), u(), u()];
+        let wide_box = u() < 0.5;
+        let input_gain = (u() < 0.25).then(|| (u(), if u() < 0.5 { if u() < 0.5 { 1.0 } else { -1.0 } } else { 2.0 * u() - 1.0 }));
+        let disturbance = if u() < 1.0 / 3.0 { (if u() < 0.5 { 5 } else { 6 }, u()) } else { (((u() * 5.0) as usize).min(4), u()) };
+        let n = 1 + ((u() * 3.0) as usize).min(2);
+        let reference = (0..n).map(|_| ([u(), u(), u()], u(), [u() * 6.3, u() * 6.3, u() * 6.3])).collect();
+        let alpha = [(u(), u(), u(), u() * 6.3), (u(), u(), u(), u() * 6.3), (u(), u(), u(), u() * 6.3)];
+        let tube0 = [(u(), u()), (u(), u()), (u(), u())];
+        let initial = [(2.0 * u() - 1.0, 2.0 * u() - 1.0), (2.0 * u() - 1.0, 2.0 * u() - 1.0), (2.0 * u() - 1.0, 2.0 * u() - 1.0)];
+        let noise = (((u() * 4.0) as usize).min(3), u() < 0.5);
+        let seeds = (rng.random(), rng.random());
+        Self { theta, wide_box, input_gain, disturbance, reference, alpha, tube0, initial, noise, seeds }
+    }
+
+    fn disturbance_kind(&self, dt: f64) -> DisturbanceKind {
+        let f = self.disturbance.1.clamp(0.0, 1.0);
+        match self.disturbance.0 {
             0 => DisturbanceKind::Zero,
             1 => DisturbanceKind::Constant,
-            2 => DisturbanceKind::Sinusoid { frequency_hz: rng.random_range(0.1..3.0) },
-            3 => DisturbanceKind::UniformRandom { hold_s: rng.random_range(0.005..0.2) },
-            _ => DisturbanceKind::WhiteNoise { hold_s: dt * rng.random_range(1..10) as f64, sigma: rng.random_range(0.3..1.0) },
+            2 => DisturbanceKind::Sinusoid { frequency_hz: 0.1 + 2.9 * f },
+            3 => DisturbanceKind::UniformRandom { hold_s: 0.005 + 0.195 * f },
+            4 => DisturbanceKind::WhiteNoise { hold_s: dt * (1.0 + (9.0 * f).floor()), sigma: 0.3 + 0.7 * f },
+            5 => DisturbanceKind::BangBang { mean_switch_s: 0.02 + 0.48 * f },
+            _ => DisturbanceKind::SignOfS,
+        }
+    }
+
+    fn alpha<const M: usize>(&self, (lo, hi, vmax): (f64, f64, f64)) -> AlphaProfile<M> {
+        let mut p = AlphaProfile::constant(SVector::zeros());
+        for (i, (m, a, w, ph)) in self.alpha.iter().take(M).enumerate() {
+            let mean = lo + m.clamp(0.0, 1.0) * (hi - lo);
+            let amp = a.clamp(0.0, 1.0) * (mean - lo).min(hi - mean);
+            let omega_max = if amp > 0.0 { (vmax / amp).min(5.0) } else { 1.0 };
+            p.mean[i] = mean;
+            p.amplitude[i] = amp;
+            p.omega[i] = w.clamp(0.0, 1.0) * omega_max;
+            p.phase[i] = *ph;
+        }
+        p
+    }
+
+    /// Sum of sines with `|y* − offset| ≤ max_amp` and `|ẏ*| ≤ max_rate` per output.
+    fn reference<const M: usize>(&self, max_amp: f64, max_rate: f64, offset: SVector<f64, M>) -> SumOfSines<M> {
+        let n = self.reference.len().max(1) as f64;
+        let components = self
+            .reference
+            .iter()
+            .map(|(amp, w, phase)| {
+                let omega = 0.2 + 1.8 * w.clamp(0.0, 1.0);
+                let a = SVector::from_fn(|i, _| amp[i].clamp(0.0, 1.0) * (max_amp / n).min(max_rate / (omega * n)));
+                (a, omega, SVector::from_fn(|i, _| phase[i]))
+            })
+            .collect();
+        SumOfSines { offset, components }
+    }
+
+    /// `(Φ0, Ω0)` in the firmware's precision (so the initial condition holds exactly in `T`).
+    fn tube0<T: Real, const M: usize>(&self, phi: (f64, f64), omega: (f64, f64)) -> (SVector<f64, M>, SVector<f64, M>) {
+        let pick = |f: f64, (lo, hi): (f64, f64)| T::lit(lo + f.clamp(0.0, 1.0) * (hi - lo)).to_f64();
+        (SVector::from_fn(|i, _| pick(self.tube0[i].0, phi)), SVector::from_fn(|i, _| pick(self.tube0[i].1, omega)))
+    }
+
+    /// Initial state inside the tube: `|ỹ0| ≤ Ω0`, `|s0| ≤ Φ0`.
+    fn initial_state<const M: usize>(&self, r0: &Reference<f64, M>, lambda: f64, tube0: &(SVector<f64, M>, SVector<f64, M>)) -> OutputState<f64, M> {
+        let e = SVector::from_fn(|i, _| self.initial[i].0.clamp(-1.0, 1.0) * tube0.1[i]);
+        let s = SVector::from_fn(|i, _| self.initial[i].1.clamp(-1.0, 1.0) * tube0.0[i]);
+        OutputState::new(r0.y + e, r0.ydot + s - e * lambda)
+    }
+
+    fn sensor<const M: usize>(&self, d: f64, levels: [f64; 4]) -> AccelSensor<M> {
+        let mode = if self.noise.1 { NoiseMode::AtBound } else { NoiseMode::Uniform };
+        AccelSensor::new(SVector::repeat(levels[self.noise.0.min(3)] * d), mode, self.seeds.1)
+    }
+
+    /// The true input-gain error `b̃` and its bound `Δ_B` for bound range `(lo, hi)`.
+    fn input_gain(&self, (lo, hi): (f64, f64)) -> (f64, f64) {
+        match self.input_gain {
+            Some((db, bt)) => {
+                let db = lo + db.clamp(0.0, 1.0) * (hi - lo);
+                (db, bt.clamp(-1.0, 1.0) * db)
+            }
+            None => (0.0, 0.0),
         }
     }
 }
 
-fn random_alpha<const M: usize>(rng: &mut ChaCha8Rng, (lo, hi, vmax): (f64, f64, f64)) -> AlphaProfile<M> {
-    let mut p = AlphaProfile::constant(SVector::zeros());
-    for i in 0..M {
-        let mean = rng.random_range(lo..=hi);
-        let amp = rng.random_range(0.0..=1.0) * (mean - lo).min(hi - mean);
-        let omega_max = if amp > 0.0 { vmax / amp } else { 1.0 };
-        p.mean[i] = mean;
-        p.amplitude[i] = amp;
-        p.omega[i] = rng.random_range(0.0..=1.0) * omega_max.min(5.0);
-        p.phase[i] = rng.random_range(0.0..std::f64::consts::TAU);
-    }
-    p
-}
-
-fn random_sines<const M: usize>(rng: &mut ChaCha8Rng, max_amp: f64, max_rate: f64, offset: SVector<f64, M>) -> SumOfSines<M> {
-    let n = rng.random_range(1..=3);
-    let components = (0..n)
-        .map(|_| {
-            let omega = rng.random_range(0.2..2.0);
-            let amp = SVector::from_fn(|_, _| rng.random_range(0.0..1.0) * (max_amp / n as f64).min(max_rate / (omega * n as f64)));
-            let phase = SVector::from_fn(|_, _| rng.random_range(0.0..std::f64::consts::TAU));
-            (amp, omega, phase)
-        })
-        .collect();
-    SumOfSines { offset, components }
-}
-
-/// Initial state inside the tube: `|ỹ0| ≤ Ω0`, `|s0| ≤ Φ0`.
-fn random_initial_state<const M: usize>(rng: &mut ChaCha8Rng, r0: &firmware_core::reference::Reference<f64, M>, lambda: f64, phi0: &SVector<f64, M>, omega0: &SVector<f64, M>) -> OutputState<f64, M> {
-    let e = omega0.map(|o| rng.random_range(-1.0..=1.0) * o);
-    let s = phi0.map(|p| rng.random_range(-1.0..=1.0) * p);
-    OutputState::new(r0.y + e, r0.ydot + s - e * lambda)
-}
-
-/// Rounds a tube bound to the firmware's precision (downward-safe: the state is drawn
-/// inside the rounded value, so the initial condition holds exactly in `T`).
-fn in_precision<T: Real, const M: usize>(v: SVector<f64, M>) -> SVector<f64, M> {
-    v.map(|x| T::lit(x).to_f64())
-}
-
-/// A random wing-rock scenario (run `run` of campaign `seed`), 6 s long.
-pub fn random_wing_rock<T: Real>(seed: u64, run: u64) -> (Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig, RandomTraits) {
-    let mut rng = run_rng(seed, run);
+/// A wing-rock scenario from a draw, 6 s long: Table 4.3/4.4 values, references with
+/// `|φ*| ≤ 35°`, `|φ̇*| ≤ 60°/s`, `Φ0 ∈ [0.05, 0.5] rad/s`, `Ω0 ∈ [0, 0.1] rad`,
+/// `Δ_B ∈ [0.05, 0.3]` when uncertain, noise `N ∈ {0, 0.1, 0.5, 1} D`.
+pub fn wing_rock_from_draw<T: Real>(draw: &Draw) -> (Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig, RandomTraits) {
     let cfg = wing_rock_timing(6.0);
     let base = wing_rock_uncertainty();
-    let truth = Vector4::from_fn(|j, _| rng.random_range(base.theta.lo()[j]..=base.theta.hi()[j]));
-    let input_gain_uncertain = rng.random_bool(0.25);
-    let (delta_b, b_true) = if input_gain_uncertain {
-        let db: f64 = rng.random_range(0.05..0.3);
-        let bt = if rng.random_bool(0.5) { if rng.random_bool(0.5) { db } else { -db } } else { rng.random_range(-db..=db) };
-        (db, bt)
-    } else {
-        (0.0, 0.0)
-    };
+    let truth = Vector4::from_fn(|j, _| base.theta.lo()[j] + draw.theta[j].clamp(0.0, 1.0) * base.theta.width()[j]);
+    let (delta_b, b_true) = draw.input_gain((0.05, 0.3));
     let unc = Uncertainty::with_input_gain(base.theta, base.disturbance, SMatrix::from_element(delta_b)).expect("valid");
     let gains = SlidingGains::new(Vector1::new(WING_ROCK_LAMBDA), Vector1::new(WING_ROCK_ETA)).expect("valid gains");
-    let kind = random_disturbance_kind(&mut rng, cfg.control_dt);
-    let reference = random_sines::<1>(&mut rng, 35.0 * DEG, 60.0 * DEG, Vector1::zeros());
-    let alpha = random_alpha::<1>(&mut rng, WING_ROCK_ALPHA);
-    let phi0 = in_precision::<T, 1>(Vector1::new(rng.random_range(0.05..0.5)));
-    let omega0 = in_precision::<T, 1>(Vector1::new(rng.random_range(0.0..0.1)));
-    let x0 = random_initial_state(&mut rng, &crate::reference::Trajectory::sample(&reference, 0.0), WING_ROCK_LAMBDA, &phi0, &omega0);
-    let noise = [0.0, 0.1, 0.5, 1.0][rng.random_range(0..4)] * WING_ROCK_D;
-    let mode = if rng.random_bool(0.5) { NoiseMode::AtBound } else { NoiseMode::Uniform };
+    let kind = draw.disturbance_kind(cfg.control_dt);
+    let reference = draw.reference::<1>(35.0 * DEG, 60.0 * DEG, Vector1::zeros());
+    let tube0 = draw.tube0::<T, 1>((0.05, 0.5), (0.0, 0.1));
+    let x0 = draw.initial_state(&crate::reference::Trajectory::sample(&reference, 0.0), WING_ROCK_LAMBDA, &tube0);
     let sc = Scenario {
         model: WingRock,
         plant: WingRockPlant { coefficients: truth.into(), input_gain: 1.0 + b_true },
@@ -193,55 +245,55 @@ pub fn random_wing_rock<T: Real>(seed: u64, run: u64) -> (Scenario<1, 4, WingRoc
         uncertainty: unc,
         gains,
         reference: Box::new(reference),
-        alpha,
-        disturbance: Disturbance::new(kind, unc.disturbance, cfg.duration, rng.random()),
-        sensor: AccelSensor::new(Vector1::new(noise), mode, rng.random()),
+        alpha: draw.alpha(WING_ROCK_ALPHA),
+        disturbance: Disturbance::new(kind, unc.disturbance, cfg.duration, draw.seeds.0),
+        sensor: draw.sensor(WING_ROCK_D, [0.0, 0.1, 0.5, 1.0]),
         x0,
-        tube0: (phi0, omega0),
+        tube0,
     };
-    (sc, cfg, RandomTraits { disturbance: kind, input_gain_uncertain })
+    (sc, cfg, RandomTraits { disturbance: kind, input_gain_uncertain: draw.input_gain.is_some() })
 }
 
-/// A random drag scenario (run `run` of campaign `seed`), 6 s long: `C_d` box of Table 4.1
-/// (`[0, 0.2]`) or Table 6.1 (`[0, 0.5]`), gravity included, 3-D smooth reference with
-/// speeds up to about 2.5 m/s.
-pub fn random_drag3d<T: Real>(seed: u64, run: u64) -> (Scenario<3, 1, Drag3d<T>, Drag3dPlant>, LoopConfig, RandomTraits) {
-    let mut rng = run_rng(seed, run);
+/// A drag scenario from a draw, 6 s long: `C_d` box of Table 4.1 (`[0, 0.2]`) or Table 6.1
+/// (`[0, 0.5]`), gravity included, 3-D references with speeds up to about 2.4 m/s,
+/// `Φ0 ∈ [0.1, 0.8]`, `Ω0 ∈ [0, 0.3]`, diagonal `Δ_B ∈ [0.02, 0.2]` when uncertain,
+/// noise `N ∈ {0, 0.5, 1, 2} D`.
+pub fn drag3d_from_draw<T: Real>(draw: &Draw) -> (Scenario<3, 1, Drag3d<T>, Drag3dPlant>, LoopConfig, RandomTraits) {
     let cfg = drag_timing(6.0);
-    let cd_hi = if rng.random_bool(0.5) { 0.2 } else { 0.5 };
+    let cd_hi = if draw.wide_box { 0.5 } else { 0.2 };
     let theta = ParamBox::new(Vector1::new(0.0), Vector1::new(cd_hi)).expect("valid box");
-    let truth = Vector1::new(rng.random_range(0.0..=cd_hi));
-    let input_gain_uncertain = rng.random_bool(0.25);
-    let (delta_b, b_true) = if input_gain_uncertain {
-        let db: f64 = rng.random_range(0.02..0.2);
-        let bt = SMatrix::<f64, 3, 3>::from_diagonal(&Vector3::from_fn(|_, _| if rng.random_bool(0.5) { if rng.random_bool(0.5) { db } else { -db } } else { rng.random_range(-db..=db) }));
-        (SMatrix::<f64, 3, 3>::identity() * db, bt)
-    } else {
-        (SMatrix::zeros(), SMatrix::zeros())
-    };
-    let unc = Uncertainty::with_input_gain(theta, Vector3::repeat(DRAG_D), delta_b).expect("valid");
+    let truth = Vector1::new(draw.theta[0].clamp(0.0, 1.0) * cd_hi);
+    let (delta_b, b_true) = draw.input_gain((0.02, 0.2));
+    // The true gain error differs per axis: b̃_i takes the drawn fraction with alternating sign.
+    let b_tilde = SMatrix::<f64, 3, 3>::from_diagonal(&Vector3::new(b_true, -b_true, b_true));
+    let unc = Uncertainty::with_input_gain(theta, Vector3::repeat(DRAG_D), SMatrix::<f64, 3, 3>::identity() * delta_b).expect("valid");
     let gains = SlidingGains::new(Vector3::repeat(DRAG_LAMBDA), Vector3::repeat(DRAG_ETA)).expect("valid gains");
-    let kind = random_disturbance_kind(&mut rng, cfg.control_dt);
-    let reference = random_sines::<3>(&mut rng, 5.0, 1.4, Vector3::new(0.0, 0.0, 1.0));
-    let alpha = random_alpha::<3>(&mut rng, DRAG_ALPHA);
-    let phi0 = in_precision::<T, 3>(Vector3::from_fn(|_, _| rng.random_range(0.1..0.8)));
-    let omega0 = in_precision::<T, 3>(Vector3::from_fn(|_, _| rng.random_range(0.0..0.3)));
-    let x0 = random_initial_state(&mut rng, &crate::reference::Trajectory::sample(&reference, 0.0), DRAG_LAMBDA, &phi0, &omega0);
-    let noise = [0.0, 0.5, 1.0, 2.0][rng.random_range(0..4)] * DRAG_D;
-    let mode = if rng.random_bool(0.5) { NoiseMode::AtBound } else { NoiseMode::Uniform };
-    let gravity = Vector3::new(0.0, 0.0, -9.8);
+    let kind = draw.disturbance_kind(cfg.control_dt);
+    let reference = draw.reference::<3>(5.0, 1.4, Vector3::new(0.0, 0.0, 1.0));
+    let tube0 = draw.tube0::<T, 3>((0.1, 0.8), (0.0, 0.3));
+    let x0 = draw.initial_state(&crate::reference::Trajectory::sample(&reference, 0.0), DRAG_LAMBDA, &tube0);
     let sc = Scenario {
         model: Drag3d::new(Vector3::new(T::zero(), T::zero(), T::lit(-9.8))),
-        plant: Drag3dPlant { drag: truth.x, gravity, input_gain: SMatrix::identity() + b_true },
+        plant: Drag3dPlant { drag: truth.x, gravity: Vector3::new(0.0, 0.0, -9.8), input_gain: SMatrix::identity() + b_tilde },
         true_theta: truth,
         uncertainty: unc,
         gains,
         reference: Box::new(reference),
-        alpha,
-        disturbance: Disturbance::new(kind, unc.disturbance, cfg.duration, rng.random()),
-        sensor: AccelSensor::new(Vector3::repeat(noise), mode, rng.random()),
+        alpha: draw.alpha(DRAG_ALPHA),
+        disturbance: Disturbance::new(kind, unc.disturbance, cfg.duration, draw.seeds.0),
+        sensor: draw.sensor(DRAG_D, [0.0, 0.5, 1.0, 2.0]),
         x0,
-        tube0: (phi0, omega0),
+        tube0,
     };
-    (sc, cfg, RandomTraits { disturbance: kind, input_gain_uncertain })
+    (sc, cfg, RandomTraits { disturbance: kind, input_gain_uncertain: draw.input_gain.is_some() })
+}
+
+/// Run `run` of a wing-rock campaign with seed `seed`.
+pub fn random_wing_rock<T: Real>(seed: u64, run: u64) -> (Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig, RandomTraits) {
+    wing_rock_from_draw::<T>(&Draw::from_rng(&mut run_rng(seed, run)))
+}
+
+/// Run `run` of a drag campaign with seed `seed`.
+pub fn random_drag3d<T: Real>(seed: u64, run: u64) -> (Scenario<3, 1, Drag3d<T>, Drag3dPlant>, LoopConfig, RandomTraits) {
+    drag3d_from_draw::<T>(&Draw::from_rng(&mut run_rng(seed, run)))
 }
