@@ -62,12 +62,25 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// C_d identification versus sensor noise (thesis Table 6.2): N = 0, D/2, D, 2D, 5D.
+    SmidSweep {
+        /// Run length (s).
+        #[arg(long, default_value_t = 20.0)]
+        duration: f64,
+        /// Firmware float type.
+        #[arg(long, value_enum, default_value = "f32")]
+        float: FloatArg,
+        /// Print the rows as a JSON array on the last line.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Demo { out, float, json } => run_demo(&out, float, json),
+        Command::SmidSweep { duration, float, json } => smid_sweep(duration, float, json),
         Command::Montecarlo { model, runs, seed, float, threads, json } => {
             if let Some(t) = threads {
                 if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(t).build_global() {
@@ -164,6 +177,39 @@ fn run_demo(out: &PathBuf, float: FloatArg, json: bool) -> std::process::ExitCod
         println!("{json_text}");
     }
     if summary.inside() {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
+}
+
+fn smid_sweep(duration: f64, float: FloatArg, json: bool) -> std::process::ExitCode {
+    use harness::scenarios::smid_drag;
+    let thesis = [100.0, 96.0, 94.4, 91.2, 82.4];
+    println!("C_d identification, {duration} s, true C_d = 0.15, box [0, 0.5] (thesis Table 6.2)");
+    println!("  N/D   C_d box                 reduction   thesis   tube violations");
+    let mut rows = Vec::new();
+    let mut ok = true;
+    for (k, factor) in [0.0, 0.5, 1.0, 2.0, 5.0].into_iter().enumerate() {
+        let s: RunSummary = match float {
+            FloatArg::F32 => {
+                let (sc, cfg) = smid_drag::<f32>(factor, duration);
+                run::<f32, 3, 1, _, _>(sc, &cfg, |_| {})
+            }
+            FloatArg::F64 => {
+                let (sc, cfg) = smid_drag::<f64>(factor, duration);
+                run::<f64, 3, 1, _, _>(sc, &cfg, |_| {})
+            }
+        };
+        let red = 100.0 * s.reduction()[0];
+        println!("  {factor:<4}  [{:.5}, {:.5}]   {red:6.2} %   {:5.1} %   {}", s.theta_lo[0], s.theta_hi[0], thesis[k], s.violations);
+        ok &= s.inside() && s.smid_truth_excluded == 0 && s.smid_box_grew == 0;
+        rows.push(serde_json::json!({"noise_over_d": factor, "cd_lo": s.theta_lo[0], "cd_hi": s.theta_hi[0], "reduction_percent": red, "thesis_percent": thesis[k], "violations": s.violations, "smid_faults": s.smid_faults}));
+    }
+    if json {
+        println!("{}", serde_json::Value::Array(rows));
+    }
+    if ok {
         std::process::ExitCode::SUCCESS
     } else {
         std::process::ExitCode::FAILURE

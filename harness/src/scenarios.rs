@@ -297,3 +297,30 @@ pub fn random_wing_rock<T: Real>(seed: u64, run: u64) -> (Scenario<1, 4, WingRoc
 pub fn random_drag3d<T: Real>(seed: u64, run: u64) -> (Scenario<3, 1, Drag3d<T>, Drag3dPlant>, LoopConfig, RandomTraits) {
     drag3d_from_draw::<T>(&Draw::from_rng(&mut run_rng(seed, run)))
 }
+
+/// The Table 6.1/6.2 identification scenario: drag with `C_d ∈ [0, 0.5]`, true `C_d = 0.15`,
+/// `α = 2` fixed, gravity, a sinusoidal disturbance reaching `±D` on every axis (0.5 Hz —
+/// the thesis gives no frequency), accelerometer noise uniform in `±noise_factor · D`, and
+/// a reference sweeping `y* = 6 sin(t/3)` m (speed up to 2 m/s = Table 6.1's `ṙ_max`) at
+/// 1 m altitude. SMID samples at 100 Hz and updates at 25 Hz.
+pub fn smid_drag<T: Real>(noise_factor: f64, duration: f64) -> (Scenario<3, 1, Drag3d<T>, Drag3dPlant>, LoopConfig) {
+    let cfg = drag_timing(duration);
+    let theta = ParamBox::new(Vector1::new(0.0), Vector1::new(0.5)).expect("valid box");
+    let unc = Uncertainty::new(theta, Vector3::repeat(DRAG_D)).expect("valid");
+    let gains = SlidingGains::new(Vector3::repeat(DRAG_LAMBDA), Vector3::repeat(DRAG_ETA)).expect("valid gains");
+    let reference = SumOfSines { offset: Vector3::new(0.0, 0.0, 1.0), components: vec![(Vector3::new(0.0, 6.0, 0.0), 1.0 / 3.0, Vector3::zeros())] };
+    let sc = Scenario {
+        model: Drag3d::new(Vector3::new(T::zero(), T::zero(), T::lit(-9.8))),
+        plant: Drag3dPlant { drag: 0.15, gravity: Vector3::new(0.0, 0.0, -9.8), input_gain: SMatrix::identity() },
+        true_theta: Vector1::new(0.15),
+        uncertainty: unc,
+        gains,
+        x0: OutputState::new(reference.offset, Vector3::new(0.0, 2.0, 0.0)),
+        reference: Box::new(reference),
+        alpha: AlphaProfile::constant(Vector3::repeat(2.0)),
+        disturbance: Disturbance::new(DisturbanceKind::Sinusoid { frequency_hz: 0.5 }, Vector3::repeat(DRAG_D), duration, 11),
+        sensor: AccelSensor::new(Vector3::repeat(noise_factor * DRAG_D), NoiseMode::Uniform, 12),
+        tube0: (Vector3::repeat(0.3), Vector3::repeat(0.0)),
+    };
+    (sc, cfg)
+}
