@@ -160,8 +160,14 @@ impl<T: Real, const M: usize> BoundaryLayerController<T, M> {
 /// controller needs). The iteration `K ← r + Δ_B K` is started from the upper bound
 /// `K₀ = max(r)/(1 − ρ) · 1 ≥ (I − Δ_B)⁻¹ r`; it decreases monotonically, and a
 /// decreasing iterate satisfies `(I − Δ_B)K_{n+1} = r + Δ_B(K_n − K_{n+1}) ≥ r`.
-fn robust_gain<T: Real, const M: usize>(delta_b: &SMatrix<T, M, M>, r: &SVector<T, M>) -> SVector<T, M> {
-    let rho = delta_b.row_iter().map(|row| row.sum()).fold(T::zero(), |a, b| a.max(b));
+fn robust_gain<T: Real, const M: usize>(
+    delta_b: &SMatrix<T, M, M>,
+    r: &SVector<T, M>,
+) -> SVector<T, M> {
+    let rho = delta_b
+        .row_iter()
+        .map(|row| row.sum())
+        .fold(T::zero(), |a, b| a.max(b));
     if rho <= T::zero() {
         return *r;
     }
@@ -185,12 +191,19 @@ mod tests {
             Vector4::new(2.5, 0.5, 1.2, 0.02),
         )
         .unwrap();
-        Uncertainty::with_input_gain(theta, Vector1::new(1.0), SMatrix::from_element(delta_b)).unwrap()
+        Uncertainty::with_input_gain(theta, Vector1::new(1.0), SMatrix::from_element(delta_b))
+            .unwrap()
     }
 
     /// Worst case of `ṡ` over `b̃ ∈ {−Δ_B, +Δ_B}` and `d = ±D`, `θ` at the box corners,
     /// for a state on the upper layer boundary (`s = Φ`) with the given gain.
-    fn worst_sdot(unc: &Uncertainty<f64, 1, 4>, x: &OutputState<f64, 1>, r: &Reference<f64, 1>, lambda: f64, gain: f64) -> f64 {
+    fn worst_sdot(
+        unc: &Uncertainty<f64, 1, 4>,
+        x: &OutputState<f64, 1>,
+        r: &Reference<f64, 1>,
+        lambda: f64,
+        gain: f64,
+    ) -> f64 {
         let model = WingRock;
         let f_hat = nominal_drift(&model, x, &unc.theta).x;
         let yddot_r = r.yddot.x - lambda * (x.ydot.x - r.ydot.x);
@@ -198,7 +211,13 @@ mod tests {
         let phi_row = model.regressor(x);
         let mut worst = f64::NEG_INFINITY;
         for corner in 0..16u32 {
-            let theta = Vector4::from_fn(|j, _| if corner & (1 << j) != 0 { unc.theta.hi()[j] } else { unc.theta.lo()[j] });
+            let theta = Vector4::from_fn(|j, _| {
+                if corner & (1 << j) != 0 {
+                    unc.theta.hi()[j]
+                } else {
+                    unc.theta.lo()[j]
+                }
+            });
             let f = (phi_row * theta).x;
             for bt in [-unc.input_gain[0], unc.input_gain[0]] {
                 for d in [-1.0, 1.0] {
@@ -222,7 +241,11 @@ mod tests {
         let out = ctrl.command(&WingRock, &unc, &x, &r, &phi, &alpha).unwrap();
         assert!((out.s.x - phi.x).abs() < 1e-12);
         let sdot = worst_sdot(&unc, &x, &r, 2.0, out.gain.x);
-        assert!(sdot <= out.phi_rate.x - 0.1 + 1e-9, "ṡ = {sdot}, Φ̇ − η = {}", out.phi_rate.x - 0.1);
+        assert!(
+            sdot <= out.phi_rate.x - 0.1 + 1e-9,
+            "ṡ = {sdot}, Φ̇ − η = {}",
+            out.phi_rate.x - 0.1
+        );
     }
 
     #[test]
@@ -238,7 +261,10 @@ mod tests {
         let bracket = out.gain.x * (1.0 - 0.3);
         let thesis_gain = bracket / (1.0 + 0.3);
         let sdot = worst_sdot(&unc, &x, &r, 2.0, thesis_gain);
-        assert!(sdot > out.phi_rate.x - 0.1, "the thesis rule unexpectedly suffices");
+        assert!(
+            sdot > out.phi_rate.x - 0.1,
+            "the thesis rule unexpectedly suffices"
+        );
     }
 
     #[test]
@@ -248,7 +274,14 @@ mod tests {
         let ctrl = BoundaryLayerController::new(gains);
         let r = Reference::new(Vector1::new(0.3), Vector1::new(0.4), Vector1::new(-1.0));
         let out = ctrl
-            .command(&WingRock, &unc, &r.state(), &r, &Vector1::new(0.5), &Vector1::new(4.0))
+            .command(
+                &WingRock,
+                &unc,
+                &r.state(),
+                &r,
+                &Vector1::new(0.5),
+                &Vector1::new(4.0),
+            )
             .unwrap();
         assert!((out.gain.x - 4.0 * 0.5).abs() < 1e-12);
     }
@@ -256,16 +289,39 @@ mod tests {
     #[test]
     fn bad_inputs_are_errors_not_nan_commands() {
         let unc = wing_rock_uncertainty(0.0);
-        let ctrl = BoundaryLayerController::new(SlidingGains::new(Vector1::new(2.0), Vector1::new(0.1)).unwrap());
+        let ctrl = BoundaryLayerController::new(
+            SlidingGains::new(Vector1::new(2.0), Vector1::new(0.1)).unwrap(),
+        );
         let r = Reference::hold(Vector1::new(0.0));
         let x = r.state();
         let ok = SVector::<f64, 1>::new(1.0);
-        for (phi, alpha, name) in [(0.0, 1.0, "phi"), (-1.0, 1.0, "phi"), (1.0, 0.0, "alpha"), (f64::NAN, 1.0, "phi"), (1.0, f64::INFINITY, "alpha")] {
-            let e = ctrl.command(&WingRock, &unc, &x, &r, &Vector1::new(phi), &Vector1::new(alpha)).unwrap_err();
-            assert!(matches!(e, InputError::NotPositive(n) | InputError::NonFinite(n) if n == name), "{e:?}");
+        for (phi, alpha, name) in [
+            (0.0, 1.0, "phi"),
+            (-1.0, 1.0, "phi"),
+            (1.0, 0.0, "alpha"),
+            (f64::NAN, 1.0, "phi"),
+            (1.0, f64::INFINITY, "alpha"),
+        ] {
+            let e = ctrl
+                .command(
+                    &WingRock,
+                    &unc,
+                    &x,
+                    &r,
+                    &Vector1::new(phi),
+                    &Vector1::new(alpha),
+                )
+                .unwrap_err();
+            assert!(
+                matches!(e, InputError::NotPositive(n) | InputError::NonFinite(n) if n == name),
+                "{e:?}"
+            );
         }
         let bad_x = OutputState::new(Vector1::new(f64::NAN), Vector1::new(0.0));
-        assert_eq!(ctrl.command(&WingRock, &unc, &bad_x, &r, &ok, &ok), Err(InputError::NonFinite("state")));
+        assert_eq!(
+            ctrl.command(&WingRock, &unc, &bad_x, &r, &ok, &ok),
+            Err(InputError::NonFinite("state"))
+        );
         // A finite but huge state overflows to ±∞ in the regressor: an error, not an ∞ command.
         let huge = OutputState::new(Vector1::new(1e200), Vector1::new(1e200));
         assert!(ctrl.command(&WingRock, &unc, &huge, &r, &ok, &ok).is_err());

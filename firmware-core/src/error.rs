@@ -31,7 +31,10 @@ impl core::fmt::Display for InputError {
             InputError::NotPositive(n) => write!(f, "{n} must be > 0"),
             InputError::Negative(n) => write!(f, "{n} must be >= 0"),
             InputError::InvertedBox { name, index } => {
-                write!(f, "{name}: lower bound above upper bound in component {index}")
+                write!(
+                    f,
+                    "{name}: lower bound above upper bound in component {index}"
+                )
             }
             InputError::OutOfRange(n) => write!(f, "{n} is out of its admissible range"),
             InputError::SingularInputMatrix => write!(f, "nominal input matrix is singular"),

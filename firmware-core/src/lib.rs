@@ -23,7 +23,15 @@
 #![no_std]
 #![deny(missing_docs)]
 // The panic contract (Cargo.toml [lints]) binds the library, not its unit tests.
-#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic))]
+#![cfg_attr(
+    test,
+    allow(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::indexing_slicing,
+        clippy::panic
+    )
+)]
 
 pub mod boundary_layer;
 pub mod error;

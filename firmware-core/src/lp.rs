@@ -169,7 +169,11 @@ impl<T: Real, const N: usize, const M: usize> DenseLp<T, N, M> {
         self.rows.is_empty()
     }
     /// Solves `min cᵀx` over the stored rows from `x = 0`.
-    pub fn solve(&self, c: &SVector<T, N>, settings: &LpSettings<T>) -> Result<LpSolution<T, N>, LpError> {
+    pub fn solve(
+        &self,
+        c: &SVector<T, N>,
+        settings: &LpSettings<T>,
+    ) -> Result<LpSolution<T, N>, LpError> {
         solve(c, self, &SVector::zeros(), settings)
     }
 }
@@ -215,7 +219,10 @@ pub fn find_feasible<T: Real, const N: usize>(
     if !x0.iter().all(|v| v.is_finite()) {
         return Err(LpError::BadStart);
     }
-    let mut state = Active { x: *x0, w: Vec::new() };
+    let mut state = Active {
+        x: *x0,
+        w: Vec::new(),
+    };
     let m = rows.count();
     for i in 0..m {
         let row = normalized(rows, i)?;
@@ -223,7 +230,11 @@ pub fn find_feasible<T: Real, const N: usize>(
             // A zero row: `0 ≤ b` must hold.
             let (_, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
             if b < -settings.feasibility_tol {
-                return Ok(Err(state.into_failure(LpStatus::Infeasible, *iterations, Some(i))));
+                return Ok(Err(state.into_failure(
+                    LpStatus::Infeasible,
+                    *iterations,
+                    Some(i),
+                )));
             }
             continue;
         };
@@ -241,17 +252,28 @@ pub fn find_feasible<T: Real, const N: usize>(
                 // The minimum of a_iᵀx over rows 0..i. On a degenerate vertex it can sit
                 // exactly on b_i (within tolerance): then row i is satisfied and active.
                 if violation(&a, b, &state.x, settings) > T::zero() {
-                    return Ok(Err(state.into_failure(LpStatus::Infeasible, *iterations, Some(i))));
+                    return Ok(Err(state.into_failure(
+                        LpStatus::Infeasible,
+                        *iterations,
+                        Some(i),
+                    )));
                 }
                 // A full working set already spans Rᴺ; the row is then redundant in it.
                 let _ = state.w.push(i);
             }
             Descent::Unbounded | Descent::IterationLimit => {
-                return Ok(Err(state.into_failure(LpStatus::IterationLimit, *iterations, None)));
+                return Ok(Err(state.into_failure(
+                    LpStatus::IterationLimit,
+                    *iterations,
+                    None,
+                )));
             }
         }
     }
-    Ok(Ok(FeasiblePoint { x: state.x, active: state.w }))
+    Ok(Ok(FeasiblePoint {
+        x: state.x,
+        active: state.w,
+    }))
 }
 
 /// Phase 2: `min cᵀx` from a feasible point (e.g. from [`find_feasible`] or a previous solve).
@@ -268,7 +290,10 @@ pub fn minimize<T: Real, const N: usize>(
     if !start.x.iter().all(|v| v.is_finite()) || start.active.iter().any(|&j| j >= m) {
         return Err(LpError::BadStart);
     }
-    let mut state = Active { x: start.x, w: start.active.clone() };
+    let mut state = Active {
+        x: start.x,
+        w: start.active.clone(),
+    };
     let mut iterations = 0;
     let outcome = state.descend(rows, c, m, None, settings, &mut iterations)?;
     let (status, multipliers) = match outcome {
@@ -288,7 +313,10 @@ pub fn minimize<T: Real, const N: usize>(
 }
 
 /// Row `i` scaled to unit norm: `(a/‖a‖, b/‖a‖, ‖a‖)`; `None` for a zero row.
-fn normalized<T: Real, const N: usize>(rows: &impl LpRows<T, N>, i: usize) -> Result<Option<(SVector<T, N>, T, T)>, LpError> {
+fn normalized<T: Real, const N: usize>(
+    rows: &impl LpRows<T, N>,
+    i: usize,
+) -> Result<Option<(SVector<T, N>, T, T)>, LpError> {
     let (a, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
     if !(a.iter().all(|v| v.is_finite()) && b.is_finite()) {
         return Err(LpError::NonFiniteRow(i));
@@ -303,7 +331,12 @@ fn normalized<T: Real, const N: usize>(rows: &impl LpRows<T, N>, i: usize) -> Re
 }
 
 /// Violation of a unit row beyond its tolerance (`≤ 0` means satisfied).
-fn violation<T: Real, const N: usize>(a: &SVector<T, N>, b: T, x: &SVector<T, N>, s: &LpSettings<T>) -> T {
+fn violation<T: Real, const N: usize>(
+    a: &SVector<T, N>,
+    b: T,
+    x: &SVector<T, N>,
+    s: &LpSettings<T>,
+) -> T {
     a.dot(x) - b - s.feasibility_tol * (T::one() + b.abs() + x.amax())
 }
 
@@ -330,7 +363,12 @@ struct Active<T: Real, const N: usize> {
 }
 
 impl<T: Real, const N: usize> Active<T, N> {
-    fn into_failure(self, status: LpStatus, iterations: usize, infeasible_row: Option<usize>) -> LpSolution<T, N> {
+    fn into_failure(
+        self,
+        status: LpStatus,
+        iterations: usize,
+        infeasible_row: Option<usize>,
+    ) -> LpSolution<T, N> {
         LpSolution {
             status,
             objective: T::zero(),
@@ -345,12 +383,21 @@ impl<T: Real, const N: usize> Active<T, N> {
     /// Modified Gram–Schmidt (twice) on the unit working-set rows. A row that is
     /// numerically dependent on earlier ones is dropped from the working set (it is
     /// active but redundant).
-    fn basis(&mut self, rows: &impl LpRows<T, N>, s: &LpSettings<T>) -> Result<Basis<T, N>, LpError> {
-        let mut basis = Basis { q: Vec::new(), r: [[T::zero(); N]; N] };
+    fn basis(
+        &mut self,
+        rows: &impl LpRows<T, N>,
+        s: &LpSettings<T>,
+    ) -> Result<Basis<T, N>, LpError> {
+        let mut basis = Basis {
+            q: Vec::new(),
+            r: [[T::zero(); N]; N],
+        };
         let mut kept: Vec<usize, N> = Vec::new();
         let dependent = s.pivot_tol * T::lit(0.5);
         for &j in self.w.iter() {
-            let Some((a, _, _)) = normalized(rows, j)? else { continue };
+            let Some((a, _, _)) = normalized(rows, j)? else {
+                continue;
+            };
             let mut v = a;
             let k = basis.q.len();
             let mut coeffs = [T::zero(); N];
@@ -423,7 +470,9 @@ impl<T: Real, const N: usize> Active<T, N> {
                     if self.w.contains(&j) {
                         continue;
                     }
-                    let Some((a, b, _)) = normalized(rows, j)? else { continue };
+                    let Some((a, b, _)) = normalized(rows, j)? else {
+                        continue;
+                    };
                     let ad = a.dot(&d);
                     if ad <= s.pivot_tol {
                         continue;

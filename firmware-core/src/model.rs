@@ -60,7 +60,10 @@ impl<T: Real, const P: usize> ParamBox<T, P> {
         Ok(Self { lo, hi })
     }
     /// A box from a centre and a non-negative half width.
-    pub fn from_center(center: SVector<T, P>, half_width: SVector<T, P>) -> Result<Self, InputError> {
+    pub fn from_center(
+        center: SVector<T, P>,
+        half_width: SVector<T, P>,
+    ) -> Result<Self, InputError> {
         check_nonnegative("theta_half_width", half_width.iter())?;
         Self::new(center - half_width, center + half_width)
     }

@@ -33,7 +33,13 @@ impl<T: Real, const M: usize> Reference<T, M> {
     }
     /// Rejects NaN/±∞.
     pub fn check(&self) -> Result<(), InputError> {
-        check_finite("reference", self.y.iter().chain(self.ydot.iter()).chain(self.yddot.iter()))
+        check_finite(
+            "reference",
+            self.y
+                .iter()
+                .chain(self.ydot.iter())
+                .chain(self.yddot.iter()),
+        )
     }
 }
 

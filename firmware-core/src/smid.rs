@@ -121,7 +121,9 @@ pub struct WindowRows<'a, T: Real, const M: usize, const P: usize, const W: usiz
     smid: &'a Smid<T, M, P, W>,
 }
 
-impl<T: Real, const M: usize, const P: usize, const W: usize> LpRows<T, P> for WindowRows<'_, T, M, P, W> {
+impl<T: Real, const M: usize, const P: usize, const W: usize> LpRows<T, P>
+    for WindowRows<'_, T, M, P, W>
+{
     fn count(&self) -> usize {
         2 * P + 2 * M * self.smid.window.len()
     }
@@ -185,7 +187,12 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
     /// Adds a sample (evicting the oldest when the window is full). The slab uses the
     /// uncertainty's `D` and `Δ_B`; its parameter box is ignored (SMID owns the box).
     /// Rejects non-finite samples without touching the window.
-    pub fn push(&mut self, model: &impl Model<T, M, P>, unc: &Uncertainty<T, M, P>, sample: &Sample<T, M>) -> Result<(), InputError> {
+    pub fn push(
+        &mut self,
+        model: &impl Model<T, M, P>,
+        unc: &Uncertainty<T, M, P>,
+        sample: &Sample<T, M>,
+    ) -> Result<(), InputError> {
         sample.x.check("sample_state")?;
         check_finite("sample_input", sample.u.iter())?;
         check_finite("sample_accel", sample.accel.iter())?;
@@ -196,13 +203,24 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
         let bu_abs = b_hat.abs() * sample.u.abs();
         let theta_abs = self.theta.max_abs();
         let rho = T::gamma(4 * (P + M) + 16);
-        let mut slabs = [Slab { regressor: SVector::zeros(), center: T::zero(), half_width: T::zero(), useful: false }; M];
+        let mut slabs = [Slab {
+            regressor: SVector::zeros(),
+            center: T::zero(),
+            half_width: T::zero(),
+            useful: false,
+        }; M];
         for (i, slab) in slabs.iter_mut().enumerate() {
             let get = |v: &SVector<T, M>| v.get(i).copied().unwrap_or_else(T::zero);
             let regressor: SVector<T, P> = phi.row(i).transpose();
             let gain_term = unc.input_gain.row(i).dot(&bu.abs().transpose());
-            let magnitude = get(&sample.accel).abs() + get(&f0).abs() + get(&bu_abs) + regressor.abs().dot(&theta_abs);
-            let half_width = (get(&unc.disturbance) + get(&self.noise_bound)) * (T::one() + T::gamma(2)) + gain_term + rho * magnitude;
+            let magnitude = get(&sample.accel).abs()
+                + get(&f0).abs()
+                + get(&bu_abs)
+                + regressor.abs().dot(&theta_abs);
+            let half_width = (get(&unc.disturbance) + get(&self.noise_bound))
+                * (T::one() + T::gamma(2))
+                + gain_term
+                + rho * magnitude;
             *slab = Slab {
                 regressor,
                 center: get(&sample.accel) - get(&f0) - get(&bu),
@@ -211,7 +229,11 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
             };
             slab.useful = !slab.contains_box(&self.theta);
         }
-        if !slabs.iter().all(|s| s.regressor.iter().all(|v| v.is_finite()) && s.center.is_finite() && s.half_width.is_finite()) {
+        if !slabs.iter().all(|s| {
+            s.regressor.iter().all(|v| v.is_finite())
+                && s.center.is_finite()
+                && s.half_width.is_finite()
+        }) {
             return Err(InputError::NonFinite("sample"));
         }
         if self.window.is_full() {
@@ -233,7 +255,11 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 useful += usize::from(slab.useful);
             }
         }
-        let mut report = SmidReport { status: SmidStatus::NothingToDo, lp_iterations: 0, useful_slabs: useful };
+        let mut report = SmidReport {
+            status: SmidStatus::NothingToDo,
+            lp_iterations: 0,
+            useful_slabs: useful,
+        };
         if useful == 0 {
             return report;
         }
@@ -263,9 +289,23 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 let bound = match minimize(&c, &rows, &warm, &self.settings) {
                     Ok(sol) => {
                         iterations += sol.iterations;
-                        let cert = if sol.status == LpStatus::Optimal { certified_lower_bound(&rows, &c, &sol.active, &sol.multipliers, &theta_abs) } else { None };
-                        if sol.status == LpStatus::Optimal || sol.status == LpStatus::IterationLimit {
-                            warm = FeasiblePoint { x: sol.x, active: sol.active };
+                        let cert = if sol.status == LpStatus::Optimal {
+                            certified_lower_bound(
+                                &rows,
+                                &c,
+                                &sol.active,
+                                &sol.multipliers,
+                                &theta_abs,
+                            )
+                        } else {
+                            None
+                        };
+                        if sol.status == LpStatus::Optimal || sol.status == LpStatus::IterationLimit
+                        {
+                            warm = FeasiblePoint {
+                                x: sol.x,
+                                active: sol.active,
+                            };
                         }
                         cert
                     }
@@ -291,7 +331,11 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
             Ok(new_box) => {
                 let shrunk = new_box != theta;
                 self.theta = new_box;
-                report.status = if limited { SmidStatus::SolverLimit } else { SmidStatus::Updated { shrunk } };
+                report.status = if limited {
+                    SmidStatus::SolverLimit
+                } else {
+                    SmidStatus::Updated { shrunk }
+                };
             }
             Err(_) => {
                 // Certified bounds crossed: the feasible set is empty.
@@ -341,7 +385,11 @@ mod tests {
     use nalgebra::{Vector1, Vector4};
 
     fn wing_rock_box() -> ParamBox<f64, 4> {
-        ParamBox::from_center(Vector4::new(-32.7, 1.43, -5.48, 0.1), Vector4::new(2.5, 0.5, 1.2, 0.02)).unwrap()
+        ParamBox::from_center(
+            Vector4::new(-32.7, 1.43, -5.48, 0.1),
+            Vector4::new(2.5, 0.5, 1.2, 0.02),
+        )
+        .unwrap()
     }
 
     #[test]
@@ -351,8 +399,26 @@ mod tests {
         let mut smid: Smid<f64, 1, 4, 8> = Smid::new(b, Vector1::new(0.0)).unwrap();
         let x = OutputState::new(Vector1::new(0.5), Vector1::new(0.2));
         // Two measurements of the same state whose slabs cannot both hold.
-        smid.push(&WingRock, &unc, &Sample { x, u: Vector1::new(0.0), accel: Vector1::new(-16.0) }).unwrap();
-        smid.push(&WingRock, &unc, &Sample { x, u: Vector1::new(0.0), accel: Vector1::new(-17.0) }).unwrap();
+        smid.push(
+            &WingRock,
+            &unc,
+            &Sample {
+                x,
+                u: Vector1::new(0.0),
+                accel: Vector1::new(-16.0),
+            },
+        )
+        .unwrap();
+        smid.push(
+            &WingRock,
+            &unc,
+            &Sample {
+                x,
+                u: Vector1::new(0.0),
+                accel: Vector1::new(-17.0),
+            },
+        )
+        .unwrap();
         let report = smid.update();
         assert_eq!(report.status, SmidStatus::Inconsistent);
         assert_eq!(*smid.theta(), b);
@@ -365,8 +431,21 @@ mod tests {
         let unc = Uncertainty::new(b, Vector1::new(0.1)).unwrap();
         let mut smid: Smid<f64, 1, 4, 8> = Smid::new(b, Vector1::new(0.0)).unwrap();
         let x = OutputState::new(Vector1::new(0.5), Vector1::new(0.2));
-        smid.push(&WingRock, &unc, &Sample { x, u: Vector1::new(0.0), accel: Vector1::new(-16.0) }).unwrap();
-        let bad = Sample { x, u: Vector1::new(f64::NAN), accel: Vector1::new(-16.0) };
+        smid.push(
+            &WingRock,
+            &unc,
+            &Sample {
+                x,
+                u: Vector1::new(0.0),
+                accel: Vector1::new(-16.0),
+            },
+        )
+        .unwrap();
+        let bad = Sample {
+            x,
+            u: Vector1::new(f64::NAN),
+            accel: Vector1::new(-16.0),
+        };
         assert!(smid.push(&WingRock, &unc, &bad).is_err());
         assert_eq!(smid.window_len(), 1);
         assert!(Smid::<f64, 1, 4, 8>::new(b, Vector1::new(-1.0)).is_err());

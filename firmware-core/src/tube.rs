@@ -54,20 +54,36 @@ impl<T: Real> BandwidthLimits<T> {
         check_positive("alpha_hi", core::iter::once(&alpha_hi))?;
         check_nonnegative("alpha_rate_max", core::iter::once(&rate_max))?;
         if alpha_lo > alpha_hi {
-            return Err(InputError::InvertedBox { name: "alpha", index: 0 });
+            return Err(InputError::InvertedBox {
+                name: "alpha",
+                index: 0,
+            });
         }
-        Ok(Self { alpha_lo, alpha_hi, rate_max })
+        Ok(Self {
+            alpha_lo,
+            alpha_hi,
+            rate_max,
+        })
     }
     /// Checks `α_k, α_{k+1} ∈ [α_lo, α_hi]` and `|α_{k+1} − α_k| ≤ v_max h`
     /// (the rate with a relative slack of `γ_4` for the rounding of the difference).
-    pub fn check_step<const M: usize>(&self, alpha0: &SVector<T, M>, alpha1: &SVector<T, M>, h: T) -> Result<(), InputError> {
+    pub fn check_step<const M: usize>(
+        &self,
+        alpha0: &SVector<T, M>,
+        alpha1: &SVector<T, M>,
+        h: T,
+    ) -> Result<(), InputError> {
         let in_range = |a: &T| *a >= self.alpha_lo && *a <= self.alpha_hi;
         check_finite("alpha", alpha0.iter().chain(alpha1.iter()))?;
         if !alpha0.iter().chain(alpha1.iter()).all(in_range) {
             return Err(InputError::OutOfRange("alpha"));
         }
         let slack = T::gamma(4) * self.alpha_hi;
-        if alpha0.iter().zip(alpha1.iter()).any(|(a, b)| (*b - *a).abs() > self.rate_max * h + slack) {
+        if alpha0
+            .iter()
+            .zip(alpha1.iter())
+            .any(|(a, b)| (*b - *a).abs() > self.rate_max * h + slack)
+        {
             return Err(InputError::OutOfRange("alpha_rate"));
         }
         Ok(())
@@ -92,7 +108,8 @@ pub fn forcing_bound<T: Real, const M: usize, const P: usize>(
 ) -> SVector<T, M> {
     let phi_abs = model.regressor_magnitude_bound(&bounds.y_abs, &bounds.ydot_abs);
     let df = phi_abs * unc.theta.half_width();
-    let f_hat_abs = model.known_part_magnitude_bound(&bounds.y_abs, &bounds.ydot_abs) + phi_abs * unc.theta.estimate().abs();
+    let f_hat_abs = model.known_part_magnitude_bound(&bounds.y_abs, &bounds.ydot_abs)
+        + phi_abs * unc.theta.estimate().abs();
     df + unc.input_gain * (f_hat_abs + bounds.yddot_abs) + unc.disturbance + gains.eta()
 }
 
@@ -235,8 +252,12 @@ mod tests {
         let tube = TubeState::new(Vector1::new(0.5_f64), Vector1::new(0.0)).unwrap();
         let lam = Vector1::new(2.0);
         let w = Vector1::new(0.6);
-        let a = tube.propagate(0.1, &Vector1::new(1.0), &Vector1::new(3.0), &w, &lam).unwrap();
-        let b = tube.propagate(0.1, &Vector1::new(1.0), &Vector1::new(1.0), &w, &lam).unwrap();
+        let a = tube
+            .propagate(0.1, &Vector1::new(1.0), &Vector1::new(3.0), &w, &lam)
+            .unwrap();
+        let b = tube
+            .propagate(0.1, &Vector1::new(1.0), &Vector1::new(1.0), &w, &lam)
+            .unwrap();
         assert_eq!(a, b);
         assert!(a.omega().x > 0.0);
     }
@@ -248,12 +269,22 @@ mod tests {
         let tube = TubeState::new(Vector1::new(1.0_f64), Vector1::new(0.0)).unwrap();
         let one = Vector1::new(1.0);
         assert!(tube.propagate(-0.1, &one, &one, &one, &one).is_err());
-        assert!(tube.propagate(0.1, &Vector1::new(0.0), &one, &one, &one).is_err());
-        assert!(tube.propagate(0.1, &one, &one, &Vector1::new(f64::NAN), &one).is_err());
+        assert!(tube
+            .propagate(0.1, &Vector1::new(0.0), &one, &one, &one)
+            .is_err());
+        assert!(tube
+            .propagate(0.1, &one, &one, &Vector1::new(f64::NAN), &one)
+            .is_err());
         let lim = BandwidthLimits::new(0.5, 4.0, 2.0).unwrap();
-        assert!(lim.check_step(&Vector1::new(4.5), &Vector1::new(4.0), 0.01).is_err());
-        assert!(lim.check_step(&Vector1::new(1.0), &Vector1::new(1.1), 0.01).is_err());
-        assert!(lim.check_step(&Vector1::new(1.0), &Vector1::new(1.01), 0.01).is_ok());
+        assert!(lim
+            .check_step(&Vector1::new(4.5), &Vector1::new(4.0), 0.01)
+            .is_err());
+        assert!(lim
+            .check_step(&Vector1::new(1.0), &Vector1::new(1.1), 0.01)
+            .is_err());
+        assert!(lim
+            .check_step(&Vector1::new(1.0), &Vector1::new(1.01), 0.01)
+            .is_ok());
         assert!(BandwidthLimits::new(4.0, 0.5, 2.0).is_err());
     }
 }

@@ -221,7 +221,11 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
         fail(&mut summary, "initial box not representable".into());
         return summary;
     };
-    let unc_t = Uncertainty::with_input_gain(theta_t, cast(&sc.uncertainty.disturbance), cast(&sc.uncertainty.input_gain));
+    let unc_t = Uncertainty::with_input_gain(
+        theta_t,
+        cast(&sc.uncertainty.disturbance),
+        cast(&sc.uncertainty.input_gain),
+    );
     let gains_t = SlidingGains::new(cast(&lambda), cast(sc.gains.eta()));
     let tube_t = TubeState::new(cast(&sc.tube0.0), cast(&sc.tube0.1));
     let smid_t = Smid::<T, M, P, SMID_WINDOW>::new(theta_t, cast(sc.sensor.bound()));
@@ -240,25 +244,27 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
     let mut u_prev = SVector::<f64, M>::zeros();
     let mut err_sq = 0.0;
     let mut smid_samples = 0usize;
-    let check = |summary: &mut RunSummary, t: f64, x: &OutputState<f64, M>, tube: &TubeState<T, M>| {
-        let r = sc.reference.sample(t);
-        let Ok(tube64) = TubeState::new(uncast(tube.phi()), uncast(tube.omega())) else {
-            return;
+    let check =
+        |summary: &mut RunSummary, t: f64, x: &OutputState<f64, M>, tube: &TubeState<T, M>| {
+            let r = sc.reference.sample(t);
+            let Ok(tube64) = TubeState::new(uncast(tube.phi()), uncast(tube.omega())) else {
+                return;
+            };
+            let rep = monitor(x, &r, &tube64, &lambda);
+            summary.fine_points += 1;
+            let edot = x.ydot - r.ydot;
+            let rate = tube64.rate_bound(&lambda);
+            for i in 0..M {
+                summary.max_s_over_phi = summary.max_s_over_phi.max(rep.s_over_phi[i]);
+                summary.max_err_over_omega =
+                    summary.max_err_over_omega.max(rep.error_over_omega[i]);
+                summary.max_rate_ratio = summary.max_rate_ratio.max(edot[i].abs() / rate[i]);
+            }
+            if !rep.outputs.iter().all(|o| o.in_layer && o.error_in_tube) {
+                summary.violations += 1;
+                summary.first_violation_t.get_or_insert(t);
+            }
         };
-        let rep = monitor(x, &r, &tube64, &lambda);
-        summary.fine_points += 1;
-        let edot = x.ydot - r.ydot;
-        let rate = tube64.rate_bound(&lambda);
-        for i in 0..M {
-            summary.max_s_over_phi = summary.max_s_over_phi.max(rep.s_over_phi[i]);
-            summary.max_err_over_omega = summary.max_err_over_omega.max(rep.error_over_omega[i]);
-            summary.max_rate_ratio = summary.max_rate_ratio.max(edot[i].abs() / rate[i]);
-        }
-        if !rep.outputs.iter().all(|o| o.in_layer && o.error_in_tube) {
-            summary.violations += 1;
-            summary.first_violation_t.get_or_insert(t);
-        }
-    };
     check(&mut summary, 0.0, &x, &tube);
 
     for k in 0..steps {
@@ -274,14 +280,20 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
         let r_t = cast_ref::<T, M>(&r);
         // SMID: sample and, at its rate, update.
         if cfg.smid_sample_every > 0 && k % cfg.smid_sample_every == 0 {
-            let sample = Sample { x: x_t, u: cast(&u_prev), accel: cast(&accel) };
+            let sample = Sample {
+                x: x_t,
+                u: cast(&u_prev),
+                accel: cast(&accel),
+            };
             if smid.push(&sc.model, &unc_t, &sample).is_ok() {
                 smid_samples += 1;
                 if smid_samples % cfg.smid_update_every.max(1) == 0 {
                     let before = *smid.theta();
                     let rep = smid.update();
-                    summary.smid_max_lp_iterations = summary.smid_max_lp_iterations.max(rep.lp_iterations);
-                    summary.smid_solver_limits += usize::from(rep.status == SmidStatus::SolverLimit);
+                    summary.smid_max_lp_iterations =
+                        summary.smid_max_lp_iterations.max(rep.lp_iterations);
+                    summary.smid_solver_limits +=
+                        usize::from(rep.status == SmidStatus::SolverLimit);
                     let after = *smid.theta();
                     let after64 = ParamBox::new(uncast(after.lo()), uncast(after.hi()));
                     if !after64.as_ref().is_ok_and(|b| b.contains(&sc.true_theta)) {
@@ -290,7 +302,9 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
                     if !after.is_subset_of(&before) {
                         summary.smid_box_grew += 1;
                     }
-                    if matches!(rep.status, SmidStatus::Updated { shrunk: true }) && cfg.adapt_controller {
+                    if matches!(rep.status, SmidStatus::Updated { shrunk: true })
+                        && cfg.adapt_controller
+                    {
                         unc_t.theta = after;
                     }
                 }
@@ -306,7 +320,10 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
         let u: SVector<f64, M> = uncast(&out.u);
         let next = ReferenceBounds::over_step(&r_t, &cast_ref::<T, M>(&r_next), T::lit(h), &jerk_t)
             .map(|b| forcing_bound(&sc.model, &unc_t, &gains_t, &b))
-            .and_then(|w| tube.propagate(T::lit(h), &cast(&alpha), &cast(&alpha_next), &w, &lambda_t).map(|n| (w, n)));
+            .and_then(|w| {
+                tube.propagate(T::lit(h), &cast(&alpha), &cast(&alpha_next), &w, &lambda_t)
+                    .map(|n| (w, n))
+            });
         let (w_bar, tube_next) = match next {
             Ok(v) => v,
             Err(e) => {
@@ -342,7 +359,17 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
                 disturbance.value(tt, &sliding_variable(xs, &rs, &lambda))
             });
             let tau = (j + 1) as f64 * hs;
-            let fine = if j + 1 == substeps { Ok(tube_next) } else { tube.propagate(T::lit(tau), &cast(&alpha), &cast(&alpha_next), &w_bar, &lambda_t) };
+            let fine = if j + 1 == substeps {
+                Ok(tube_next)
+            } else {
+                tube.propagate(
+                    T::lit(tau),
+                    &cast(&alpha),
+                    &cast(&alpha_next),
+                    &w_bar,
+                    &lambda_t,
+                )
+            };
             match fine {
                 Ok(ft) => check(&mut summary, t + tau, &x, &ft),
                 Err(e) => fail(&mut summary, format!("fine tube at t = {}: {e}", t + tau)),

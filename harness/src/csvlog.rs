@@ -5,11 +5,16 @@ use std::path::Path;
 
 /// Writes `rows` to `path` with header `t`, per output `y{i},ydot{i},yref{i},ydotref{i},u{i},s{i},Phi{i},Omega{i},alpha{i},d{i}`,
 /// then per parameter `theta_lo{j},theta_hi{j}`.
-pub fn write_log<const M: usize, const P: usize>(path: &Path, rows: &[LogRow<M, P>]) -> Result<(), csv::Error> {
+pub fn write_log<const M: usize, const P: usize>(
+    path: &Path,
+    rows: &[LogRow<M, P>],
+) -> Result<(), csv::Error> {
     let mut w = csv::Writer::from_path(path)?;
     let mut header = vec!["t".to_string()];
     for i in 0..M {
-        for name in ["y", "ydot", "yref", "ydotref", "u", "s", "Phi", "Omega", "alpha", "d"] {
+        for name in [
+            "y", "ydot", "yref", "ydotref", "u", "s", "Phi", "Omega", "alpha", "d",
+        ] {
             header.push(format!("{name}{i}"));
         }
     }
@@ -21,7 +26,18 @@ pub fn write_log<const M: usize, const P: usize>(path: &Path, rows: &[LogRow<M, 
     for r in rows {
         let mut rec = vec![r.t];
         for i in 0..M {
-            rec.extend([r.x.y[i], r.x.ydot[i], r.r.y[i], r.r.ydot[i], r.u[i], r.s[i], r.phi[i], r.omega[i], r.alpha[i], r.d[i]]);
+            rec.extend([
+                r.x.y[i],
+                r.x.ydot[i],
+                r.r.y[i],
+                r.r.ydot[i],
+                r.u[i],
+                r.s[i],
+                r.phi[i],
+                r.omega[i],
+                r.alpha[i],
+                r.d[i],
+            ]);
         }
         for j in 0..P {
             rec.extend([r.theta_lo[j], r.theta_hi[j]]);

@@ -45,7 +45,10 @@ pub enum DisturbanceKind {
 impl DisturbanceKind {
     /// `true` for the kinds that act against the controller.
     pub fn is_adversarial(&self) -> bool {
-        matches!(self, DisturbanceKind::BangBang { .. } | DisturbanceKind::SignOfS)
+        matches!(
+            self,
+            DisturbanceKind::BangBang { .. } | DisturbanceKind::SignOfS
+        )
     }
 }
 
@@ -70,12 +73,18 @@ impl<const M: usize> Disturbance<M> {
         let mut hold = 1.0;
         match kind {
             DisturbanceKind::Zero | DisturbanceKind::SignOfS => {}
-            DisturbanceKind::Constant => levels.push(SVector::from_fn(|_, _| rng.random_range(-1.0..=1.0))),
-            DisturbanceKind::Sinusoid { .. } => levels.push(SVector::from_fn(|_, _| rng.random_range(0.0..std::f64::consts::TAU))),
+            DisturbanceKind::Constant => {
+                levels.push(SVector::from_fn(|_, _| rng.random_range(-1.0..=1.0)))
+            }
+            DisturbanceKind::Sinusoid { .. } => levels.push(SVector::from_fn(|_, _| {
+                rng.random_range(0.0..std::f64::consts::TAU)
+            })),
             DisturbanceKind::UniformRandom { hold_s } => {
                 hold = hold_s.max(1e-6);
                 let n = (horizon / hold).ceil() as usize + 2;
-                levels = (0..n).map(|_| SVector::from_fn(|_, _| rng.random_range(-1.0..=1.0))).collect();
+                levels = (0..n)
+                    .map(|_| SVector::from_fn(|_, _| rng.random_range(-1.0..=1.0)))
+                    .collect();
             }
             DisturbanceKind::WhiteNoise { hold_s, sigma } => {
                 hold = hold_s.max(1e-6);
@@ -98,10 +107,22 @@ impl<const M: usize> Disturbance<M> {
                         out.push(t);
                     }
                 }
-                levels.push(SVector::from_fn(|_, _| if rng.random::<bool>() { 1.0 } else { -1.0 }));
+                levels.push(SVector::from_fn(|_, _| {
+                    if rng.random::<bool>() {
+                        1.0
+                    } else {
+                        -1.0
+                    }
+                }));
             }
         }
-        Self { kind, bound, levels, switches, hold }
+        Self {
+            kind,
+            bound,
+            levels,
+            switches,
+            hold,
+        }
     }
 
     /// The kind.
@@ -113,19 +134,27 @@ impl<const M: usize> Disturbance<M> {
     pub fn value(&self, t: f64, s: &SVector<f64, M>) -> SVector<f64, M> {
         let unit: SVector<f64, M> = match self.kind {
             DisturbanceKind::Zero => SVector::zeros(),
-            DisturbanceKind::Constant => self.levels.first().copied().unwrap_or_else(SVector::zeros),
+            DisturbanceKind::Constant => {
+                self.levels.first().copied().unwrap_or_else(SVector::zeros)
+            }
             DisturbanceKind::Sinusoid { frequency_hz } => {
                 let phases = self.levels.first().copied().unwrap_or_else(SVector::zeros);
                 phases.map(|p| (std::f64::consts::TAU * frequency_hz * t + p).sin())
             }
             DisturbanceKind::UniformRandom { .. } | DisturbanceKind::WhiteNoise { .. } => {
                 let k = (t.max(0.0) / self.hold) as usize;
-                self.levels.get(k.min(self.levels.len().saturating_sub(1))).copied().unwrap_or_else(SVector::zeros)
+                self.levels
+                    .get(k.min(self.levels.len().saturating_sub(1)))
+                    .copied()
+                    .unwrap_or_else(SVector::zeros)
             }
             DisturbanceKind::BangBang { .. } => {
                 let start = self.levels.first().copied().unwrap_or_else(SVector::zeros);
                 SVector::from_fn(|i, _| {
-                    let flips = self.switches.get(i).map_or(0, |sw| sw.partition_point(|&ts| ts <= t));
+                    let flips = self
+                        .switches
+                        .get(i)
+                        .map_or(0, |sw| sw.partition_point(|&ts| ts <= t));
                     if flips % 2 == 0 {
                         start[i]
                     } else {
@@ -133,7 +162,15 @@ impl<const M: usize> Disturbance<M> {
                     }
                 })
             }
-            DisturbanceKind::SignOfS => s.map(|v| if v > 0.0 { 1.0 } else if v < 0.0 { -1.0 } else { 0.0 }),
+            DisturbanceKind::SignOfS => s.map(|v| {
+                if v > 0.0 {
+                    1.0
+                } else if v < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                }
+            }),
         };
         unit.map(|v| v.clamp(-1.0, 1.0)).component_mul(&self.bound)
     }
@@ -151,7 +188,10 @@ mod tests {
             DisturbanceKind::Constant,
             DisturbanceKind::Sinusoid { frequency_hz: 0.3 },
             DisturbanceKind::UniformRandom { hold_s: 0.05 },
-            DisturbanceKind::WhiteNoise { hold_s: 0.01, sigma: 2.0 },
+            DisturbanceKind::WhiteNoise {
+                hold_s: 0.01,
+                sigma: 2.0,
+            },
             DisturbanceKind::BangBang { mean_switch_s: 0.2 },
             DisturbanceKind::SignOfS,
         ];
@@ -160,7 +200,10 @@ mod tests {
             for k in 0..5000 {
                 let t = k as f64 * 1e-3;
                 let v = dist.value(t, &SVector::<f64, 3>::new(1.0, -2.0, 0.0));
-                assert!(v.iter().zip(d.iter()).all(|(x, b)| x.abs() <= *b), "{kind:?} at {t}");
+                assert!(
+                    v.iter().zip(d.iter()).all(|(x, b)| x.abs() <= *b),
+                    "{kind:?} at {t}"
+                );
             }
         }
     }

@@ -9,7 +9,11 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 #[derive(Parser)]
-#[command(name = "harness", version, about = "Host harness for the Dynamic Tube MPC firmware core")]
+#[command(
+    name = "harness",
+    version,
+    about = "Host harness for the Dynamic Tube MPC firmware core"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -80,10 +84,24 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Demo { out, float, json } => run_demo(&out, float, json),
-        Command::SmidSweep { duration, float, json } => smid_sweep(duration, float, json),
-        Command::Montecarlo { model, runs, seed, float, threads, json } => {
+        Command::SmidSweep {
+            duration,
+            float,
+            json,
+        } => smid_sweep(duration, float, json),
+        Command::Montecarlo {
+            model,
+            runs,
+            seed,
+            float,
+            threads,
+            json,
+        } => {
             if let Some(t) = threads {
-                if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(t).build_global() {
+                if let Err(e) = rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .build_global()
+                {
                     eprintln!("error: cannot set {t} threads: {e}");
                     return std::process::ExitCode::FAILURE;
                 }
@@ -104,7 +122,10 @@ fn main() -> std::process::ExitCode {
                 }
             };
             let s = campaign(model, float, runs, seed, &progress);
-            println!("Monte Carlo: {:?}, firmware in {:?}, seed {}", s.model, s.float, s.seed);
+            println!(
+                "Monte Carlo: {:?}, firmware in {:?}, seed {}",
+                s.model, s.float, s.seed
+            );
             println!("  runs                     {}", s.runs);
             println!("  runs with a violation    {}", s.violations);
             println!("  max |s|/Phi              {:.4}", s.max_s_over_phi);
@@ -113,14 +134,24 @@ fn main() -> std::process::ExitCode {
             println!("  adversarial runs         {}", s.adversarial_runs);
             println!("  input-gain-uncertain     {}", s.input_gain_runs);
             println!("  firmware error runs      {}", s.firmware_error_runs);
-            println!("  SMID truth excluded      {}  box grew {}  faults {}", s.smid_truth_excluded, s.smid_box_grew, s.smid_faults);
-            println!("  SMID LP iteration limits {}  max LP iterations/update {}", s.smid_solver_limits, s.smid_max_lp_iterations);
+            println!(
+                "  SMID truth excluded      {}  box grew {}  faults {}",
+                s.smid_truth_excluded, s.smid_box_grew, s.smid_faults
+            );
+            println!(
+                "  SMID LP iteration limits {}  max LP iterations/update {}",
+                s.smid_solver_limits, s.smid_max_lp_iterations
+            );
             println!("  fine-grid points         {}", s.fine_points);
             println!("  wall time                {:.1} s", s.wall_seconds);
             if json {
                 println!("{}", serde_json::to_string(&s).unwrap_or_default());
             }
-            if s.violations == 0 && s.firmware_error_runs == 0 && s.smid_truth_excluded == 0 && s.smid_box_grew == 0 {
+            if s.violations == 0
+                && s.firmware_error_runs == 0
+                && s.smid_truth_excluded == 0
+                && s.smid_box_grew == 0
+            {
                 std::process::ExitCode::SUCCESS
             } else {
                 std::process::ExitCode::FAILURE
@@ -148,13 +179,30 @@ fn run_demo(out: &PathBuf, float: FloatArg, json: bool) -> std::process::ExitCod
         return std::process::ExitCode::FAILURE;
     }
     let max_omega = rows.iter().map(|r| r.omega[0]).fold(0.0, f64::max);
-    let max_err = rows.iter().map(|r| (r.x.y[0] - r.r.y[0]).abs()).fold(0.0, f64::max);
+    let max_err = rows
+        .iter()
+        .map(|r| (r.x.y[0] - r.r.y[0]).abs())
+        .fold(0.0, f64::max);
     println!("DTMPC demo: wing rock, SPEC §8 roll manoeuvre (0 → 30° → −30° → 0), 12 s");
     println!("  controller 1 kHz ({} RK4 sub-steps), alpha = 10 (alpha_hi), D = 1 rad/s² sinusoid, N = 0.1 D", cfg.substeps);
-    println!("  tube check on {} fine-grid points: {} violations", summary.fine_points, summary.violations);
-    println!("  max |s|/Phi = {:.3}, max |e|/Omega = {:.3}", summary.max_s_over_phi, summary.max_err_over_omega);
-    println!("  max tracking error {:.2}° (bound Omega peaked at {:.2}°; requirement 10°)", max_err / DEG, max_omega / DEG);
-    println!("  RMS error {:.3}°, effort ∫u² dt = {:.1}", summary.rms_error / DEG, summary.effort);
+    println!(
+        "  tube check on {} fine-grid points: {} violations",
+        summary.fine_points, summary.violations
+    );
+    println!(
+        "  max |s|/Phi = {:.3}, max |e|/Omega = {:.3}",
+        summary.max_s_over_phi, summary.max_err_over_omega
+    );
+    println!(
+        "  max tracking error {:.2}° (bound Omega peaked at {:.2}°; requirement 10°)",
+        max_err / DEG,
+        max_omega / DEG
+    );
+    println!(
+        "  RMS error {:.3}°, effort ∫u² dt = {:.1}",
+        summary.rms_error / DEG,
+        summary.effort
+    );
     println!(
         "  SMID: {} updates, {} faults, {} solver limits, max {} LP iterations per update, truth always inside: {}",
         summary.smid_updates,
@@ -165,9 +213,22 @@ fn run_demo(out: &PathBuf, float: FloatArg, json: bool) -> std::process::ExitCod
     );
     let names = ["a1", "a2", "a3", "a4"];
     for (j, red) in summary.reduction().iter().enumerate() {
-        println!("    {} in [{:+.4}, {:+.4}]  (was [{:+.4}, {:+.4}], width reduced {:.1} %)", names[j], summary.theta_lo[j], summary.theta_hi[j], summary.theta_lo0[j], summary.theta_hi0[j], 100.0 * red);
+        println!(
+            "    {} in [{:+.4}, {:+.4}]  (was [{:+.4}, {:+.4}], width reduced {:.1} %)",
+            names[j],
+            summary.theta_lo[j],
+            summary.theta_hi[j],
+            summary.theta_lo0[j],
+            summary.theta_hi0[j],
+            100.0 * red
+        );
     }
-    println!("  wrote {} ({} rows); wall time {:.2} s", csv_path.display(), rows.len(), wall);
+    println!(
+        "  wrote {} ({} rows); wall time {:.2} s",
+        csv_path.display(),
+        rows.len(),
+        wall
+    );
     let json_text = serde_json::to_string(&summary).unwrap_or_default();
     if let Err(e) = std::fs::write(out.join("summary.json"), &json_text) {
         eprintln!("error: cannot write summary.json: {e}");
@@ -202,7 +263,10 @@ fn smid_sweep(duration: f64, float: FloatArg, json: bool) -> std::process::ExitC
             }
         };
         let red = 100.0 * s.reduction()[0];
-        println!("  {factor:<4}  [{:.5}, {:.5}]   {red:6.2} %   {:5.1} %   {}", s.theta_lo[0], s.theta_hi[0], thesis[k], s.violations);
+        println!(
+            "  {factor:<4}  [{:.5}, {:.5}]   {red:6.2} %   {:5.1} %   {}",
+            s.theta_lo[0], s.theta_hi[0], thesis[k], s.violations
+        );
         ok &= s.inside() && s.smid_truth_excluded == 0 && s.smid_box_grew == 0;
         rows.push(serde_json::json!({"noise_over_d": factor, "cd_lo": s.theta_lo[0], "cd_hi": s.theta_hi[0], "reduction_percent": red, "thesis_percent": thesis[k], "violations": s.violations, "smid_faults": s.smid_faults}));
     }

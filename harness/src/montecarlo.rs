@@ -86,7 +86,13 @@ fn run_one<T: Real>(model: ModelKind, seed: u64, i: u64) -> (RunSummary, RandomT
 }
 
 /// Runs `runs` random scenarios of `model` from `seed`; `progress` is called after each run.
-pub fn campaign(model: ModelKind, float: FloatKind, runs: usize, seed: u64, progress: &(dyn Fn() + Sync)) -> CampaignSummary {
+pub fn campaign(
+    model: ModelKind,
+    float: FloatKind,
+    runs: usize,
+    seed: u64,
+    progress: &(dyn Fn() + Sync),
+) -> CampaignSummary {
     let start = std::time::Instant::now();
     let results: Vec<(RunSummary, RandomTraits)> = (0..runs as u64)
         .into_par_iter()

@@ -9,7 +9,12 @@ use nalgebra::{SMatrix, SVector};
 /// True dynamics `ÿ = f(x, u, d)` of a relative-degree-2 plant with `M` outputs.
 pub trait Plant<const M: usize>: Sync {
     /// Output acceleration for state `x`, applied input `u` and disturbance `d`.
-    fn accel(&self, x: &OutputState<f64, M>, u: &SVector<f64, M>, d: &SVector<f64, M>) -> SVector<f64, M>;
+    fn accel(
+        &self,
+        x: &OutputState<f64, M>,
+        u: &SVector<f64, M>,
+        d: &SVector<f64, M>,
+    ) -> SVector<f64, M>;
 }
 
 /// `r̈ = g − C_d ‖ṙ‖ ṙ + (I + B̃) u + d` (thesis 4.1).
@@ -24,7 +29,12 @@ pub struct Drag3dPlant {
 }
 
 impl Plant<3> for Drag3dPlant {
-    fn accel(&self, x: &OutputState<f64, 3>, u: &SVector<f64, 3>, d: &SVector<f64, 3>) -> SVector<f64, 3> {
+    fn accel(
+        &self,
+        x: &OutputState<f64, 3>,
+        u: &SVector<f64, 3>,
+        d: &SVector<f64, 3>,
+    ) -> SVector<f64, 3> {
         let v = x.ydot;
         self.gravity - v * (self.drag * v.norm()) + self.input_gain * u + d
     }
@@ -40,10 +50,17 @@ pub struct WingRockPlant {
 }
 
 impl Plant<1> for WingRockPlant {
-    fn accel(&self, x: &OutputState<f64, 1>, u: &SVector<f64, 1>, d: &SVector<f64, 1>) -> SVector<f64, 1> {
+    fn accel(
+        &self,
+        x: &OutputState<f64, 1>,
+        u: &SVector<f64, 1>,
+        d: &SVector<f64, 1>,
+    ) -> SVector<f64, 1> {
         let (p, r) = (x.y.x, x.ydot.x);
         let [a1, a2, a3, a4] = self.coefficients;
-        SVector::<f64, 1>::new(a1 * p + a2 * r + a3 * p.abs() * r + a4 * r.abs() * r + self.input_gain * u.x + d.x)
+        SVector::<f64, 1>::new(
+            a1 * p + a2 * r + a3 * p.abs() * r + a4 * r.abs() * r + self.input_gain * u.x + d.x,
+        )
     }
 }
 
@@ -61,7 +78,9 @@ pub fn rk4_step<const M: usize>(
         let d = disturbance(t, s);
         (s.ydot, plant.accel(s, u, &d))
     };
-    let shift = |s: &OutputState<f64, M>, k: &(SVector<f64, M>, SVector<f64, M>), c: f64| OutputState::new(s.y + k.0 * c, s.ydot + k.1 * c);
+    let shift = |s: &OutputState<f64, M>, k: &(SVector<f64, M>, SVector<f64, M>), c: f64| {
+        OutputState::new(s.y + k.0 * c, s.ydot + k.1 * c)
+    };
     let k1 = deriv(t, x);
     let k2 = deriv(t + h / 2.0, &shift(x, &k1, h / 2.0));
     let k3 = deriv(t + h / 2.0, &shift(x, &k2, h / 2.0));
@@ -78,9 +97,15 @@ mod tests {
 
     #[test]
     fn rk4_integrates_a_constant_acceleration_exactly() {
-        let plant = Drag3dPlant { drag: 0.0, gravity: SVector::<f64, 3>::new(0.0, 0.0, -9.8), input_gain: SMatrix::identity() };
+        let plant = Drag3dPlant {
+            drag: 0.0,
+            gravity: SVector::<f64, 3>::new(0.0, 0.0, -9.8),
+            input_gain: SMatrix::identity(),
+        };
         let x0 = OutputState::new(SVector::zeros(), SVector::<f64, 3>::new(1.0, 0.0, 0.0));
-        let x1 = rk4_step(&plant, 0.0, &x0, &SVector::zeros(), 0.5, &mut |_, _| SVector::zeros());
+        let x1 = rk4_step(&plant, 0.0, &x0, &SVector::zeros(), 0.5, &mut |_, _| {
+            SVector::zeros()
+        });
         assert!((x1.y.z - (-0.5 * 9.8 * 0.25)).abs() < 1e-12);
         assert!((x1.y.x - 0.5).abs() < 1e-12);
     }

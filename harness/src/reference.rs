@@ -42,8 +42,10 @@ impl<const M: usize> MinJerkSteps<M> {
         let mut at = start;
         let mut time = f64::NEG_INFINITY;
         for (i, m) in moves.iter().enumerate() {
-            if !(m.t1 > m.t0) || m.t0 < time {
-                return Err(format!("move {i}: times must satisfy t1 > t0 >= previous t1"));
+            if !(m.t0.is_finite() && m.t1.is_finite()) || m.t1 <= m.t0 || m.t0 < time {
+                return Err(format!(
+                    "move {i}: times must satisfy t1 > t0 >= previous t1"
+                ));
             }
             if (m.from - at).norm() > 1e-12 {
                 return Err(format!("move {i}: starts away from the previous end"));
@@ -62,9 +64,24 @@ impl<const M: usize> MinJerkSteps<M> {
         MinJerkSteps {
             start: v(0.0),
             moves: vec![
-                MinJerkMove { t0: 1.0, t1: 3.0, from: v(0.0), to: v(30.0) },
-                MinJerkMove { t0: 5.0, t1: 8.0, from: v(30.0), to: v(-30.0) },
-                MinJerkMove { t0: 9.0, t1: 11.0, from: v(-30.0), to: v(0.0) },
+                MinJerkMove {
+                    t0: 1.0,
+                    t1: 3.0,
+                    from: v(0.0),
+                    to: v(30.0),
+                },
+                MinJerkMove {
+                    t0: 5.0,
+                    t1: 8.0,
+                    from: v(30.0),
+                    to: v(-30.0),
+                },
+                MinJerkMove {
+                    t0: 9.0,
+                    t1: 11.0,
+                    from: v(-30.0),
+                    to: v(0.0),
+                },
             ],
         }
     }
@@ -94,10 +111,15 @@ impl<const M: usize> Trajectory<M> for MinJerkSteps<M> {
     }
     fn jerk_bound(&self) -> SVector<f64, M> {
         // |jerk| = |Δ|/T³ |60 − 360τ + 360τ²| ≤ 60 |Δ|/T³.
-        self.moves.iter().fold(SVector::zeros(), |acc: SVector<f64, M>, m| {
-            let dur = m.t1 - m.t0;
-            acc.zip_map(&((m.to - m.from).abs() * (60.0 / (dur * dur * dur))), f64::max)
-        })
+        self.moves
+            .iter()
+            .fold(SVector::zeros(), |acc: SVector<f64, M>, m| {
+                let dur = m.t1 - m.t0;
+                acc.zip_map(
+                    &((m.to - m.from).abs() * (60.0 / (dur * dur * dur))),
+                    f64::max,
+                )
+            })
     }
 }
 
@@ -122,7 +144,11 @@ impl<const M: usize> Trajectory<M> for SumOfSines<M> {
         r
     }
     fn jerk_bound(&self) -> SVector<f64, M> {
-        self.components.iter().fold(SVector::zeros(), |acc, (a, w, _)| acc + a.abs() * w.abs().powi(3))
+        self.components
+            .iter()
+            .fold(SVector::zeros(), |acc, (a, w, _)| {
+                acc + a.abs() * w.abs().powi(3)
+            })
     }
 }
 
@@ -142,11 +168,18 @@ pub struct AlphaProfile<const M: usize> {
 impl<const M: usize> AlphaProfile<M> {
     /// A constant bandwidth.
     pub fn constant(alpha: SVector<f64, M>) -> Self {
-        Self { mean: alpha, amplitude: SVector::zeros(), omega: SVector::zeros(), phase: SVector::zeros() }
+        Self {
+            mean: alpha,
+            amplitude: SVector::zeros(),
+            omega: SVector::zeros(),
+            phase: SVector::zeros(),
+        }
     }
     /// `α(t)`.
     pub fn at(&self, t: f64) -> SVector<f64, M> {
-        SVector::from_fn(|i, _| self.mean[i] + self.amplitude[i] * (self.omega[i] * t + self.phase[i]).sin())
+        SVector::from_fn(|i, _| {
+            self.mean[i] + self.amplitude[i] * (self.omega[i] * t + self.phase[i]).sin()
+        })
     }
     /// `true` when `α(t) ∈ [lo, hi]` and `|α̇| ≤ rate_max` for all `t`.
     pub fn within(&self, lo: f64, hi: f64, rate_max: f64) -> bool {
@@ -173,7 +206,10 @@ mod tests {
             for i in 0..M {
                 assert!((fd_v[i] - a.ydot[i]).abs() < 1e-3, "velocity at {t}");
                 assert!((fd_a[i] - a.yddot[i]).abs() < 1e-3, "acceleration at {t}");
-                assert!(fd_j[i].abs() <= jerk[i] * (1.0 + 1e-3) + 1e-6, "jerk bound at {t}");
+                assert!(
+                    fd_j[i].abs() <= jerk[i] * (1.0 + 1e-3) + 1e-6,
+                    "jerk bound at {t}"
+                );
             }
             t += 0.01;
         }
@@ -190,7 +226,18 @@ mod tests {
     fn sum_of_sines_has_consistent_derivatives_and_jerk_bound() {
         let r = SumOfSines::<2> {
             offset: SVector::<f64, 2>::new(1.0, -1.0),
-            components: vec![(SVector::<f64, 2>::new(0.5, 0.2), 1.3, SVector::<f64, 2>::new(0.1, 2.0)), (SVector::<f64, 2>::new(0.1, 0.3), 0.4, SVector::<f64, 2>::new(1.0, 0.0))],
+            components: vec![
+                (
+                    SVector::<f64, 2>::new(0.5, 0.2),
+                    1.3,
+                    SVector::<f64, 2>::new(0.1, 2.0),
+                ),
+                (
+                    SVector::<f64, 2>::new(0.1, 0.3),
+                    0.4,
+                    SVector::<f64, 2>::new(1.0, 0.0),
+                ),
+            ],
         };
         check_derivatives(&r, 10.0);
     }

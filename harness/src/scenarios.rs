@@ -11,8 +11,8 @@ use crate::reference::{AlphaProfile, MinJerkSteps, SumOfSines};
 use crate::sensor::{AccelSensor, NoiseMode};
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
-use firmware_core::reference::Reference;
 use firmware_core::models::{Drag3d, WingRock};
+use firmware_core::reference::Reference;
 use firmware_core::Real;
 use nalgebra::{SMatrix, SVector, Vector1, Vector3, Vector4};
 use rand::{Rng, SeedableRng};
@@ -49,17 +49,37 @@ pub const DRAG_ETA: f64 = 0.1;
 /// margin: over one period the drift of `ṡ` under zero-order hold is about
 /// `h (|a1| |φ̇| + |d³φ*/dt³| + …) ≈ 1 ms × 40 rad/s³ = 0.04 rad/s² < η ≈ 0.1 rad/s²`.
 pub fn wing_rock_timing(duration: f64) -> LoopConfig {
-    LoopConfig { control_dt: 1e-3, substeps: 4, duration, smid_sample_every: 10, smid_update_every: 4, adapt_controller: true, log_every: 10 }
+    LoopConfig {
+        control_dt: 1e-3,
+        substeps: 4,
+        duration,
+        smid_sample_every: 10,
+        smid_update_every: 4,
+        adapt_controller: true,
+        log_every: 10,
+    }
 }
 
 /// Drag timing: 500 Hz control, 4 sub-steps (drift `h · 2 C_d ‖v‖ ‖a‖ + jerk` ≪ `η = 0.1`).
 pub fn drag_timing(duration: f64) -> LoopConfig {
-    LoopConfig { control_dt: 2e-3, substeps: 4, duration, smid_sample_every: 5, smid_update_every: 4, adapt_controller: true, log_every: 5 }
+    LoopConfig {
+        control_dt: 2e-3,
+        substeps: 4,
+        duration,
+        smid_sample_every: 5,
+        smid_update_every: 4,
+        adapt_controller: true,
+        log_every: 5,
+    }
 }
 
 /// The Table 4.3/4.4 wing-rock uncertainty (box, `D`, known input gain).
 pub fn wing_rock_uncertainty() -> Uncertainty<f64, 1, 4> {
-    let theta = ParamBox::from_center(Vector4::from(WING_ROCK_NOMINAL), Vector4::from(WING_ROCK_HALF_WIDTH)).expect("table box is valid");
+    let theta = ParamBox::from_center(
+        Vector4::from(WING_ROCK_NOMINAL),
+        Vector4::from(WING_ROCK_HALF_WIDTH),
+    )
+    .expect("table box is valid");
     Uncertainty::new(theta, Vector1::new(WING_ROCK_D)).expect("table bounds are valid")
 }
 
@@ -70,17 +90,26 @@ pub fn wing_rock_uncertainty() -> Uncertainty<f64, 1, 4> {
 pub fn demo() -> (Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig) {
     let truth = [-31.2, 1.71, -6.1, 0.093];
     let unc = wing_rock_uncertainty();
-    let gains = SlidingGains::new(Vector1::new(WING_ROCK_LAMBDA), Vector1::new(WING_ROCK_ETA)).expect("valid gains");
+    let gains = SlidingGains::new(Vector1::new(WING_ROCK_LAMBDA), Vector1::new(WING_ROCK_ETA))
+        .expect("valid gains");
     let cfg = wing_rock_timing(12.0);
     let sc = Scenario {
         model: WingRock,
-        plant: WingRockPlant { coefficients: truth, input_gain: 1.0 },
+        plant: WingRockPlant {
+            coefficients: truth,
+            input_gain: 1.0,
+        },
         true_theta: Vector4::from(truth),
         uncertainty: unc,
         gains,
         reference: Box::new(MinJerkSteps::<1>::wing_rock_roll()),
         alpha: AlphaProfile::constant(Vector1::new(WING_ROCK_ALPHA.1)),
-        disturbance: Disturbance::new(DisturbanceKind::Sinusoid { frequency_hz: 0.5 }, Vector1::new(WING_ROCK_D), cfg.duration, 1),
+        disturbance: Disturbance::new(
+            DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
+            Vector1::new(WING_ROCK_D),
+            cfg.duration,
+            1,
+        ),
         sensor: AccelSensor::new(Vector1::new(0.1 * WING_ROCK_D), NoiseMode::Uniform, 2),
         x0: OutputState::new(Vector1::new(0.0), Vector1::new(0.0)),
         tube0: (Vector1::new(WING_ROCK_PHI0), Vector1::new(0.0)),
@@ -140,16 +169,54 @@ impl Draw {
         let mut u = || rng.random_range(0.0..=1.0);
         let theta = [u(), u(), u(), u()];
         let wide_box = u() < 0.5;
-        let input_gain = (u() < 0.25).then(|| (u(), if u() < 0.5 { if u() < 0.5 { 1.0 } else { -1.0 } } else { 2.0 * u() - 1.0 }));
-        let disturbance = if u() < 1.0 / 3.0 { (if u() < 0.5 { 5 } else { 6 }, u()) } else { (((u() * 5.0) as usize).min(4), u()) };
+        let input_gain = (u() < 0.25).then(|| {
+            (
+                u(),
+                if u() < 0.5 {
+                    if u() < 0.5 {
+                        1.0
+                    } else {
+                        -1.0
+                    }
+                } else {
+                    2.0 * u() - 1.0
+                },
+            )
+        });
+        let disturbance = if u() < 1.0 / 3.0 {
+            (if u() < 0.5 { 5 } else { 6 }, u())
+        } else {
+            (((u() * 5.0) as usize).min(4), u())
+        };
         let n = 1 + ((u() * 3.0) as usize).min(2);
-        let reference = (0..n).map(|_| ([u(), u(), u()], u(), [u() * 6.3, u() * 6.3, u() * 6.3])).collect();
-        let alpha = [(u(), u(), u(), u() * 6.3), (u(), u(), u(), u() * 6.3), (u(), u(), u(), u() * 6.3)];
+        let reference = (0..n)
+            .map(|_| ([u(), u(), u()], u(), [u() * 6.3, u() * 6.3, u() * 6.3]))
+            .collect();
+        let alpha = [
+            (u(), u(), u(), u() * 6.3),
+            (u(), u(), u(), u() * 6.3),
+            (u(), u(), u(), u() * 6.3),
+        ];
         let tube0 = [(u(), u()), (u(), u()), (u(), u())];
-        let initial = [(2.0 * u() - 1.0, 2.0 * u() - 1.0), (2.0 * u() - 1.0, 2.0 * u() - 1.0), (2.0 * u() - 1.0, 2.0 * u() - 1.0)];
+        let initial = [
+            (2.0 * u() - 1.0, 2.0 * u() - 1.0),
+            (2.0 * u() - 1.0, 2.0 * u() - 1.0),
+            (2.0 * u() - 1.0, 2.0 * u() - 1.0),
+        ];
         let noise = (((u() * 4.0) as usize).min(3), u() < 0.5);
         let seeds = (rng.random(), rng.random());
-        Self { theta, wide_box, input_gain, disturbance, reference, alpha, tube0, initial, noise, seeds }
+        Self {
+            theta,
+            wide_box,
+            input_gain,
+            disturbance,
+            reference,
+            alpha,
+            tube0,
+            initial,
+            noise,
+            seeds,
+        }
     }
 
     fn disturbance_kind(&self, dt: f64) -> DisturbanceKind {
@@ -157,10 +224,19 @@ impl Draw {
         match self.disturbance.0 {
             0 => DisturbanceKind::Zero,
             1 => DisturbanceKind::Constant,
-            2 => DisturbanceKind::Sinusoid { frequency_hz: 0.1 + 2.9 * f },
-            3 => DisturbanceKind::UniformRandom { hold_s: 0.005 + 0.195 * f },
-            4 => DisturbanceKind::WhiteNoise { hold_s: dt * (1.0 + (9.0 * f).floor()), sigma: 0.3 + 0.7 * f },
-            5 => DisturbanceKind::BangBang { mean_switch_s: 0.02 + 0.48 * f },
+            2 => DisturbanceKind::Sinusoid {
+                frequency_hz: 0.1 + 2.9 * f,
+            },
+            3 => DisturbanceKind::UniformRandom {
+                hold_s: 0.005 + 0.195 * f,
+            },
+            4 => DisturbanceKind::WhiteNoise {
+                hold_s: dt * (1.0 + (9.0 * f).floor()),
+                sigma: 0.3 + 0.7 * f,
+            },
+            5 => DisturbanceKind::BangBang {
+                mean_switch_s: 0.02 + 0.48 * f,
+            },
             _ => DisturbanceKind::SignOfS,
         }
     }
@@ -170,7 +246,11 @@ impl Draw {
         for (i, (m, a, w, ph)) in self.alpha.iter().take(M).enumerate() {
             let mean = lo + m.clamp(0.0, 1.0) * (hi - lo);
             let amp = a.clamp(0.0, 1.0) * (mean - lo).min(hi - mean);
-            let omega_max = if amp > 0.0 { (vmax / amp).min(5.0) } else { 1.0 };
+            let omega_max = if amp > 0.0 {
+                (vmax / amp).min(5.0)
+            } else {
+                1.0
+            };
             p.mean[i] = mean;
             p.amplitude[i] = amp;
             p.omega[i] = w.clamp(0.0, 1.0) * omega_max;
@@ -180,14 +260,21 @@ impl Draw {
     }
 
     /// Sum of sines with `|y* − offset| ≤ max_amp` and `|ẏ*| ≤ max_rate` per output.
-    fn reference<const M: usize>(&self, max_amp: f64, max_rate: f64, offset: SVector<f64, M>) -> SumOfSines<M> {
+    fn reference<const M: usize>(
+        &self,
+        max_amp: f64,
+        max_rate: f64,
+        offset: SVector<f64, M>,
+    ) -> SumOfSines<M> {
         let n = self.reference.len().max(1) as f64;
         let components = self
             .reference
             .iter()
             .map(|(amp, w, phase)| {
                 let omega = 0.2 + 1.8 * w.clamp(0.0, 1.0);
-                let a = SVector::from_fn(|i, _| amp[i].clamp(0.0, 1.0) * (max_amp / n).min(max_rate / (omega * n)));
+                let a = SVector::from_fn(|i, _| {
+                    amp[i].clamp(0.0, 1.0) * (max_amp / n).min(max_rate / (omega * n))
+                });
                 (a, omega, SVector::from_fn(|i, _| phase[i]))
             })
             .collect();
@@ -195,21 +282,42 @@ impl Draw {
     }
 
     /// `(Φ0, Ω0)` in the firmware's precision (so the initial condition holds exactly in `T`).
-    fn tube0<T: Real, const M: usize>(&self, phi: (f64, f64), omega: (f64, f64)) -> (SVector<f64, M>, SVector<f64, M>) {
-        let pick = |f: f64, (lo, hi): (f64, f64)| T::lit(lo + f.clamp(0.0, 1.0) * (hi - lo)).to_f64();
-        (SVector::from_fn(|i, _| pick(self.tube0[i].0, phi)), SVector::from_fn(|i, _| pick(self.tube0[i].1, omega)))
+    fn tube0<T: Real, const M: usize>(
+        &self,
+        phi: (f64, f64),
+        omega: (f64, f64),
+    ) -> (SVector<f64, M>, SVector<f64, M>) {
+        let pick =
+            |f: f64, (lo, hi): (f64, f64)| T::lit(lo + f.clamp(0.0, 1.0) * (hi - lo)).to_f64();
+        (
+            SVector::from_fn(|i, _| pick(self.tube0[i].0, phi)),
+            SVector::from_fn(|i, _| pick(self.tube0[i].1, omega)),
+        )
     }
 
     /// Initial state inside the tube: `|ỹ0| ≤ Ω0`, `|s0| ≤ Φ0`.
-    fn initial_state<const M: usize>(&self, r0: &Reference<f64, M>, lambda: f64, tube0: &(SVector<f64, M>, SVector<f64, M>)) -> OutputState<f64, M> {
+    fn initial_state<const M: usize>(
+        &self,
+        r0: &Reference<f64, M>,
+        lambda: f64,
+        tube0: &(SVector<f64, M>, SVector<f64, M>),
+    ) -> OutputState<f64, M> {
         let e = SVector::from_fn(|i, _| self.initial[i].0.clamp(-1.0, 1.0) * tube0.1[i]);
         let s = SVector::from_fn(|i, _| self.initial[i].1.clamp(-1.0, 1.0) * tube0.0[i]);
         OutputState::new(r0.y + e, r0.ydot + s - e * lambda)
     }
 
     fn sensor<const M: usize>(&self, d: f64, levels: [f64; 4]) -> AccelSensor<M> {
-        let mode = if self.noise.1 { NoiseMode::AtBound } else { NoiseMode::Uniform };
-        AccelSensor::new(SVector::repeat(levels[self.noise.0.min(3)] * d), mode, self.seeds.1)
+        let mode = if self.noise.1 {
+            NoiseMode::AtBound
+        } else {
+            NoiseMode::Uniform
+        };
+        AccelSensor::new(
+            SVector::repeat(levels[self.noise.0.min(3)] * d),
+            mode,
+            self.seeds.1,
+        )
     }
 
     /// The true input-gain error `b̃` and its bound `Δ_B` for bound range `(lo, hi)`.
@@ -227,20 +335,38 @@ impl Draw {
 /// A wing-rock scenario from a draw, 6 s long: Table 4.3/4.4 values, references with
 /// `|φ*| ≤ 35°`, `|φ̇*| ≤ 60°/s`, `Φ0 ∈ [0.05, 0.5] rad/s`, `Ω0 ∈ [0, 0.1] rad`,
 /// `Δ_B ∈ [0.05, 0.3]` when uncertain, noise `N ∈ {0, 0.1, 0.5, 1} D`.
-pub fn wing_rock_from_draw<T: Real>(draw: &Draw) -> (Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig, RandomTraits) {
+pub fn wing_rock_from_draw<T: Real>(
+    draw: &Draw,
+) -> (
+    Scenario<1, 4, WingRock, WingRockPlant>,
+    LoopConfig,
+    RandomTraits,
+) {
     let cfg = wing_rock_timing(6.0);
     let base = wing_rock_uncertainty();
-    let truth = Vector4::from_fn(|j, _| base.theta.lo()[j] + draw.theta[j].clamp(0.0, 1.0) * base.theta.width()[j]);
+    let truth = Vector4::from_fn(|j, _| {
+        base.theta.lo()[j] + draw.theta[j].clamp(0.0, 1.0) * base.theta.width()[j]
+    });
     let (delta_b, b_true) = draw.input_gain((0.05, 0.3));
-    let unc = Uncertainty::with_input_gain(base.theta, base.disturbance, SMatrix::from_element(delta_b)).expect("valid");
-    let gains = SlidingGains::new(Vector1::new(WING_ROCK_LAMBDA), Vector1::new(WING_ROCK_ETA)).expect("valid gains");
+    let unc =
+        Uncertainty::with_input_gain(base.theta, base.disturbance, SMatrix::from_element(delta_b))
+            .expect("valid");
+    let gains = SlidingGains::new(Vector1::new(WING_ROCK_LAMBDA), Vector1::new(WING_ROCK_ETA))
+        .expect("valid gains");
     let kind = draw.disturbance_kind(cfg.control_dt);
     let reference = draw.reference::<1>(35.0 * DEG, 60.0 * DEG, Vector1::zeros());
     let tube0 = draw.tube0::<T, 1>((0.05, 0.5), (0.0, 0.1));
-    let x0 = draw.initial_state(&crate::reference::Trajectory::sample(&reference, 0.0), WING_ROCK_LAMBDA, &tube0);
+    let x0 = draw.initial_state(
+        &crate::reference::Trajectory::sample(&reference, 0.0),
+        WING_ROCK_LAMBDA,
+        &tube0,
+    );
     let sc = Scenario {
         model: WingRock,
-        plant: WingRockPlant { coefficients: truth.into(), input_gain: 1.0 + b_true },
+        plant: WingRockPlant {
+            coefficients: truth.into(),
+            input_gain: 1.0 + b_true,
+        },
         true_theta: truth,
         uncertainty: unc,
         gains,
@@ -251,14 +377,27 @@ pub fn wing_rock_from_draw<T: Real>(draw: &Draw) -> (Scenario<1, 4, WingRock, Wi
         x0,
         tube0,
     };
-    (sc, cfg, RandomTraits { disturbance: kind, input_gain_uncertain: draw.input_gain.is_some() })
+    (
+        sc,
+        cfg,
+        RandomTraits {
+            disturbance: kind,
+            input_gain_uncertain: draw.input_gain.is_some(),
+        },
+    )
 }
 
 /// A drag scenario from a draw, 6 s long: `C_d` box of Table 4.1 (`[0, 0.2]`) or Table 6.1
 /// (`[0, 0.5]`), gravity included, 3-D references with speeds up to about 2.4 m/s,
 /// `Φ0 ∈ [0.1, 0.8]`, `Ω0 ∈ [0, 0.3]`, diagonal `Δ_B ∈ [0.02, 0.2]` when uncertain,
 /// noise `N ∈ {0, 0.5, 1, 2} D`.
-pub fn drag3d_from_draw<T: Real>(draw: &Draw) -> (Scenario<3, 1, Drag3d<T>, Drag3dPlant>, LoopConfig, RandomTraits) {
+pub fn drag3d_from_draw<T: Real>(
+    draw: &Draw,
+) -> (
+    Scenario<3, 1, Drag3d<T>, Drag3dPlant>,
+    LoopConfig,
+    RandomTraits,
+) {
     let cfg = drag_timing(6.0);
     let cd_hi = if draw.wide_box { 0.5 } else { 0.2 };
     let theta = ParamBox::new(Vector1::new(0.0), Vector1::new(cd_hi)).expect("valid box");
@@ -266,15 +405,29 @@ pub fn drag3d_from_draw<T: Real>(draw: &Draw) -> (Scenario<3, 1, Drag3d<T>, Drag
     let (delta_b, b_true) = draw.input_gain((0.02, 0.2));
     // The true gain error differs per axis: b̃_i takes the drawn fraction with alternating sign.
     let b_tilde = SMatrix::<f64, 3, 3>::from_diagonal(&Vector3::new(b_true, -b_true, b_true));
-    let unc = Uncertainty::with_input_gain(theta, Vector3::repeat(DRAG_D), SMatrix::<f64, 3, 3>::identity() * delta_b).expect("valid");
-    let gains = SlidingGains::new(Vector3::repeat(DRAG_LAMBDA), Vector3::repeat(DRAG_ETA)).expect("valid gains");
+    let unc = Uncertainty::with_input_gain(
+        theta,
+        Vector3::repeat(DRAG_D),
+        SMatrix::<f64, 3, 3>::identity() * delta_b,
+    )
+    .expect("valid");
+    let gains = SlidingGains::new(Vector3::repeat(DRAG_LAMBDA), Vector3::repeat(DRAG_ETA))
+        .expect("valid gains");
     let kind = draw.disturbance_kind(cfg.control_dt);
     let reference = draw.reference::<3>(5.0, 1.4, Vector3::new(0.0, 0.0, 1.0));
     let tube0 = draw.tube0::<T, 3>((0.1, 0.8), (0.0, 0.3));
-    let x0 = draw.initial_state(&crate::reference::Trajectory::sample(&reference, 0.0), DRAG_LAMBDA, &tube0);
+    let x0 = draw.initial_state(
+        &crate::reference::Trajectory::sample(&reference, 0.0),
+        DRAG_LAMBDA,
+        &tube0,
+    );
     let sc = Scenario {
         model: Drag3d::new(Vector3::new(T::zero(), T::zero(), T::lit(-9.8))),
-        plant: Drag3dPlant { drag: truth.x, gravity: Vector3::new(0.0, 0.0, -9.8), input_gain: SMatrix::identity() + b_tilde },
+        plant: Drag3dPlant {
+            drag: truth.x,
+            gravity: Vector3::new(0.0, 0.0, -9.8),
+            input_gain: SMatrix::identity() + b_tilde,
+        },
         true_theta: truth,
         uncertainty: unc,
         gains,
@@ -285,16 +438,37 @@ pub fn drag3d_from_draw<T: Real>(draw: &Draw) -> (Scenario<3, 1, Drag3d<T>, Drag
         x0,
         tube0,
     };
-    (sc, cfg, RandomTraits { disturbance: kind, input_gain_uncertain: draw.input_gain.is_some() })
+    (
+        sc,
+        cfg,
+        RandomTraits {
+            disturbance: kind,
+            input_gain_uncertain: draw.input_gain.is_some(),
+        },
+    )
 }
 
 /// Run `run` of a wing-rock campaign with seed `seed`.
-pub fn random_wing_rock<T: Real>(seed: u64, run: u64) -> (Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig, RandomTraits) {
+pub fn random_wing_rock<T: Real>(
+    seed: u64,
+    run: u64,
+) -> (
+    Scenario<1, 4, WingRock, WingRockPlant>,
+    LoopConfig,
+    RandomTraits,
+) {
     wing_rock_from_draw::<T>(&Draw::from_rng(&mut run_rng(seed, run)))
 }
 
 /// Run `run` of a drag campaign with seed `seed`.
-pub fn random_drag3d<T: Real>(seed: u64, run: u64) -> (Scenario<3, 1, Drag3d<T>, Drag3dPlant>, LoopConfig, RandomTraits) {
+pub fn random_drag3d<T: Real>(
+    seed: u64,
+    run: u64,
+) -> (
+    Scenario<3, 1, Drag3d<T>, Drag3dPlant>,
+    LoopConfig,
+    RandomTraits,
+) {
     drag3d_from_draw::<T>(&Draw::from_rng(&mut run_rng(seed, run)))
 }
 
@@ -303,23 +477,43 @@ pub fn random_drag3d<T: Real>(seed: u64, run: u64) -> (Scenario<3, 1, Drag3d<T>,
 /// the thesis gives no frequency), accelerometer noise uniform in `±noise_factor · D`, and
 /// a reference sweeping `y* = 6 sin(t/3)` m (speed up to 2 m/s = Table 6.1's `ṙ_max`) at
 /// 1 m altitude. SMID samples at 100 Hz and updates at 25 Hz.
-pub fn smid_drag<T: Real>(noise_factor: f64, duration: f64) -> (Scenario<3, 1, Drag3d<T>, Drag3dPlant>, LoopConfig) {
+pub fn smid_drag<T: Real>(
+    noise_factor: f64,
+    duration: f64,
+) -> (Scenario<3, 1, Drag3d<T>, Drag3dPlant>, LoopConfig) {
     let cfg = drag_timing(duration);
     let theta = ParamBox::new(Vector1::new(0.0), Vector1::new(0.5)).expect("valid box");
     let unc = Uncertainty::new(theta, Vector3::repeat(DRAG_D)).expect("valid");
-    let gains = SlidingGains::new(Vector3::repeat(DRAG_LAMBDA), Vector3::repeat(DRAG_ETA)).expect("valid gains");
-    let reference = SumOfSines { offset: Vector3::new(0.0, 0.0, 1.0), components: vec![(Vector3::new(0.0, 6.0, 0.0), 1.0 / 3.0, Vector3::zeros())] };
+    let gains = SlidingGains::new(Vector3::repeat(DRAG_LAMBDA), Vector3::repeat(DRAG_ETA))
+        .expect("valid gains");
+    let reference = SumOfSines {
+        offset: Vector3::new(0.0, 0.0, 1.0),
+        components: vec![(Vector3::new(0.0, 6.0, 0.0), 1.0 / 3.0, Vector3::zeros())],
+    };
     let sc = Scenario {
         model: Drag3d::new(Vector3::new(T::zero(), T::zero(), T::lit(-9.8))),
-        plant: Drag3dPlant { drag: 0.15, gravity: Vector3::new(0.0, 0.0, -9.8), input_gain: SMatrix::identity() },
+        plant: Drag3dPlant {
+            drag: 0.15,
+            gravity: Vector3::new(0.0, 0.0, -9.8),
+            input_gain: SMatrix::identity(),
+        },
         true_theta: Vector1::new(0.15),
         uncertainty: unc,
         gains,
         x0: OutputState::new(reference.offset, Vector3::new(0.0, 2.0, 0.0)),
         reference: Box::new(reference),
         alpha: AlphaProfile::constant(Vector3::repeat(2.0)),
-        disturbance: Disturbance::new(DisturbanceKind::Sinusoid { frequency_hz: 0.5 }, Vector3::repeat(DRAG_D), duration, 11),
-        sensor: AccelSensor::new(Vector3::repeat(noise_factor * DRAG_D), NoiseMode::Uniform, 12),
+        disturbance: Disturbance::new(
+            DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
+            Vector3::repeat(DRAG_D),
+            duration,
+            11,
+        ),
+        sensor: AccelSensor::new(
+            Vector3::repeat(noise_factor * DRAG_D),
+            NoiseMode::Uniform,
+            12,
+        ),
         tube0: (Vector3::repeat(0.3), Vector3::repeat(0.0)),
     };
     (sc, cfg)

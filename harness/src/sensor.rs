@@ -24,7 +24,11 @@ pub struct AccelSensor<const M: usize> {
 impl<const M: usize> AccelSensor<M> {
     /// A sensor with noise bound `N ≥ 0` per output.
     pub fn new(bound: SVector<f64, M>, mode: NoiseMode, seed: u64) -> Self {
-        Self { bound: bound.map(f64::abs), mode, rng: ChaCha8Rng::seed_from_u64(seed) }
+        Self {
+            bound: bound.map(f64::abs),
+            mode,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
     }
     /// The noise bound `N`.
     pub fn bound(&self) -> &SVector<f64, M> {

@@ -15,7 +15,11 @@ fn brute_force(rows: &[(SVector<f64, N>, f64)], c: &SVector<f64, N>) -> Option<f
     for i in 0..m {
         for j in (i + 1)..m {
             for k in (j + 1)..m {
-                let a = SMatrix::<f64, N, N>::from_rows(&[rows[i].0.transpose(), rows[j].0.transpose(), rows[k].0.transpose()]);
+                let a = SMatrix::<f64, N, N>::from_rows(&[
+                    rows[i].0.transpose(),
+                    rows[j].0.transpose(),
+                    rows[k].0.transpose(),
+                ]);
                 let b = SVector::<f64, N>::new(rows[i].1, rows[j].1, rows[k].1);
                 if a.determinant().abs() < 1e-9 {
                     continue;
@@ -94,7 +98,9 @@ fn infeasible_problem_is_reported() {
     let mut lp: DenseLp<f64, 2, 8> = DenseLp::new();
     lp.push(SVector::<f64, 2>::new(1.0, 0.0), -1.0).unwrap(); // x ≤ −1
     lp.push(SVector::<f64, 2>::new(-1.0, 0.0), -1.0).unwrap(); // x ≥ 1
-    let sol = lp.solve(&SVector::<f64, 2>::new(0.0, 1.0), &LpSettings::for_type()).unwrap();
+    let sol = lp
+        .solve(&SVector::<f64, 2>::new(0.0, 1.0), &LpSettings::for_type())
+        .unwrap();
     assert_eq!(sol.status, LpStatus::Infeasible);
     assert_eq!(sol.infeasible_row, Some(1));
 }
@@ -103,11 +109,25 @@ fn infeasible_problem_is_reported() {
 fn unbounded_problem_is_reported() {
     let mut lp: DenseLp<f64, 2, 8> = DenseLp::new();
     lp.push(SVector::<f64, 2>::new(-1.0, 0.0), 0.0).unwrap(); // x ≥ 0
-    let sol = lp.solve(&SVector::<f64, 2>::new(-1.0, 0.5), &LpSettings::for_type()).unwrap();
+    let sol = lp
+        .solve(&SVector::<f64, 2>::new(-1.0, 0.5), &LpSettings::for_type())
+        .unwrap();
     assert_eq!(sol.status, LpStatus::Unbounded);
     let empty: DenseLp<f64, 2, 8> = DenseLp::new();
-    assert_eq!(empty.solve(&SVector::<f64, 2>::new(1.0, 0.0), &LpSettings::for_type()).unwrap().status, LpStatus::Unbounded);
-    assert_eq!(empty.solve(&SVector::<f64, 2>::zeros(), &LpSettings::for_type()).unwrap().status, LpStatus::Optimal);
+    assert_eq!(
+        empty
+            .solve(&SVector::<f64, 2>::new(1.0, 0.0), &LpSettings::for_type())
+            .unwrap()
+            .status,
+        LpStatus::Unbounded
+    );
+    assert_eq!(
+        empty
+            .solve(&SVector::<f64, 2>::zeros(), &LpSettings::for_type())
+            .unwrap()
+            .status,
+        LpStatus::Optimal
+    );
 }
 
 #[test]
@@ -116,8 +136,13 @@ fn iteration_limit_is_a_status() {
     for j in 0..2 {
         lp.push_bounds(j, -1.0, 1.0).unwrap();
     }
-    let settings = LpSettings { max_iterations: 1, ..LpSettings::for_type() };
-    let sol = lp.solve(&SVector::<f64, 2>::new(1.0, 1.0), &settings).unwrap();
+    let settings = LpSettings {
+        max_iterations: 1,
+        ..LpSettings::for_type()
+    };
+    let sol = lp
+        .solve(&SVector::<f64, 2>::new(1.0, 1.0), &settings)
+        .unwrap();
     assert_eq!(sol.status, LpStatus::IterationLimit);
 }
 
@@ -125,10 +150,58 @@ fn iteration_limit_is_a_status() {
 fn non_finite_rows_and_objectives_are_errors() {
     let mut lp: DenseLp<f64, 2, 8> = DenseLp::new();
     lp.push(SVector::<f64, 2>::new(f64::NAN, 0.0), 0.0).unwrap();
-    assert!(lp.solve(&SVector::<f64, 2>::new(1.0, 0.0), &LpSettings::for_type()).is_err());
+    assert!(lp
+        .solve(&SVector::<f64, 2>::new(1.0, 0.0), &LpSettings::for_type())
+        .is_err());
     let lp: DenseLp<f64, 2, 8> = DenseLp::new();
-    assert!(lp.solve(&SVector::<f64, 2>::new(f64::INFINITY, 0.0), &LpSettings::for_type()).is_err());
+    assert!(lp
+        .solve(
+            &SVector::<f64, 2>::new(f64::INFINITY, 0.0),
+            &LpSettings::for_type()
+        )
+        .is_err());
     let mut full: DenseLp<f64, 2, 1> = DenseLp::new();
     full.push(SVector::<f64, 2>::new(1.0, 0.0), 0.0).unwrap();
-    assert!(full.push(SVector::<f64, 2>::new(1.0, 0.0), 0.0).is_err(), "capacity is enforced");
+    assert!(
+        full.push(SVector::<f64, 2>::new(1.0, 0.0), 0.0).is_err(),
+        "capacity is enforced"
+    );
+}
+
+fn nearly_parallel<T: firmware_core::Real>(
+    base: [f64; 3],
+    spread: f64,
+    offsets: &[([f64; 3], f64)],
+    c: [f64; 3],
+) -> Result<(), TestCaseError> {
+    let mut lp: DenseLp<T, N, CAP> = DenseLp::new();
+    for j in 0..N {
+        lp.push_bounds(j, T::lit(-3.0), T::lit(3.0)).unwrap();
+    }
+    for (dir, b) in offsets {
+        let a = SVector::<T, N>::from_fn(|i, _| T::lit(base[i] + spread * dir[i]));
+        lp.push(a, T::lit(*b)).unwrap();
+        lp.push(-a, T::lit(*b)).unwrap();
+    }
+    let c = SVector::<T, N>::from_fn(|i, _| T::lit(c[i]));
+    let sol = lp.solve(&c, &LpSettings::for_type()).unwrap();
+    prop_assert!(
+        matches!(sol.status, LpStatus::Optimal | LpStatus::Infeasible),
+        "{:?} after {} iterations",
+        sol.status,
+        sol.iterations
+    );
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, rng_seed: proptest::test_runner::RngSeed::Fixed(0x9a7a), ..ProptestConfig::default() })]
+
+    /// SMID-like windows: slabs from consecutive samples are nearly parallel. The solver
+    /// must finish (Optimal or Infeasible), never cycle into its iteration limit, in f32 and f64.
+    #[test]
+    fn nearly_parallel_slabs_terminate(base in prop::array::uniform3(-1.0..1.0f64), spread in prop_oneof![Just(0.0), 1e-9..1e-6f64, 1e-6..1e-2f64], offsets in prop::collection::vec((prop::array::uniform3(-1.0..1.0f64), 0.0..0.5f64), 1..12), c in prop::array::uniform3(-1.0..1.0f64)) {
+        nearly_parallel::<f64>(base, spread, &offsets, c)?;
+        nearly_parallel::<f32>(base, spread, &offsets, c)?;
+    }
 }

@@ -40,11 +40,19 @@ impl<T: Real> Model<T, OUTPUTS, PARAMS> for Drag3d<T> {
     }
     /// `|φ_i| = ‖ṙ‖ |ṙ_i|` is non-decreasing in every `|ṙ_j|`, so its value at the
     /// largest magnitudes bounds it over the box.
-    fn regressor_magnitude_bound(&self, _y_abs: &SVector<T, 3>, ydot_abs: &SVector<T, 3>) -> SMatrix<T, 3, 1> {
+    fn regressor_magnitude_bound(
+        &self,
+        _y_abs: &SVector<T, 3>,
+        ydot_abs: &SVector<T, 3>,
+    ) -> SMatrix<T, 3, 1> {
         let v = ydot_abs.abs();
         v * v.norm()
     }
-    fn known_part_magnitude_bound(&self, _y_abs: &SVector<T, 3>, _ydot_abs: &SVector<T, 3>) -> SVector<T, 3> {
+    fn known_part_magnitude_bound(
+        &self,
+        _y_abs: &SVector<T, 3>,
+        _ydot_abs: &SVector<T, 3>,
+    ) -> SVector<T, 3> {
         self.gravity.abs()
     }
     fn input_matrix(&self, _x: &OutputState<T, 3>) -> SMatrix<T, 3, 3> {

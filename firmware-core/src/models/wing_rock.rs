@@ -27,11 +27,19 @@ impl<T: Real> Model<T, OUTPUTS, PARAMS> for WingRock {
         SMatrix::<T, 1, 4>::new(p, r, p.abs() * r, r.abs() * r)
     }
     /// Every `|φ_j|` is non-decreasing in `|φ|` and `|φ̇|`.
-    fn regressor_magnitude_bound(&self, y_abs: &SVector<T, 1>, ydot_abs: &SVector<T, 1>) -> SMatrix<T, 1, 4> {
+    fn regressor_magnitude_bound(
+        &self,
+        y_abs: &SVector<T, 1>,
+        ydot_abs: &SVector<T, 1>,
+    ) -> SMatrix<T, 1, 4> {
         let (p, r) = (y_abs.x.abs(), ydot_abs.x.abs());
         SMatrix::<T, 1, 4>::new(p, r, p * r, r * r)
     }
-    fn known_part_magnitude_bound(&self, _y_abs: &SVector<T, 1>, _ydot_abs: &SVector<T, 1>) -> SVector<T, 1> {
+    fn known_part_magnitude_bound(
+        &self,
+        _y_abs: &SVector<T, 1>,
+        _ydot_abs: &SVector<T, 1>,
+    ) -> SVector<T, 1> {
         SVector::zeros()
     }
     fn input_matrix(&self, _x: &OutputState<T, 1>) -> SMatrix<T, 1, 1> {
