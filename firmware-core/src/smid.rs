@@ -138,7 +138,7 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> LpRows<T, P>
             };
         }
         let k = i - 2 * P;
-        let slab = self.smid.window.iter().nth(k / (2 * M))?.get((k / 2) % M)?;
+        let slab = self.smid.sample(k / (2 * M))?.get((k / 2) % M)?;
         if !slab.useful {
             return Some((SVector::zeros(), T::one()));
         }
@@ -178,6 +178,11 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
     /// Updates so far.
     pub fn updates(&self) -> u32 {
         self.updates
+    }
+    /// The `k`-th oldest sample's slabs, in O(1) (the ring buffer's two slices).
+    fn sample(&self, k: usize) -> Option<&[Slab<T, P>; M]> {
+        let (front, back) = self.window.as_slices();
+        front.get(k).or_else(|| back.get(k.checked_sub(front.len())?))
     }
     /// The LP rows an update would solve over (for diagnostics and tests).
     pub fn lp_rows(&self) -> WindowRows<'_, T, M, P, W> {
