@@ -229,17 +229,28 @@ mod tests {
         worst
     }
 
-    #[test]
-    fn corrected_input_gain_rule_keeps_attractiveness_on_the_layer_boundary() {
+    /// A state on the upper layer boundary (`s = Φ`) with `Δ_B = 0.3`, and the controller's
+    /// output there.
+    fn boundary_case() -> (
+        Uncertainty<f64, 1, 4>,
+        OutputState<f64, 1>,
+        Reference<f64, 1>,
+        ControlOutput<f64, 1>,
+    ) {
         let unc = wing_rock_uncertainty(0.3);
         let gains = SlidingGains::new(Vector1::new(2.0), Vector1::new(0.1)).unwrap();
         let ctrl = BoundaryLayerController::new(gains);
         let r = Reference::new(Vector1::new(0.3), Vector1::new(0.4), Vector1::new(-1.0));
         let (phi, alpha) = (Vector1::new(0.5), Vector1::new(4.0));
-        // A state with s = Φ exactly.
         let x = OutputState::new(Vector1::new(0.35), Vector1::new(0.4 + 0.5 - 2.0 * 0.05));
         let out = ctrl.command(&WingRock, &unc, &x, &r, &phi, &alpha).unwrap();
         assert!((out.s.x - phi.x).abs() < 1e-12);
+        (unc, x, r, out)
+    }
+
+    #[test]
+    fn corrected_input_gain_rule_keeps_attractiveness_on_the_layer_boundary() {
+        let (unc, x, r, out) = boundary_case();
         let sdot = worst_sdot(&unc, &x, &r, 2.0, out.gain.x);
         assert!(
             sdot <= out.phi_rate.x - 0.1 + 1e-9,
@@ -250,13 +261,7 @@ mod tests {
 
     #[test]
     fn thesis_input_gain_rule_loses_attractiveness() {
-        let unc = wing_rock_uncertainty(0.3);
-        let gains = SlidingGains::new(Vector1::new(2.0), Vector1::new(0.1)).unwrap();
-        let ctrl = BoundaryLayerController::new(gains);
-        let r = Reference::new(Vector1::new(0.3), Vector1::new(0.4), Vector1::new(-1.0));
-        let (phi, alpha) = (Vector1::new(0.5), Vector1::new(4.0));
-        let x = OutputState::new(Vector1::new(0.35), Vector1::new(0.4 + 0.5 - 2.0 * 0.05));
-        let out = ctrl.command(&WingRock, &unc, &x, &r, &phi, &alpha).unwrap();
+        let (unc, x, r, out) = boundary_case();
         // Thesis (3.23): K = (1 + Δ_B)⁻¹ [...]; ours is (1 − Δ_B)⁻¹ [...] on the same bracket.
         let bracket = out.gain.x * (1.0 - 0.3);
         let thesis_gain = bracket / (1.0 + 0.3);

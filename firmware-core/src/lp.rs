@@ -132,8 +132,11 @@ pub struct LpSolution<T: Real, const N: usize> {
     pub multipliers: Vec<T, N>,
     /// Iterations used (phase 1 and phase 2).
     pub iterations: usize,
-    /// In phase 1, the first row found infeasible (with rows before it); `None` otherwise.
-    pub infeasible_row: Option<usize>,
+    /// At `Infeasible`: the first row `i` found infeasible together with rows `0..i`, and
+    /// its weight `w` in the Farkas combination `w a_i + Σ μ_j a_j ≈ 0`,
+    /// `w b_i + Σ μ_j b_j < 0` (with `active`, `multipliers`): a certificate the caller can
+    /// check rigorously with [`dual_bound`] and `c = 0`. `None` otherwise.
+    pub infeasible_row: Option<(usize, T)>,
 }
 
 /// A dense problem with at most `M` rows stored inline (const-generic capacity).
@@ -226,14 +229,15 @@ pub fn find_feasible<T: Real, const N: usize>(
     let m = rows.count();
     for i in 0..m {
         let row = normalized(rows, i)?;
-        let Some((a, b, _)) = row else {
+        let Some((a, b, norm)) = row else {
             // A zero row: `0 ≤ b` must hold.
             let (_, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
             if b < -settings.feasibility_tol {
                 return Ok(Err(state.into_failure(
                     LpStatus::Infeasible,
                     *iterations,
-                    Some(i),
+                    Some((i, T::one())),
+                    Vec::new(),
                 )));
             }
             continue;
@@ -248,14 +252,16 @@ pub fn find_feasible<T: Real, const N: usize>(
                     // dropping the hint keeps the point feasible and the solver correct.
                 }
             }
-            Descent::Optimal(_) => {
+            Descent::Optimal(mu) => {
                 // The minimum of a_iᵀx over rows 0..i. On a degenerate vertex it can sit
                 // exactly on b_i (within tolerance): then row i is satisfied and active.
                 if violation(&a, b, &state.x, settings) > T::zero() {
+                    // â_i + Σ μ_j a_j ≈ 0 with â_i = a_i/‖a_i‖: row i's weight is 1/‖a_i‖.
                     return Ok(Err(state.into_failure(
                         LpStatus::Infeasible,
                         *iterations,
-                        Some(i),
+                        Some((i, T::one() / norm)),
+                        mu,
                     )));
                 }
                 // A full working set already spans Rᴺ; the row is then redundant in it.
@@ -266,6 +272,7 @@ pub fn find_feasible<T: Real, const N: usize>(
                     LpStatus::IterationLimit,
                     *iterations,
                     None,
+                    Vec::new(),
                 )));
             }
         }
@@ -310,6 +317,41 @@ pub fn minimize<T: Real, const N: usize>(
         iterations,
         infeasible_row: None,
     })
+}
+
+/// A rigorous lower bound of `cᵀx` over every `x` that satisfies the rows **and**
+/// `|x| ≤ x_abs` (element-wise), from any weights `y_j ≥ 0` on rows `j` (weak duality):
+/// with `r = c + Σ y_j a_j`, `cᵀx = rᵀx − Σ y_j a_jᵀx ≥ −Σ y_j b_j − Σ_l |r_l| x_abs_l`.
+/// It holds whatever the accuracy of the weights (negative ones are clamped to 0). The
+/// floating-point evaluation is made safe by subtracting
+/// `2 γ_{k+N+2} (Σ y_j |b_j| + Σ_l (|r_l| + e_l) x_abs_l)`, with `e_l = γ_{k+1}(|c_l| + Σ y_j |a_jl|)`
+/// bounding the rounding of `r_l` (Higham's `γ_n`). With `c = 0`, a bound `> 0` proves the
+/// rows infeasible within the box (a Farkas certificate). `None` on a missing row or a
+/// non-finite result.
+pub fn dual_bound<T: Real, const N: usize>(
+    rows: &impl LpRows<T, N>,
+    c: &SVector<T, N>,
+    weights: impl IntoIterator<Item = (usize, T)>,
+    x_abs: &SVector<T, N>,
+) -> Option<T> {
+    let mut k = 0;
+    let mut r = *c;
+    let mut r_err = c.abs();
+    let (mut yb, mut yb_abs) = (T::zero(), T::zero());
+    for (j, y) in weights {
+        let (a, b) = rows.row(j)?;
+        let y = y.max(T::zero());
+        r += a * y;
+        r_err += a.abs() * y;
+        yb += y * b;
+        yb_abs += y * b.abs();
+        k += 1;
+    }
+    let r_bar = r.abs() + r_err * T::gamma(k + 1);
+    let residual = r_bar.dot(x_abs);
+    let allowance = T::gamma(k + N + 2) * (yb_abs + residual) * T::lit(2.0);
+    let bound = -yb - residual - allowance;
+    bound.is_finite().then_some(bound)
 }
 
 /// Row `i` scaled to unit norm: `(a/‖a‖, b/‖a‖, ‖a‖)`; `None` for a zero row.
@@ -367,14 +409,15 @@ impl<T: Real, const N: usize> Active<T, N> {
         self,
         status: LpStatus,
         iterations: usize,
-        infeasible_row: Option<usize>,
+        infeasible_row: Option<(usize, T)>,
+        multipliers: Vec<T, N>,
     ) -> LpSolution<T, N> {
         LpSolution {
             status,
             objective: T::zero(),
             x: self.x,
             active: self.w,
-            multipliers: Vec::new(),
+            multipliers,
             iterations,
             infeasible_row,
         }

@@ -28,12 +28,15 @@
 //! rounding of its evaluation and of the state and measurement to the working precision.
 //! This is the whole "outward rounding": nothing is tuned.
 //!
-//! An empty feasible set (phase 1 infeasible, or certified bounds that cross) means the
-//! bounds `D`, `N` or the model were violated: the update reports
-//! [`SmidStatus::Inconsistent`], counts a fault and leaves the box unchanged.
+//! An empty feasible set means the bounds `D`, `N` or the model were violated: the update
+//! reports [`SmidStatus::Inconsistent`], counts a fault and leaves the box unchanged. Faults
+//! are certified too: phase 1's infeasibility verdict (a tolerance test) counts only when
+//! its Farkas combination, checked with the same rigorous bound ([`crate::lp::dual_bound`]
+//! with `c = 0`), proves the set empty within the box; certified bounds that cross are
+//! proof as well. An unproven verdict is [`SmidStatus::SolverLimit`]: box kept, no fault.
 
 use crate::error::{check_finite, check_nonnegative, InputError};
-use crate::lp::{find_feasible, minimize, FeasiblePoint, LpRows, LpSettings, LpStatus};
+use crate::lp::{dual_bound, find_feasible, minimize, FeasiblePoint, LpRows, LpSettings, LpStatus};
 use crate::model::{Model, OutputState, ParamBox, Uncertainty};
 use crate::Real;
 use heapless::Deque;
@@ -87,9 +90,13 @@ pub enum SmidStatus {
     },
     /// No sample in the window can cut the box; nothing to do.
     NothingToDo,
-    /// Some LPs hit the iteration limit; their bounds were kept (still sound).
+    /// Some LPs hit the iteration limit, or phase 1 found the window infeasible within its
+    /// tolerance without a certificate that proves it; the affected bounds were kept (still
+    /// sound) and no fault is counted.
     SolverLimit,
-    /// The slabs and the box have no common point: a fault, the box is unchanged.
+    /// The slabs and the box **provably** have no common point (a verified Farkas
+    /// certificate, or certified bounds that cross): `D`, `N` or the model were violated.
+    /// A fault; the box is unchanged.
     Inconsistent,
 }
 
@@ -182,7 +189,9 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
     /// The `k`-th oldest sample's slabs, in O(1) (the ring buffer's two slices).
     fn sample(&self, k: usize) -> Option<&[Slab<T, P>; M]> {
         let (front, back) = self.window.as_slices();
-        front.get(k).or_else(|| back.get(k.checked_sub(front.len())?))
+        front
+            .get(k)
+            .or_else(|| back.get(k.checked_sub(front.len())?))
     }
     /// The LP rows an update would solve over (for diagnostics and tests).
     pub fn lp_rows(&self) -> WindowRows<'_, T, M, P, W> {
@@ -270,12 +279,27 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
         }
         let rows = WindowRows { smid: self };
         let mut iterations = 0;
+        let theta_abs = theta.max_abs();
         let start = match find_feasible(&rows, &theta.estimate(), &self.settings, &mut iterations) {
             Ok(Ok(start)) => start,
             Ok(Err(sol)) if sol.status == LpStatus::Infeasible => {
                 report.lp_iterations = iterations;
-                report.status = SmidStatus::Inconsistent;
-                self.faults = self.faults.saturating_add(1);
+                // A fault only when proven: the Farkas certificate's bound of 0 over the
+                // rows and the box must be positive. Otherwise the window is merely hard.
+                let weights = sol
+                    .active
+                    .iter()
+                    .copied()
+                    .zip(sol.multipliers.iter().copied())
+                    .chain(sol.infeasible_row);
+                let proven = dual_bound(&rows, &SVector::zeros(), weights, &theta_abs)
+                    .is_some_and(|b| b > T::zero());
+                if proven {
+                    report.status = SmidStatus::Inconsistent;
+                    self.faults = self.faults.saturating_add(1);
+                } else {
+                    report.status = SmidStatus::SolverLimit;
+                }
                 return report;
             }
             _ => {
@@ -284,7 +308,6 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 return report;
             }
         };
-        let theta_abs = theta.max_abs();
         let (mut lo, mut hi) = (*theta.lo(), *theta.hi());
         let mut limited = false;
         let mut warm: FeasiblePoint<T, P> = start;
@@ -294,14 +317,13 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 let bound = match minimize(&c, &rows, &warm, &self.settings) {
                     Ok(sol) => {
                         iterations += sol.iterations;
+                        let weights = sol
+                            .active
+                            .iter()
+                            .copied()
+                            .zip(sol.multipliers.iter().copied());
                         let cert = if sol.status == LpStatus::Optimal {
-                            certified_lower_bound(
-                                &rows,
-                                &c,
-                                &sol.active,
-                                &sol.multipliers,
-                                &theta_abs,
-                            )
+                            dual_bound(&rows, &c, weights, &theta_abs)
                         } else {
                             None
                         };
@@ -352,37 +374,6 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
     }
 }
 
-/// The dual certificate of the module docs: a rigorous lower bound of `cᵀθ` over the rows
-/// and the previous box, from the active rows and their multipliers.
-fn certified_lower_bound<T: Real, const P: usize>(
-    rows: &impl LpRows<T, P>,
-    c: &SVector<T, P>,
-    active: &[usize],
-    multipliers: &[T],
-    theta_abs: &SVector<T, P>,
-) -> Option<T> {
-    let k = active.len();
-    let mut r = *c;
-    let mut r_err = c.abs();
-    let mut mu_b = T::zero();
-    let mut mu_b_abs = T::zero();
-    for (&j, &mu) in active.iter().zip(multipliers.iter()) {
-        let (a, b) = rows.row(j)?;
-        let mu = mu.max(T::zero());
-        r += a * mu;
-        r_err += a.abs() * mu;
-        mu_b += mu * b;
-        mu_b_abs += mu * b.abs();
-    }
-    let e = r_err * T::gamma(k + 1);
-    let r_bar = r.abs() + e;
-    let residual = r_bar.dot(theta_abs);
-    let value = -mu_b - residual;
-    let allowance = T::gamma(k + P + 2) * (mu_b_abs + residual) * T::lit(2.0);
-    let bound = value - allowance;
-    bound.is_finite().then_some(bound)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -397,33 +388,29 @@ mod tests {
         .unwrap()
     }
 
+    fn fresh() -> (ParamBox<f64, 4>, Uncertainty<f64, 1, 4>, Smid<f64, 1, 4, 8>) {
+        let b = wing_rock_box();
+        (
+            b,
+            Uncertainty::new(b, Vector1::new(0.1)).unwrap(),
+            Smid::new(b, Vector1::new(0.0)).unwrap(),
+        )
+    }
+
+    fn sample(u: f64, accel: f64) -> Sample<f64, 1> {
+        Sample {
+            x: OutputState::new(Vector1::new(0.5), Vector1::new(0.2)),
+            u: Vector1::new(u),
+            accel: Vector1::new(accel),
+        }
+    }
+
     #[test]
     fn inconsistent_samples_are_a_fault_and_leave_the_box_unchanged() {
-        let b = wing_rock_box();
-        let unc = Uncertainty::new(b, Vector1::new(0.1)).unwrap();
-        let mut smid: Smid<f64, 1, 4, 8> = Smid::new(b, Vector1::new(0.0)).unwrap();
-        let x = OutputState::new(Vector1::new(0.5), Vector1::new(0.2));
+        let (b, unc, mut smid) = fresh();
         // Two measurements of the same state whose slabs cannot both hold.
-        smid.push(
-            &WingRock,
-            &unc,
-            &Sample {
-                x,
-                u: Vector1::new(0.0),
-                accel: Vector1::new(-16.0),
-            },
-        )
-        .unwrap();
-        smid.push(
-            &WingRock,
-            &unc,
-            &Sample {
-                x,
-                u: Vector1::new(0.0),
-                accel: Vector1::new(-17.0),
-            },
-        )
-        .unwrap();
+        smid.push(&WingRock, &unc, &sample(0.0, -16.0)).unwrap();
+        smid.push(&WingRock, &unc, &sample(0.0, -17.0)).unwrap();
         let report = smid.update();
         assert_eq!(report.status, SmidStatus::Inconsistent);
         assert_eq!(*smid.theta(), b);
@@ -432,26 +419,14 @@ mod tests {
 
     #[test]
     fn non_finite_samples_are_rejected_and_nothing_is_lost() {
-        let b = wing_rock_box();
-        let unc = Uncertainty::new(b, Vector1::new(0.1)).unwrap();
-        let mut smid: Smid<f64, 1, 4, 8> = Smid::new(b, Vector1::new(0.0)).unwrap();
-        let x = OutputState::new(Vector1::new(0.5), Vector1::new(0.2));
-        smid.push(
-            &WingRock,
-            &unc,
-            &Sample {
-                x,
-                u: Vector1::new(0.0),
-                accel: Vector1::new(-16.0),
-            },
-        )
-        .unwrap();
-        let bad = Sample {
-            x,
-            u: Vector1::new(f64::NAN),
-            accel: Vector1::new(-16.0),
-        };
-        assert!(smid.push(&WingRock, &unc, &bad).is_err());
+        let (b, unc, mut smid) = fresh();
+        smid.push(&WingRock, &unc, &sample(0.0, -16.0)).unwrap();
+        assert!(smid
+            .push(&WingRock, &unc, &sample(f64::NAN, -16.0))
+            .is_err());
+        assert!(smid
+            .push(&WingRock, &unc, &sample(0.0, f64::INFINITY))
+            .is_err());
         assert_eq!(smid.window_len(), 1);
         assert!(Smid::<f64, 1, 4, 8>::new(b, Vector1::new(-1.0)).is_err());
     }

@@ -53,3 +53,13 @@ pub fn any_draw() -> impl Strategy<Value = Draw> {
             },
         )
 }
+
+/// Proptest settings for this suite: a fixed seed (reproducible in CI) and no failure files.
+pub fn fixed_config(cases: u32, seed: u64) -> ProptestConfig {
+    ProptestConfig {
+        cases,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(seed),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    }
+}

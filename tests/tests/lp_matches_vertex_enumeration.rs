@@ -1,6 +1,6 @@
 //! The dense LP against brute-force vertex enumeration, and its statuses.
 
-use firmware_core::lp::{DenseLp, LpSettings, LpStatus};
+use firmware_core::lp::{dual_bound, DenseLp, LpSettings, LpStatus};
 use nalgebra::{SMatrix, SVector};
 use proptest::prelude::*;
 
@@ -72,7 +72,14 @@ proptest! {
                     prop_assert!(a.dot(&sol.x) <= b + 1e-9 * (1.0 + b.abs()) * a.norm());
                 }
             }
-            None => prop_assert_eq!(sol.status, LpStatus::Infeasible),
+            None => {
+                prop_assert_eq!(sol.status, LpStatus::Infeasible);
+                // The Farkas combination proves it (every feasible x lies in the ±3 box).
+                let (row, weight) = sol.infeasible_row.unwrap();
+                let weights = sol.active.iter().copied().zip(sol.multipliers.iter().copied()).chain([(row, weight)]);
+                let proof = dual_bound(&lp, &SVector::zeros(), weights, &SVector::repeat(3.0)).unwrap();
+                prop_assert!(proof > 0.0, "unproven infeasibility: {}", proof);
+            }
         }
     }
 
@@ -102,7 +109,11 @@ fn infeasible_problem_is_reported() {
         .solve(&SVector::<f64, 2>::new(0.0, 1.0), &LpSettings::for_type())
         .unwrap();
     assert_eq!(sol.status, LpStatus::Infeasible);
-    assert_eq!(sol.infeasible_row, Some(1));
+    let (row, weight) = sol.infeasible_row.unwrap();
+    assert_eq!(row, 1);
+    let weights = sol.active.iter().copied().zip(sol.multipliers.iter().copied()).chain([(row, weight)]);
+    let proof = dual_bound(&lp, &SVector::zeros(), weights, &SVector::<f64, 2>::repeat(10.0)).unwrap();
+    assert!(proof > 0.0, "Farkas certificate does not prove infeasibility: {proof}");
 }
 
 #[test]

@@ -97,17 +97,8 @@ fn check_wing_rock<T: Real>(
     Ok(())
 }
 
-fn config(cases: u32, seed: u64) -> ProptestConfig {
-    ProptestConfig {
-        cases,
-        rng_seed: proptest::test_runner::RngSeed::Fixed(seed),
-        failure_persistence: None,
-        ..ProptestConfig::default()
-    }
-}
-
 proptest! {
-    #![proptest_config(config(256, 0x5e1d))]
+    #![proptest_config(dtmpc_tests::fixed_config(256, 0x5e1d))]
     #[test]
     fn true_theta_is_never_excluded_and_the_box_never_grows_f64(truth in prop::array::uniform4(0.0..=1.0f64), noise in prop_oneof![Just(0.0), 0.0..=2.0f64], samples in prop::collection::vec(raw_sample(), 1..80), every in 1usize..6) {
         check_wing_rock::<f64>(truth, noise, &samples, every)?;

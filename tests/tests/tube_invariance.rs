@@ -41,17 +41,8 @@ fn drag3d<T: firmware_core::Real>(draw: &Draw) -> RunSummary {
     run::<T, 3, 1, _, _>(sc, &cfg, |_| {})
 }
 
-fn config(cases: u32, seed: u64) -> ProptestConfig {
-    ProptestConfig {
-        cases,
-        rng_seed: proptest::test_runner::RngSeed::Fixed(seed),
-        failure_persistence: None,
-        ..ProptestConfig::default()
-    }
-}
-
 proptest! {
-    #![proptest_config(config(64, 0x7ab1))]
+    #![proptest_config(dtmpc_tests::fixed_config(64, 0x7ab1))]
     #[test]
     fn wing_rock_stays_inside_tube_with_f32_firmware(draw in any_draw()) { assert_inside(&wing_rock::<f32>(&draw))?; }
     #[test]
@@ -92,7 +83,7 @@ fn adversarial() -> impl Strategy<Value = Draw> {
 }
 
 proptest! {
-    #![proptest_config(config(48, 0xadd5))]
+    #![proptest_config(dtmpc_tests::fixed_config(48, 0xadd5))]
     #[test]
     fn state_stays_inside_tube_under_adversarial_disturbance_from_a_tube_corner_wing_rock(draw in adversarial()) {
         assert_inside(&wing_rock::<f32>(&draw))?;
