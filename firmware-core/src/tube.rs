@@ -65,6 +65,29 @@ impl<T: Real> BandwidthLimits<T> {
             rate_max,
         })
     }
+    /// One step of the bandwidth dynamics `α̇ = v` (3.38) with the rate clamped to
+    /// `|v| ≤ v_max` and the result to `[α_lo, α_hi]`. Rejects non-finite input, `h < 0` and
+    /// an `α` outside the limits.
+    pub fn step<const M: usize>(
+        &self,
+        alpha: &SVector<T, M>,
+        rate: &SVector<T, M>,
+        h: T,
+    ) -> Result<SVector<T, M>, InputError> {
+        check_finite("alpha", alpha.iter())?;
+        check_finite("alpha_rate", rate.iter())?;
+        check_nonnegative("step", core::iter::once(&h))?;
+        if !alpha
+            .iter()
+            .all(|a| *a >= self.alpha_lo && *a <= self.alpha_hi)
+        {
+            return Err(InputError::OutOfRange("alpha"));
+        }
+        Ok(alpha.zip_map(rate, |a, v| {
+            let v = v.max(-self.rate_max).min(self.rate_max);
+            (a + v * h).max(self.alpha_lo).min(self.alpha_hi)
+        }))
+    }
     /// Checks `α_k, α_{k+1} ∈ [α_lo, α_hi]` and `|α_{k+1} − α_k| ≤ v_max h`
     /// (the rate with a relative slack of `γ_4` for the rounding of the difference).
     pub fn check_step<const M: usize>(
@@ -286,5 +309,20 @@ mod tests {
             .check_step(&Vector1::new(1.0), &Vector1::new(1.01), 0.01)
             .is_ok());
         assert!(BandwidthLimits::new(4.0, 0.5, 2.0).is_err());
+        // α̇ = v with |v| ≤ v_max and α within its range.
+        let next = lim
+            .step(&Vector1::new(3.99), &Vector1::new(100.0), 0.01)
+            .unwrap();
+        assert_eq!(next.x, 4.0);
+        let next = lim
+            .step(&Vector1::new(1.0), &Vector1::new(-100.0), 0.01)
+            .unwrap();
+        assert!((next.x - 0.98).abs() < 1e-12);
+        assert!(lim
+            .step(&Vector1::new(5.0), &Vector1::new(0.0), 0.01)
+            .is_err());
+        assert!(lim
+            .step(&Vector1::new(1.0), &Vector1::new(f64::NAN), 0.01)
+            .is_err());
     }
 }

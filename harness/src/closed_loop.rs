@@ -20,7 +20,7 @@ use firmware_core::boundary_layer::{sliding_variable, BoundaryLayerController, S
 use firmware_core::model::{Model, OutputState, ParamBox, Uncertainty};
 use firmware_core::reference::{Reference, ReferenceBounds};
 use firmware_core::smid::{Sample, Smid, SmidStatus};
-use firmware_core::tube::{forcing_bound, monitor, TubeState};
+use firmware_core::tube::{forcing_bound, monitor, BandwidthLimits, TubeState};
 use firmware_core::Real;
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
@@ -63,6 +63,8 @@ pub struct Scenario<const M: usize, const P: usize, Mo, Pl> {
     pub reference: Box<dyn Trajectory<M>>,
     /// Bandwidth profile.
     pub alpha: AlphaProfile<M>,
+    /// Bandwidth limits `[α_lo, α_hi]`, `v_max` the firmware enforces on the profile.
+    pub alpha_limits: BandwidthLimits<f64>,
     /// Disturbance realisation.
     pub disturbance: Disturbance<M>,
     /// Acceleration sensor.
@@ -237,6 +239,13 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
         }
     };
     let ctrl = BoundaryLayerController::new(gains_t);
+    let l = sc.alpha_limits;
+    let Ok(limits_t) =
+        BandwidthLimits::new(T::lit(l.alpha_lo), T::lit(l.alpha_hi), T::lit(l.rate_max))
+    else {
+        fail(&mut summary, "invalid bandwidth limits".into());
+        return summary;
+    };
     let lambda_t: SVector<T, M> = cast(&lambda);
     let jerk_t: SVector<T, M> = cast(&sc.reference.jerk_bound());
 
@@ -309,6 +318,10 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
                     }
                 }
             }
+        }
+        if let Err(e) = limits_t.check_step(&cast(&alpha), &cast(&alpha_next), T::lit(h)) {
+            fail(&mut summary, format!("bandwidth at t = {t}: {e}"));
+            break;
         }
         let out = match ctrl.command(&sc.model, &unc_t, &x_t, &r_t, tube.phi(), &cast(&alpha)) {
             Ok(o) => o,

@@ -13,6 +13,7 @@ use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::models::{Drag3d, WingRock};
 use firmware_core::reference::Reference;
+use firmware_core::tube::BandwidthLimits;
 use firmware_core::Real;
 use nalgebra::{SMatrix, SVector, Vector1, Vector3, Vector4};
 use rand::{Rng, SeedableRng};
@@ -44,6 +45,11 @@ pub const DRAG_LAMBDA: f64 = 2.0;
 pub const DRAG_D: f64 = 0.5;
 /// Table 4.1 `η`.
 pub const DRAG_ETA: f64 = 0.1;
+
+/// Bandwidth limits from a `(α_lo, α_hi, v_max)` table entry.
+pub fn limits((lo, hi, vmax): (f64, f64, f64)) -> BandwidthLimits<f64> {
+    BandwidthLimits::new(lo, hi, vmax).expect("table limits are valid")
+}
 
 /// Wing-rock timing: 1 kHz control, 4 RK4 sub-steps. The rate is set by the sampled-data
 /// margin: over one period the drift of `ṡ` under zero-order hold is about
@@ -104,6 +110,7 @@ pub fn demo() -> (Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig) {
         gains,
         reference: Box::new(MinJerkSteps::<1>::wing_rock_roll()),
         alpha: AlphaProfile::constant(Vector1::new(WING_ROCK_ALPHA.1)),
+        alpha_limits: limits(WING_ROCK_ALPHA),
         disturbance: Disturbance::new(
             DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
             Vector1::new(WING_ROCK_D),
@@ -372,6 +379,7 @@ pub fn wing_rock_from_draw<T: Real>(
         gains,
         reference: Box::new(reference),
         alpha: draw.alpha(WING_ROCK_ALPHA),
+        alpha_limits: limits(WING_ROCK_ALPHA),
         disturbance: Disturbance::new(kind, unc.disturbance, cfg.duration, draw.seeds.0),
         sensor: draw.sensor(WING_ROCK_D, [0.0, 0.1, 0.5, 1.0]),
         x0,
@@ -433,6 +441,7 @@ pub fn drag3d_from_draw<T: Real>(
         gains,
         reference: Box::new(reference),
         alpha: draw.alpha(DRAG_ALPHA),
+        alpha_limits: limits(DRAG_ALPHA),
         disturbance: Disturbance::new(kind, unc.disturbance, cfg.duration, draw.seeds.0),
         sensor: draw.sensor(DRAG_D, [0.0, 0.5, 1.0, 2.0]),
         x0,
@@ -503,6 +512,7 @@ pub fn smid_drag<T: Real>(
         x0: OutputState::new(reference.offset, Vector3::new(0.0, 2.0, 0.0)),
         reference: Box::new(reference),
         alpha: AlphaProfile::constant(Vector3::repeat(2.0)),
+        alpha_limits: limits(DRAG_ALPHA),
         disturbance: Disturbance::new(
             DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
             Vector3::repeat(DRAG_D),

@@ -111,9 +111,23 @@ fn infeasible_problem_is_reported() {
     assert_eq!(sol.status, LpStatus::Infeasible);
     let (row, weight) = sol.infeasible_row.unwrap();
     assert_eq!(row, 1);
-    let weights = sol.active.iter().copied().zip(sol.multipliers.iter().copied()).chain([(row, weight)]);
-    let proof = dual_bound(&lp, &SVector::zeros(), weights, &SVector::<f64, 2>::repeat(10.0)).unwrap();
-    assert!(proof > 0.0, "Farkas certificate does not prove infeasibility: {proof}");
+    let weights = sol
+        .active
+        .iter()
+        .copied()
+        .zip(sol.multipliers.iter().copied())
+        .chain([(row, weight)]);
+    let proof = dual_bound(
+        &lp,
+        &SVector::zeros(),
+        weights,
+        &SVector::<f64, 2>::repeat(10.0),
+    )
+    .unwrap();
+    assert!(
+        proof > 0.0,
+        "Farkas certificate does not prove infeasibility: {proof}"
+    );
 }
 
 #[test]
