@@ -298,7 +298,7 @@ mod tests {
         assert!(tube
             .propagate(0.1, &one, &one, &Vector1::new(f64::NAN), &one)
             .is_err());
-        let lim = BandwidthLimits::new(0.5, 4.0, 2.0).unwrap();
+        let lim = BandwidthLimits::new(0.5_f64, 4.0, 2.0).unwrap();
         assert!(lim
             .check_step(&Vector1::new(4.5), &Vector1::new(4.0), 0.01)
             .is_err());
