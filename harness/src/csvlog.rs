@@ -47,3 +47,34 @@ pub fn write_log<const M: usize, const P: usize>(
     w.flush()?;
     Ok(())
 }
+
+/// Writes a plan to `path`: header `t`, then per output `i`
+/// `y{i},ydot{i},yddot{i},u{i},alpha{i},Phi{i},Omega{i}`.
+pub fn write_plan(path: &Path, plan: &host_planner::plan::Plan) -> Result<(), csv::Error> {
+    let mut w = csv::Writer::from_path(path)?;
+    let mut header = vec!["t".to_string()];
+    for i in 0..plan.outputs.len() {
+        for name in ["y", "ydot", "yddot", "u", "alpha", "Phi", "Omega"] {
+            header.push(format!("{name}{i}"));
+        }
+    }
+    w.write_record(&header)?;
+    for (k, t) in plan.t.iter().enumerate() {
+        let mut rec = vec![*t];
+        for o in &plan.outputs {
+            let at = |v: &Vec<f64>| v.get(k).copied().unwrap_or(f64::NAN);
+            rec.extend([
+                at(&o.y),
+                at(&o.ydot),
+                at(&o.yddot),
+                at(&o.u),
+                at(&o.alpha),
+                at(&o.phi),
+                at(&o.omega),
+            ]);
+        }
+        w.write_record(rec.iter().map(|v| format!("{v:.9e}")))?;
+    }
+    w.flush()?;
+    Ok(())
+}

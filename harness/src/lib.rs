@@ -20,6 +20,6 @@ pub mod csvlog;
 pub mod disturbance;
 pub mod montecarlo;
 pub mod plant;
-pub mod reference;
+pub use host_planner::trajectory as reference;
 pub mod scenarios;
 pub mod sensor;

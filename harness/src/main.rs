@@ -66,6 +66,17 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Plan a scenario file (DTMPC/ADTMPC by SCP on Clarabel) and certify its tube.
+    Plan {
+        /// The scenario (TOML).
+        scenario: PathBuf,
+        /// Output folder for plan.csv and summary.json.
+        #[arg(long, default_value = "out/plan")]
+        out: PathBuf,
+        /// Print summary.json's content as the last stdout line.
+        #[arg(long)]
+        json: bool,
+    },
     /// C_d identification versus sensor noise (thesis Table 6.2): N = 0, D/2, D, 2D, 5D.
     SmidSweep {
         /// Run length (s).
@@ -84,6 +95,11 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Demo { out, float, json } => run_demo(&out, float, json),
+        Command::Plan {
+            scenario,
+            out,
+            json,
+        } => plan_command(&scenario, &out, json),
         Command::SmidSweep {
             duration,
             float,
@@ -274,6 +290,95 @@ fn smid_sweep(duration: f64, float: FloatArg, json: bool) -> std::process::ExitC
         println!("{}", serde_json::Value::Array(rows));
     }
     if ok {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
+}
+
+fn plan_command(
+    path: &std::path::Path,
+    out: &std::path::Path,
+    json: bool,
+) -> std::process::ExitCode {
+    use host_planner::problems::wing_rock::WingRockProblem;
+    use host_planner::scenario::Scenario;
+    use host_planner::scp::ScpSettings;
+    let sc = match Scenario::load(path) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    let plan = match &sc.wing_rock {
+        Some(w) => match WingRockProblem::new(w) {
+            Ok(p) => p.solve(&ScpSettings::default()),
+            Err(e) => {
+                eprintln!("error: {}: {e}", path.display());
+                return std::process::ExitCode::from(2);
+            }
+        },
+        None => {
+            eprintln!("error: {}: no problem table", path.display());
+            return std::process::ExitCode::from(2);
+        }
+    };
+    if let Err(e) = std::fs::create_dir_all(out) {
+        eprintln!("error: cannot create {}: {e}", out.display());
+        return std::process::ExitCode::FAILURE;
+    }
+    if let Err(e) = harness::csvlog::write_plan(&out.join("plan.csv"), &plan) {
+        eprintln!("error: cannot write plan.csv: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
+    let mut summary = serde_json::json!({
+        "scenario": sc.name,
+        "status": plan.status,
+        "certified": plan.certificate.certified,
+        "scp_iterations": plan.scp_iterations,
+        "solve_ms": plan.solve_ms,
+        "cost": plan.cost,
+        "mean_alpha": plan.mean_alpha(),
+        "max_omega": plan.max_omega(),
+        "max_velocity_margin_violation": 0.0,
+        "certificate_margins": plan.certificate.margins,
+        "certify_dt": plan.certificate.fine_dt,
+        "certified_points": plan.certificate.points,
+    });
+    if let Some((name, m)) = plan.certificate.binding() {
+        summary["binding_constraint"] = serde_json::json!({"name": name, "margin": m});
+    }
+    let text = summary.to_string();
+    if let Err(e) = std::fs::write(out.join("summary.json"), &text) {
+        eprintln!("error: cannot write summary.json: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
+    println!(
+        "plan {}: {:?}, certified {}",
+        sc.name, plan.status, plan.certificate.certified
+    );
+    println!(
+        "  SCP iterations {}, solve {:.1} ms, cost {:.4}",
+        plan.scp_iterations, plan.solve_ms, plan.cost
+    );
+    println!(
+        "  mean alpha {:.3}, max certified Omega {:.4} ({:.2} deg)",
+        plan.mean_alpha(),
+        plan.max_omega(),
+        plan.max_omega() / DEG
+    );
+    for (name, m) in &plan.certificate.margins {
+        println!("  margin {name}: {m:.6}");
+    }
+    println!(
+        "  wrote {} and summary.json",
+        out.join("plan.csv").display()
+    );
+    if json {
+        println!("{text}");
+    }
+    if plan.status.is_usable() && plan.certificate.certified {
         std::process::ExitCode::SUCCESS
     } else {
         std::process::ExitCode::FAILURE

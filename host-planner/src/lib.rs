@@ -1,8 +1,26 @@
-//! # host-planner — the DTMPC/ADTMPC planner (host side)
+//! # host-planner — Dynamic Tube MPC planning on the host
 //!
-//! Placeholder crate: the SCP planner on Clarabel arrives with the planner issue. It will
-//! turn a scenario into a `Plan` (nominal trajectory, feedforward, `α(t)` and a certified
-//! tube `Φ(t)`, `Ω(t)`) using the model and tube semantics of [`firmware_core`].
+//! Turns a scenario ([`scenario`]) into a [`plan::Plan`]: nominal trajectory, feedforward,
+//! bandwidth `α(t)` and a **certified** tube `Φ(t)`, `Ω(t)`, using the model and tube
+//! semantics of [`firmware_core`]. It never touches bytes or plants.
+//!
+//! | module | what | SPEC |
+//! |---|---|---|
+//! | [`trajectory`] | reference trajectories with jerk bounds, `α(t)` profiles | §8 |
+//! | [`scenario`] | TOML scenario files, validated with errors naming file and key | — |
+//! | [`subproblem`] | the convex subproblem, assembled for Clarabel | §5 |
+//! | [`scp`] | sequential convex programming settings and linearisations | §5 |
+//! | [`certify`] | sound re-propagation of a plan's tube on a fine grid | §3, §4 |
+//! | [`problems`] | the problems: wing rock (Problems 7, 10) | §5 |
+//! | [`plan`] | the plan, its status and certificate | §7 |
 #![deny(missing_docs)]
+
+pub mod certify;
+pub mod plan;
+pub mod problems;
+pub mod scenario;
+pub mod scp;
+pub mod subproblem;
+pub mod trajectory;
 
 pub use firmware_core;

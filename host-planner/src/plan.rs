@@ -1,0 +1,142 @@
+//! The planner's output: the nominal trajectory, feedforward, bandwidth and a **certified**
+//! tube, with the model it was computed with.
+
+use serde::Serialize;
+
+/// Outcome of a planning run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum PlanStatus {
+    /// Converged and certified.
+    Solved,
+    /// The SCP stopped at its iteration limit; the last iterate is certified.
+    IterationLimit,
+    /// A convex subproblem was infeasible; `binding` names the constraint family.
+    Infeasible {
+        /// The constraint that could not be met.
+        binding: String,
+    },
+    /// The optimised plan failed certification: `constraint` exceeded its limit by `by`.
+    CertificationFailed {
+        /// The constraint.
+        constraint: String,
+        /// By how much (in the constraint's units).
+        by: f64,
+    },
+    /// The solver failed for another reason.
+    SolverError {
+        /// What it said.
+        message: String,
+    },
+}
+
+impl PlanStatus {
+    /// `true` for a plan that can be flown (solved or iteration-limited, and certified).
+    pub fn is_usable(&self) -> bool {
+        matches!(self, PlanStatus::Solved | PlanStatus::IterationLimit)
+    }
+}
+
+/// One output's trajectory on the plan grid.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct OutputPlan {
+    /// `y*`.
+    pub y: Vec<f64>,
+    /// `ẏ*`.
+    pub ydot: Vec<f64>,
+    /// `ÿ*`.
+    pub yddot: Vec<f64>,
+    /// Feedforward `u*` (nominal model).
+    pub u: Vec<f64>,
+    /// Bandwidth `α`.
+    pub alpha: Vec<f64>,
+    /// Bandwidth rate `v = dα/dt` (per interval; last entry repeats).
+    pub v: Vec<f64>,
+    /// Certified boundary-layer thickness `Φ` at the grid points.
+    pub phi: Vec<f64>,
+    /// Certified tracking-error bound `Ω` at the grid points.
+    pub omega: Vec<f64>,
+}
+
+/// The model a plan was computed with (SPEC §7: plan and model switch together).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PlanModel {
+    /// `θ̂`.
+    pub theta_hat: Vec<f64>,
+    /// `θ̃` (half widths).
+    pub theta_tilde: Vec<f64>,
+    /// `D` per output.
+    pub disturbance: Vec<f64>,
+    /// `η` per output.
+    pub eta: Vec<f64>,
+    /// `λ` per output.
+    pub lambda: Vec<f64>,
+}
+
+/// What certification checked, on a grid at least as fine as the control rate.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Certificate {
+    /// `true` when every tightened constraint holds on the certified tube.
+    pub certified: bool,
+    /// Fine-grid step used (s).
+    pub fine_dt: f64,
+    /// Fine-grid points checked.
+    pub points: usize,
+    /// Per checked constraint: name, worst margin (limit − value; `≥ 0` holds).
+    pub margins: Vec<(String, f64)>,
+}
+
+impl Certificate {
+    /// The constraint with the smallest margin.
+    pub fn binding(&self) -> Option<&(String, f64)> {
+        self.margins.iter().min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+}
+
+/// A plan.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Plan {
+    /// Grid times.
+    pub t: Vec<f64>,
+    /// Per output.
+    pub outputs: Vec<OutputPlan>,
+    /// The model.
+    pub model: PlanModel,
+    /// `Φ(t0)` per output.
+    pub phi0: Vec<f64>,
+    /// `Ω(t0)` per output.
+    pub omega0: Vec<f64>,
+    /// Outcome.
+    pub status: PlanStatus,
+    /// SCP iterations.
+    pub scp_iterations: usize,
+    /// Wall time of the solve (ms).
+    pub solve_ms: f64,
+    /// Final cost.
+    pub cost: f64,
+    /// Certification.
+    pub certificate: Certificate,
+}
+
+impl Plan {
+    /// Mean `α` over all outputs and grid points.
+    pub fn mean_alpha(&self) -> f64 {
+        let (sum, n) = self
+            .outputs
+            .iter()
+            .flat_map(|o| o.alpha.iter())
+            .fold((0.0, 0usize), |(s, n), a| (s + a, n + 1));
+        if n == 0 {
+            0.0
+        } else {
+            sum / n as f64
+        }
+    }
+    /// Largest certified `Ω` over all outputs.
+    pub fn max_omega(&self) -> f64 {
+        self.outputs
+            .iter()
+            .flat_map(|o| o.omega.iter())
+            .fold(0.0, |a, b| a.max(*b))
+    }
+}

@@ -1,0 +1,333 @@
+//! Wing-rock bandwidth optimisation (thesis Problem 7; Problem 10 is the same with the box
+//! SMID returned). The reference `φ*(t)` is given; the decision is `α` on the plan grid.
+//!
+//! ```text
+//! min  Σ_k R (α_k − α_lo)² Δt
+//! s.t. Φ_{k+1} ≥ f(Φ_k, α_k), Φ_{k+1} ≥ f(Φ_k, α_{k+1})       (sound step with α_min, SPEC §3)
+//!      Ω_{k+1} ≥ e^{−λΔt} Ω_k + (1 − e^{−λΔt})/λ · Φ_j, j ∈ {k, k+1}
+//!      Ω_k ≤ φ̃_max (tightened after a failed certification),  α ∈ [α_lo, α_hi],
+//!      |α_{k+1} − α_k| ≤ v_max Δt,  α_0, Φ_0, Ω_0 given
+//! ```
+//!
+//! with `f(x, a) = e^{−aΔt}x + w̄_k (1 − e^{−aΔt})/a` and `w̄_k` the sound forcing bound of
+//! the interval (`Σ|θ̃_i||φ_i(x*)| + D + η` over the reference box, SPEC §9.3). `f` is
+//! linearised in `(Φ_k, α)` about the last iterate (SCP); the returned tube is certified on
+//! the fine grid ([`crate::certify`]).
+
+use crate::certify::{certify_tube, forcing_over, CertifiedTube};
+use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
+use crate::scenario::WingRockScenario;
+use crate::scp::{exponential_step, ScpSettings};
+use crate::subproblem::{SolveFailure, Subproblem};
+use crate::trajectory::{MinJerkMove, MinJerkSteps, Trajectory};
+use firmware_core::boundary_layer::SlidingGains;
+use firmware_core::model::{nominal_drift, Model, ParamBox, Uncertainty};
+use firmware_core::models::WingRock;
+use nalgebra::{Vector1, Vector4};
+
+/// The problem data, validated by [`crate::scenario`].
+pub struct WingRockProblem {
+    sc: WingRockScenario,
+    reference: MinJerkSteps<1>,
+    unc: Uncertainty<f64, 1, 4>,
+    gains: SlidingGains<f64, 1>,
+    t: Vec<f64>,
+    w: Vec<f64>,
+}
+
+impl WingRockProblem {
+    /// Builds the problem from a validated scenario.
+    pub fn new(sc: &WingRockScenario) -> Result<Self, String> {
+        let moves = sc
+            .reference
+            .iter()
+            .map(|m| MinJerkMove {
+                t0: m.t0,
+                t1: m.t1,
+                from: Vector1::new(m.from),
+                to: Vector1::new(m.to),
+            })
+            .collect();
+        let start = Vector1::new(sc.reference.first().map_or(0.0, |m| m.from));
+        let reference = MinJerkSteps::new(start, moves)?;
+        let theta = ParamBox::new(Vector4::from(sc.theta_lo), Vector4::from(sc.theta_hi))
+            .map_err(|e| e.to_string())?;
+        let unc = Uncertainty::new(theta, Vector1::new(sc.disturbance_bound))
+            .map_err(|e| e.to_string())?;
+        let gains = SlidingGains::new(Vector1::new(sc.lambda), Vector1::new(sc.eta))
+            .map_err(|e| e.to_string())?;
+        let n = (sc.t_final / sc.dt).round().max(1.0) as usize;
+        let t: Vec<f64> = (0..=n)
+            .map(|k| (k as f64 * sc.dt).min(sc.t_final))
+            .collect();
+        let w = t
+            .windows(2)
+            .map(|p| {
+                forcing_over(&WingRock, &unc, &gains, &reference, p[0], p[1])
+                    .map(|v| v.x)
+                    .ok_or("forcing bound failed")
+            })
+            .collect::<Result<Vec<f64>, _>>()?;
+        Ok(Self {
+            sc: sc.clone(),
+            reference,
+            unc,
+            gains,
+            t,
+            w,
+        })
+    }
+
+    /// The reference.
+    pub fn reference(&self) -> &MinJerkSteps<1> {
+        &self.reference
+    }
+
+    /// Exact (plan-grid) propagation of `(Φ, Ω)` for bandwidth knots `alpha`.
+    fn propagate(&self, alpha: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let dt = self.sc.dt;
+        let (mut phi, mut omega) = (vec![self.sc.phi0], vec![self.sc.omega0]);
+        let el = (-self.sc.lambda * dt).exp();
+        let gl = -(-self.sc.lambda * dt).exp_m1() / self.sc.lambda;
+        for k in 0..self.w.len() {
+            let a = alpha[k].min(alpha[k + 1]);
+            let p = exponential_step(phi[k], a, self.w[k], dt).0;
+            omega.push(el * omega[k] + gl * phi[k].max(p));
+            phi.push(p);
+        }
+        (phi, omega)
+    }
+
+    fn cost(&self, alpha: &[f64]) -> f64 {
+        alpha
+            .iter()
+            .map(|a| self.sc.weight_alpha * (a - self.sc.alpha_lo).powi(2) * self.sc.dt)
+            .sum()
+    }
+
+    /// One convex subproblem about `(alpha, phi)` with trust radius `rho` and `Ω ≤ omega_cap`.
+    fn subproblem(&self, alpha: &[f64], phi: &[f64], rho: f64, omega_cap: f64) -> Subproblem {
+        let n1 = alpha.len();
+        let (ia, ip, io) = (0, n1, 2 * n1);
+        let sc = &self.sc;
+        let mut sp = Subproblem::new(3 * n1);
+        let dt = sc.dt;
+        for (k, a) in alpha.iter().enumerate() {
+            sp.add_square(ia + k, 2.0 * sc.weight_alpha * dt);
+            sp.add_linear(ia + k, -2.0 * sc.weight_alpha * dt * sc.alpha_lo);
+            sp.bounds(ia + k, sc.alpha_lo.max(a - rho), sc.alpha_hi.min(a + rho));
+            sp.bounds(io + k, f64::NEG_INFINITY, omega_cap);
+        }
+        sp.equal(vec![(ia, 1.0)], sc.alpha0);
+        sp.equal(vec![(ip, 1.0)], sc.phi0);
+        sp.equal(vec![(io, 1.0)], sc.omega0);
+        let el = (-sc.lambda * dt).exp();
+        let gl = -(-sc.lambda * dt).exp_m1() / sc.lambda;
+        #[allow(clippy::needless_range_loop)] // k indexes α, Φ and w̄ together
+        for k in 0..n1 - 1 {
+            let dv = sc.alpha_rate_max * dt;
+            sp.at_most(vec![(ia + k + 1, 1.0), (ia + k, -1.0)], dv);
+            sp.at_most(vec![(ia + k + 1, -1.0), (ia + k, 1.0)], dv);
+            for ka in [k, k + 1] {
+                let (f, fx, fa) = exponential_step(phi[k], alpha[ka], self.w[k], dt);
+                // Φ_{k+1} ≥ f + fx (Φ_k − Φ̄_k) + fa (α − ᾱ)
+                sp.at_most(
+                    vec![(ip + k + 1, -1.0), (ip + k, fx), (ia + ka, fa)],
+                    -f + fx * phi[k] + fa * alpha[ka],
+                );
+            }
+            for j in [k, k + 1] {
+                sp.at_most(vec![(io + k + 1, -1.0), (io + k, el), (ip + j, gl)], 0.0);
+            }
+        }
+        sp
+    }
+
+    /// Solves Problem 7 by SCP from the ramp `α = min(α_hi, α0 + v_max t)`, then certifies.
+    pub fn solve(&self, settings: &ScpSettings) -> Plan {
+        let start = std::time::Instant::now();
+        let sc = &self.sc;
+        let mut alpha: Vec<f64> = self
+            .t
+            .iter()
+            .map(|t| (sc.alpha0 + sc.alpha_rate_max * t).min(sc.alpha_hi))
+            .collect();
+        let mut margin = 0.0;
+        let mut iterations = 0;
+        let mut status = PlanStatus::IterationLimit;
+        let mut certificate = Certificate::default();
+        let mut certified_tube = None;
+        'rounds: for _round in 0..=settings.certification_rounds {
+            let cap = sc.omega_max * (1.0 - margin);
+            let mut rho = settings.trust_region;
+            let (mut phi, _) = self.propagate(&alpha);
+            let mut converged = false;
+            while iterations < settings.max_iterations {
+                iterations += 1;
+                let sol = match self.subproblem(&alpha, &phi, rho, cap).solve() {
+                    Ok(s) => s,
+                    Err(SolveFailure::Infeasible) if rho < sc.alpha_hi - sc.alpha_lo => {
+                        rho *= 2.0;
+                        continue;
+                    }
+                    Err(SolveFailure::Infeasible) => {
+                        status = PlanStatus::Infeasible { binding: format!("omega_max: Omega <= {cap:.6} rad is unreachable within alpha <= {}", sc.alpha_hi) };
+                        break 'rounds;
+                    }
+                    Err(e) => {
+                        status = PlanStatus::SolverError {
+                            message: format!("{e:?}"),
+                        };
+                        break 'rounds;
+                    }
+                };
+                // The interior-point solution meets equalities to ~1e-9: pin α0 exactly.
+                let mut new_alpha: Vec<f64> = sol.x[..alpha.len()]
+                    .iter()
+                    .map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi))
+                    .collect();
+                if let Some(a0) = new_alpha.first_mut() {
+                    *a0 = sc.alpha0;
+                }
+                let (new_phi, new_omega) = self.propagate(&new_alpha);
+                let worst = new_omega.iter().fold(0.0f64, |a, b| a.max(*b));
+                let step = new_alpha
+                    .iter()
+                    .zip(&alpha)
+                    .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+                if worst > cap * (1.0 + settings.feasibility_tol) {
+                    // The linearisation overshot: reject, shrink the trust region.
+                    rho *= 0.5;
+                    if rho < settings.step_tol {
+                        break;
+                    }
+                    continue;
+                }
+                let cost_change = (self.cost(&new_alpha) - self.cost(&alpha)).abs();
+                if step >= 0.99 * rho {
+                    // The trust region bound the step and the model held: widen it.
+                    rho = (2.0 * rho).min(settings.trust_region);
+                }
+                alpha = new_alpha;
+                phi = new_phi;
+                if step < settings.step_tol
+                    || cost_change <= settings.cost_tol * self.cost(&alpha).max(1e-12)
+                {
+                    converged = true;
+                    break;
+                }
+            }
+            let Some(tube) = certify_tube(
+                &WingRock,
+                &self.unc,
+                &self.gains,
+                &self.reference,
+                &self.t,
+                &alpha.iter().map(|a| Vector1::new(*a)).collect::<Vec<_>>(),
+                Vector1::new(sc.phi0),
+                Vector1::new(sc.omega0),
+                sc.certify_dt,
+            ) else {
+                status = PlanStatus::SolverError {
+                    message: "certification propagation failed".into(),
+                };
+                break;
+            };
+            let worst = tube.omega_max.iter().fold(0.0f64, |a, b| a.max(b.x));
+            let rate = alpha
+                .windows(2)
+                .fold(0.0f64, |m, p| m.max((p[1] - p[0]).abs() / sc.dt));
+            let in_range = alpha.iter().fold(f64::INFINITY, |m, a| {
+                m.min((a - sc.alpha_lo).min(sc.alpha_hi - a))
+            });
+            certificate = Certificate {
+                certified: false,
+                fine_dt: tube.fine_dt,
+                points: tube.points,
+                margins: vec![
+                    ("omega_max".into(), sc.omega_max - worst),
+                    ("alpha_rate".into(), sc.alpha_rate_max * (1.0 + 1e-9) - rate),
+                    ("alpha_range".into(), in_range),
+                ],
+            };
+            certificate.certified = certificate.margins.iter().all(|(_, m)| *m >= 0.0);
+            certified_tube = Some(tube);
+            if certificate.certified {
+                status = if converged {
+                    PlanStatus::Solved
+                } else {
+                    PlanStatus::IterationLimit
+                };
+                break;
+            }
+            let (name, by) = certificate.binding().cloned().unwrap_or_default();
+            status = PlanStatus::CertificationFailed {
+                constraint: name,
+                by: -by,
+            };
+            margin += 1.5 * (-by).max(0.0) / sc.omega_max + 1e-4;
+        }
+        self.plan(
+            &alpha,
+            certified_tube.as_ref(),
+            status,
+            iterations,
+            start.elapsed().as_secs_f64() * 1e3,
+            certificate,
+        )
+    }
+
+    fn plan(
+        &self,
+        alpha: &[f64],
+        tube: Option<&CertifiedTube<1>>,
+        status: PlanStatus,
+        scp_iterations: usize,
+        solve_ms: f64,
+        certificate: Certificate,
+    ) -> Plan {
+        let sc = &self.sc;
+        let mut out = OutputPlan::default();
+        for (k, t) in self.t.iter().enumerate() {
+            let r = self.reference.sample(*t);
+            let f_hat = nominal_drift(&WingRock, &r.state(), &self.unc.theta).x;
+            out.y.push(r.y.x);
+            out.ydot.push(r.ydot.x);
+            out.yddot.push(r.yddot.x);
+            out.u.push(
+                WingRock
+                    .solve_input(&r.state(), &Vector1::new(r.yddot.x - f_hat))
+                    .map_or(f64::NAN, |u| u.x),
+            );
+            out.alpha.push(alpha[k]);
+            let v = if k + 1 < alpha.len() {
+                (alpha[k + 1] - alpha[k]) / sc.dt
+            } else {
+                0.0
+            };
+            out.v.push(v);
+            if let Some(tb) = tube {
+                out.phi.push(tb.phi[k].x);
+                out.omega.push(tb.omega[k].x);
+            }
+        }
+        Plan {
+            t: self.t.clone(),
+            outputs: vec![out],
+            model: PlanModel {
+                theta_hat: self.unc.theta.estimate().iter().copied().collect(),
+                theta_tilde: self.unc.theta.half_width().iter().copied().collect(),
+                disturbance: vec![sc.disturbance_bound],
+                eta: vec![sc.eta],
+                lambda: vec![sc.lambda],
+            },
+            phi0: vec![sc.phi0],
+            omega0: vec![sc.omega0],
+            status,
+            scp_iterations,
+            solve_ms,
+            cost: self.cost(alpha),
+            certificate,
+        }
+    }
+}

@@ -1,0 +1,66 @@
+//! Sequential convex programming: settings and the exponential-step linearisation shared by
+//! the problems.
+//!
+//! Each iteration linearises the non-convex parts about the last iterate, solves the convex
+//! subproblem ([`crate::subproblem`]) inside a trust region, re-propagates the tube exactly
+//! from the new decision, and accepts the step only if the re-propagated iterate meets the
+//! tightened constraints within `feasibility_tol` (otherwise the trust region shrinks). It
+//! stops when the largest change of the decision falls below `step_tol` or the cost changes
+//! by less than `cost_tol` (relative). The returned plan is then certified; a failed
+//! certification tightens the violated constraint by the measured excess and resumes.
+
+/// SCP settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ScpSettings {
+    /// Iteration limit.
+    pub max_iterations: usize,
+    /// Initial trust-region radius (in the decision's units).
+    pub trust_region: f64,
+    /// Convergence: largest decision change below this …
+    pub step_tol: f64,
+    /// … or relative cost change below this.
+    pub cost_tol: f64,
+    /// A re-propagated iterate may exceed a tightened limit by this relative amount during
+    /// the iterations (the linearisation error); the certified tube decides at the end.
+    pub feasibility_tol: f64,
+    /// Certification rounds: after a failed certification the constraint is tightened by
+    /// the measured excess and the SCP resumes, at most this many times.
+    pub certification_rounds: usize,
+}
+
+impl Default for ScpSettings {
+    fn default() -> Self {
+        Self {
+            max_iterations: 20,
+            trust_region: 2.0,
+            step_tol: 1e-2,
+            cost_tol: 1e-3,
+            feasibility_tol: 2e-2,
+            certification_rounds: 4,
+        }
+    }
+}
+
+/// The exponential step `f(x, a) = e^{−aΔ} x + w (1 − e^{−aΔ})/a` (SPEC §3) and its partial
+/// derivatives `(f, ∂f/∂x, ∂f/∂a)`, for `a > 0`. `f` decreases in `a` for `x, w ≥ 0`.
+pub fn exponential_step(x: f64, a: f64, w: f64, dt: f64) -> (f64, f64, f64) {
+    let e = (-a * dt).exp();
+    let g = -(-a * dt).exp_m1() / a;
+    let dg = (dt * e * a - (1.0 - e)) / (a * a);
+    (e * x + w * g, e, -dt * e * x + w * dg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exponential_step_derivatives_match_finite_differences() {
+        let (x, a, w, dt) = (0.3, 4.0, 1.2, 0.02);
+        let (f, fx, fa) = exponential_step(x, a, w, dt);
+        let h = 1e-6;
+        assert!(((exponential_step(x + h, a, w, dt).0 - f) / h - fx).abs() < 1e-6);
+        assert!(((exponential_step(x, a + h, w, dt).0 - f) / h - fa).abs() < 1e-6);
+        assert!(fa < 0.0);
+    }
+}

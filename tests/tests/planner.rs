@@ -1,0 +1,186 @@
+//! The wing-rock planner (thesis Problems 7 and 10): shipped scenarios plan and certify,
+//! bandwidth drops with a tighter box (Fig. 6-11), bad files are rejected by key,
+//! infeasible requirements end in a status, and SCP finds a known optimum.
+
+use host_planner::plan::{Plan, PlanStatus};
+use host_planner::problems::wing_rock::WingRockProblem;
+use host_planner::scenario::{Scenario, WingRockScenario};
+use host_planner::scp::ScpSettings;
+use std::path::{Path, PathBuf};
+
+fn scenarios_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios")
+}
+
+fn load(name: &str) -> WingRockScenario {
+    Scenario::load(&scenarios_dir().join(name))
+        .unwrap()
+        .wing_rock
+        .unwrap()
+}
+
+fn plan(sc: &WingRockScenario) -> Plan {
+    WingRockProblem::new(sc)
+        .unwrap()
+        .solve(&ScpSettings::default())
+}
+
+fn assert_certified(sc: &WingRockScenario, p: &Plan) {
+    assert!(p.status.is_usable(), "{:?}", p.status);
+    assert!(p.certificate.certified, "{:?}", p.certificate);
+    assert!(p.certificate.fine_dt <= sc.certify_dt);
+    assert!(
+        p.max_omega() <= sc.omega_max,
+        "Ω = {} > {}",
+        p.max_omega(),
+        sc.omega_max
+    );
+    let a = &p.outputs[0].alpha;
+    assert!(a.iter().all(|x| *x >= sc.alpha_lo && *x <= sc.alpha_hi));
+    assert!(a
+        .windows(2)
+        .all(|w| (w[1] - w[0]).abs() <= sc.alpha_rate_max * sc.dt * (1.0 + 1e-9)));
+    assert_eq!(a[0], sc.alpha0);
+}
+
+#[test]
+fn every_shipped_wing_rock_scenario_plans_and_certifies() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(scenarios_dir()).unwrap() {
+        let path = entry.unwrap().path();
+        let sc = Scenario::load(&path).unwrap();
+        if let Some(w) = sc.wing_rock {
+            let p = plan(&w);
+            println!(
+                "{}: {:?}, {} SCP iterations, {:.1} ms, mean α {:.3}, max Ω {:.3}°",
+                sc.name,
+                p.status,
+                p.scp_iterations,
+                p.solve_ms,
+                p.mean_alpha(),
+                p.max_omega().to_degrees()
+            );
+            assert_certified(&w, &p);
+            n += 1;
+        }
+    }
+    assert!(n >= 2);
+}
+
+#[test]
+fn bandwidth_rises_during_large_roll_and_the_requirement_binds() {
+    let sc = load("wing-rock-dtmpc.toml");
+    let p = plan(&sc);
+    assert_certified(&sc, &p);
+    let o = &p.outputs[0];
+    // At rest before the first move α stays near α_lo; during the ±30° roll it must rise.
+    let before = o
+        .alpha
+        .iter()
+        .zip(&p.t)
+        .filter(|(_, t)| **t < 0.5)
+        .map(|(a, _)| *a)
+        .fold(0.0, f64::max);
+    let during = o
+        .alpha
+        .iter()
+        .zip(&p.t)
+        .filter(|(_, t)| **t > 5.5 && **t < 7.5)
+        .map(|(a, _)| *a)
+        .fold(0.0, f64::max);
+    assert!(during > before + 1.0, "α before {before}, during {during}");
+    // The requirement is what drives it: the certified Ω comes within 2 % of φ̃_max.
+    assert!(p.max_omega() > 0.98 * sc.omega_max);
+}
+
+#[test]
+fn a_tighter_parameter_box_lowers_the_optimal_bandwidth() {
+    let wide = plan(&load("wing-rock-dtmpc.toml"));
+    let tight = plan(&load("wing-rock-adtmpc.toml"));
+    println!(
+        "mean α: box of Table 4.3 {:.3}, after SMID {:.3}, factor {:.2} (thesis Fig. 6-11: 2.12)",
+        wide.mean_alpha(),
+        tight.mean_alpha(),
+        wide.mean_alpha() / tight.mean_alpha()
+    );
+    assert!(tight.mean_alpha() < wide.mean_alpha());
+    assert!(tight.cost < wide.cost);
+}
+
+#[test]
+fn scp_finds_the_known_optimum_when_the_requirement_cannot_bind() {
+    // No uncertainty and no disturbance: the cheapest bandwidth α ≡ α_lo is optimal.
+    let mut sc = load("wing-rock-dtmpc.toml");
+    sc.theta_lo = [-32.7, 1.43, -5.48, 0.1];
+    sc.theta_hi = sc.theta_lo;
+    sc.disturbance_bound = 0.0;
+    sc.alpha0 = sc.alpha_lo;
+    let p = plan(&sc);
+    assert_eq!(p.status, PlanStatus::Solved);
+    // Clarabel stops at an absolute gap of 1e-8; with the cost Σ R Δt (α − α_lo)² over 241
+    // knots (R Δt = 0.005) that allows |α − α_lo| up to √(1e-8 / (0.005 · 241)) ≈ 2.9e-3.
+    assert!(
+        p.outputs[0]
+            .alpha
+            .iter()
+            .all(|a| (a - sc.alpha_lo).abs() < 2.9e-3),
+        "{:?}",
+        p.outputs[0].alpha
+    );
+    // (Clarabel's tolerances apply to its equilibrated problem, so allow 1e-6 ≪ the 7.4 of
+    // the real scenario.)
+    assert!(p.cost < 1e-6, "cost {}", p.cost);
+    // From the ramp up to α_hi = 10 with a trust region of 2: three steps down, one to confirm.
+    assert!(p.scp_iterations <= 4, "{} iterations", p.scp_iterations);
+}
+
+#[test]
+fn an_unreachable_requirement_is_a_status_naming_it() {
+    let mut sc = load("wing-rock-dtmpc.toml");
+    sc.omega_max = 0.02; // ~1.1°: impossible with α ≤ 10
+    let p = plan(&sc);
+    match &p.status {
+        PlanStatus::Infeasible { binding } => assert!(binding.contains("omega_max"), "{binding}"),
+        PlanStatus::CertificationFailed { constraint, .. } => assert_eq!(constraint, "omega_max"),
+        other => panic!("expected infeasible, got {other:?}"),
+    }
+    assert!(!p.status.is_usable() || !p.certificate.certified);
+}
+
+fn bad(edit: &str, find: &str, key: &str) {
+    let text = std::fs::read_to_string(scenarios_dir().join("wing-rock-dtmpc.toml")).unwrap();
+    assert!(text.contains(find), "fixture lacks {find}");
+    let text = text.replacen(find, edit, 1);
+    let err = Scenario::parse(&text, "bad.toml").unwrap_err();
+    assert_eq!(err.file, "bad.toml");
+    assert!(err.key.contains(key) || err.reason.contains(key), "{err}");
+    assert!(!err.to_string().is_empty());
+}
+
+#[test]
+fn bad_scenarios_are_rejected_with_the_file_and_key() {
+    bad("alpha_lo = 12.0", "alpha_lo = 4.0", "wing_rock.alpha_lo");
+    bad("eta = nan", "eta = 0.0994838", "wing_rock.eta");
+    bad("lambda = -2.0", "lambda = 2.0", "wing_rock.lambda");
+    bad("phi0 = 0.0", "phi0 = 0.261799", "wing_rock.phi0");
+    bad(
+        "theta_lo = [-35.2, 2.5, -6.68, 0.08]",
+        "theta_lo = [-35.2, 0.93, -6.68, 0.08]",
+        "wing_rock.theta_lo[1]",
+    );
+    bad(
+        "certify_dt = 0.5",
+        "certify_dt = 0.001",
+        "wing_rock.certify_dt",
+    );
+    bad("alpha0 = 20.0", "alpha0 = 4.0", "wing_rock.alpha0");
+    bad("t1 = 0.5", "t1 = 3.0", "wing_rock.reference[0]");
+    bad("speed = 3.0\nlambda = 2.0", "lambda = 2.0", "speed");
+    bad(
+        "omega_max = inf",
+        "omega_max = 0.174533",
+        "wing_rock.omega_max",
+    );
+    let err = Scenario::parse("name = \"x\"\n", "empty.toml").unwrap_err();
+    assert_eq!(err.key, "wing_rock");
+}
