@@ -14,7 +14,7 @@
 
 use crate::disturbance::Disturbance;
 use crate::plant::{rk4_step, Plant};
-use crate::reference::{AlphaProfile, Trajectory};
+use crate::reference::{BandwidthProfile, Trajectory};
 use crate::sensor::AccelSensor;
 use firmware_core::boundary_layer::{sliding_variable, BoundaryLayerController, SlidingGains};
 use firmware_core::model::{Model, OutputState, ParamBox, Uncertainty};
@@ -62,7 +62,7 @@ pub struct Scenario<const M: usize, const P: usize, Mo, Pl> {
     /// The reference.
     pub reference: Box<dyn Trajectory<M>>,
     /// Bandwidth profile.
-    pub alpha: AlphaProfile<M>,
+    pub alpha: Box<dyn BandwidthProfile<M>>,
     /// Bandwidth limits `[α_lo, α_hi]`, `v_max` the firmware enforces on the profile.
     pub alpha_limits: BandwidthLimits<f64>,
     /// Disturbance realisation.

@@ -109,7 +109,7 @@ pub fn demo() -> (Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig) {
         uncertainty: unc,
         gains,
         reference: Box::new(MinJerkSteps::<1>::wing_rock_roll()),
-        alpha: AlphaProfile::constant(Vector1::new(WING_ROCK_ALPHA.1)),
+        alpha: Box::new(AlphaProfile::constant(Vector1::new(WING_ROCK_ALPHA.1))),
         alpha_limits: limits(WING_ROCK_ALPHA),
         disturbance: Disturbance::new(
             DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
@@ -378,7 +378,7 @@ pub fn wing_rock_from_draw<T: Real>(
         uncertainty: unc,
         gains,
         reference: Box::new(reference),
-        alpha: draw.alpha(WING_ROCK_ALPHA),
+        alpha: Box::new(draw.alpha::<1>(WING_ROCK_ALPHA)),
         alpha_limits: limits(WING_ROCK_ALPHA),
         disturbance: Disturbance::new(kind, unc.disturbance, cfg.duration, draw.seeds.0),
         sensor: draw.sensor(WING_ROCK_D, [0.0, 0.1, 0.5, 1.0]),
@@ -440,7 +440,7 @@ pub fn drag3d_from_draw<T: Real>(
         uncertainty: unc,
         gains,
         reference: Box::new(reference),
-        alpha: draw.alpha(DRAG_ALPHA),
+        alpha: Box::new(draw.alpha::<3>(DRAG_ALPHA)),
         alpha_limits: limits(DRAG_ALPHA),
         disturbance: Disturbance::new(kind, unc.disturbance, cfg.duration, draw.seeds.0),
         sensor: draw.sensor(DRAG_D, [0.0, 0.5, 1.0, 2.0]),
@@ -511,7 +511,7 @@ pub fn smid_drag<T: Real>(
         gains,
         x0: OutputState::new(reference.offset, Vector3::new(0.0, 2.0, 0.0)),
         reference: Box::new(reference),
-        alpha: AlphaProfile::constant(Vector3::repeat(2.0)),
+        alpha: Box::new(AlphaProfile::constant(Vector3::repeat(2.0))),
         alpha_limits: limits(DRAG_ALPHA),
         disturbance: Disturbance::new(
             DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
@@ -527,4 +527,59 @@ pub fn smid_drag<T: Real>(
         tube0: (Vector3::repeat(0.3), Vector3::repeat(0.0)),
     };
     (sc, cfg)
+}
+
+/// Flies a wing-rock plan: the plan's reference and bandwidth `α(t)`, its `Φ0`, `Ω0` and
+/// model box, against a true plant `truth ∈ Θ`, disturbance `kind` (bound `D` of the
+/// scenario) and an initial sliding error `s0_frac · Φ0` (`ỹ0 = 0`, since `Ω0` may be 0).
+pub fn wing_rock_plan_flight(
+    problem: &host_planner::problems::wing_rock::WingRockProblem,
+    plan: &host_planner::plan::Plan,
+    truth: [f64; 4],
+    kind: DisturbanceKind,
+    s0_frac: f64,
+    seed: u64,
+) -> Result<(Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig), String> {
+    let sc = problem.scenario();
+    let alpha = host_planner::trajectory::PiecewiseLinearAlpha::new(
+        plan.t.clone(),
+        plan.outputs[0]
+            .alpha
+            .iter()
+            .map(|a| Vector1::new(*a))
+            .collect(),
+    )?;
+    let theta = ParamBox::new(Vector4::from(sc.theta_lo), Vector4::from(sc.theta_hi))
+        .map_err(|e| e.to_string())?;
+    let unc =
+        Uncertainty::new(theta, Vector1::new(sc.disturbance_bound)).map_err(|e| e.to_string())?;
+    let gains = SlidingGains::new(Vector1::new(sc.lambda), Vector1::new(sc.eta))
+        .map_err(|e| e.to_string())?;
+    let mut cfg = wing_rock_timing(sc.t_final);
+    cfg.control_dt = sc.certify_dt;
+    let reference = problem.reference().clone();
+    let r0 = crate::reference::Trajectory::sample(&reference, 0.0);
+    let x0 = OutputState::new(
+        r0.y,
+        r0.ydot + Vector1::new(s0_frac.clamp(-1.0, 1.0) * sc.phi0),
+    );
+    let scenario = Scenario {
+        model: WingRock,
+        plant: WingRockPlant {
+            coefficients: truth,
+            input_gain: 1.0,
+        },
+        true_theta: Vector4::from(truth),
+        uncertainty: unc,
+        gains,
+        reference: Box::new(reference),
+        alpha: Box::new(alpha),
+        alpha_limits: BandwidthLimits::new(sc.alpha_lo, sc.alpha_hi, sc.alpha_rate_max)
+            .map_err(|e| e.to_string())?,
+        disturbance: Disturbance::new(kind, Vector1::new(sc.disturbance_bound), sc.t_final, seed),
+        sensor: AccelSensor::new(Vector1::new(0.0), NoiseMode::Uniform, seed),
+        x0,
+        tube0: (Vector1::new(sc.phi0), Vector1::new(sc.omega0)),
+    };
+    Ok((scenario, cfg))
 }

@@ -152,6 +152,46 @@ impl<const M: usize> Trajectory<M> for SumOfSines<M> {
     }
 }
 
+/// A bandwidth schedule `α(t)`.
+pub trait BandwidthProfile<const M: usize>: Sync {
+    /// `α(t)`.
+    fn at(&self, t: f64) -> SVector<f64, M>;
+}
+
+/// `α(t)` linear between knots (a plan's bandwidth), held beyond the ends.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PiecewiseLinearAlpha<const M: usize> {
+    t: Vec<f64>,
+    alpha: Vec<SVector<f64, M>>,
+}
+
+impl<const M: usize> PiecewiseLinearAlpha<M> {
+    /// Knots `(t_k, α_k)`, `t` strictly increasing and as long as `alpha`.
+    pub fn new(t: Vec<f64>, alpha: Vec<SVector<f64, M>>) -> Result<Self, String> {
+        if t.len() != alpha.len() || t.is_empty() {
+            return Err("need as many knot times as bandwidth values, at least one".into());
+        }
+        if t.windows(2).any(|w| w[1] <= w[0]) {
+            return Err("knot times must increase".into());
+        }
+        Ok(Self { t, alpha })
+    }
+}
+
+impl<const M: usize> BandwidthProfile<M> for PiecewiseLinearAlpha<M> {
+    fn at(&self, t: f64) -> SVector<f64, M> {
+        let k = self.t.partition_point(|tk| *tk <= t);
+        match (k.checked_sub(1), self.t.get(k)) {
+            (None, _) => self.alpha[0],
+            (Some(i), None) => self.alpha[i],
+            (Some(i), Some(t1)) => {
+                let s = (t - self.t[i]) / (t1 - self.t[i]);
+                self.alpha[i] + (self.alpha[i + 1] - self.alpha[i]) * s
+            }
+        }
+    }
+}
+
 /// `α_i(t) = mean_i + amp_i sin(ω_i t + ϕ_i)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AlphaProfile<const M: usize> {
@@ -187,6 +227,12 @@ impl<const M: usize> AlphaProfile<M> {
             let a = self.amplitude[i].abs();
             self.mean[i] - a >= lo && self.mean[i] + a <= hi && a * self.omega[i].abs() <= rate_max
         })
+    }
+}
+
+impl<const M: usize> BandwidthProfile<M> for AlphaProfile<M> {
+    fn at(&self, t: f64) -> SVector<f64, M> {
+        AlphaProfile::at(self, t)
     }
 }
 

@@ -184,3 +184,51 @@ fn bad_scenarios_are_rejected_with_the_file_and_key() {
     let err = Scenario::parse("name = \"x\"\n", "empty.toml").unwrap_err();
     assert_eq!(err.key, "wing_rock");
 }
+
+/// The certified plan flown by the f32 firmware against true plants at the corners of Θ
+/// with the adversarial disturbance: the state never leaves the tube, and the roll error
+/// stays within the requirement φ̃_max.
+#[test]
+fn planned_bandwidth_keeps_the_closed_loop_inside_the_requirement() {
+    use harness::closed_loop::run;
+    use harness::disturbance::DisturbanceKind;
+    use harness::scenarios::wing_rock_plan_flight;
+    let sc = load("wing-rock-dtmpc.toml");
+    let problem = WingRockProblem::new(&sc).unwrap();
+    let p = problem.solve(&ScpSettings::default());
+    assert_certified(&sc, &p);
+    for (i, corner) in [0u32, 5, 10, 15].into_iter().enumerate() {
+        let truth: [f64; 4] = std::array::from_fn(|j| {
+            if corner & (1 << j) != 0 {
+                sc.theta_hi[j]
+            } else {
+                sc.theta_lo[j]
+            }
+        });
+        for kind in [
+            DisturbanceKind::SignOfS,
+            DisturbanceKind::BangBang { mean_switch_s: 0.3 },
+        ] {
+            let (flight, mut cfg) = wing_rock_plan_flight(
+                &problem,
+                &p,
+                truth,
+                kind,
+                if i % 2 == 0 { 0.99 } else { -0.99 },
+                i as u64,
+            )
+            .unwrap();
+            cfg.log_every = 1;
+            let mut max_err: f64 = 0.0;
+            let s = run::<f32, 1, 4, _, _>(flight, &cfg, |row| {
+                max_err = max_err.max((row.x.y.x - row.r.y.x).abs())
+            });
+            assert!(s.inside(), "corner {corner} {kind:?}: {s:?}");
+            assert!(
+                max_err <= sc.omega_max,
+                "roll error {max_err} > {}",
+                sc.omega_max
+            );
+        }
+    }
+}

@@ -78,6 +78,11 @@ impl WingRockProblem {
         })
     }
 
+    /// The scenario.
+    pub fn scenario(&self) -> &WingRockScenario {
+        &self.sc
+    }
+
     /// The reference.
     pub fn reference(&self) -> &MinJerkSteps<1> {
         &self.reference
