@@ -311,18 +311,36 @@ fn plan_command(
             return std::process::ExitCode::from(2);
         }
     };
-    let plan = match &sc.wing_rock {
-        Some(w) => match WingRockProblem::new(w) {
-            Ok(p) => p.solve(&ScpSettings::default()),
+    let settings = ScpSettings::default();
+    let (plan, min_obstacle_margin) = if let Some(w) = &sc.wing_rock {
+        match WingRockProblem::new(w) {
+            Ok(p) => (p.solve(&settings), None),
             Err(e) => {
                 eprintln!("error: {}: {e}", path.display());
                 return std::process::ExitCode::from(2);
             }
-        },
-        None => {
-            eprintln!("error: {}: no problem table", path.display());
-            return std::process::ExitCode::from(2);
         }
+    } else if let Some(c) = &sc.collision {
+        match host_planner::problems::collision::CollisionProblem::new(c) {
+            Ok(mut p) => {
+                let (plan, _) = p.solve(&settings);
+                let margin = (!c.obstacles.is_empty()).then(|| {
+                    plan.certificate
+                        .margins
+                        .iter()
+                        .find(|(n, _)| n == "obstacle")
+                        .map_or(f64::NAN, |(_, m)| *m)
+                });
+                (plan, margin)
+            }
+            Err(e) => {
+                eprintln!("error: {}: {e}", path.display());
+                return std::process::ExitCode::from(2);
+            }
+        }
+    } else {
+        eprintln!("error: {}: no problem table", path.display());
+        return std::process::ExitCode::from(2);
     };
     if let Err(e) = std::fs::create_dir_all(out) {
         eprintln!("error: cannot create {}: {e}", out.display());
@@ -341,11 +359,14 @@ fn plan_command(
         "cost": plan.cost,
         "mean_alpha": plan.mean_alpha(),
         "max_omega": plan.max_omega(),
-        "max_velocity_margin_violation": 0.0,
+        "max_velocity_margin_violation": plan.certificate.margins.iter().find(|(n, _)| n == "velocity").map_or(0.0, |(_, m)| (-m).max(0.0)),
         "certificate_margins": plan.certificate.margins,
         "certify_dt": plan.certificate.fine_dt,
         "certified_points": plan.certificate.points,
     });
+    if let Some(m) = min_obstacle_margin {
+        summary["min_obstacle_margin"] = serde_json::json!(m);
+    }
     if let Some((name, m)) = plan.certificate.binding() {
         summary["binding_constraint"] = serde_json::json!({"name": name, "margin": m});
     }

@@ -18,6 +18,96 @@ pub struct Scenario {
     pub description: String,
     /// Wing-rock bandwidth optimisation (thesis Problems 7 and 10).
     pub wing_rock: Option<WingRockScenario>,
+    /// Collision-avoidance DTMPC for the drag double integrator (thesis Problem 6).
+    pub collision: Option<CollisionScenario>,
+}
+
+/// A cylinder-like obstacle `‖H(r − c)‖ ≥ radius` with `H = diag(shape)`.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Obstacle {
+    /// Centre `p_c` (m).
+    pub center: [f64; 3],
+    /// Radius `r_o` (m).
+    pub radius: f64,
+    /// Diagonal of `H` (e.g. `[1, 1, 0]` for a vertical cylinder).
+    #[serde(default = "vertical_cylinder")]
+    pub shape: [f64; 3],
+}
+
+fn vertical_cylinder() -> [f64; 3] {
+    [1.0, 1.0, 0.0]
+}
+
+/// How the planner bounds the drag model error along the nominal trajectory.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum UncertaintyKind {
+    /// `Δ_F(x*) = θ̃ ‖ṙ*‖ |ṙ*_i|` (the thesis's state-dependent bound).
+    #[default]
+    StateDependent,
+    /// The constant worst case over the speed range, `θ̃ ṙ_max²` (thesis Fig. 4-4's comparison).
+    Constant,
+}
+
+/// Collision avoidance with the drag model (thesis Problem 6, Table 4.1; SPEC §8).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CollisionScenario {
+    /// Start position.
+    pub r0: [f64; 3],
+    /// Final position.
+    pub rf: [f64; 3],
+    /// Start velocity.
+    pub v0: [f64; 3],
+    /// Final velocity.
+    pub vf: [f64; 3],
+    /// Gravity (m/s²).
+    pub gravity: [f64; 3],
+    /// `C_d` box lower bound.
+    pub cd_lo: f64,
+    /// `C_d` box upper bound.
+    pub cd_hi: f64,
+    /// How the model error is bounded along the trajectory.
+    #[serde(default)]
+    pub uncertainty: UncertaintyKind,
+    /// Disturbance bound `D` per axis (m/s²).
+    pub disturbance_bound: f64,
+    /// `η`.
+    pub eta: f64,
+    /// `λ`.
+    pub lambda: f64,
+    /// `α_lo`.
+    pub alpha_lo: f64,
+    /// `α_hi`.
+    pub alpha_hi: f64,
+    /// `v_max` of `α̇`.
+    pub alpha_rate_max: f64,
+    /// Fix `α` to this constant instead of optimising it (thesis Fig. 4-4).
+    pub alpha_fixed: Option<f64>,
+    /// Actuator limit `u_max` on `‖u + g‖` (SPEC §9.5).
+    pub u_max: f64,
+    /// Speed limit `ṙ_max` per axis.
+    pub speed_max: f64,
+    /// `Φ(t0)` per axis.
+    pub phi0: [f64; 3],
+    /// `Ω(t0)` per axis.
+    pub omega0: [f64; 3],
+    /// Horizon (s).
+    pub t_final: f64,
+    /// Plan grid intervals.
+    pub intervals: usize,
+    /// Certification step (s): at least as fine as the control rate.
+    pub certify_dt: f64,
+    /// Effort weight `Q`.
+    pub weight_effort: f64,
+    /// Bandwidth weight `R`.
+    pub weight_alpha: f64,
+    /// Terminal bandwidth weight `R_f`.
+    pub weight_alpha_final: f64,
+    /// Obstacles.
+    #[serde(default)]
+    pub obstacles: Vec<Obstacle>,
 }
 
 /// One minimum-jerk roll move.
@@ -125,11 +215,16 @@ impl Scenario {
     }
 
     fn validate(&self) -> Result<(), (String, String)> {
-        match &self.wing_rock {
-            Some(w) => w.validate().map_err(|(k, r)| (format!("wing_rock.{k}"), r)),
-            None => Err((
+        match (&self.wing_rock, &self.collision) {
+            (Some(w), None) => w.validate().map_err(|(k, r)| (format!("wing_rock.{k}"), r)),
+            (None, Some(c)) => c.validate().map_err(|(k, r)| (format!("collision.{k}"), r)),
+            (Some(_), Some(_)) => Err((
+                "collision".into(),
+                "one problem table per file: both [wing_rock] and [collision] given".into(),
+            )),
+            (None, None) => Err((
                 "wing_rock".into(),
-                "no problem table: expected [wing_rock]".into(),
+                "no problem table: expected [wing_rock] or [collision]".into(),
             )),
         }
     }
@@ -243,6 +338,103 @@ impl WingRockScenario {
             }
             last = m.t1;
             at = m.to;
+        }
+        Ok(())
+    }
+}
+
+impl CollisionScenario {
+    fn validate(&self) -> Result<(), (String, String)> {
+        for (name, v) in [
+            ("r0", self.r0),
+            ("rf", self.rf),
+            ("v0", self.v0),
+            ("vf", self.vf),
+            ("gravity", self.gravity),
+            ("omega0", self.omega0),
+        ] {
+            for (j, x) in v.iter().enumerate() {
+                finite(&format!("{name}[{j}]"), *x)?;
+            }
+        }
+        for (j, x) in self.phi0.iter().enumerate() {
+            positive(&format!("phi0[{j}]"), *x)?;
+        }
+        for (j, x) in self.omega0.iter().enumerate() {
+            nonnegative(&format!("omega0[{j}]"), *x)?;
+        }
+        nonnegative("cd_lo", self.cd_lo)?;
+        finite("cd_hi", self.cd_hi)?;
+        if self.cd_lo > self.cd_hi {
+            return Err((
+                "cd_lo".into(),
+                format!("cd_lo = {} is above cd_hi = {}", self.cd_lo, self.cd_hi),
+            ));
+        }
+        nonnegative("disturbance_bound", self.disturbance_bound)?;
+        positive("eta", self.eta)?;
+        positive("lambda", self.lambda)?;
+        positive("alpha_lo", self.alpha_lo)?;
+        positive("alpha_hi", self.alpha_hi)?;
+        if self.alpha_lo > self.alpha_hi {
+            return Err((
+                "alpha_lo".into(),
+                format!(
+                    "alpha_lo = {} is above alpha_hi = {}",
+                    self.alpha_lo, self.alpha_hi
+                ),
+            ));
+        }
+        nonnegative("alpha_rate_max", self.alpha_rate_max)?;
+        if let Some(a) = self.alpha_fixed {
+            positive("alpha_fixed", a)?;
+            if a < self.alpha_lo || a > self.alpha_hi {
+                return Err((
+                    "alpha_fixed".into(),
+                    format!("alpha_fixed = {a} is outside [alpha_lo, alpha_hi]"),
+                ));
+            }
+        }
+        positive("u_max", self.u_max)?;
+        positive("speed_max", self.speed_max)?;
+        positive("t_final", self.t_final)?;
+        if self.intervals < 2 || self.intervals > 2000 {
+            return Err((
+                "intervals".into(),
+                format!("must be in 2..=2000, got {}", self.intervals),
+            ));
+        }
+        positive("certify_dt", self.certify_dt)?;
+        if self.certify_dt > self.t_final / self.intervals as f64 {
+            return Err((
+                "certify_dt".into(),
+                "must not be coarser than the plan grid".into(),
+            ));
+        }
+        nonnegative("weight_effort", self.weight_effort)?;
+        nonnegative("weight_alpha", self.weight_alpha)?;
+        nonnegative("weight_alpha_final", self.weight_alpha_final)?;
+        for (i, o) in self.obstacles.iter().enumerate() {
+            for j in 0..3 {
+                finite(&format!("obstacles[{i}].center[{j}]"), o.center[j])?;
+                nonnegative(&format!("obstacles[{i}].shape[{j}]"), o.shape[j])?;
+            }
+            positive(&format!("obstacles[{i}].radius"), o.radius)?;
+            for (name, p) in [("r0", self.r0), ("rf", self.rf)] {
+                let d = (0..3)
+                    .map(|j| (o.shape[j] * (p[j] - o.center[j])).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                if d <= o.radius {
+                    return Err((
+                        format!("obstacles[{i}]"),
+                        format!(
+                            "{name} lies inside this obstacle (distance {d:.3} <= radius {})",
+                            o.radius
+                        ),
+                    ));
+                }
+            }
         }
         Ok(())
     }

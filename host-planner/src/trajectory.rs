@@ -288,3 +288,77 @@ mod tests {
         check_derivatives(&r, 10.0);
     }
 }
+
+/// A piecewise-cubic reference through knots `(t_k, y_k, ẏ_k, ÿ_k)` with constant jerk
+/// `(ÿ_{k+1} − ÿ_k)/Δt_k` on each interval (C² — the planner's nominal trajectory); before
+/// the first knot it is the first cubic, after the last it keeps the last acceleration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CubicSpline<const M: usize> {
+    t: Vec<f64>,
+    y: Vec<SVector<f64, M>>,
+    ydot: Vec<SVector<f64, M>>,
+    yddot: Vec<SVector<f64, M>>,
+    jerk: SVector<f64, M>,
+}
+
+impl<const M: usize> CubicSpline<M> {
+    /// Knots with strictly increasing times. Each interval is the cubic from its start knot
+    /// with the interval's constant jerk, so the knots should be consistent
+    /// (`y_{k+1} = y_k + ẏ_kΔ + (2ÿ_k + ÿ_{k+1})Δ²/6`, `ẏ_{k+1} = ẏ_k + (ÿ_k + ÿ_{k+1})Δ/2`), as the
+    /// planner's discretisation makes them.
+    pub fn new(
+        t: Vec<f64>,
+        y: Vec<SVector<f64, M>>,
+        ydot: Vec<SVector<f64, M>>,
+        yddot: Vec<SVector<f64, M>>,
+    ) -> Result<Self, String> {
+        let n = t.len();
+        if n < 2 || y.len() != n || ydot.len() != n || yddot.len() != n {
+            return Err("a spline needs at least two knots with y, ydot, yddot each".into());
+        }
+        if t.windows(2).any(|w| !w[0].is_finite() || !w[1].is_finite() || w[1] <= w[0]) {
+            return Err("knot times must increase".into());
+        }
+        let jerk = (0..n - 1).fold(SVector::zeros(), |acc: SVector<f64, M>, k| {
+            acc.zip_map(
+                &((yddot[k + 1] - yddot[k]).abs() / (t[k + 1] - t[k])),
+                f64::max,
+            )
+        });
+        Ok(Self {
+            t,
+            y,
+            ydot,
+            yddot,
+            jerk,
+        })
+    }
+}
+
+impl<const M: usize> Trajectory<M> for CubicSpline<M> {
+    fn sample(&self, t: f64) -> Reference<f64, M> {
+        let last = self.t.len() - 1;
+        let k = self
+            .t
+            .partition_point(|tk| *tk <= t)
+            .saturating_sub(1)
+            .min(last - 1);
+        let tau = (t - self.t[k]).clamp(0.0, self.t[k + 1] - self.t[k]);
+        if t >= self.t[last] {
+            // Beyond the last knot: constant acceleration (zero jerk, inside the bound).
+            let tau = t - self.t[last];
+            let (p, v, a) = (self.y[last], self.ydot[last], self.yddot[last]);
+            return Reference::new(p + v * tau + a * (tau * tau / 2.0), v + a * tau, a);
+        }
+        let j = (self.yddot[k + 1] - self.yddot[k]) / (self.t[k + 1] - self.t[k]);
+        let (a, v, p) = (self.yddot[k], self.ydot[k], self.y[k]);
+        Reference::new(
+            p + v * tau + a * (tau * tau / 2.0) + j * (tau * tau * tau / 6.0),
+            v + a * tau + j * (tau * tau / 2.0),
+            a + j * tau,
+        )
+    }
+    fn jerk_bound(&self) -> SVector<f64, M> {
+        self.jerk
+    }
+}

@@ -232,3 +232,113 @@ fn planned_bandwidth_keeps_the_closed_loop_inside_the_requirement() {
         }
     }
 }
+
+mod collision {
+    use super::*;
+    use host_planner::problems::collision::CollisionProblem;
+    use host_planner::scenario::CollisionScenario;
+
+    fn scenario() -> CollisionScenario {
+        Scenario::load(&scenarios_dir().join("collision-dtmpc.toml"))
+            .unwrap()
+            .collision
+            .unwrap()
+    }
+
+    #[test]
+    fn collision_plan_is_certified_and_clears_every_obstacle_with_its_tube() {
+        let sc = scenario();
+        let mut problem = CollisionProblem::new(&sc).unwrap();
+        let (p, it) = problem.solve(&ScpSettings::default());
+        println!(
+            "collision: {:?}, {} SCP iterations, {:.0} ms, margins {:?}",
+            p.status, p.scp_iterations, p.solve_ms, p.certificate.margins
+        );
+        assert!(p.status.is_usable(), "{:?}", p.status);
+        assert!(p.certificate.certified);
+        assert!(p.certificate.fine_dt <= sc.certify_dt);
+        let obstacle = p
+            .certificate
+            .margins
+            .iter()
+            .find(|(n, _)| n == "obstacle")
+            .unwrap()
+            .1;
+        assert!(obstacle >= 0.0);
+        // Independent re-check of the obstacle margin on the knots with the certified Ω.
+        let it = it.unwrap();
+        for (k, r) in it.r.iter().enumerate() {
+            for o in &sc.obstacles {
+                let d = ((r.x - o.center[0]).powi(2) + (r.y - o.center[1]).powi(2)).sqrt();
+                let om = (p.outputs[0].omega[k].powi(2) + p.outputs[1].omega[k].powi(2)).sqrt();
+                assert!(
+                    d - o.radius - om >= obstacle - 1e-9,
+                    "knot {k}: {d} − {} − {om}",
+                    o.radius
+                );
+            }
+        }
+        // Boundary conditions.
+        let last = it.r.len() - 1;
+        assert!((it.r[0] - nalgebra::Vector3::from(sc.r0)).norm() < 1e-6);
+        assert!((it.r[last] - nalgebra::Vector3::from(sc.rf)).norm() < 1e-6);
+    }
+
+    /// Thesis Fig. 4-1: the optimised bandwidth is higher near obstacles than in open space.
+    #[test]
+    fn bandwidth_is_higher_near_obstacles_than_in_open_space() {
+        let sc = scenario();
+        let (p, it) = CollisionProblem::new(&sc)
+            .unwrap()
+            .solve(&ScpSettings::default());
+        assert!(p.status.is_usable());
+        let it = it.unwrap();
+        let (mut near, mut far) = (vec![], vec![]);
+        for (k, r) in it.r.iter().enumerate() {
+            let d = sc
+                .obstacles
+                .iter()
+                .map(|o| {
+                    ((r.x - o.center[0]).powi(2) + (r.y - o.center[1]).powi(2)).sqrt() - o.radius
+                })
+                .fold(f64::INFINITY, f64::min);
+            let a = (it.alpha[k].x + it.alpha[k].y) / 2.0;
+            if d < 1.0 {
+                near.push(a)
+            } else {
+                far.push(a)
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        println!(
+            "mean planar α within 1 m of obstacles {:.3}, in open space {:.3}",
+            mean(&near),
+            mean(&far)
+        );
+        assert!(mean(&near) > mean(&far));
+    }
+
+    #[test]
+    fn bad_collision_scenarios_name_the_key() {
+        let text = std::fs::read_to_string(scenarios_dir().join("collision-dtmpc.toml")).unwrap();
+        let cases = [
+            (
+                "radius = 1.2",
+                "radius = -1.0",
+                "collision.obstacles[0].radius",
+            ),
+            (
+                "r0 = [0.0, 0.0, 1.0]",
+                "r0 = [-1.5, 5.0, 1.0]",
+                "collision.obstacles[0]",
+            ),
+            ("alpha_lo = 0.5", "alpha_lo = 5.0", "collision.alpha_lo"),
+            ("intervals = 40", "intervals = 1", "collision.intervals"),
+            ("cd_hi = 0.2", "cd_hi = nan", "collision.cd_hi"),
+        ];
+        for (find, replace, key) in cases {
+            let err = Scenario::parse(&text.replacen(find, replace, 1), "bad.toml").unwrap_err();
+            assert_eq!(err.key, key, "{err}");
+        }
+    }
+}

@@ -1,0 +1,857 @@
+//! Collision-avoidance DTMPC for the drag double integrator (thesis Problem 6, SPEC §4–§5).
+//!
+//! Decision on `N + 1` knots, per axis: nominal position `r`, velocity `v`, acceleration
+//! `a` (linear between knots, so the reference is a C² cubic spline and its jerk is known),
+//! net command `e = u + g = a + Ĉ‖v‖v`, bandwidth `α`, and the tube `Φ`, `Ω`.
+//!
+//! ```text
+//! min  Σ_k Δt (Q‖e_k‖² + R‖α_k − α_lo‖²) + R_f ‖α_N − α_lo‖²
+//! s.t. r_{k+1} = r_k + Δt v_k + Δt²(2a_k + a_{k+1})/6,   v_{k+1} = v_k + Δt (a_k + a_{k+1})/2
+//!      Φ_{k+1} ≥ f(Φ_k, α_j, w_l),  j, l ∈ {k, k+1}       (sound step, SPEC §3)
+//!      w = θ̃ ‖v‖|v_i| + D + η  (state-dependent)  or  θ̃ √3 ṙ_max² + D + η  (constant)
+//!      Ω_{k+1} ≥ e^{−λΔt} Ω_k + (1 − e^{−λΔt})/λ · Φ_j
+//!      n̂_kᵀ H (r_k − p_c) − r_o ≥ ‖H Ω_k‖                  (Corollary 1, linearised: SOC)
+//!      |v_k,i| ≤ ṙ_max − (Φ_k,i + λ Ω_k,i)                  (Corollary 2)
+//!      ‖e_k‖ ≤ u_max − ū_fb,k                              (SPEC §4, §9.5; ū_fb sound)
+//!      α ∈ [α_lo, α_hi], |α_{k+1} − α_k| ≤ v_max Δt, boundary states fixed
+//! ```
+//!
+//! The drag term in `e`, the forcing `w`, the products `αΦ` (inside `f`) and the obstacle
+//! normals are linearised about the last iterate; `ū_fb` is evaluated at it. The result is
+//! certified on the fine grid against every tightened constraint ([`CollisionProblem::certify`]).
+
+// Knot arrays (r, v, a, α, Φ, Ω) are indexed together throughout.
+#![allow(clippy::needless_range_loop)]
+
+use crate::certify::certify_tube;
+use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
+use crate::scenario::{CollisionScenario, UncertaintyKind};
+use crate::scp::{exponential_step, ScpSettings};
+use crate::subproblem::{Linear, SolveFailure, Subproblem};
+use crate::trajectory::{CubicSpline, Trajectory};
+use firmware_core::boundary_layer::SlidingGains;
+use firmware_core::model::{ParamBox, Uncertainty};
+use firmware_core::models::Drag3d;
+use nalgebra::{Vector1, Vector3};
+
+type V3 = Vector3<f64>;
+
+/// Variables per knot before the obstacle slacks: r, v, a, e, α, Φ, Ω, b (3 each), then
+/// s_e, s_b, and the slacks σ_v (velocity), σ_u (actuator); then one σ per obstacle.
+const KNOT_BASE: usize = 28;
+
+/// Penalty weight on constraint slacks and on re-propagated violations (the merit).
+const PENALTY: f64 = 100.0;
+
+/// Smoothing of `|v_i|` in the linearised forcing (m/s): `|v_i| ≤ √(v_i² + ε²)`.
+const ABS_SMOOTHING: f64 = 1e-3;
+
+/// A nominal trajectory with its bandwidth on the knots.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Iterate {
+    /// Positions.
+    pub r: Vec<V3>,
+    /// Velocities.
+    pub v: Vec<V3>,
+    /// Accelerations.
+    pub a: Vec<V3>,
+    /// Bandwidths.
+    pub alpha: Vec<V3>,
+}
+
+/// The problem built from a validated scenario.
+pub struct CollisionProblem {
+    sc: CollisionScenario,
+    t: Vec<f64>,
+    dt: f64,
+    unc: Uncertainty<f64, 3, 1>,
+    gains: SlidingGains<f64, 3>,
+    model: Drag3d<f64>,
+    c_hat: f64,
+    c_tilde: f64,
+    /// Extra clearance added to every obstacle radius after a failed certification.
+    clearance: f64,
+    /// Reductions of `ṙ_max` and `u_max` after failed certifications.
+    speed_margin: f64,
+    actuator_margin: f64,
+}
+
+/// Worst margins of the certified plan (negative = violated).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Margins {
+    /// `min ‖H(r* − p_c)‖ − r_o − ‖HΩ‖` (`+∞` without obstacles).
+    pub obstacle: f64,
+    /// `min ṙ_max − |ṙ*_i| − (Φ_i + λΩ_i)`.
+    pub velocity: f64,
+    /// `min u_max − ‖u* + g‖ − ū_fb`.
+    pub actuator: f64,
+    /// `min` distance of `α` to its range and of `|α̇|` to `v_max`.
+    pub bandwidth: f64,
+}
+
+impl CollisionProblem {
+    /// Builds the problem.
+    pub fn new(sc: &CollisionScenario) -> Result<Self, String> {
+        let theta = ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi))
+            .map_err(|e| e.to_string())?;
+        let unc =
+            Uncertainty::new(theta, V3::repeat(sc.disturbance_bound)).map_err(|e| e.to_string())?;
+        let gains = SlidingGains::new(V3::repeat(sc.lambda), V3::repeat(sc.eta))
+            .map_err(|e| e.to_string())?;
+        let dt = sc.t_final / sc.intervals as f64;
+        let t = (0..=sc.intervals).map(|k| k as f64 * dt).collect();
+        Ok(Self {
+            sc: sc.clone(),
+            t,
+            dt,
+            unc,
+            gains,
+            model: Drag3d::new(V3::from(sc.gravity)),
+            c_hat: 0.5 * (sc.cd_lo + sc.cd_hi),
+            c_tilde: 0.5 * (sc.cd_hi - sc.cd_lo),
+            clearance: 0.0,
+            speed_margin: 0.0,
+            actuator_margin: 0.0,
+        })
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &CollisionScenario {
+        &self.sc
+    }
+
+    /// Cubic-Hermite straight line from `(r0, v0)` to `(rf, vf)` (linear acceleration, so
+    /// it is exactly a spline of this problem) at constant bandwidth.
+    pub fn straight_line(&self, alpha: f64) -> Iterate {
+        let (r0, rf, v0, vf) = (
+            V3::from(self.sc.r0),
+            V3::from(self.sc.rf),
+            V3::from(self.sc.v0),
+            V3::from(self.sc.vf),
+        );
+        let tf = self.sc.t_final;
+        let mut it = Iterate {
+            r: vec![],
+            v: vec![],
+            a: vec![],
+            alpha: vec![],
+        };
+        for &t in &self.t {
+            let s = t / tf;
+            let (h00, h10, h01, h11) = (
+                2.0 * s.powi(3) - 3.0 * s * s + 1.0,
+                s.powi(3) - 2.0 * s * s + s,
+                -2.0 * s.powi(3) + 3.0 * s * s,
+                s.powi(3) - s * s,
+            );
+            let (d00, d10, d01, d11) = (
+                6.0 * s * s - 6.0 * s,
+                3.0 * s * s - 4.0 * s + 1.0,
+                -6.0 * s * s + 6.0 * s,
+                3.0 * s * s - 2.0 * s,
+            );
+            let (e00, e10, e01, e11) = (
+                12.0 * s - 6.0,
+                6.0 * s - 4.0,
+                -12.0 * s + 6.0,
+                6.0 * s - 2.0,
+            );
+            it.r.push(r0 * h00 + v0 * (h10 * tf) + rf * h01 + vf * (h11 * tf));
+            it.v.push(r0 * (d00 / tf) + v0 * d10 + rf * (d01 / tf) + vf * d11);
+            it.a.push(
+                r0 * (e00 / (tf * tf)) + v0 * (e10 / tf) + rf * (e01 / (tf * tf)) + vf * (e11 / tf),
+            );
+            it.alpha
+                .push(V3::repeat(self.sc.alpha_fixed.unwrap_or(alpha)));
+        }
+        it
+    }
+
+    /// The model-error part of the forcing on axis `i` at velocity `v`, and its gradient.
+    fn drag_error(&self, v: &V3, i: usize) -> (f64, V3) {
+        match self.sc.uncertainty {
+            UncertaintyKind::Constant => (
+                self.c_tilde * 3f64.sqrt() * self.sc.speed_max.powi(2),
+                V3::zeros(),
+            ),
+            UncertaintyKind::StateDependent => {
+                let n = (v.norm_squared() + ABS_SMOOTHING * ABS_SMOOTHING).sqrt();
+                let ai = (v[i] * v[i] + ABS_SMOOTHING * ABS_SMOOTHING).sqrt();
+                let mut g = v * (ai / n);
+                g[i] += n * v[i] / ai;
+                (self.c_tilde * n * ai, g * self.c_tilde)
+            }
+        }
+    }
+
+    /// Forcing `w_i(v) = Δ_F,i + D + η` (value only).
+    fn forcing(&self, v: &V3) -> V3 {
+        V3::from_fn(|i, _| self.drag_error(v, i).0 + self.sc.disturbance_bound + self.sc.eta)
+    }
+
+    /// Plan-grid propagation of `(Φ, Ω)` along an iterate (max forcing of the two knots).
+    fn propagate(&self, it: &Iterate) -> (Vec<V3>, Vec<V3>) {
+        let (mut phi, mut omega) = (vec![V3::from(self.sc.phi0)], vec![V3::from(self.sc.omega0)]);
+        let lam = self.sc.lambda;
+        let (el, gl) = ((-lam * self.dt).exp(), -(-lam * self.dt).exp_m1() / lam);
+        for k in 0..self.t.len() - 1 {
+            let w = self
+                .forcing(&it.v[k])
+                .zip_map(&self.forcing(&it.v[k + 1]), f64::max);
+            let a = it.alpha[k].zip_map(&it.alpha[k + 1], f64::min);
+            let p = V3::from_fn(|i, _| exponential_step(phi[k][i], a[i], w[i], self.dt).0);
+            omega.push(omega[k] * el + phi[k].zip_map(&p, f64::max) * gl);
+            phi.push(p);
+        }
+        (phi, omega)
+    }
+
+    /// Sound bound `ū_fb` of the feedback part of the command over the tube (SPEC §4): per
+    /// axis `2Ĉ(‖v*‖ + ‖e_v‖)‖e_v‖ + λ e_v,i + max(0, θ̃[(‖v*‖+‖e_v‖)(|v*_i|+e_v,i) − ‖v*‖|v*_i|]) + α_iΦ_i`
+    /// with `e_v = Φ + λΩ`, combined by the Euclidean norm.
+    pub fn feedback_bound(&self, v: &V3, phi: &V3, omega: &V3, alpha: &V3) -> f64 {
+        self.feedback_terms(v, phi, omega, alpha).norm()
+    }
+
+    /// The per-axis terms of [`Self::feedback_bound`].
+    fn feedback_terms(&self, v: &V3, phi: &V3, omega: &V3, alpha: &V3) -> V3 {
+        let lam = self.sc.lambda;
+        let ev = phi + omega * lam;
+        let (nv, ne) = (v.norm(), ev.norm());
+        V3::from_fn(|i, _| {
+            let drift = 2.0 * self.c_hat * (nv + ne) * ne;
+            let k_extra =
+                (self.c_tilde * ((nv + ne) * (v[i].abs() + ev[i]) - nv * v[i].abs())).max(0.0);
+            drift + lam * ev[i] + k_extra + alpha[i] * phi[i]
+        })
+    }
+
+    /// Values and central-difference gradients of the feedback terms w.r.t. the 12 knot
+    /// variables `(v, Φ, Ω, α)` (for their linearisation in the subproblem).
+    fn feedback_linearisation(
+        &self,
+        v: &V3,
+        phi: &V3,
+        omega: &V3,
+        alpha: &V3,
+    ) -> (V3, [[f64; 12]; 3]) {
+        let base = self.feedback_terms(v, phi, omega, alpha);
+        let mut grad = [[0.0; 12]; 3];
+        let x: [f64; 12] = [
+            v[0], v[1], v[2], phi[0], phi[1], phi[2], omega[0], omega[1], omega[2], alpha[0],
+            alpha[1], alpha[2],
+        ];
+        for j in 0..12 {
+            let h = 1e-6 * (1.0 + x[j].abs());
+            let eval = |d: f64| {
+                let mut y = x;
+                y[j] += d;
+                let f = |o: usize| V3::new(y[o], y[o + 1], y[o + 2]);
+                self.feedback_terms(&f(0), &f(3), &f(6), &f(9))
+            };
+            let g = (eval(h) - eval(-h)) / (2.0 * h);
+            for i in 0..3 {
+                grad[i][j] = g[i];
+            }
+        }
+        (base, grad)
+    }
+
+    /// Net command `u + g = a + Ĉ‖v‖v`.
+    fn net_command(&self, a: &V3, v: &V3) -> V3 {
+        a + v * (self.c_hat * v.norm())
+    }
+
+    fn cost(&self, it: &Iterate) -> f64 {
+        let sc = &self.sc;
+        let lo = V3::repeat(sc.alpha_lo);
+        let mut c = 0.0;
+        for k in 0..it.r.len() {
+            c += self.dt
+                * (sc.weight_effort * self.net_command(&it.a[k], &it.v[k]).norm_squared()
+                    + sc.weight_alpha * (it.alpha[k] - lo).norm_squared());
+        }
+        c + sc.weight_alpha_final * (it.alpha[it.alpha.len() - 1] - lo).norm_squared()
+    }
+
+    /// Largest violation of the tightened node constraints by a (re-propagated) iterate.
+    /// Sum over knots of the positive parts of the node violations (the merit's penalty).
+    fn violation_sum(&self, it: &Iterate, phi: &[V3], omega: &[V3]) -> f64 {
+        let sc = &self.sc;
+        let mut sum = 0.0;
+        for k in 0..it.r.len() {
+            let ev = phi[k] + omega[k] * sc.lambda;
+            sum += (0..3)
+                .map(|i| it.v[k][i].abs() + ev[i] - (sc.speed_max - self.speed_margin))
+                .fold(0.0, f64::max);
+            let fb = self.feedback_bound(&it.v[k], &phi[k], &omega[k], &it.alpha[k]);
+            sum += (self.net_command(&it.a[k], &it.v[k]).norm() + fb
+                - (sc.u_max - self.actuator_margin))
+                .max(0.0);
+            for o in &sc.obstacles {
+                let h = V3::from(o.shape);
+                let d = h.component_mul(&(it.r[k] - V3::from(o.center))).norm();
+                sum += (o.radius + self.clearance + h.component_mul(&omega[k]).norm() - d).max(0.0);
+            }
+        }
+        sum
+    }
+
+    fn subproblem(
+        &self,
+        it: &Iterate,
+        phi: &[V3],
+        omega: &[V3],
+        rho: f64,
+    ) -> Result<Subproblem, PlanStatus> {
+        let w_knot = KNOT_BASE + self.sc.obstacles.len();
+        let (ir, iv, ia, ie, ial, ip, io, ib, ise, isb, isv, isu, iso) =
+            (0, 3, 6, 9, 12, 15, 18, 21, 24, 25, 26, 27, 28);
+        let idx = |k: usize, off: usize, i: usize| w_knot * k + off + i;
+        let sc = &self.sc;
+        let n1 = it.r.len();
+        let dt = self.dt;
+        let mut sp = Subproblem::new(w_knot * n1);
+        let lam = sc.lambda;
+        let (el, gl) = ((-lam * dt).exp(), -(-lam * dt).exp_m1() / lam);
+        for k in 0..n1 {
+            let wk = if k + 1 == n1 {
+                dt + sc.weight_alpha_final / sc.weight_alpha.max(1e-12)
+            } else {
+                dt
+            };
+            for i in 0..3 {
+                sp.add_square(idx(k, ie, i), 2.0 * sc.weight_effort * dt);
+                sp.add_square(idx(k, ial, i), 2.0 * sc.weight_alpha * wk);
+                sp.add_linear(idx(k, ial, i), -2.0 * sc.weight_alpha * wk * sc.alpha_lo);
+                match sc.alpha_fixed {
+                    Some(a) => sp.equal(vec![(idx(k, ial, i), 1.0)], a),
+                    // Φ ∝ 1/α near α_lo: the trust region on α is relative to α.
+                    None => {
+                        let ra = rho * it.alpha[k][i] / sc.alpha_hi;
+                        sp.bounds(
+                            idx(k, ial, i),
+                            sc.alpha_lo.max(it.alpha[k][i] - ra),
+                            sc.alpha_hi.min(it.alpha[k][i] + ra),
+                        )
+                    }
+                }
+                sp.bounds(
+                    idx(k, ir, i),
+                    it.r[k][i] - 2.0 * rho,
+                    it.r[k][i] + 2.0 * rho,
+                );
+                sp.bounds(idx(k, iv, i), it.v[k][i] - rho, it.v[k][i] + rho);
+                // Corollary 2: |v| + Φ + λΩ ≤ ṙ_max.
+                let vmax = sc.speed_max - self.speed_margin;
+                sp.at_most(
+                    vec![
+                        (idx(k, iv, i), 1.0),
+                        (idx(k, ip, i), 1.0),
+                        (idx(k, io, i), lam),
+                        (idx(k, isv, 0), -1.0),
+                    ],
+                    vmax,
+                );
+                sp.at_most(
+                    vec![
+                        (idx(k, iv, i), -1.0),
+                        (idx(k, ip, i), 1.0),
+                        (idx(k, io, i), lam),
+                        (idx(k, isv, 0), -1.0),
+                    ],
+                    vmax,
+                );
+            }
+            // e = a + Ĉ(‖v̄‖v̄ + J(v − v̄)),  J = ‖v̄‖I + v̄v̄ᵀ/‖v̄‖.
+            let vb = it.v[k];
+            let nv = vb.norm().max(1e-9);
+            let jac = nalgebra::Matrix3::identity() * nv + vb * vb.transpose() / nv;
+            let drag = vb * nv;
+            for i in 0..3 {
+                let mut form: Linear = vec![(idx(k, ie, i), 1.0), (idx(k, ia, i), -1.0)];
+                for j in 0..3 {
+                    form.push((idx(k, iv, j), -self.c_hat * jac[(i, j)]));
+                }
+                sp.equal(form, self.c_hat * (drag[i] - (jac.row(i) * vb).x));
+            }
+            // ‖e‖ + ū_fb ≤ u_max with ū_fb = ‖b‖, b ≥ the linearised feedback terms.
+            let (t0, grad) =
+                self.feedback_linearisation(&it.v[k], &phi[k], &omega[k], &it.alpha[k]);
+            let xbar = [
+                it.v[k][0],
+                it.v[k][1],
+                it.v[k][2],
+                phi[k][0],
+                phi[k][1],
+                phi[k][2],
+                omega[k][0],
+                omega[k][1],
+                omega[k][2],
+                it.alpha[k][0],
+                it.alpha[k][1],
+                it.alpha[k][2],
+            ];
+            let cols = |j: usize| match j {
+                0..=2 => idx(k, iv, j),
+                3..=5 => idx(k, ip, j - 3),
+                6..=8 => idx(k, io, j - 6),
+                _ => idx(k, ial, j - 9),
+            };
+            for i in 0..3 {
+                let mut form: Linear = vec![(idx(k, ib, i), -1.0)];
+                let mut rhs = -t0[i];
+                for j in 0..12 {
+                    if grad[i][j] != 0.0 {
+                        form.push((cols(j), grad[i][j]));
+                        rhs += grad[i][j] * xbar[j];
+                    }
+                }
+                sp.at_most(form, rhs);
+            }
+            sp.second_order_cone(vec![
+                (vec![(idx(k, ise, 0), 1.0)], 0.0),
+                (vec![(idx(k, ie, 0), 1.0)], 0.0),
+                (vec![(idx(k, ie, 1), 1.0)], 0.0),
+                (vec![(idx(k, ie, 2), 1.0)], 0.0),
+            ]);
+            sp.second_order_cone(vec![
+                (vec![(idx(k, isb, 0), 1.0)], 0.0),
+                (vec![(idx(k, ib, 0), 1.0)], 0.0),
+                (vec![(idx(k, ib, 1), 1.0)], 0.0),
+                (vec![(idx(k, ib, 2), 1.0)], 0.0),
+            ]);
+            sp.at_most(
+                vec![
+                    (idx(k, ise, 0), 1.0),
+                    (idx(k, isb, 0), 1.0),
+                    (idx(k, isu, 0), -1.0),
+                ],
+                sc.u_max - self.actuator_margin,
+            );
+            // Slacks (virtual constraint relaxation, SCvx): non-negative, L1-penalised.
+            for j in 0..2 + sc.obstacles.len() {
+                sp.bounds(idx(k, isv, j), 0.0, f64::INFINITY);
+                sp.add_linear(idx(k, isv, j), PENALTY);
+            }
+            // Obstacles: n̂ᵀH(r − c) − r_o ≥ ‖HΩ‖ about the iterate.
+            for (oi, o) in sc.obstacles.iter().enumerate() {
+                let h = V3::from(o.shape);
+                let c = V3::from(o.center);
+                let d = h.component_mul(&(it.r[k] - c));
+                let nd = d.norm();
+                if nd < 1e-9 {
+                    continue;
+                }
+                let nh = h.component_mul(&(d / nd));
+                let mut t_form: Linear = vec![(idx(k, iso, oi), 1.0)];
+                for j in 0..3 {
+                    if nh[j] != 0.0 {
+                        t_form.push((idx(k, ir, j), nh[j]));
+                    }
+                }
+                let mut entries = vec![(t_form, -nh.dot(&c) - o.radius - self.clearance)];
+                for j in 0..3 {
+                    if h[j] != 0.0 {
+                        entries.push((vec![(idx(k, io, j), h[j])], 0.0));
+                    }
+                }
+                sp.second_order_cone(entries);
+            }
+        }
+        // Boundary conditions.
+        let last = n1 - 1;
+        for i in 0..3 {
+            sp.equal(vec![(idx(0, ir, i), 1.0)], sc.r0[i]);
+            sp.equal(vec![(idx(0, iv, i), 1.0)], sc.v0[i]);
+            sp.equal(vec![(idx(last, ir, i), 1.0)], sc.rf[i]);
+            sp.equal(vec![(idx(last, iv, i), 1.0)], sc.vf[i]);
+            sp.equal(vec![(idx(0, ip, i), 1.0)], sc.phi0[i]);
+            sp.equal(vec![(idx(0, io, i), 1.0)], sc.omega0[i]);
+        }
+        for k in 0..n1 - 1 {
+            for i in 0..3 {
+                sp.equal(
+                    vec![
+                        (idx(k + 1, ir, i), 1.0),
+                        (idx(k, ir, i), -1.0),
+                        (idx(k, iv, i), -dt),
+                        (idx(k, ia, i), -dt * dt / 3.0),
+                        (idx(k + 1, ia, i), -dt * dt / 6.0),
+                    ],
+                    0.0,
+                );
+                sp.equal(
+                    vec![
+                        (idx(k + 1, iv, i), 1.0),
+                        (idx(k, iv, i), -1.0),
+                        (idx(k, ia, i), -dt / 2.0),
+                        (idx(k + 1, ia, i), -dt / 2.0),
+                    ],
+                    0.0,
+                );
+                if sc.alpha_fixed.is_none() {
+                    let dv = sc.alpha_rate_max * dt;
+                    sp.at_most(vec![(idx(k + 1, ial, i), 1.0), (idx(k, ial, i), -1.0)], dv);
+                    sp.at_most(vec![(idx(k + 1, ial, i), -1.0), (idx(k, ial, i), 1.0)], dv);
+                }
+                // Tube: Φ_{k+1} ≥ f(Φ_k, α_j, w_l(v_l)) linearised, j, l ∈ {k, k+1}.
+                for ka in [k, k + 1] {
+                    for kw in [k, k + 1] {
+                        let (g0, grad) = self.drag_error(&it.v[kw], i);
+                        let wbar = g0 + sc.disturbance_bound + sc.eta;
+                        let (f, fx, fa) = exponential_step(phi[k][i], it.alpha[ka][i], wbar, dt);
+                        let fw = -(-it.alpha[ka][i] * dt).exp_m1() / it.alpha[ka][i];
+                        let mut form: Linear = vec![
+                            (idx(k + 1, ip, i), -1.0),
+                            (idx(k, ip, i), fx),
+                            (idx(ka, ial, i), fa),
+                        ];
+                        let mut rhs = -f + fx * phi[k][i] + fa * it.alpha[ka][i];
+                        for j in 0..3 {
+                            if grad[j] != 0.0 {
+                                form.push((idx(kw, iv, j), fw * grad[j]));
+                                rhs += fw * grad[j] * it.v[kw][j];
+                            }
+                        }
+                        sp.at_most(form, rhs);
+                    }
+                }
+                for j in [k, k + 1] {
+                    sp.at_most(
+                        vec![
+                            (idx(k + 1, io, i), -1.0),
+                            (idx(k, io, i), el),
+                            (idx(j, ip, i), gl),
+                        ],
+                        0.0,
+                    );
+                }
+            }
+        }
+        Ok(sp)
+    }
+
+    fn read(&self, x: &[f64]) -> Iterate {
+        let n1 = self.t.len();
+        let w = KNOT_BASE + self.sc.obstacles.len();
+        let get =
+            |k: usize, off: usize| V3::new(x[w * k + off], x[w * k + off + 1], x[w * k + off + 2]);
+        let sc = &self.sc;
+        Iterate {
+            r: (0..n1).map(|k| get(k, 0)).collect(),
+            v: (0..n1).map(|k| get(k, 3)).collect(),
+            a: (0..n1).map(|k| get(k, 6)).collect(),
+            alpha: (0..n1)
+                .map(|k| get(k, 12).map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi)))
+                .collect(),
+        }
+    }
+
+    /// The convex model's merit at a subproblem solution: effort with the linearised net
+    /// command `e`, the bandwidth cost, and the penalised slacks.
+    fn model_merit(&self, x: &[f64]) -> f64 {
+        let sc = &self.sc;
+        let w = KNOT_BASE + sc.obstacles.len();
+        let n1 = self.t.len();
+        let lo = V3::repeat(sc.alpha_lo);
+        let mut m = 0.0;
+        for k in 0..n1 {
+            let at = |off: usize| V3::new(x[w * k + off], x[w * k + off + 1], x[w * k + off + 2]);
+            let alpha = at(12).map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi));
+            m += self.dt
+                * (sc.weight_effort * at(9).norm_squared()
+                    + sc.weight_alpha * (alpha - lo).norm_squared());
+            if k + 1 == n1 {
+                m += sc.weight_alpha_final * (alpha - lo).norm_squared();
+            }
+            m += PENALTY
+                * (0..2 + sc.obstacles.len())
+                    .map(|j| x[w * k + 26 + j].max(0.0))
+                    .sum::<f64>();
+        }
+        m
+    }
+
+    /// The spline through an iterate's knots.
+    pub fn spline(&self, it: &Iterate) -> Result<CubicSpline<3>, String> {
+        CubicSpline::new(self.t.clone(), it.r.clone(), it.v.clone(), it.a.clone())
+    }
+
+    /// Certifies an iterate on the fine grid: sound tube, then every tightened constraint
+    /// at every fine point against the worst `Φ`, `Ω` of its knot interval.
+    pub fn certify(
+        &self,
+        it: &Iterate,
+    ) -> Option<(Margins, crate::certify::CertifiedTube<3>, usize)> {
+        let sc = &self.sc;
+        let spline = self.spline(it).ok()?;
+        let tube = certify_tube(
+            &self.model,
+            &self.unc,
+            &self.gains,
+            &spline,
+            &self.t,
+            &it.alpha,
+            V3::from(sc.phi0),
+            V3::from(sc.omega0),
+            sc.certify_dt,
+        )?;
+        let mut m = Margins {
+            obstacle: f64::INFINITY,
+            velocity: f64::INFINITY,
+            actuator: f64::INFINITY,
+            bandwidth: f64::INFINITY,
+        };
+        let mut points = 0;
+        for k in 0..self.t.len() - 1 {
+            let (pm, om) = (tube.phi_max[k], tube.omega_max[k]);
+            let amax = it.alpha[k].zip_map(&it.alpha[k + 1], f64::max);
+            let steps = (self.dt / sc.certify_dt).ceil() as usize;
+            for j in 0..=steps {
+                let t = self.t[k] + self.dt * j as f64 / steps as f64;
+                let r = spline.sample(t);
+                points += 1;
+                for o in &sc.obstacles {
+                    let h = V3::from(o.shape);
+                    m.obstacle = m.obstacle.min(
+                        h.component_mul(&(r.y - V3::from(o.center))).norm()
+                            - o.radius
+                            - h.component_mul(&om).norm(),
+                    );
+                }
+                let ev = pm + om * sc.lambda;
+                for i in 0..3 {
+                    m.velocity = m.velocity.min(sc.speed_max - r.ydot[i].abs() - ev[i]);
+                }
+                m.actuator = m.actuator.min(
+                    sc.u_max
+                        - self.net_command(&r.yddot, &r.ydot).norm()
+                        - self.feedback_bound(&r.ydot, &pm, &om, &amax),
+                );
+            }
+            for i in 0..3 {
+                let rate = (it.alpha[k + 1][i] - it.alpha[k][i]).abs() / self.dt;
+                m.bandwidth = m
+                    .bandwidth
+                    .min(sc.alpha_rate_max * (1.0 + 1e-9) - rate)
+                    .min(it.alpha[k][i] - sc.alpha_lo)
+                    .min(sc.alpha_hi - it.alpha[k][i]);
+            }
+        }
+        Some((m, tube, points))
+    }
+
+    /// Solves by SCP from the straight line, certifies, tightens and resumes on failure.
+    pub fn solve(&mut self, settings: &ScpSettings) -> (Plan, Option<Iterate>) {
+        let start = std::time::Instant::now();
+        let sc = self.sc.clone();
+        let mut it = self.straight_line(0.5 * (sc.alpha_lo + sc.alpha_hi));
+        let mut iterations = 0;
+        let mut status = PlanStatus::IterationLimit;
+        let mut certified: Option<(Margins, crate::certify::CertifiedTube<3>, usize)> = None;
+        'rounds: for _round in 0..=settings.certification_rounds {
+            let mut rho = settings.trust_region;
+            let (mut phi, mut omega) = self.propagate(&it);
+            let mut converged = false;
+            // SCvx: slacks keep every subproblem feasible; a step is taken when the merit
+            // (cost + penalty × re-propagated violations) falls by a fair share of what the
+            // convex model predicted.
+            let mut merit = self.cost(&it) + PENALTY * self.violation_sum(&it, &phi, &omega);
+            let budget = iterations + settings.max_iterations;
+            while iterations < budget {
+                iterations += 1;
+                let sp = match self.subproblem(&it, &phi, &omega, rho) {
+                    Ok(sp) => sp,
+                    Err(s) => {
+                        status = s;
+                        break 'rounds;
+                    }
+                };
+                let sol = match sp.solve() {
+                    Ok(s) => s,
+                    Err(SolveFailure::Infeasible) => {
+                        status = PlanStatus::Infeasible {
+                            binding: self.binding_guess(&it, &phi, &omega),
+                        };
+                        break 'rounds;
+                    }
+                    Err(e) => {
+                        status = PlanStatus::SolverError {
+                            message: format!("{e:?}"),
+                        };
+                        break 'rounds;
+                    }
+                };
+                let predicted = self.model_merit(&sol.x);
+                let new = self.read(&sol.x);
+                let (np, no) = self.propagate(&new);
+                let actual = self.cost(&new) + PENALTY * self.violation_sum(&new, &np, &no);
+                let expected = merit - predicted;
+                if expected <= settings.cost_tol * merit.abs().max(1.0) {
+                    converged = true;
+                    break;
+                }
+                let ratio = (merit - actual) / expected;
+                if ratio < 0.1 {
+                    rho *= 0.5;
+                    if rho < settings.step_tol {
+                        converged = true;
+                        break;
+                    }
+                    continue;
+                }
+                if ratio > 0.9 {
+                    rho = (1.5 * rho).min(settings.trust_region);
+                }
+                it = new;
+                phi = np;
+                omega = no;
+                merit = actual;
+            }
+            if self.violation_sum(&it, &phi, &omega) > settings.feasibility_tol {
+                status = PlanStatus::Infeasible {
+                    binding: self.binding_guess(&it, &phi, &omega),
+                };
+                break 'rounds;
+            }
+            let Some((m, tube, points)) = self.certify(&it) else {
+                status = PlanStatus::SolverError {
+                    message: "certification propagation failed".into(),
+                };
+                break;
+            };
+            let ok =
+                m.obstacle >= 0.0 && m.velocity >= 0.0 && m.actuator >= 0.0 && m.bandwidth >= 0.0;
+            certified = Some((m, tube, points));
+            if ok {
+                status = if converged {
+                    PlanStatus::Solved
+                } else {
+                    PlanStatus::IterationLimit
+                };
+                break;
+            }
+            let worst = [
+                ("obstacle", m.obstacle),
+                ("velocity", m.velocity),
+                ("actuator", m.actuator),
+                ("bandwidth", m.bandwidth),
+            ]
+            .into_iter()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or(("obstacle", 0.0));
+            status = PlanStatus::CertificationFailed {
+                constraint: worst.0.into(),
+                by: -worst.1,
+            };
+            // Tighten what failed by 1.5× its excess and resume from this iterate.
+            if m.obstacle < 0.0 {
+                self.clearance += 1.5 * -m.obstacle + 1e-3;
+            }
+            if m.velocity < 0.0 {
+                self.speed_margin += 1.5 * -m.velocity + 1e-3;
+            }
+            if m.actuator < 0.0 {
+                self.actuator_margin += 1.5 * -m.actuator + 1e-3;
+            }
+            if m.bandwidth < 0.0 {
+                break;
+            }
+        }
+        let elapsed = start.elapsed().as_secs_f64() * 1e3;
+        let plan = self.plan(&it, certified.as_ref(), status, iterations, elapsed);
+        (plan, Some(it))
+    }
+
+    fn binding_guess(&self, it: &Iterate, phi: &[V3], omega: &[V3]) -> String {
+        let sc = &self.sc;
+        let mut worst = ("tube", f64::NEG_INFINITY);
+        for k in 0..it.r.len() {
+            let ev = phi[k] + omega[k] * sc.lambda;
+            let speed = ev.max() - sc.speed_max;
+            if speed > worst.1 {
+                worst = ("velocity: the tube alone exceeds speed_max", speed);
+            }
+            let fb = self.feedback_bound(&it.v[k], &phi[k], &omega[k], &it.alpha[k]) - sc.u_max;
+            if fb > worst.1 {
+                worst = ("actuator", fb);
+            }
+            for o in &sc.obstacles {
+                let h = V3::from(o.shape);
+                let d = o.radius + h.component_mul(&omega[k]).norm()
+                    - h.component_mul(&(it.r[k] - V3::from(o.center))).norm();
+                if d > worst.1 {
+                    worst = ("obstacle", d);
+                }
+            }
+        }
+        format!("{} (worst at the last iterate: {:+.3})", worst.0, worst.1)
+    }
+
+    fn plan(
+        &self,
+        it: &Iterate,
+        cert: Option<&(Margins, crate::certify::CertifiedTube<3>, usize)>,
+        status: PlanStatus,
+        scp_iterations: usize,
+        solve_ms: f64,
+    ) -> Plan {
+        let sc = &self.sc;
+        let mut outputs = vec![
+            OutputPlan::default(),
+            OutputPlan::default(),
+            OutputPlan::default(),
+        ];
+        let g = V3::from(sc.gravity);
+        for k in 0..self.t.len() {
+            let u = self.net_command(&it.a[k], &it.v[k]) - g;
+            for (i, o) in outputs.iter_mut().enumerate() {
+                o.y.push(it.r[k][i]);
+                o.ydot.push(it.v[k][i]);
+                o.yddot.push(it.a[k][i]);
+                o.u.push(u[i]);
+                o.alpha.push(it.alpha[k][i]);
+                o.v.push(if k + 1 < self.t.len() {
+                    (it.alpha[k + 1][i] - it.alpha[k][i]) / self.dt
+                } else {
+                    0.0
+                });
+                if let Some((_, tube, _)) = cert {
+                    o.phi.push(tube.phi[k][i]);
+                    o.omega.push(tube.omega[k][i]);
+                }
+            }
+        }
+        let mut certificate = Certificate::default();
+        if let Some((m, tube, points)) = cert {
+            certificate.fine_dt = tube.fine_dt;
+            certificate.points = *points;
+            if !sc.obstacles.is_empty() {
+                certificate.margins.push(("obstacle".into(), m.obstacle));
+            }
+            certificate.margins.push(("velocity".into(), m.velocity));
+            certificate.margins.push(("actuator".into(), m.actuator));
+            certificate.margins.push(("bandwidth".into(), m.bandwidth));
+            certificate.certified = certificate.margins.iter().all(|(_, v)| *v >= 0.0);
+        }
+        Plan {
+            t: self.t.clone(),
+            outputs,
+            model: PlanModel {
+                theta_hat: vec![self.c_hat],
+                theta_tilde: vec![self.c_tilde],
+                disturbance: vec![sc.disturbance_bound; 3],
+                eta: vec![sc.eta; 3],
+                lambda: vec![sc.lambda; 3],
+            },
+            phi0: sc.phi0.to_vec(),
+            omega0: sc.omega0.to_vec(),
+            status,
+            scp_iterations,
+            solve_ms,
+            cost: self.cost(it),
+            certificate,
+        }
+    }
+}
