@@ -316,7 +316,9 @@ impl<const M: usize> CubicSpline<M> {
         if n < 2 || y.len() != n || ydot.len() != n || yddot.len() != n {
             return Err("a spline needs at least two knots with y, ydot, yddot each".into());
         }
-        if t.windows(2).any(|w| !w[0].is_finite() || !w[1].is_finite() || w[1] <= w[0]) {
+        if t.windows(2)
+            .any(|w| !w[0].is_finite() || !w[1].is_finite() || w[1] <= w[0])
+        {
             return Err("knot times must increase".into());
         }
         let jerk = (0..n - 1).fold(SVector::zeros(), |acc: SVector<f64, M>, k| {

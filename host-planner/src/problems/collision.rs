@@ -440,7 +440,9 @@ impl CollisionProblem {
                 let c = V3::from(o.center);
                 let d = h.component_mul(&(it.r[k] - c));
                 let nd = d.norm();
-                if nd < 1e-9 {
+                // Far obstacles cannot bind within this trust region (the knot moves at most
+                // 2ρ per axis and ‖HΩ‖ stays far below the 3 m kept); certification checks all.
+                if nd < 1e-9 || nd - o.radius > 3.0 + 3.0 * rho {
                     continue;
                 }
                 let nh = h.component_mul(&(d / nd));
