@@ -2,12 +2,16 @@
 //! the problems.
 //!
 //! Each iteration linearises the non-convex parts about the last iterate, solves the convex
-//! subproblem ([`crate::subproblem`]) inside a trust region, re-propagates the tube exactly
-//! from the new decision, and accepts the step only if the re-propagated iterate meets the
-//! tightened constraints within `feasibility_tol` (otherwise the trust region shrinks). It
-//! stops when the largest change of the decision falls below `step_tol` or the cost changes
-//! by less than `cost_tol` (relative). The returned plan is then certified; a failed
-//! certification tightens the violated constraint by the measured excess and resumes.
+//! subproblem ([`crate::subproblem`]) inside a trust region and re-propagates the tube
+//! exactly from the new decision. The wing-rock problem accepts a step only if the
+//! re-propagated iterate meets `Ω ≤ φ̃_max` within `feasibility_tol`; the collision problem
+//! (SCvx) keeps every subproblem feasible with L1-penalised slacks and accepts a step when the
+//! merit (cost + penalty × re-propagated violations) falls by at least a tenth of what the
+//! convex model predicted, doubling the radius when it falls by three quarters. Both shrink
+//! the radius on a rejected step and stop when the predicted improvement is below
+//! `cost_tol` (relative) or the radius below `step_tol`. The returned plan is then
+//! certified; a failed certification tightens the violated constraint by 1.5× the measured
+//! excess and resumes.
 
 /// SCP settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,17 +30,22 @@ pub struct ScpSettings {
     /// Certification rounds: after a failed certification the constraint is tightened by
     /// the measured excess and the SCP resumes, at most this many times.
     pub certification_rounds: usize,
+    /// Clarabel's gap and feasibility tolerance for each subproblem. An SCP iterate needs
+    /// no more than `1e-6`: it is re-propagated, and the final plan certified, independently
+    /// of the solver's accuracy.
+    pub solver_tolerance: f64,
 }
 
 impl Default for ScpSettings {
     fn default() -> Self {
         Self {
             max_iterations: 20,
-            trust_region: 2.0,
+            trust_region: 1.0,
             step_tol: 1e-2,
-            cost_tol: 1e-3,
+            cost_tol: 1e-2,
             feasibility_tol: 2e-2,
             certification_rounds: 4,
+            solver_tolerance: 1e-6,
         }
     }
 }

@@ -91,8 +91,13 @@ impl Subproblem {
         self.soc.push(entries);
     }
 
-    /// Solves with Clarabel.
+    /// Solves with Clarabel at its default tolerances (`1e-8`).
     pub fn solve(&self) -> Result<Solution, SolveFailure> {
+        self.solve_to(1e-8)
+    }
+
+    /// Solves with Clarabel to the given gap and feasibility tolerance.
+    pub fn solve_to(&self, tolerance: f64) -> Result<Solution, SolveFailure> {
         // Clarabel: A x + s = b, s ∈ K. Equalities: s = 0. Inequalities a·x ≤ b: s = b − a·x ≥ 0.
         // SOC (t, u) with t = f0 + c0: s = (f0 + c0, …) means A = −coefficients, b = constants.
         let mut triplets: Vec<(usize, usize, f64)> = Vec::new();
@@ -152,8 +157,11 @@ impl Subproblem {
             cones.push(SupportedConeT::SecondOrderConeT(cone.len()));
         }
         let settings = DefaultSettingsBuilder::default()
-            .verbose(false)
+            .verbose(std::env::var("CLARABEL_VERBOSE").is_ok())
             .max_iter(200)
+            .tol_gap_abs(tolerance)
+            .tol_gap_rel(tolerance)
+            .tol_feas(tolerance)
             .build()
             .map_err(|e| SolveFailure::Setup(format!("{e:?}")))?;
         let mut solver = DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings)

@@ -115,7 +115,12 @@ fn scp_finds_the_known_optimum_when_the_requirement_cannot_bind() {
     sc.theta_hi = sc.theta_lo;
     sc.disturbance_bound = 0.0;
     sc.alpha0 = sc.alpha_lo;
-    let p = plan(&sc);
+    let settings = ScpSettings {
+        trust_region: 2.0,
+        solver_tolerance: 1e-8,
+        ..ScpSettings::default()
+    };
+    let p = WingRockProblem::new(&sc).unwrap().solve(&settings);
     assert_eq!(p.status, PlanStatus::Solved);
     // Clarabel stops at an absolute gap of 1e-8; with the cost Σ R Δt (α − α_lo)² over 241
     // knots (R Δt = 0.005) that allows |α − α_lo| up to √(1e-8 / (0.005 · 241)) ≈ 2.9e-3.

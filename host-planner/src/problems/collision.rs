@@ -167,6 +167,23 @@ impl CollisionProblem {
         it
     }
 
+    /// The straight line at the constant bandwidth (of 16 spread over `[α_lo, α_hi]`, or
+    /// `alpha_fixed`) whose merit — cost plus penalised violations of the propagated tube —
+    /// is least: the SCP then starts near the right bandwidth level.
+    pub fn initial_guess(&self) -> Iterate {
+        let (lo, hi) = (self.sc.alpha_lo, self.sc.alpha_hi);
+        let merit = |it: &Iterate| {
+            let (phi, omega) = self.propagate(it);
+            self.cost(it) + PENALTY * self.violation_sum(it, &phi, &omega)
+        };
+        (0..16)
+            .map(|j| self.straight_line(lo + (hi - lo) * j as f64 / 15.0))
+            .map(|it| (merit(&it), it))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, it)| it)
+            .unwrap_or_else(|| self.straight_line(hi))
+    }
+
     /// The model-error part of the forcing on axis `i` at velocity `v`, and its gradient.
     fn drag_error(&self, v: &V3, i: usize) -> (f64, V3) {
         match self.sc.uncertainty {
@@ -342,26 +359,35 @@ impl CollisionProblem {
                     it.r[k][i] + 2.0 * rho,
                 );
                 sp.bounds(idx(k, iv, i), it.v[k][i] - rho, it.v[k][i] + rho);
-                // Corollary 2: |v| + Φ + λΩ ≤ ṙ_max.
-                let vmax = sc.speed_max - self.speed_margin;
-                sp.at_most(
-                    vec![
-                        (idx(k, iv, i), 1.0),
-                        (idx(k, ip, i), 1.0),
-                        (idx(k, io, i), lam),
-                        (idx(k, isv, 0), -1.0),
-                    ],
-                    vmax,
-                );
-                sp.at_most(
-                    vec![
-                        (idx(k, iv, i), -1.0),
-                        (idx(k, ip, i), 1.0),
-                        (idx(k, io, i), lam),
-                        (idx(k, isv, 0), -1.0),
-                    ],
-                    vmax,
-                );
+                // Corollary 2: |v| + Φ + λΩ ≤ ṙ_max. Between knots the spline's velocity
+                // (quadratic) exceeds its chord by at most |a_{k+1} − a_k|Δt/8: tighten by
+                // that bump at the iterate, on both intervals that meet at knot k.
+                let bump = [k.checked_sub(1), Some(k)]
+                    .into_iter()
+                    .flatten()
+                    .filter(|&j| j + 1 < n1)
+                    .map(|j| (it.a[j + 1][i] - it.a[j][i]).abs() * dt / 8.0)
+                    .fold(0.0, f64::max);
+                let vmax = sc.speed_max - self.speed_margin - bump;
+                // Certification pairs every velocity of an interval with the interval's
+                // largest Φ, Ω: pair v_k with the tube of its neighbour knots too.
+                for l in [k.checked_sub(1), Some(k), Some(k + 1)]
+                    .into_iter()
+                    .flatten()
+                    .filter(|&l| l < n1)
+                {
+                    for sign in [1.0, -1.0] {
+                        sp.at_most(
+                            vec![
+                                (idx(k, iv, i), sign),
+                                (idx(l, ip, i), 1.0),
+                                (idx(l, io, i), lam),
+                                (idx(k, isv, 0), -1.0),
+                            ],
+                            vmax,
+                        );
+                    }
+                }
             }
             // e = a + Ĉ(‖v̄‖v̄ + J(v − v̄)),  J = ‖v̄‖I + v̄v̄ᵀ/‖v̄‖.
             let vb = it.v[k];
@@ -452,7 +478,12 @@ impl CollisionProblem {
                         t_form.push((idx(k, ir, j), nh[j]));
                     }
                 }
-                let mut entries = vec![(t_form, -nh.dot(&c) - o.radius - self.clearance)];
+                // Between knots the spline chord can dip into the obstacle by about
+                // (‖Hṙ‖Δt)²/(8 r_o) (a chord of length L in a circle of radius R sags by
+                // L²/8R): tighten by it at the iterate's speed, so certification on the fine
+                // grid passes without an extra round in the usual case.
+                let sag = (h.component_mul(&it.v[k]).norm() * dt).powi(2) / (8.0 * o.radius);
+                let mut entries = vec![(t_form, -nh.dot(&c) - o.radius - self.clearance - sag)];
                 for j in 0..3 {
                     if h[j] != 0.0 {
                         entries.push((vec![(idx(k, io, j), h[j])], 0.0));
@@ -624,7 +655,8 @@ impl CollisionProblem {
                 }
                 let ev = pm + om * sc.lambda;
                 for i in 0..3 {
-                    m.velocity = m.velocity.min(sc.speed_max - r.ydot[i].abs() - ev[i]);
+                    let vm = sc.speed_max - r.ydot[i].abs() - ev[i];
+                    m.velocity = m.velocity.min(vm);
                 }
                 m.actuator = m.actuator.min(
                     sc.u_max
@@ -647,13 +679,14 @@ impl CollisionProblem {
     /// Solves by SCP from the straight line, certifies, tightens and resumes on failure.
     pub fn solve(&mut self, settings: &ScpSettings) -> (Plan, Option<Iterate>) {
         let start = std::time::Instant::now();
-        let sc = self.sc.clone();
-        let mut it = self.straight_line(0.5 * (sc.alpha_lo + sc.alpha_hi));
+        let mut it = self.initial_guess();
         let mut iterations = 0;
         let mut status = PlanStatus::IterationLimit;
         let mut certified: Option<(Margins, crate::certify::CertifiedTube<3>, usize)> = None;
+        // The trust region carries over between certification rounds: the tightened problem
+        // is close to the last one.
+        let mut rho = settings.trust_region;
         'rounds: for _round in 0..=settings.certification_rounds {
-            let mut rho = settings.trust_region;
             let (mut phi, mut omega) = self.propagate(&it);
             let mut converged = false;
             // SCvx: slacks keep every subproblem feasible; a step is taken when the merit
@@ -670,7 +703,7 @@ impl CollisionProblem {
                         break 'rounds;
                     }
                 };
-                let sol = match sp.solve() {
+                let sol = match sp.solve_to(settings.solver_tolerance) {
                     Ok(s) => s,
                     Err(SolveFailure::Infeasible) => {
                         status = PlanStatus::Infeasible {
@@ -703,8 +736,8 @@ impl CollisionProblem {
                     }
                     continue;
                 }
-                if ratio > 0.9 {
-                    rho = (1.5 * rho).min(settings.trust_region);
+                if ratio > 0.75 {
+                    rho = (2.0 * rho).min(settings.trust_region);
                 }
                 it = new;
                 phi = np;

@@ -169,7 +169,10 @@ impl WingRockProblem {
             let mut converged = false;
             while iterations < settings.max_iterations {
                 iterations += 1;
-                let sol = match self.subproblem(&alpha, &phi, rho, cap).solve() {
+                let sol = match self
+                    .subproblem(&alpha, &phi, rho, cap)
+                    .solve_to(settings.solver_tolerance)
+                {
                     Ok(s) => s,
                     Err(SolveFailure::Infeasible) if rho < sc.alpha_hi - sc.alpha_lo => {
                         rho *= 2.0;
