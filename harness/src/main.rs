@@ -323,7 +323,15 @@ fn plan_command(
     } else if let Some(c) = &sc.collision {
         match host_planner::problems::collision::CollisionProblem::new(c) {
             Ok(mut p) => {
-                let (plan, _) = p.solve(&settings);
+                let (plan, it) = p.solve(&settings);
+                if let Some(it) = &it {
+                    let px = p.proximity(it, 1.0);
+                    println!(
+                        "  within 1 m of obstacles ({} knots) / open ({}): mean planar alpha {:.3} / {:.3}, mean speed {:.3} / {:.3} m/s",
+                        px.knots_near, px.knots_open, px.mean_alpha_near, px.mean_alpha_open,
+                        px.mean_speed_near, px.mean_speed_open
+                    );
+                }
                 let margin = (!c.obstacles.is_empty()).then(|| {
                     plan.certificate
                         .margins

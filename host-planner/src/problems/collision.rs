@@ -25,7 +25,7 @@
 
 use crate::certify::certify_tube;
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
-use crate::scenario::{CollisionScenario, UncertaintyKind};
+use crate::scenario::{CollisionScenario, Obstacle, UncertaintyKind};
 use crate::scp::{exponential_step, ScpSettings};
 use crate::subproblem::{Linear, SolveFailure, Subproblem};
 use crate::trajectory::{CubicSpline, Trajectory};
@@ -89,7 +89,56 @@ pub struct Margins {
     pub bandwidth: f64,
 }
 
+/// Bandwidth and speed near obstacles versus in open space along a plan (thesis Figs. 4-1,
+/// 4-4): knots whose distance to the nearest obstacle surface is below `within` are near.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Proximity {
+    /// Distance from the obstacle surfaces that counts as near (m).
+    pub within: f64,
+    /// Knots near obstacles / in open space.
+    pub knots_near: usize,
+    /// Knots in open space.
+    pub knots_open: usize,
+    /// Mean planar bandwidth `(α_x + α_y)/2` near obstacles.
+    pub mean_alpha_near: f64,
+    /// Mean planar bandwidth in open space.
+    pub mean_alpha_open: f64,
+    /// Mean speed `‖ṙ*‖` near obstacles.
+    pub mean_speed_near: f64,
+    /// Mean speed in open space.
+    pub mean_speed_open: f64,
+}
+
 impl CollisionProblem {
+    /// [`Proximity`] statistics of an iterate (NaN where a class has no knot).
+    pub fn proximity(&self, it: &Iterate, within: f64) -> Proximity {
+        let (mut near, mut open) = ((0usize, 0.0, 0.0), (0usize, 0.0, 0.0));
+        for k in 0..it.r.len() {
+            let d = self
+                .sc
+                .obstacles
+                .iter()
+                .map(|o| {
+                    let h = V3::from(o.shape);
+                    h.component_mul(&(it.r[k] - V3::from(o.center))).norm() - o.radius
+                })
+                .fold(f64::INFINITY, f64::min);
+            let class = if d < within { &mut near } else { &mut open };
+            class.0 += 1;
+            class.1 += 0.5 * (it.alpha[k].x + it.alpha[k].y);
+            class.2 += it.v[k].norm();
+        }
+        Proximity {
+            within,
+            knots_near: near.0,
+            knots_open: open.0,
+            mean_alpha_near: near.1 / near.0 as f64,
+            mean_alpha_open: open.1 / open.0 as f64,
+            mean_speed_near: near.2 / near.0 as f64,
+            mean_speed_open: open.2 / open.0 as f64,
+        }
+    }
+
     /// Builds the problem.
     pub fn new(sc: &CollisionScenario) -> Result<Self, String> {
         let theta = ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi))
@@ -291,27 +340,73 @@ impl CollisionProblem {
         c + sc.weight_alpha_final * (it.alpha[it.alpha.len() - 1] - lo).norm_squared()
     }
 
-    /// Largest violation of the tightened node constraints by a (re-propagated) iterate.
-    /// Sum over knots of the positive parts of the node violations (the merit's penalty).
-    fn violation_sum(&self, it: &Iterate, phi: &[V3], omega: &[V3]) -> f64 {
+    /// Velocity bump on axis `i` at knot `k`: between knots the spline's velocity
+    /// (quadratic) exceeds its chord by at most `|a_{j+1} − a_j|Δt/8`; the larger of the two
+    /// intervals meeting at `k`.
+    fn speed_bump(&self, it: &Iterate, k: usize, i: usize) -> f64 {
+        let n1 = it.a.len();
+        [k.checked_sub(1), Some(k)]
+            .into_iter()
+            .flatten()
+            .filter(|&j| j + 1 < n1)
+            .map(|j| (it.a[j + 1][i] - it.a[j][i]).abs() * self.dt / 8.0)
+            .fold(0.0, f64::max)
+    }
+
+    /// Chord sag near obstacle `o` at knot `k`: a chord of length `L` in a circle of radius
+    /// `R` dips into it by about `L²/8R`; `L = ‖Hṙ‖Δt` at the iterate.
+    fn chord_sag(&self, it: &Iterate, k: usize, o: &Obstacle) -> f64 {
+        (V3::from(o.shape).component_mul(&it.v[k]).norm() * self.dt).powi(2) / (8.0 * o.radius)
+    }
+
+    /// The knots whose tube is paired with knot `k`'s velocity: certification pairs every
+    /// velocity of an interval with the interval's largest `Φ`, `Ω`.
+    fn neighbours(k: usize, n1: usize) -> impl Iterator<Item = usize> {
+        [k.checked_sub(1), Some(k), Some(k + 1)]
+            .into_iter()
+            .flatten()
+            .filter(move |&l| l < n1)
+    }
+
+    /// Violations of knot `k`'s tightened constraints by a (re-propagated) iterate, exactly
+    /// as the subproblem states them: `[speed, actuator, Σ obstacles]` (positive parts).
+    fn node_violations(&self, it: &Iterate, phi: &[V3], omega: &[V3], k: usize) -> [f64; 3] {
         let sc = &self.sc;
-        let mut sum = 0.0;
-        for k in 0..it.r.len() {
-            let ev = phi[k] + omega[k] * sc.lambda;
-            sum += (0..3)
-                .map(|i| it.v[k][i].abs() + ev[i] - (sc.speed_max - self.speed_margin))
-                .fold(0.0, f64::max);
-            let fb = self.feedback_bound(&it.v[k], &phi[k], &omega[k], &it.alpha[k]);
-            sum += (self.net_command(&it.a[k], &it.v[k]).norm() + fb
-                - (sc.u_max - self.actuator_margin))
-                .max(0.0);
-            for o in &sc.obstacles {
-                let h = V3::from(o.shape);
-                let d = h.component_mul(&(it.r[k] - V3::from(o.center))).norm();
-                sum += (o.radius + self.clearance + h.component_mul(&omega[k]).norm() - d).max(0.0);
+        let n1 = it.r.len();
+        let vmax = sc.speed_max - self.speed_margin;
+        let mut speed: f64 = 0.0;
+        for i in 0..3 {
+            let v = it.v[k][i].abs() + self.speed_bump(it, k, i);
+            for l in Self::neighbours(k, n1) {
+                speed = speed.max(v + phi[l][i] + sc.lambda * omega[l][i] - vmax);
             }
         }
-        sum
+        let fb = self.feedback_bound(&it.v[k], &phi[k], &omega[k], &it.alpha[k]);
+        let actuator = (self.net_command(&it.a[k], &it.v[k]).norm() + fb
+            - (sc.u_max - self.actuator_margin))
+            .max(0.0);
+        let obstacle = sc
+            .obstacles
+            .iter()
+            .map(|o| {
+                let h = V3::from(o.shape);
+                let d = h.component_mul(&(it.r[k] - V3::from(o.center))).norm();
+                (o.radius
+                    + self.clearance
+                    + self.chord_sag(it, k, o)
+                    + h.component_mul(&omega[k]).norm()
+                    - d)
+                    .max(0.0)
+            })
+            .sum::<f64>();
+        [speed, actuator, obstacle]
+    }
+
+    /// Sum over knots of [`Self::node_violations`] (the merit's penalty).
+    fn violation_sum(&self, it: &Iterate, phi: &[V3], omega: &[V3]) -> f64 {
+        (0..it.r.len())
+            .map(|k| self.node_violations(it, phi, omega, k).iter().sum::<f64>())
+            .sum()
     }
 
     fn subproblem(
@@ -359,23 +454,10 @@ impl CollisionProblem {
                     it.r[k][i] + 2.0 * rho,
                 );
                 sp.bounds(idx(k, iv, i), it.v[k][i] - rho, it.v[k][i] + rho);
-                // Corollary 2: |v| + Φ + λΩ ≤ ṙ_max. Between knots the spline's velocity
-                // (quadratic) exceeds its chord by at most |a_{k+1} − a_k|Δt/8: tighten by
-                // that bump at the iterate, on both intervals that meet at knot k.
-                let bump = [k.checked_sub(1), Some(k)]
-                    .into_iter()
-                    .flatten()
-                    .filter(|&j| j + 1 < n1)
-                    .map(|j| (it.a[j + 1][i] - it.a[j][i]).abs() * dt / 8.0)
-                    .fold(0.0, f64::max);
-                let vmax = sc.speed_max - self.speed_margin - bump;
-                // Certification pairs every velocity of an interval with the interval's
-                // largest Φ, Ω: pair v_k with the tube of its neighbour knots too.
-                for l in [k.checked_sub(1), Some(k), Some(k + 1)]
-                    .into_iter()
-                    .flatten()
-                    .filter(|&l| l < n1)
-                {
+                // Corollary 2: |v| + Φ + λΩ ≤ ṙ_max, tightened by the velocity bump between
+                // knots and paired with the neighbours' tube (see `node_violations`).
+                let vmax = sc.speed_max - self.speed_margin - self.speed_bump(it, k, i);
+                for l in Self::neighbours(k, n1) {
                     for sign in [1.0, -1.0] {
                         sp.at_most(
                             vec![
@@ -478,12 +560,11 @@ impl CollisionProblem {
                         t_form.push((idx(k, ir, j), nh[j]));
                     }
                 }
-                // Between knots the spline chord can dip into the obstacle by about
-                // (‖Hṙ‖Δt)²/(8 r_o) (a chord of length L in a circle of radius R sags by
-                // L²/8R): tighten by it at the iterate's speed, so certification on the fine
-                // grid passes without an extra round in the usual case.
-                let sag = (h.component_mul(&it.v[k]).norm() * dt).powi(2) / (8.0 * o.radius);
-                let mut entries = vec![(t_form, -nh.dot(&c) - o.radius - self.clearance - sag)];
+                // Tightened by the chord sag between knots (see `chord_sag`).
+                let mut entries = vec![(
+                    t_form,
+                    -nh.dot(&c) - o.radius - self.clearance - self.chord_sag(it, k, o),
+                )];
                 for j in 0..3 {
                     if h[j] != 0.0 {
                         entries.push((vec![(idx(k, io, j), h[j])], 0.0));
@@ -723,7 +804,13 @@ impl CollisionProblem {
                 let (np, no) = self.propagate(&new);
                 let actual = self.cost(&new) + PENALTY * self.violation_sum(&new, &np, &no);
                 let expected = merit - predicted;
-                if expected <= settings.cost_tol * merit.abs().max(1.0) {
+                // Stop when the model promises little — unless the iterate still violates a
+                // constraint the model can still reduce (the penalty part of a small merit
+                // gain may be a real violation).
+                let small = expected <= settings.cost_tol * merit.abs().max(1.0);
+                let violating =
+                    self.violation_sum(&it, &phi, &omega) > 0.1 * settings.feasibility_tol;
+                if expected <= 1e-9 * merit.abs().max(1.0) || (small && !violating) {
                     converged = true;
                     break;
                 }
@@ -799,29 +886,27 @@ impl CollisionProblem {
         (plan, Some(it))
     }
 
+    /// The constraint kind with the largest total violation at an iterate.
     fn binding_guess(&self, it: &Iterate, phi: &[V3], omega: &[V3]) -> String {
-        let sc = &self.sc;
-        let mut worst = ("tube", f64::NEG_INFINITY);
+        let mut total = [0.0; 3];
         for k in 0..it.r.len() {
-            let ev = phi[k] + omega[k] * sc.lambda;
-            let speed = ev.max() - sc.speed_max;
-            if speed > worst.1 {
-                worst = ("velocity: the tube alone exceeds speed_max", speed);
-            }
-            let fb = self.feedback_bound(&it.v[k], &phi[k], &omega[k], &it.alpha[k]) - sc.u_max;
-            if fb > worst.1 {
-                worst = ("actuator", fb);
-            }
-            for o in &sc.obstacles {
-                let h = V3::from(o.shape);
-                let d = o.radius + h.component_mul(&omega[k]).norm()
-                    - h.component_mul(&(it.r[k] - V3::from(o.center))).norm();
-                if d > worst.1 {
-                    worst = ("obstacle", d);
-                }
+            for (t, v) in total
+                .iter_mut()
+                .zip(self.node_violations(it, phi, omega, k))
+            {
+                *t += v;
             }
         }
-        format!("{} (worst at the last iterate: {:+.3})", worst.0, worst.1)
+        let names = ["velocity (speed_max)", "actuator (u_max)", "obstacle"];
+        let (j, v) = total
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map_or((0, 0.0), |(j, v)| (j, *v));
+        format!(
+            "{} (summed violation at the last iterate {v:.3}; speed {:.3}, actuator {:.3}, obstacles {:.3})",
+            names[j], total[0], total[1], total[2]
+        )
     }
 
     fn plan(
