@@ -312,6 +312,7 @@ fn plan_command(
         }
     };
     let settings = ScpSettings::default();
+    let mut extra = serde_json::json!({});
     let (plan, min_obstacle_margin) = if let Some(w) = &sc.wing_rock {
         match WingRockProblem::new(w) {
             Ok(p) => (p.solve(&settings), None),
@@ -321,9 +322,41 @@ fn plan_command(
             }
         }
     } else if let Some(c) = &sc.collision {
-        match host_planner::problems::collision::CollisionProblem::new(c) {
-            Ok(mut p) => {
+        use host_planner::problems::collision::{minimum_time, CollisionProblem};
+        let solved = if c.minimum_time.is_some() {
+            minimum_time(c, &settings).map(|m| {
+                for a in &m.attempts {
+                    println!(
+                        "  t_f = {:7.3} s: {} ({} SCP iterations, {:.0} ms)",
+                        a.t_final,
+                        if a.feasible {
+                            "certified plan"
+                        } else {
+                            "no certified plan"
+                        },
+                        a.scp_iterations,
+                        a.solve_ms
+                    );
+                }
+                extra["minimum_time"] = serde_json::json!({
+                    "t_min_feasible": m.t_min_feasible,
+                    "t_max_infeasible": m.t_max_infeasible,
+                    "attempts": m.attempts.iter().map(|a| serde_json::json!({
+                        "t_final": a.t_final, "feasible": a.feasible, "status": a.status,
+                        "scp_iterations": a.scp_iterations, "solve_ms": a.solve_ms,
+                    })).collect::<Vec<_>>(),
+                    "total_solve_ms": m.attempts.iter().map(|a| a.solve_ms).sum::<f64>(),
+                });
+                (m.problem, m.plan, m.iterate)
+            })
+        } else {
+            CollisionProblem::new(c).map(|mut p| {
                 let (plan, it) = p.solve(&settings);
+                (p, plan, it)
+            })
+        };
+        match solved {
+            Ok((p, plan, it)) => {
                 if let Some(it) = &it {
                     let px = p.proximity(it, 1.0);
                     println!(
@@ -331,6 +364,11 @@ fn plan_command(
                         px.knots_near, px.knots_open, px.mean_alpha_near, px.mean_alpha_open,
                         px.mean_speed_near, px.mean_speed_open
                     );
+                    extra["proximity"] = serde_json::json!({
+                        "within": px.within,
+                        "mean_alpha_near": px.mean_alpha_near, "mean_alpha_open": px.mean_alpha_open,
+                        "mean_speed_near": px.mean_speed_near, "mean_speed_open": px.mean_speed_open,
+                    });
                 }
                 let margin = (!c.obstacles.is_empty()).then(|| {
                     plan.certificate
@@ -374,6 +412,12 @@ fn plan_command(
     });
     if let Some(m) = min_obstacle_margin {
         summary["min_obstacle_margin"] = serde_json::json!(m);
+    }
+    summary["t_final"] = serde_json::json!(plan.t.last().copied().unwrap_or(0.0));
+    if let (Some(obj), Some(more)) = (summary.as_object_mut(), extra.as_object()) {
+        for (k, v) in more {
+            obj.insert(k.clone(), v.clone());
+        }
     }
     if let Some((name, m)) = plan.certificate.binding() {
         summary["binding_constraint"] = serde_json::json!({"name": name, "margin": m});

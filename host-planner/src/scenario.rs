@@ -108,6 +108,34 @@ pub struct CollisionScenario {
     /// Obstacles.
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
+    /// Minimum-time search (thesis Problem 9): `t_final` is the relaxed horizon to start
+    /// from; the horizon is bisected down towards `t_min`.
+    pub minimum_time: Option<MinimumTime>,
+    /// Receding horizon (thesis Fig. 4-3): obstacles are revealed within a sensing range.
+    pub receding_horizon: Option<RecedingHorizon>,
+}
+
+/// Minimum-time search settings (thesis Problem 9, §6.2.4: "solved for a relaxed final time
+/// t_f which was then iteratively reduced until a solution no longer existed").
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MinimumTime {
+    /// Lower end of the search (s).
+    pub t_min: f64,
+    /// Stop when the bracket `[infeasible, feasible]` is narrower than this (s).
+    pub tolerance: f64,
+}
+
+/// Receding-horizon settings (thesis Fig. 4-3).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RecedingHorizon {
+    /// An obstacle becomes known when its surface is within this distance of the reference
+    /// position (m).
+    pub sensing_range: f64,
+    /// The reference is checked for newly sensed obstacles at this period (s); a re-plan
+    /// starts from the current reference state when one appears.
+    pub check_every: f64,
 }
 
 /// One minimum-jerk roll move.
@@ -414,6 +442,35 @@ impl CollisionScenario {
         nonnegative("weight_effort", self.weight_effort)?;
         nonnegative("weight_alpha", self.weight_alpha)?;
         nonnegative("weight_alpha_final", self.weight_alpha_final)?;
+        if let Some(m) = self.minimum_time {
+            positive("minimum_time.t_min", m.t_min)?;
+            positive("minimum_time.tolerance", m.tolerance)?;
+            if m.t_min >= self.t_final {
+                return Err((
+                    "minimum_time.t_min".into(),
+                    format!(
+                        "t_min = {} must be below t_final = {}",
+                        m.t_min, self.t_final
+                    ),
+                ));
+            }
+            if self.certify_dt > m.t_min / self.intervals as f64 {
+                return Err((
+                    "minimum_time.t_min".into(),
+                    "the plan grid at t_min would be coarser than certify_dt".into(),
+                ));
+            }
+        }
+        if let Some(r) = self.receding_horizon {
+            positive("receding_horizon.sensing_range", r.sensing_range)?;
+            positive("receding_horizon.check_every", r.check_every)?;
+            if self.minimum_time.is_some() {
+                return Err((
+                    "receding_horizon".into(),
+                    "cannot be combined with minimum_time".into(),
+                ));
+            }
+        }
         for (i, o) in self.obstacles.iter().enumerate() {
             for j in 0..3 {
                 finite(&format!("obstacles[{i}].center[{j}]"), o.center[j])?;

@@ -323,6 +323,92 @@ mod collision {
         assert!(mean(&near) > mean(&far));
     }
 
+    fn named(file: &str) -> CollisionScenario {
+        Scenario::load(&scenarios_dir().join(file))
+            .unwrap()
+            .collision
+            .unwrap()
+    }
+
+    /// Minimum time at a CI-sized bisection tolerance (1 s; the shipped files use 0.25 s).
+    fn min_time(file: &str) -> host_planner::problems::collision::MinimumTimePlan {
+        use host_planner::problems::collision::minimum_time;
+        let mut sc = named(file);
+        if let Some(m) = sc.minimum_time.as_mut() {
+            m.tolerance = 1.0;
+        }
+        let m = minimum_time(&sc, &ScpSettings::default()).unwrap();
+        println!(
+            "{file}: t_f in ({:?}, {:?}], attempts {:?}",
+            m.t_max_infeasible,
+            m.t_min_feasible,
+            m.attempts
+                .iter()
+                .map(|a| (a.t_final, a.feasible))
+                .collect::<Vec<_>>()
+        );
+        m
+    }
+
+    /// Thesis Fig. 6-2: the tighter box that SMID returns gives a shorter minimum time —
+    /// the shrunk box's shortest certified horizon lies below a horizon that the initial
+    /// box could not certify.
+    #[test]
+    fn a_tighter_parameter_box_gives_a_shorter_minimum_time() {
+        let wide = min_time("adtmpc-min-time.toml");
+        let tight = min_time("adtmpc-min-time-shrunk.toml");
+        assert!(wide.plan.certificate.certified && tight.plan.certificate.certified);
+        let (t_tight, t_wide_fails) = (
+            tight.t_min_feasible.unwrap(),
+            wide.t_max_infeasible.unwrap(),
+        );
+        assert!(t_tight < t_wide_fails, "{t_tight} vs {t_wide_fails}");
+    }
+
+    /// Thesis Fig. 4-4: with α fixed and the state-dependent bound the minimum-time plan
+    /// goes through the narrow gap slower than it flies the rest of the course;
+    /// with the constant worst-case bound the same problem has no certified plan, and that
+    /// is a status naming the binding constraint.
+    #[test]
+    fn state_dependent_uncertainty_slows_near_obstacles_and_a_constant_bound_is_infeasible() {
+        let m = min_time("collision-fixed-alpha.toml");
+        assert!(m.plan.certificate.certified, "{:?}", m.plan.status);
+        let it = m.iterate.as_ref().unwrap();
+        let sc = m.problem.scenario();
+        // The gap: the two cylinders at y = 5 (obstacles 0 and 1); through it = knots whose
+        // y lies within their extent.
+        let gap = &sc.obstacles[..2];
+        assert!(gap.iter().all(|o| o.center[1] == 5.0));
+        let (mut through, mut rest) = (vec![], vec![]);
+        for (r, v) in it.r.iter().zip(&it.v) {
+            if (r.y - 5.0).abs() <= gap[0].radius {
+                through.push(v.norm())
+            } else {
+                rest.push(v.norm())
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        println!(
+            "mean speed through the gap {:.3} m/s ({} knots), elsewhere {:.3} m/s",
+            mean(&through),
+            through.len(),
+            mean(&rest)
+        );
+        assert!(through.len() >= 2);
+        assert!(mean(&through) < mean(&rest));
+
+        let constant = min_time("collision-constant-bound.toml");
+        assert!(constant.t_min_feasible.is_none());
+        assert!(!constant.plan.certificate.certified);
+        match &constant.plan.status {
+            PlanStatus::Infeasible { binding } => assert!(!binding.is_empty()),
+            PlanStatus::CertificationFailed { constraint, .. } => assert!(!constraint.is_empty()),
+            other => panic!("expected no plan, got {other:?}"),
+        }
+        // The state-dependent problem at the same relaxed horizon is certified.
+        assert!(m.attempts[0].feasible && m.attempts[0].t_final == constant.attempts[0].t_final);
+    }
+
     #[test]
     fn bad_collision_scenarios_name_the_key() {
         let text = std::fs::read_to_string(scenarios_dir().join("collision-dtmpc.toml")).unwrap();
@@ -340,6 +426,11 @@ mod collision {
             ("alpha_lo = 0.5", "alpha_lo = 5.0", "collision.alpha_lo"),
             ("intervals = 40", "intervals = 1", "collision.intervals"),
             ("cd_hi = 0.2", "cd_hi = nan", "collision.cd_hi"),
+            (
+                "weight_alpha_final = 2.0",
+                "weight_alpha_final = 2.0\n[collision.minimum_time]\nt_min = 30.0\ntolerance = 0.5",
+                "collision.minimum_time.t_min",
+            ),
         ];
         for (find, replace, key) in cases {
             let err = Scenario::parse(&text.replacen(find, replace, 1), "bad.toml").unwrap_err();

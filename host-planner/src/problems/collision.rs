@@ -975,3 +975,101 @@ impl CollisionProblem {
         }
     }
 }
+
+/// One horizon tried by [`minimum_time`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct HorizonAttempt {
+    /// The horizon `t_f` (s).
+    pub t_final: f64,
+    /// The plan's status there.
+    pub status: PlanStatus,
+    /// Whether the plan there was usable and certified.
+    pub feasible: bool,
+    /// SCP iterations spent.
+    pub scp_iterations: usize,
+    /// Wall time (ms).
+    pub solve_ms: f64,
+}
+
+/// The outcome of the minimum-time search.
+pub struct MinimumTimePlan {
+    /// The problem at the shortest feasible horizon (or at the relaxed one if none was).
+    pub problem: CollisionProblem,
+    /// Its plan.
+    pub plan: Plan,
+    /// Its last iterate.
+    pub iterate: Option<Iterate>,
+    /// The shortest horizon with a certified plan (`None` if even `t_final` had none).
+    pub t_min_feasible: Option<f64>,
+    /// The longest horizon tried without one (the bracket's lower end), if any.
+    pub t_max_infeasible: Option<f64>,
+    /// Every horizon tried, in order.
+    pub attempts: Vec<HorizonAttempt>,
+}
+
+/// Minimum-time collision avoidance (thesis Problem 9): solves at the relaxed horizon
+/// `t_final`, then bisects `[t_min, t_final]` — a horizon with a certified plan becomes the
+/// upper end, one without the lower — until the bracket is narrower than `tolerance`.
+/// Each horizon keeps the scenario's number of intervals. Errors are the scenario's
+/// (no `minimum_time` table, or a problem that cannot be built).
+pub fn minimum_time(
+    sc: &CollisionScenario,
+    settings: &ScpSettings,
+) -> Result<MinimumTimePlan, String> {
+    let mt = sc
+        .minimum_time
+        .ok_or_else(|| "the scenario has no [collision.minimum_time] table".to_string())?;
+    let attempt = |tf: f64| -> Result<(CollisionProblem, Plan, Option<Iterate>), String> {
+        let mut s = sc.clone();
+        s.t_final = tf;
+        s.minimum_time = None;
+        let mut p = CollisionProblem::new(&s)?;
+        let (plan, it) = p.solve(settings);
+        Ok((p, plan, it))
+    };
+    let feasible = |p: &Plan| p.status.is_usable() && p.certificate.certified;
+    let mut attempts = Vec::new();
+    let mut record = |tf: f64, p: &Plan| {
+        attempts.push(HorizonAttempt {
+            t_final: tf,
+            status: p.status.clone(),
+            feasible: feasible(p),
+            scp_iterations: p.scp_iterations,
+            solve_ms: p.solve_ms,
+        })
+    };
+    let (mut hi, mut lo) = (sc.t_final, mt.t_min);
+    let mut best = attempt(hi)?;
+    record(hi, &best.1);
+    if !feasible(&best.1) {
+        return Ok(MinimumTimePlan {
+            problem: best.0,
+            plan: best.1,
+            iterate: best.2,
+            t_min_feasible: None,
+            t_max_infeasible: Some(hi),
+            attempts,
+        });
+    }
+    let mut lo_infeasible = None;
+    while hi - lo > mt.tolerance {
+        let mid = 0.5 * (lo + hi);
+        let trial = attempt(mid)?;
+        record(mid, &trial.1);
+        if feasible(&trial.1) {
+            hi = mid;
+            best = trial;
+        } else {
+            lo = mid;
+            lo_infeasible = Some(mid);
+        }
+    }
+    Ok(MinimumTimePlan {
+        problem: best.0,
+        plan: best.1,
+        iterate: best.2,
+        t_min_feasible: Some(hi),
+        t_max_infeasible: lo_infeasible,
+        attempts,
+    })
+}
