@@ -1,0 +1,63 @@
+//! Planner benchmarks (no timing assertions anywhere; numbers go in the issue notes): one
+//! full solve — SCP from the initial guess, certification included — of the shipped
+//! collision-avoidance scenario (Problem 6: 40 intervals = 41 knots, 28 + 5 variables per
+//! knot) and of the wing-rock scenarios (Problems 7/10: 241 knots). Each benchmark prints
+//! the SCP iterations of its solve once.
+//!
+//! Run: `cargo bench -p host-planner --bench planner`.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use host_planner::problems::collision::CollisionProblem;
+use host_planner::problems::wing_rock::WingRockProblem;
+use host_planner::scenario::Scenario;
+use host_planner::scp::ScpSettings;
+use std::path::Path;
+
+fn load(name: &str) -> Scenario {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios")
+        .join(name);
+    Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn collision(c: &mut Criterion) {
+    let sc = load("collision-dtmpc.toml").collision.unwrap();
+    let settings = ScpSettings::default();
+    let (plan, _) = CollisionProblem::new(&sc).unwrap().solve(&settings);
+    println!(
+        "collision-dtmpc: {:?}, {} SCP iterations, {} knots",
+        plan.status,
+        plan.scp_iterations,
+        plan.t.len()
+    );
+    let mut g = c.benchmark_group("planner");
+    g.sample_size(10);
+    g.bench_function("collision_dtmpc_solve", |b| {
+        b.iter(|| CollisionProblem::new(&sc).unwrap().solve(&settings))
+    });
+    g.finish();
+}
+
+fn wing_rock(c: &mut Criterion) {
+    let settings = ScpSettings::default();
+    let mut g = c.benchmark_group("planner");
+    g.sample_size(20);
+    for name in ["wing-rock-dtmpc", "wing-rock-adtmpc"] {
+        let sc = load(&format!("{name}.toml")).wing_rock.unwrap();
+        let problem = WingRockProblem::new(&sc).unwrap();
+        let plan = problem.solve(&settings);
+        println!(
+            "{name}: {:?}, {} SCP iterations, {} knots",
+            plan.status,
+            plan.scp_iterations,
+            plan.t.len()
+        );
+        g.bench_function(format!("{}_solve", name.replace('-', "_")), |b| {
+            b.iter(|| problem.solve(&settings))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, collision, wing_rock);
+criterion_main!(benches);
