@@ -323,7 +323,27 @@ fn plan_command(
         }
     } else if let Some(c) = &sc.collision {
         use host_planner::problems::collision::{minimum_time, CollisionProblem};
-        let solved = if c.minimum_time.is_some() {
+        let solved = if c.receding_horizon.is_some() {
+            use host_planner::problems::collision::{receding_horizon, stitch};
+            receding_horizon(c, &settings).and_then(|segs| {
+                for s in &segs {
+                    println!(
+                        "  t = {:6.2} s: plan with obstacles {:?}: {:?}, certified {} ({} SCP iterations, {:.0} ms), flown to knot {}",
+                        s.t_start, s.known, s.plan.status, s.plan.certificate.certified,
+                        s.plan.scp_iterations, s.plan.solve_ms, s.switch_knot
+                    );
+                }
+                extra["replans"] = serde_json::json!(segs.len().saturating_sub(1));
+                extra["segments"] = serde_json::json!(segs.iter().map(|s| serde_json::json!({
+                    "t_start": s.t_start, "known_obstacles": s.known, "status": s.plan.status,
+                    "certified": s.plan.certificate.certified,
+                    "scp_iterations": s.plan.scp_iterations, "solve_ms": s.plan.solve_ms,
+                })).collect::<Vec<_>>());
+                let plan = stitch(&segs).ok_or_else(|| "no plan".to_string())?;
+                let problem = CollisionProblem::new(c)?;
+                Ok((problem, plan, None))
+            })
+        } else if c.minimum_time.is_some() {
             minimum_time(c, &settings).map(|m| {
                 for a in &m.attempts {
                     println!(

@@ -111,6 +111,17 @@ pub struct CollisionScenario {
     /// Minimum-time search (thesis Problem 9): `t_final` is the relaxed horizon to start
     /// from; the horizon is bisected down towards `t_min`.
     pub minimum_time: Option<MinimumTime>,
+    /// Receding horizon (thesis Fig. 4-3): obstacles are revealed within a sensing range.
+    pub receding_horizon: Option<RecedingHorizon>,
+}
+
+/// Receding-horizon settings (thesis Fig. 4-3).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RecedingHorizon {
+    /// An obstacle becomes known when its surface is within this distance of the reference
+    /// position at a plan knot (m); the planner then re-plans from that knot's state.
+    pub sensing_range: f64,
 }
 
 /// Minimum-time search settings (thesis Problem 9, §6.2.4: "solved for a relaxed final time
@@ -444,6 +455,15 @@ impl CollisionScenario {
                 return Err((
                     "minimum_time.t_min".into(),
                     "the plan grid at t_min would be coarser than certify_dt".into(),
+                ));
+            }
+        }
+        if let Some(r) = self.receding_horizon {
+            positive("receding_horizon.sensing_range", r.sensing_range)?;
+            if self.minimum_time.is_some() {
+                return Err((
+                    "receding_horizon".into(),
+                    "cannot be combined with minimum_time".into(),
                 ));
             }
         }

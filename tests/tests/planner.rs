@@ -409,6 +409,50 @@ mod collision {
         assert!(m.attempts[0].feasible && m.attempts[0].t_final == constant.attempts[0].t_final);
     }
 
+    /// Thesis Fig. 4-3: obstacles revealed on the way cause re-plans from the reference
+    /// state; every plan is certified for the obstacles it knew, the stitched reference is
+    /// continuous, and it clears every obstacle with its certified tube at the knots.
+    #[test]
+    fn receding_horizon_replans_when_obstacles_appear_and_clears_them_all() {
+        use host_planner::problems::collision::receding_horizon;
+        let sc = named("collision-receding.toml");
+        let segments = receding_horizon(&sc, &ScpSettings::default()).unwrap();
+        for s in &segments {
+            println!(
+                "t = {:.2} s: knows {:?}, {:?}, {} iterations, switch at knot {}",
+                s.t_start, s.known, s.plan.status, s.plan.scp_iterations, s.switch_knot
+            );
+        }
+        assert!(segments.len() >= 2, "no re-plan");
+        assert!(segments[0].known.len() < sc.obstacles.len());
+        assert_eq!(segments.last().unwrap().known.len(), sc.obstacles.len());
+        for (n, s) in segments.iter().enumerate() {
+            assert!(s.plan.status.is_usable() && s.plan.certificate.certified);
+            let it = s.iterate.as_ref().unwrap();
+            if let Some(next) = segments.get(n + 1) {
+                let nx = next.iterate.as_ref().unwrap();
+                let k = s.switch_knot;
+                assert!((nx.r[0] - it.r[k]).norm() < 1e-6);
+                assert!((nx.v[0] - it.v[k]).norm() < 1e-6);
+                assert!((nx.a[0] - it.a[k]).norm() < 1e-6);
+                assert!((next.t_start - s.t_start - s.plan.t[k]).abs() < 1e-9);
+            }
+            for k in 0..=s.switch_knot {
+                let r = it.r[k];
+                for o in &sc.obstacles {
+                    let d = ((r.x - o.center[0]).powi(2) + (r.y - o.center[1]).powi(2)).sqrt();
+                    let om = (s.plan.outputs[0].omega[k].powi(2)
+                        + s.plan.outputs[1].omega[k].powi(2))
+                    .sqrt();
+                    assert!(d - o.radius - om >= 0.0, "segment {n} knot {k}");
+                }
+            }
+        }
+        let last = segments.last().unwrap();
+        let it = last.iterate.as_ref().unwrap();
+        assert!((it.r[it.r.len() - 1] - nalgebra::Vector3::from(sc.rf)).norm() < 1e-6);
+    }
+
     #[test]
     fn bad_collision_scenarios_name_the_key() {
         let text = std::fs::read_to_string(scenarios_dir().join("collision-dtmpc.toml")).unwrap();

@@ -74,6 +74,8 @@ pub struct CollisionProblem {
     /// Reductions of `ṙ_max` and `u_max` after failed certifications.
     speed_margin: f64,
     actuator_margin: f64,
+    /// Bandwidth and acceleration fixed at the first knot (a re-plan continues the last plan).
+    start: Option<(V3, V3)>,
 }
 
 /// Worst margins of the certified plan (negative = violated).
@@ -161,7 +163,14 @@ impl CollisionProblem {
             clearance: 0.0,
             speed_margin: 0.0,
             actuator_margin: 0.0,
+            start: None,
         })
+    }
+
+    /// Fixes the bandwidth and the acceleration at the first knot: a re-plan that starts
+    /// from a flown plan's knot keeps `α` within its rate limit and the reference `C²`.
+    pub fn continue_from(&mut self, alpha: V3, acceleration: V3) {
+        self.start = Some((alpha, acceleration));
     }
 
     /// The scenario.
@@ -212,6 +221,16 @@ impl CollisionProblem {
             );
             it.alpha
                 .push(V3::repeat(self.sc.alpha_fixed.unwrap_or(alpha)));
+        }
+        // A continued plan ramps from its fixed first bandwidth at the rate limit.
+        if let (Some((a0, _)), None) = (self.start, self.sc.alpha_fixed) {
+            let step = self.sc.alpha_rate_max * self.dt;
+            for (k, a) in it.alpha.iter_mut().enumerate() {
+                *a = a.zip_map(&a0, |c, s| {
+                    let reach = step * k as f64;
+                    c.clamp(s - reach, s + reach)
+                });
+            }
         }
         it
     }
@@ -436,10 +455,11 @@ impl CollisionProblem {
                 sp.add_square(idx(k, ie, i), 2.0 * sc.weight_effort * dt);
                 sp.add_square(idx(k, ial, i), 2.0 * sc.weight_alpha * wk);
                 sp.add_linear(idx(k, ial, i), -2.0 * sc.weight_alpha * wk * sc.alpha_lo);
-                match sc.alpha_fixed {
-                    Some(a) => sp.equal(vec![(idx(k, ial, i), 1.0)], a),
+                match (sc.alpha_fixed, self.start.filter(|_| k == 0)) {
+                    (Some(a), _) => sp.equal(vec![(idx(k, ial, i), 1.0)], a),
+                    (None, Some((a0, _))) => sp.equal(vec![(idx(k, ial, i), 1.0)], a0[i]),
                     // Φ ∝ 1/α near α_lo: the trust region on α is relative to α.
-                    None => {
+                    (None, None) => {
                         let ra = rho * it.alpha[k][i] / sc.alpha_hi;
                         sp.bounds(
                             idx(k, ial, i),
@@ -577,6 +597,9 @@ impl CollisionProblem {
         let last = n1 - 1;
         for i in 0..3 {
             sp.equal(vec![(idx(0, ir, i), 1.0)], sc.r0[i]);
+            if let Some((_, a0)) = self.start {
+                sp.equal(vec![(idx(0, ia, i), 1.0)], a0[i]);
+            }
             sp.equal(vec![(idx(0, iv, i), 1.0)], sc.v0[i]);
             sp.equal(vec![(idx(last, ir, i), 1.0)], sc.rf[i]);
             sp.equal(vec![(idx(last, iv, i), 1.0)], sc.vf[i]);
@@ -1072,4 +1095,146 @@ pub fn minimum_time(
         t_max_infeasible: lo_infeasible,
         attempts,
     })
+}
+
+/// One plan of a receding-horizon run, flown from its start until `switch_knot`.
+#[derive(Clone, Debug)]
+pub struct Segment {
+    /// Start time of the plan on the mission clock (s).
+    pub t_start: f64,
+    /// Indices (into the scenario's list) of the obstacles known to this plan.
+    pub known: Vec<usize>,
+    /// The plan (its own clock starts at 0).
+    pub plan: Plan,
+    /// Its last iterate.
+    pub iterate: Option<Iterate>,
+    /// The knot at which the next plan took over (the last knot if none did).
+    pub switch_knot: usize,
+}
+
+/// Whether obstacle `o`'s surface is within `range` of `r`.
+fn sensed(o: &Obstacle, r: &V3, range: f64) -> bool {
+    V3::from(o.shape)
+        .component_mul(&(r - V3::from(o.center)))
+        .norm()
+        - o.radius
+        <= range
+}
+
+/// Receding-horizon DTMPC (thesis Fig. 4-3): plans with the obstacles sensed so far, flies
+/// the plan knot by knot, and when the reference position at a knot senses a new obstacle
+/// re-plans from that knot — its position, velocity, acceleration and bandwidth, and its
+/// certified `Φ`, `Ω` as `Φ0`, `Ω0` (SPEC §7) — to the goal over the remaining time, on
+/// the same grid step. Stops at the goal or at the first plan without a certificate.
+pub fn receding_horizon(
+    sc: &CollisionScenario,
+    settings: &ScpSettings,
+) -> Result<Vec<Segment>, String> {
+    let range = sc
+        .receding_horizon
+        .ok_or_else(|| "the scenario has no [collision.receding_horizon] table".to_string())?
+        .sensing_range;
+    let mut known: Vec<usize> = (0..sc.obstacles.len())
+        .filter(|&j| sensed(&sc.obstacles[j], &V3::from(sc.r0), range))
+        .collect();
+    let mut s = sc.clone();
+    s.receding_horizon = None;
+    let mut start: Option<(V3, V3)> = None;
+    let (mut t_start, mut segments) = (0.0, Vec::new());
+    loop {
+        s.obstacles = known.iter().map(|&j| sc.obstacles[j]).collect();
+        let mut problem = CollisionProblem::new(&s)?;
+        if let Some((a, acc)) = start {
+            problem.continue_from(a, acc);
+        }
+        let (plan, iterate) = problem.solve(settings);
+        let n1 = plan.t.len();
+        let ok = plan.status.is_usable() && plan.certificate.certified;
+        let newly = |k: usize, it: &Iterate| -> Vec<usize> {
+            (0..sc.obstacles.len())
+                .filter(|j| !known.contains(j) && sensed(&sc.obstacles[*j], &it.r[k], range))
+                .collect()
+        };
+        let switch = match (&iterate, ok) {
+            (Some(it), true) => (1..n1.saturating_sub(2)).find(|&k| !newly(k, it).is_empty()),
+            _ => None,
+        };
+        let switch_knot = switch.unwrap_or(n1 - 1);
+        let seg = Segment {
+            t_start,
+            known: known.clone(),
+            plan,
+            iterate,
+            switch_knot,
+        };
+        let (Some(k), Some(it)) = (switch, seg.iterate.clone()) else {
+            segments.push(seg);
+            return Ok(segments);
+        };
+        known.extend(newly(k, &it));
+        known.sort_unstable();
+        let p = &seg.plan;
+        s.r0 = it.r[k].into();
+        s.v0 = it.v[k].into();
+        s.phi0 = std::array::from_fn(|i| p.outputs[i].phi[k]);
+        s.omega0 = std::array::from_fn(|i| p.outputs[i].omega[k]);
+        s.intervals = n1 - 1 - k;
+        s.t_final = p.t[n1 - 1] - p.t[k];
+        start = Some((it.alpha[k], it.a[k]));
+        t_start += p.t[k];
+        segments.push(seg);
+    }
+}
+
+/// The flown reference of a receding-horizon run as one plan on the mission clock: each
+/// segment up to its switch knot. Certified when every segment was; margins are the least
+/// over segments; iterations, solve time and cost are summed over the plans.
+pub fn stitch(segments: &[Segment]) -> Option<Plan> {
+    let first = segments.first()?;
+    let last = segments.last()?;
+    let mut out = first.plan.clone();
+    out.t.clear();
+    for o in &mut out.outputs {
+        *o = OutputPlan::default();
+    }
+    out.scp_iterations = 0;
+    out.solve_ms = 0.0;
+    out.cost = 0.0;
+    out.status = last.plan.status.clone();
+    out.certificate.points = 0;
+    for (n, s) in segments.iter().enumerate() {
+        let end = if n + 1 == segments.len() {
+            s.plan.t.len()
+        } else {
+            s.switch_knot
+        };
+        out.t
+            .extend(s.plan.t.iter().take(end).map(|t| t + s.t_start));
+        for (o, p) in out.outputs.iter_mut().zip(&s.plan.outputs) {
+            let take = |v: &Vec<f64>| v.iter().take(end).copied().collect::<Vec<_>>();
+            o.y.extend(take(&p.y));
+            o.ydot.extend(take(&p.ydot));
+            o.yddot.extend(take(&p.yddot));
+            o.u.extend(take(&p.u));
+            o.alpha.extend(take(&p.alpha));
+            o.v.extend(take(&p.v));
+            o.phi.extend(take(&p.phi));
+            o.omega.extend(take(&p.omega));
+        }
+        out.scp_iterations += s.plan.scp_iterations;
+        out.solve_ms += s.plan.solve_ms;
+        out.cost += s.plan.cost;
+        out.certificate.points += s.plan.certificate.points;
+        out.certificate.certified &= s.plan.certificate.certified;
+        for (name, m) in &s.plan.certificate.margins {
+            match out.certificate.margins.iter_mut().find(|(n, _)| n == name) {
+                Some(e) => e.1 = e.1.min(*m),
+                None => out.certificate.margins.push((name.clone(), *m)),
+            }
+        }
+        if !(s.plan.status.is_usable() && s.plan.certificate.certified) {
+            out.status = s.plan.status.clone();
+        }
+    }
+    Some(out)
 }
