@@ -340,8 +340,7 @@ fn plan_command(
                     "scp_iterations": s.plan.scp_iterations, "solve_ms": s.plan.solve_ms,
                 })).collect::<Vec<_>>());
                 let plan = stitch(&segs).ok_or_else(|| "no plan".to_string())?;
-                let problem = CollisionProblem::new(c)?;
-                Ok((problem, plan, None))
+                Ok((plan, None))
             })
         } else if c.minimum_time.is_some() {
             minimum_time(c, &settings).map(|m| {
@@ -367,18 +366,19 @@ fn plan_command(
                     })).collect::<Vec<_>>(),
                     "total_solve_ms": m.attempts.iter().map(|a| a.solve_ms).sum::<f64>(),
                 });
-                (m.problem, m.plan, m.iterate)
+                let px = m.iterate.as_ref().map(|it| m.problem.proximity(it, 1.0));
+                (m.plan, px)
             })
         } else {
             CollisionProblem::new(c).map(|mut p| {
                 let (plan, it) = p.solve(&settings);
-                (p, plan, it)
+                let px = it.as_ref().map(|it| p.proximity(it, 1.0));
+                (plan, px)
             })
         };
         match solved {
-            Ok((p, plan, it)) => {
-                if let Some(it) = &it {
-                    let px = p.proximity(it, 1.0);
+            Ok((plan, proximity)) => {
+                if let Some(px) = proximity {
                     println!(
                         "  within 1 m of obstacles ({} knots) / open ({}): mean planar alpha {:.3} / {:.3}, mean speed {:.3} / {:.3} m/s",
                         px.knots_near, px.knots_open, px.mean_alpha_near, px.mean_alpha_open,

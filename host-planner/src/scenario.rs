@@ -35,6 +35,22 @@ pub struct Obstacle {
     pub shape: [f64; 3],
 }
 
+impl Obstacle {
+    /// `‖H(p − p_c)‖`: the distance of `p` from the obstacle's axis in the metric of `H`
+    /// (the left side of Corollary 1's `‖H(r* − p_c)‖ ≥ r_o + ‖HΩ‖`).
+    pub fn distance_from_center(&self, p: [f64; 3]) -> f64 {
+        (0..3)
+            .map(|j| (self.shape[j] * (p[j] - self.center[j])).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    /// `‖H(p − p_c)‖ − r_o`: the distance of `p` from the obstacle's surface.
+    pub fn surface_distance(&self, p: [f64; 3]) -> f64 {
+        self.distance_from_center(p) - self.radius
+    }
+}
+
 fn vertical_cylinder() -> [f64; 3] {
     [1.0, 1.0, 0.0]
 }
@@ -474,10 +490,7 @@ impl CollisionScenario {
             }
             positive(&format!("obstacles[{i}].radius"), o.radius)?;
             for (name, p) in [("r0", self.r0), ("rf", self.rf)] {
-                let d = (0..3)
-                    .map(|j| (o.shape[j] * (p[j] - o.center[j])).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
+                let d = o.distance_from_center(p);
                 if d <= o.radius {
                     return Err((
                         format!("obstacles[{i}]"),

@@ -157,7 +157,7 @@ impl Subproblem {
             cones.push(SupportedConeT::SecondOrderConeT(cone.len()));
         }
         let settings = DefaultSettingsBuilder::default()
-            .verbose(std::env::var("CLARABEL_VERBOSE").is_ok())
+            .verbose(false)
             .max_iter(200)
             .tol_gap_abs(tolerance)
             .tol_gap_rel(tolerance)

@@ -120,10 +120,7 @@ impl CollisionProblem {
                 .sc
                 .obstacles
                 .iter()
-                .map(|o| {
-                    let h = V3::from(o.shape);
-                    h.component_mul(&(it.r[k] - V3::from(o.center))).norm() - o.radius
-                })
+                .map(|o| o.surface_distance(it.r[k].into()))
                 .fold(f64::INFINITY, f64::min);
             let class = if d < within { &mut near } else { &mut open };
             class.0 += 1;
@@ -408,14 +405,11 @@ impl CollisionProblem {
             .obstacles
             .iter()
             .map(|o| {
-                let h = V3::from(o.shape);
-                let d = h.component_mul(&(it.r[k] - V3::from(o.center))).norm();
-                (o.radius
-                    + self.clearance
+                (self.clearance
                     + self.chord_sag(it, k, o)
-                    + h.component_mul(&omega[k]).norm()
-                    - d)
-                    .max(0.0)
+                    + V3::from(o.shape).component_mul(&omega[k]).norm()
+                    - o.surface_distance(it.r[k].into()))
+                .max(0.0)
             })
             .sum::<f64>();
         [speed, actuator, obstacle]
@@ -750,17 +744,14 @@ impl CollisionProblem {
                 let r = spline.sample(t);
                 points += 1;
                 for o in &sc.obstacles {
-                    let h = V3::from(o.shape);
                     m.obstacle = m.obstacle.min(
-                        h.component_mul(&(r.y - V3::from(o.center))).norm()
-                            - o.radius
-                            - h.component_mul(&om).norm(),
+                        o.surface_distance(r.y.into())
+                            - V3::from(o.shape).component_mul(&om).norm(),
                     );
                 }
                 let ev = pm + om * sc.lambda;
                 for i in 0..3 {
-                    let vm = sc.speed_max - r.ydot[i].abs() - ev[i];
-                    m.velocity = m.velocity.min(vm);
+                    m.velocity = m.velocity.min(sc.speed_max - r.ydot[i].abs() - ev[i]);
                 }
                 m.actuator = m.actuator.min(
                     sc.u_max
@@ -796,7 +787,8 @@ impl CollisionProblem {
             // SCvx: slacks keep every subproblem feasible; a step is taken when the merit
             // (cost + penalty × re-propagated violations) falls by a fair share of what the
             // convex model predicted.
-            let mut merit = self.cost(&it) + PENALTY * self.violation_sum(&it, &phi, &omega);
+            let mut violation = self.violation_sum(&it, &phi, &omega);
+            let mut merit = self.cost(&it) + PENALTY * violation;
             let budget = iterations + settings.max_iterations;
             while iterations < budget {
                 iterations += 1;
@@ -825,14 +817,14 @@ impl CollisionProblem {
                 let predicted = self.model_merit(&sol.x);
                 let new = self.read(&sol.x);
                 let (np, no) = self.propagate(&new);
-                let actual = self.cost(&new) + PENALTY * self.violation_sum(&new, &np, &no);
+                let new_violation = self.violation_sum(&new, &np, &no);
+                let actual = self.cost(&new) + PENALTY * new_violation;
                 let expected = merit - predicted;
                 // Stop when the model promises little — unless the iterate still violates a
                 // constraint the model can still reduce (the penalty part of a small merit
                 // gain may be a real violation).
                 let small = expected <= settings.cost_tol * merit.abs().max(1.0);
-                let violating =
-                    self.violation_sum(&it, &phi, &omega) > 0.1 * settings.feasibility_tol;
+                let violating = violation > 0.1 * settings.feasibility_tol;
                 if expected <= 1e-9 * merit.abs().max(1.0) || (small && !violating) {
                     converged = true;
                     break;
@@ -852,9 +844,10 @@ impl CollisionProblem {
                 it = new;
                 phi = np;
                 omega = no;
+                violation = new_violation;
                 merit = actual;
             }
-            if self.violation_sum(&it, &phi, &omega) > settings.feasibility_tol {
+            if violation > settings.feasibility_tol {
                 status = PlanStatus::Infeasible {
                     binding: self.binding_guess(&it, &phi, &omega),
                 };
@@ -1114,11 +1107,7 @@ pub struct Segment {
 
 /// Whether obstacle `o`'s surface is within `range` of `r`.
 fn sensed(o: &Obstacle, r: &V3, range: f64) -> bool {
-    V3::from(o.shape)
-        .component_mul(&(r - V3::from(o.center)))
-        .norm()
-        - o.radius
-        <= range
+    o.surface_distance((*r).into()) <= range
 }
 
 /// Receding-horizon DTMPC (thesis Fig. 4-3): plans with the obstacles sensed so far, flies
@@ -1211,15 +1200,18 @@ pub fn stitch(segments: &[Segment]) -> Option<Plan> {
         out.t
             .extend(s.plan.t.iter().take(end).map(|t| t + s.t_start));
         for (o, p) in out.outputs.iter_mut().zip(&s.plan.outputs) {
-            let take = |v: &Vec<f64>| v.iter().take(end).copied().collect::<Vec<_>>();
-            o.y.extend(take(&p.y));
-            o.ydot.extend(take(&p.ydot));
-            o.yddot.extend(take(&p.yddot));
-            o.u.extend(take(&p.u));
-            o.alpha.extend(take(&p.alpha));
-            o.v.extend(take(&p.v));
-            o.phi.extend(take(&p.phi));
-            o.omega.extend(take(&p.omega));
+            for (dst, src) in [
+                (&mut o.y, &p.y),
+                (&mut o.ydot, &p.ydot),
+                (&mut o.yddot, &p.yddot),
+                (&mut o.u, &p.u),
+                (&mut o.alpha, &p.alpha),
+                (&mut o.v, &p.v),
+                (&mut o.phi, &p.phi),
+                (&mut o.omega, &p.omega),
+            ] {
+                dst.extend(src.iter().take(end));
+            }
         }
         out.scp_iterations += s.plan.scp_iterations;
         out.solve_ms += s.plan.solve_ms;
