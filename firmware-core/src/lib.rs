@@ -16,6 +16,9 @@
 //! | [`tube`] | Φ, Ω propagation (sound exponential step) and the tube monitor | §3, (3.22), (3.25) |
 //! | [`lp`] | small dense LP (active-set simplex, Bland's rule, no heap) | §6 |
 //! | [`smid`] | bounded-window set-membership identification with dual certificates | §6, Alg. 1 |
+//! | [`plan_buffer`] | streamed plan segments, Hermite reference, sound step bounds | §3, §7 |
+//! | [`node`] | the controller node: validate, switch, control, monitor, identify, report | §7, DESIGN "The node" |
+//! | [`protocol`] | frames (postcard + CRC-32 + COBS) and messages | DESIGN "The wire", `docs/wire-format.md` |
 //!
 //! The corrected forms of SPEC §9 are implemented; where this crate deviates from the SPEC
 //! text itself (input-gain gain `(I − Δ_B)⁻¹`, see [`boundary_layer`]) the reason is written
@@ -38,6 +41,9 @@ pub mod error;
 pub mod lp;
 pub mod model;
 pub mod models;
+pub mod node;
+pub mod plan_buffer;
+pub mod protocol;
 pub mod real;
 pub mod reference;
 pub mod smid;

@@ -86,6 +86,15 @@ impl<T: Real, const M: usize> ReferenceBounds<T, M> {
             yddot_abs,
         })
     }
+    /// The element-wise larger of two boxes: a bound over the union of their intervals.
+    pub fn join(&self, other: &Self) -> Self {
+        let max = |a: &SVector<T, M>, b: &SVector<T, M>| a.zip_map(b, |p, q| p.max(q));
+        Self {
+            y_abs: max(&self.y_abs, &other.y_abs),
+            ydot_abs: max(&self.ydot_abs, &other.ydot_abs),
+            yddot_abs: max(&self.yddot_abs, &other.yddot_abs),
+        }
+    }
     /// The degenerate bound of a single instant (used when `h = 0`).
     pub fn at(sample: &Reference<T, M>) -> Self {
         Self {

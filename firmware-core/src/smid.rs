@@ -138,7 +138,7 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> LpRows<T, P>
         if i < 2 * P {
             let j = i / 2;
             let e = SVector::<T, P>::from_fn(|l, _| if l == j { T::one() } else { T::zero() });
-            return if i % 2 == 0 {
+            return if i.is_multiple_of(2) {
                 Some((-e, -self.smid.theta.lo().get(j).copied()?))
             } else {
                 Some((e, self.smid.theta.hi().get(j).copied()?))
@@ -149,7 +149,7 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> LpRows<T, P>
         if !slab.useful {
             return Some((SVector::zeros(), T::one()));
         }
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             Some((slab.regressor, slab.center + slab.half_width))
         } else {
             Some((-slab.regressor, slab.half_width - slab.center))

@@ -296,7 +296,7 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
             };
             if smid.push(&sc.model, &unc_t, &sample).is_ok() {
                 smid_samples += 1;
-                if smid_samples % cfg.smid_update_every.max(1) == 0 {
+                if smid_samples.is_multiple_of(cfg.smid_update_every.max(1)) {
                     let before = *smid.theta();
                     let rep = smid.update();
                     summary.smid_max_lp_iterations =

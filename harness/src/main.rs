@@ -133,7 +133,7 @@ fn main() -> std::process::ExitCode {
             let done = AtomicUsize::new(0);
             let progress = || {
                 let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-                if !json && (n % 100 == 0 || n == runs) {
+                if !json && (n.is_multiple_of(100) || n == runs) {
                     eprintln!("  {n}/{runs} runs");
                 }
             };
