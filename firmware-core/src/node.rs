@@ -524,3 +524,111 @@ impl<
         u
     }
 }
+
+/// Which byte stream a frame travels on: the host link (plans, models, bounds, telemetry)
+/// or the sensor/actuator bus (measurements in, commands out).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Channel {
+    /// Host ↔ node (planner traffic).
+    Host,
+    /// Plant ↔ node (measurements and commands).
+    Bus,
+}
+
+/// A node with its two frame receivers (`N`-byte buffers) and transmit sequence numbers:
+/// bytes in, encoded frames out. This is the firmware's whole main loop body.
+#[derive(Clone, Debug)]
+pub struct Endpoint<
+    T: Real,
+    Mo,
+    const M: usize,
+    const P: usize,
+    const W: usize,
+    const S: usize,
+    const N: usize,
+> {
+    node: Node<T, Mo, M, P, W, S>,
+    host_rx: crate::protocol::FrameReceiver<N>,
+    bus_rx: crate::protocol::FrameReceiver<N>,
+    host_seq: u16,
+    bus_seq: u16,
+}
+
+impl<
+        T: Real,
+        Mo: Model<T, M, P>,
+        const M: usize,
+        const P: usize,
+        const W: usize,
+        const S: usize,
+        const N: usize,
+    > Endpoint<T, Mo, M, P, W, S, N>
+{
+    /// Wraps a node.
+    pub fn new(node: Node<T, Mo, M, P, W, S>) -> Self {
+        Self {
+            node,
+            host_rx: crate::protocol::FrameReceiver::new(),
+            bus_rx: crate::protocol::FrameReceiver::new(),
+            host_seq: 0,
+            bus_seq: 0,
+        }
+    }
+    /// The node.
+    pub fn node(&self) -> &Node<T, Mo, M, P, W, S> {
+        &self.node
+    }
+    /// Receiver counters of the host link and the bus.
+    pub fn rx_stats(&self) -> (crate::protocol::RxStats, crate::protocol::RxStats) {
+        (*self.host_rx.stats(), *self.bus_rx.stats())
+    }
+    /// Takes bytes from `channel`; `inspect` sees every accepted frame; replies are encoded
+    /// and handed to `tx` with the channel they go out on.
+    pub fn receive(
+        &mut self,
+        channel: Channel,
+        bytes: &[u8],
+        mut inspect: impl FnMut(&Frame),
+        mut tx: impl FnMut(Channel, &[u8]),
+    ) {
+        for &b in bytes {
+            let rx = match channel {
+                Channel::Host => &mut self.host_rx,
+                Channel::Bus => &mut self.bus_rx,
+            };
+            let Some(result) = rx.push(b) else {
+                continue;
+            };
+            let rejected = self
+                .host_rx
+                .stats()
+                .rejected()
+                .saturating_add(self.bus_rx.stats().rejected());
+            self.node.set_frames_rejected(rejected);
+            let Ok(frame) = result else {
+                continue;
+            };
+            inspect(&frame);
+            let mut out = Outbox::new();
+            self.node.handle(&frame, &mut out);
+            for msg in &out {
+                let ch = if matches!(msg, Message::Command(_)) {
+                    Channel::Bus
+                } else {
+                    Channel::Host
+                };
+                let seq = match ch {
+                    Channel::Host => &mut self.host_seq,
+                    Channel::Bus => &mut self.bus_seq,
+                };
+                let mut buf = [0u8; crate::protocol::MAX_FRAME];
+                if let Ok(n) = crate::protocol::encode_frame(*seq, msg, &mut buf) {
+                    *seq = seq.wrapping_add(1);
+                    if let Some(bytes) = buf.get(..n) {
+                        tx(ch, bytes);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -13,11 +13,17 @@
 //! | [`scenarios`] | built-in scenarios (the demo, SPEC §8 parameters) and random ones |
 //! | [`montecarlo`] | Monte Carlo campaigns over random scenarios |
 //! | [`csvlog`] | CSV logging of runs |
+//! | [`link`] | node links (in-process) and the frame-level fault injector |
+//! | [`hil`] | host-in-the-loop ADTMPC: plant ↔ node through frames only, re-planning on bounds |
+//! | [`missions`] | the ADTMPC collision and wing-rock missions, node configurations |
 #![deny(missing_docs)]
 
 pub mod closed_loop;
 pub mod csvlog;
 pub mod disturbance;
+pub mod hil;
+pub mod link;
+pub mod missions;
 pub mod montecarlo;
 pub mod plant;
 pub use host_planner::trajectory as reference;

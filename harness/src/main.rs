@@ -31,6 +31,11 @@ enum FloatArg {
     F64,
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum LinkArg {
+    Inproc,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Built-in default scenario: wing rock flying a roll manoeuvre with SMID running.
@@ -77,6 +82,40 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Host-in-the-loop ADTMPC: plant and planner talk to the controller node through frames
+    /// only; the node's SMID bounds trigger re-plans (collision: minimum time; wing rock:
+    /// bandwidth).
+    Hil {
+        /// The scenario (TOML): a minimum-time collision scenario or a wing-rock scenario.
+        scenario: PathBuf,
+        /// The node: `inproc` (firmware-core in this process).
+        #[arg(long, value_enum, default_value = "inproc")]
+        link: LinkArg,
+        /// Host-link frame drop probability (both directions).
+        #[arg(long, default_value_t = 0.0)]
+        drop: f64,
+        /// Host-link frame corruption probability (one byte XOR a non-zero mask).
+        #[arg(long, default_value_t = 0.0)]
+        corrupt: f64,
+        /// Host-link frame duplication probability.
+        #[arg(long, default_value_t = 0.0)]
+        duplicate: f64,
+        /// Host-link delay probability (1–20 control periods; frames may overtake).
+        #[arg(long, default_value_t = 0.0)]
+        delay: f64,
+        /// Accelerometer noise bound as a multiple of D.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
+        /// Seed (disturbance phases, sensor noise, link faults).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Folder for summary.json.
+        #[arg(long, default_value = "out/hil")]
+        out: PathBuf,
+        /// Print summary.json's content as the last stdout line.
+        #[arg(long)]
+        json: bool,
+    },
     /// C_d identification versus sensor noise (thesis Table 6.2): N = 0, D/2, D, 2D, 5D.
     SmidSweep {
         /// Run length (s).
@@ -105,6 +144,33 @@ fn main() -> std::process::ExitCode {
             float,
             json,
         } => smid_sweep(duration, float, json),
+        Command::Hil {
+            scenario,
+            link: LinkArg::Inproc,
+            drop,
+            corrupt,
+            duplicate,
+            delay,
+            noise,
+            seed,
+            out,
+            json,
+        } => {
+            let faults = harness::link::FaultConfig {
+                drop,
+                corrupt,
+                duplicate,
+                delay,
+                max_delay_ticks: 20,
+                seed: seed.wrapping_mul(7919),
+            };
+            let opts = harness::missions::HilOptions {
+                noise_over_d: noise,
+                seed,
+                faults,
+            };
+            hil_command(&scenario, &opts, &out, json)
+        }
         Command::Montecarlo {
             model,
             runs,
@@ -472,6 +538,95 @@ fn plan_command(
         println!("{text}");
     }
     if plan.status.is_usable() && plan.certificate.certified {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
+}
+
+fn hil_command(
+    path: &std::path::Path,
+    opts: &harness::missions::HilOptions,
+    out: &std::path::Path,
+    json: bool,
+) -> std::process::ExitCode {
+    use host_planner::scenario::Scenario;
+    let sc = match Scenario::load(path) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    let log = |line: &str| println!("  {line}");
+    let result = if let Some(c) = &sc.collision {
+        harness::missions::collision_hil(c, opts, log)
+    } else if let Some(w) = &sc.wing_rock {
+        harness::missions::wing_rock_hil(w, opts, log)
+    } else {
+        Err("no problem table".into())
+    };
+    let s = match result {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            return std::process::ExitCode::from(2);
+        }
+    };
+    println!(
+        "host-in-the-loop {}: {:.2} s simulated in {:.2} s ({:.2} s planning)",
+        sc.name, s.sim_seconds, s.wall_seconds, s.planning_seconds
+    );
+    println!(
+        "  real-time factor {:.1}x overall, {:.1}x without planning",
+        s.realtime_factor, s.realtime_factor_without_planning
+    );
+    println!(
+        "  tube violations {}, collisions {}, missing commands {}",
+        s.violations, s.collisions, s.missing_commands
+    );
+    println!(
+        "  parameter box [{:?}, {:?}] (truth {:?}, always inside: {})",
+        s.final_theta_lo, s.final_theta_hi, s.true_theta, s.truth_always_inside
+    );
+    for p in &s.plans {
+        println!(
+            "  plan {:>2}: from {:7.3} s to {:7.3} s (replaces an end at {:7.3} s), box {:?}..{:?}, {:.0} ms: {}",
+            p.plan, p.t_start, p.t_end, p.replaced_end, p.theta_lo, p.theta_hi, p.solve_ms, p.outcome
+        );
+    }
+    println!(
+        "  frames sent {} ({} on the bus), rejected {}, accepted corrupt {}, retransmissions {}",
+        s.frames_sent,
+        s.bus_frames,
+        s.frames_rejected,
+        s.accepted_corrupt_frames,
+        s.retransmissions
+    );
+    println!("  link down {:?}", s.link_down);
+    println!("  link up   {:?}", s.link_up);
+    println!("  nacks {:?}, faults {:?}", s.nacks, s.faults);
+    if let Some(b) = s.node_static_bytes {
+        println!("  node static memory {b} bytes");
+    }
+    let text = serde_json::to_string(&s).unwrap_or_default();
+    if let Err(e) =
+        std::fs::create_dir_all(out).and_then(|_| std::fs::write(out.join("summary.json"), &text))
+    {
+        eprintln!(
+            "error: cannot write {}: {e}",
+            out.join("summary.json").display()
+        );
+        return std::process::ExitCode::FAILURE;
+    }
+    if json {
+        println!("{text}");
+    }
+    if s.violations == 0
+        && s.collisions == 0
+        && s.accepted_corrupt_frames == 0
+        && s.truth_always_inside
+    {
         std::process::ExitCode::SUCCESS
     } else {
         std::process::ExitCode::FAILURE

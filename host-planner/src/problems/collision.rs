@@ -1032,6 +1032,16 @@ pub fn minimum_time(
     sc: &CollisionScenario,
     settings: &ScpSettings,
 ) -> Result<MinimumTimePlan, String> {
+    minimum_time_from(sc, None, settings)
+}
+
+/// [`minimum_time`] for a plan that continues another: with `start = (α, a)` the bandwidth
+/// and acceleration at the first knot are fixed ([`CollisionProblem::continue_from`]).
+pub fn minimum_time_from(
+    sc: &CollisionScenario,
+    start: Option<(V3, V3)>,
+    settings: &ScpSettings,
+) -> Result<MinimumTimePlan, String> {
     let mt = sc
         .minimum_time
         .ok_or_else(|| "the scenario has no [collision.minimum_time] table".to_string())?;
@@ -1040,6 +1050,9 @@ pub fn minimum_time(
         s.t_final = tf;
         s.minimum_time = None;
         let mut p = CollisionProblem::new(&s)?;
+        if let Some((alpha, accel)) = start {
+            p.continue_from(alpha, accel);
+        }
         let (plan, it) = p.solve(settings);
         Ok((p, plan, it))
     };
@@ -1088,6 +1101,60 @@ pub fn minimum_time(
         t_max_infeasible: lo_infeasible,
         attempts,
     })
+}
+
+/// The ADTMPC re-plan (thesis Problem 9 inside Algorithm 3, SPEC §7): from knot `k` of a
+/// flown minimum-time plan, with the identified box `[cd_lo, cd_hi]` (inside the plan's),
+/// search the shortest remaining horizon again. The new plan starts at the knot's position,
+/// velocity, acceleration and bandwidth with `Φ0`, `Ω0` the flown plan's certified tube
+/// there, keeps the remaining number of intervals, and its search starts from the flown
+/// plan's remaining time (feasible for the smaller box: recursive feasibility) down to the
+/// scenario's `t_min` share of it.
+pub fn adaptive_replan(
+    flown: &MinimumTimePlan,
+    k: usize,
+    cd_lo: f64,
+    cd_hi: f64,
+    settings: &ScpSettings,
+) -> Result<MinimumTimePlan, String> {
+    let it = flown
+        .iterate
+        .as_ref()
+        .ok_or_else(|| "the flown plan has no iterate".to_string())?;
+    let p = &flown.plan;
+    let n1 = p.t.len();
+    if k + 2 >= n1 || it.r.len() != n1 {
+        return Err(format!(
+            "knot {k} leaves fewer than two intervals of {}",
+            n1 - 1
+        ));
+    }
+    let base = flown.problem.scenario();
+    if cd_lo < base.cd_lo || cd_hi > base.cd_hi || cd_lo > cd_hi {
+        return Err(format!(
+            "identified box [{cd_lo}, {cd_hi}] is not inside the plan's [{}, {}]",
+            base.cd_lo, base.cd_hi
+        ));
+    }
+    let mut s = base.clone();
+    s.cd_lo = cd_lo;
+    s.cd_hi = cd_hi;
+    s.r0 = it.r[k].into();
+    s.v0 = it.v[k].into();
+    s.phi0 = std::array::from_fn(|i| p.outputs[i].phi[k]);
+    s.omega0 = std::array::from_fn(|i| p.outputs[i].omega[k]);
+    s.intervals = n1 - 1 - k;
+    let remaining = p.t[n1 - 1] - p.t[k];
+    let share = base
+        .minimum_time
+        .map_or(0.5, |m| (m.t_min / base.t_final).clamp(0.05, 1.0));
+    let tolerance = base.minimum_time.map_or(0.25, |m| m.tolerance);
+    s.t_final = remaining;
+    s.minimum_time = Some(crate::scenario::MinimumTime {
+        t_min: share * remaining,
+        tolerance,
+    });
+    minimum_time_from(&s, Some((it.alpha[k], it.a[k])), settings)
 }
 
 /// One plan of a receding-horizon run, flown from its start until `switch_knot`.

@@ -33,6 +33,7 @@ pub struct WingRockProblem {
     gains: SlidingGains<f64, 1>,
     t: Vec<f64>,
     w: Vec<f64>,
+    prefix: Vec<f64>,
 }
 
 impl WingRockProblem {
@@ -75,7 +76,30 @@ impl WingRockProblem {
             gains,
             t,
             w,
+            prefix: vec![sc.alpha0],
         })
+    }
+
+    /// Fixes `α` on the first `alpha.len()` knots (at least `α0`): the ADTMPC re-plan of a
+    /// flown plan (Problem 10) keeps the bandwidth already flown up to the switch knot, so
+    /// the new tube is propagated — and certified — from `t = 0` with the new box and is
+    /// continuous with the flown one. Values are clamped to `[α_lo, α_hi]`; extra knots
+    /// beyond the grid are ignored.
+    pub fn fix_prefix(&mut self, alpha: &[f64]) {
+        let sc = &self.sc;
+        self.prefix = alpha
+            .iter()
+            .take(self.t.len())
+            .map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi))
+            .collect();
+        if self.prefix.is_empty() {
+            self.prefix.push(sc.alpha0);
+        }
+    }
+
+    /// The plan grid.
+    pub fn grid(&self) -> &[f64] {
+        &self.t
     }
 
     /// The scenario.
@@ -123,7 +147,9 @@ impl WingRockProblem {
             sp.bounds(ia + k, sc.alpha_lo.max(a - rho), sc.alpha_hi.min(a + rho));
             sp.bounds(io + k, f64::NEG_INFINITY, omega_cap);
         }
-        sp.equal(vec![(ia, 1.0)], sc.alpha0);
+        for (k, a) in self.prefix.iter().enumerate() {
+            sp.equal(vec![(ia + k, 1.0)], *a);
+        }
         sp.equal(vec![(ip, 1.0)], sc.phi0);
         sp.equal(vec![(io, 1.0)], sc.omega0);
         let el = (-sc.lambda * dt).exp();
@@ -152,10 +178,16 @@ impl WingRockProblem {
     pub fn solve(&self, settings: &ScpSettings) -> Plan {
         let start = std::time::Instant::now();
         let sc = &self.sc;
+        let np = self.prefix.len();
+        let (a_last, t_last) = (self.prefix[np - 1], self.t[np - 1]);
         let mut alpha: Vec<f64> = self
             .t
             .iter()
-            .map(|t| (sc.alpha0 + sc.alpha_rate_max * t).min(sc.alpha_hi))
+            .enumerate()
+            .map(|(k, t)| match self.prefix.get(k) {
+                Some(a) => *a,
+                None => (a_last + sc.alpha_rate_max * (t - t_last)).min(sc.alpha_hi),
+            })
             .collect();
         let mut margin = 0.0;
         let mut iterations = 0;
@@ -189,13 +221,13 @@ impl WingRockProblem {
                         break 'rounds;
                     }
                 };
-                // The interior-point solution meets equalities to ~1e-9: pin α0 exactly.
+                // The interior-point solution meets equalities to ~1e-9: pin the prefix exactly.
                 let mut new_alpha: Vec<f64> = sol.x[..alpha.len()]
                     .iter()
                     .map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi))
                     .collect();
-                if let Some(a0) = new_alpha.first_mut() {
-                    *a0 = sc.alpha0;
+                for (a, p) in new_alpha.iter_mut().zip(&self.prefix) {
+                    *a = *p;
                 }
                 let (new_phi, new_omega) = self.propagate(&new_alpha);
                 let worst = new_omega.iter().fold(0.0f64, |a, b| a.max(*b));

@@ -1,0 +1,775 @@
+//! Host-in-the-loop adaptive DTMPC (SPEC §7, DESIGN "The node"): the plant and the host
+//! planner talk to a controller node through frames only.
+//!
+//! Every control period `h`:
+//! 1. the host sends what is due on the host link — a heartbeat `Hello`, the next
+//!    [`PlanSegment`]s of the active and the candidate plan (at most `lookahead` not yet
+//!    flown per plan), retransmissions of un-acknowledged frames — through the
+//!    [`FaultInjector`];
+//! 2. the sensor reads the plant (`x`, the held `u`, `d(t)`, bounded noise) and the
+//!    [`Measurement`] goes on the bus; the node answers with a [`Command`];
+//! 3. the node's host-link output (telemetry, parameter bounds, acks, faults) comes back
+//!    through a second injector; every accepted frame is re-encoded and compared with what
+//!    its sender sent under that sequence number (a corrupted frame that got through would
+//!    show up in `accepted_corrupt_frames`);
+//! 4. on a [`ParameterBounds`] the host re-plans with the identified box ([`Mission`]) from
+//!    a knot at least `replan_lead` ahead, sends the new [`ModelUpdate`] and segments, and
+//!    treats the plan as flown once telemetry reports it (a Nack drops it);
+//! 5. the plant integrates `substeps` RK4 steps with `u` held; collisions are checked on
+//!    that grid against the true position.
+//!
+//! Tube violations are the node's own monitor (`|s| ≤ Φ`, `|ỹ| ≤ Ω` at every control
+//! step), read from its telemetry and fault frames. Disturbances here do not depend on `s`.
+
+use crate::disturbance::Disturbance;
+use crate::link::{FaultConfig, FaultInjector, FaultStats, NodeLink};
+use crate::plant::{rk4_step, Plant};
+use crate::sensor::AccelSensor;
+use firmware_core::model::OutputState;
+use firmware_core::protocol::{
+    decode_frame, encode_frame, values, FaultCode, Frame, FrameReceiver, Hello, Knot, Measurement,
+    Message, ModelKind, ModelUpdate, NackReason, PlanSegment, Telemetry, KNOTS_PER_SEGMENT,
+    MAX_FRAME,
+};
+use nalgebra::SVector;
+use serde::Serialize;
+use std::collections::{BTreeMap, HashMap};
+
+/// A plan as the host streams it: knots on a uniform grid from `t0` (mission clock).
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostPlan<const M: usize> {
+    /// Mission time of the first knot (s).
+    pub t0: f64,
+    /// Knot spacing (s).
+    pub dt: f64,
+    /// `y*` per knot.
+    pub y: Vec<[f64; M]>,
+    /// `ẏ*` per knot.
+    pub ydot: Vec<[f64; M]>,
+    /// `α` per knot.
+    pub alpha: Vec<[f64; M]>,
+    /// Parameter box the plan was computed with (exactly as sent).
+    pub theta_lo: Vec<f32>,
+    /// See `theta_lo`.
+    pub theta_hi: Vec<f32>,
+    /// Certified `Φ`, `Ω` at the first knot.
+    pub phi0: [f64; M],
+    /// See `phi0`.
+    pub omega0: [f64; M],
+    /// Planner wall time (ms).
+    pub solve_ms: f64,
+}
+
+impl<const M: usize> HostPlan<M> {
+    /// Mission time of the last knot.
+    pub fn t_end(&self) -> f64 {
+        self.t0 + self.dt * self.y.len().saturating_sub(1) as f64
+    }
+    fn t0_us(&self) -> u32 {
+        (self.t0 * 1e6).round() as u32
+    }
+    fn dt_us(&self) -> u32 {
+        (self.dt * 1e6).round().max(1.0) as u32
+    }
+    /// The plan as wire segments of [`KNOTS_PER_SEGMENT`] knots sharing their boundary knots.
+    pub fn segments(&self, plan: u16) -> Vec<PlanSegment> {
+        let n = self.y.len();
+        let step = KNOTS_PER_SEGMENT - 1;
+        let mut out = Vec::new();
+        let mut start = 0;
+        while start + 1 < n {
+            let end = (start + step).min(n - 1);
+            let knots = (start..=end)
+                .map(|k| Knot {
+                    y: values(self.y[k].iter().map(|v| *v as f32)),
+                    ydot: values(self.ydot[k].iter().map(|v| *v as f32)),
+                    alpha: values(self.alpha[k].iter().map(|v| *v as f32)),
+                })
+                .collect();
+            out.push(PlanSegment {
+                plan,
+                index: out.len() as u16,
+                last: end == n - 1,
+                t0_us: self.t0_us() + self.dt_us() * start as u32,
+                dt_us: self.dt_us(),
+                knots,
+            });
+            start = end;
+        }
+        out
+    }
+    /// The model update (Φ0, Ω0 rounded up to `f32`).
+    pub fn model_update(&self, plan: u16) -> ModelUpdate {
+        ModelUpdate {
+            plan,
+            theta_lo: values(self.theta_lo.iter().copied()),
+            theta_hi: values(self.theta_hi.iter().copied()),
+            phi0: values(self.phi0.iter().map(|v| round_up(*v))),
+            omega0: values(self.omega0.iter().map(|v| round_up(*v))),
+        }
+    }
+}
+
+/// The smallest `f32` not below `x`.
+pub fn round_up(x: f64) -> f32 {
+    let f = x as f32;
+    if f64::from(f) < x {
+        f.next_up()
+    } else {
+        f
+    }
+}
+
+/// The planning side of an adaptive mission.
+pub trait Mission<const M: usize> {
+    /// The model structure the node must run.
+    fn kind(&self) -> ModelKind;
+    /// The first plan, with the prior box.
+    fn first_plan(&mut self) -> Result<HostPlan<M>, String>;
+    /// A re-plan with the identified box, starting at a knot no earlier than `t_earliest`
+    /// (`Ok(None)`: no certified plan, keep flying the current one). It becomes the
+    /// candidate until [`Mission::confirm`] or [`Mission::reject`].
+    fn replan(
+        &mut self,
+        t_earliest: f64,
+        theta_lo: &[f32],
+        theta_hi: &[f32],
+    ) -> Result<Option<HostPlan<M>>, String>;
+    /// The node flies the candidate.
+    fn confirm(&mut self);
+    /// The node refused the candidate.
+    fn reject(&mut self);
+    /// How far inside an obstacle the true output is (`None` when clear).
+    fn penetration(&self, y: &SVector<f64, M>) -> Option<f64>;
+    /// A one-line description of the candidate's improvement, for the log.
+    fn describe_candidate(&self) -> String;
+}
+
+/// Host-side settings of a run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct HilConfig {
+    /// Control period (s).
+    pub control_dt: f64,
+    /// RK4 sub-steps per period.
+    pub substeps: usize,
+    /// Plans start at a knot at least this far ahead of the bounds that triggered them (s).
+    pub replan_lead: f64,
+    /// Segments per plan streamed ahead of the flown one.
+    pub lookahead: usize,
+    /// Resend an un-acknowledged frame after this long (s).
+    pub retransmit_after: f64,
+    /// Heartbeat period (s).
+    pub heartbeat: f64,
+    /// Faults on the host link, node → host direction uses `seed + 1`.
+    pub faults: FaultConfig,
+}
+
+/// One (re-)plan of the run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlanRecord {
+    /// Plan id.
+    pub plan: u16,
+    /// Mission time of its first knot (s).
+    pub t_start: f64,
+    /// Its end (s).
+    pub t_end: f64,
+    /// The end of the plan it replaces (s; equal to `t_end` for the first plan).
+    pub replaced_end: f64,
+    /// Box.
+    pub theta_lo: Vec<f32>,
+    /// Box.
+    pub theta_hi: Vec<f32>,
+    /// Planner wall time (ms).
+    pub solve_ms: f64,
+    /// `flown`, `rejected: …` or `pending`.
+    pub outcome: String,
+}
+
+/// What a host-in-the-loop run showed.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct HilSummary {
+    /// Control steps in which the node's monitor saw some output outside its tube.
+    pub violations: u32,
+    /// Fine-grid points with the true position inside an obstacle.
+    pub collisions: usize,
+    /// Deepest penetration (m; 0 when none).
+    pub max_penetration: f64,
+    /// The node's last reported box.
+    pub final_theta_lo: Vec<f64>,
+    /// See `final_theta_lo`.
+    pub final_theta_hi: Vec<f64>,
+    /// The true parameters.
+    pub true_theta: Vec<f64>,
+    /// Width reduction of each parameter from the first plan's box to the last reported one
+    /// (percent; thesis Tables 6.2 and 6.4).
+    pub reduction_percent: Vec<f64>,
+    /// The truth stayed inside every reported box.
+    pub truth_always_inside: bool,
+    /// Plans flown after the first.
+    pub replans: usize,
+    /// Every plan computed.
+    pub plans: Vec<PlanRecord>,
+    /// Frames sent on the host link (both directions) and on the bus.
+    pub frames_sent: u64,
+    /// Of which on the bus.
+    pub bus_frames: u64,
+    /// Frames rejected by the node's and the host's receivers.
+    pub frames_rejected: u64,
+    /// Accepted frames whose content differs from what was sent under that sequence number.
+    pub accepted_corrupt_frames: u64,
+    /// Injector, host → node.
+    pub link_down: FaultStats,
+    /// Injector, node → host.
+    pub link_up: FaultStats,
+    /// Retransmitted frames.
+    pub retransmissions: u64,
+    /// Nacks by reason.
+    pub nacks: BTreeMap<String, u64>,
+    /// Fault frames by code.
+    pub faults: BTreeMap<String, u64>,
+    /// Host-link exchanges before the plant clock started (first plan on the node).
+    pub preflight_exchanges: usize,
+    /// Control periods without a command (the previous one was held).
+    pub missing_commands: u64,
+    /// Simulated time (s).
+    pub sim_seconds: f64,
+    /// Wall time of the whole run (s).
+    pub wall_seconds: f64,
+    /// Of which planning (s).
+    pub planning_seconds: f64,
+    /// `sim_seconds / wall_seconds`.
+    pub realtime_factor: f64,
+    /// `sim_seconds / (wall_seconds − planning_seconds)`: the loop and the link alone.
+    pub realtime_factor_without_planning: f64,
+    /// The node's static memory (bytes: node, plan buffer, SMID window, receivers).
+    pub node_static_bytes: Option<usize>,
+    /// The plan the node reported flying last.
+    pub final_plan: Option<u16>,
+}
+
+struct Sent {
+    msg: Message,
+    at: f64,
+}
+
+/// What a queued host frame is about (for the Nack logic).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum About {
+    Model(u16),
+    Segment(u16, u16),
+}
+
+struct Streamed<const M: usize> {
+    id: u16,
+    plan: HostPlan<M>,
+    segments: Vec<PlanSegment>,
+    next: usize,
+}
+
+impl<const M: usize> Streamed<M> {
+    fn new(id: u16, plan: HostPlan<M>) -> Self {
+        let segments = plan.segments(id);
+        Self {
+            id,
+            plan,
+            segments,
+            next: 0,
+        }
+    }
+    /// Segments to send at `t`: those not yet sent whose predecessors up to `lookahead`
+    /// unflown segments are out.
+    fn due(&mut self, t_us: u32, lookahead: usize) -> Vec<PlanSegment> {
+        let flown = self
+            .segments
+            .iter()
+            .filter(|s| s.t0_us + s.dt_us * (s.knots.len() as u32 - 1) <= t_us)
+            .count();
+        let mut out = Vec::new();
+        while self.next < self.segments.len() && self.next < flown + lookahead {
+            out.push(self.segments[self.next].clone());
+            self.next += 1;
+        }
+        out
+    }
+}
+
+struct HostEnd {
+    seq: u16,
+    bus_seq: u16,
+    rx: FrameReceiver<MAX_FRAME>,
+    bus_rx: FrameReceiver<MAX_FRAME>,
+    outstanding: BTreeMap<u16, (Sent, About)>,
+    about: HashMap<u16, About>,
+    sent_down: HashMap<u16, Vec<u8>>,
+    down: FaultInjector,
+    up: FaultInjector,
+    frames: u64,
+    bus_frames: u64,
+}
+
+fn encode(seq: u16, msg: &Message) -> Vec<u8> {
+    let mut buf = [0u8; MAX_FRAME];
+    match encode_frame(seq, msg, &mut buf) {
+        Ok(n) => buf[..n].to_vec(),
+        Err(_) => Vec::new(),
+    }
+}
+
+impl HostEnd {
+    fn send(&mut self, msg: Message, about: Option<About>, t: f64) {
+        let seq = self.seq;
+        self.seq = self.seq.wrapping_add(1);
+        let bytes = encode(seq, &msg);
+        self.down.send(&bytes);
+        self.sent_down.insert(seq, bytes);
+        self.frames += 1;
+        if let Some(a) = about {
+            self.about.insert(seq, a);
+            self.outstanding.insert(seq, (Sent { msg, at: t }, a));
+        }
+    }
+    /// Accepted frames whose bytes differ from the original under that sequence number.
+    fn check(sent: &HashMap<u16, Vec<u8>>, f: &Frame) -> bool {
+        sent.get(&f.seq) != Some(&encode(f.seq, &f.message))
+    }
+}
+
+/// The host's mutable state during a run.
+struct Runner<'a, const M: usize, Mi: Mission<M>> {
+    mission: &'a mut Mi,
+    cfg: HilConfig,
+    host: HostEnd,
+    summary: HilSummary,
+    active: Option<Streamed<M>>,
+    candidate: Option<Streamed<M>>,
+    next_id: u16,
+    latest_bounds: Option<(Vec<f32>, Vec<f32>)>,
+    last_heartbeat: f64,
+    end: f64,
+    last_telemetry: Option<Telemetry>,
+    sent_up: HashMap<u16, Vec<u8>>,
+    hello: Message,
+    planning: f64,
+    true_theta: Vec<f64>,
+}
+
+/// Drops every outstanding frame of plan `p`.
+fn forget(host: &mut HostEnd, p: u16) {
+    host.outstanding.retain(|_, (_, a)| match a {
+        About::Model(q) | About::Segment(q, _) => *q != p,
+    });
+}
+
+impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
+    /// Host → node traffic due at host time `t` (plant time `t_us`), through the injector.
+    fn pump_down(&mut self, t: f64, t_us: u32) -> Vec<u8> {
+        if t - self.last_heartbeat >= self.cfg.heartbeat {
+            self.host.send(self.hello.clone(), None, t);
+            self.last_heartbeat = t;
+        }
+        for s in [&mut self.active, &mut self.candidate]
+            .into_iter()
+            .flatten()
+        {
+            for seg in s.due(t_us, self.cfg.lookahead) {
+                let about = About::Segment(seg.plan, seg.index);
+                self.host.send(Message::PlanSegment(seg), Some(about), t);
+            }
+        }
+        let stale: Vec<u16> = self
+            .host
+            .outstanding
+            .iter()
+            .filter(|(_, (s, _))| t - s.at >= self.cfg.retransmit_after)
+            .map(|(seq, _)| *seq)
+            .collect();
+        for seq in stale {
+            if let Some((s, about)) = self.host.outstanding.remove(&seq) {
+                self.summary.retransmissions += 1;
+                self.host.send(s.msg, Some(about), t);
+            }
+        }
+        self.host.down.deliver()
+    }
+
+    fn reject_candidate(&mut self, t: f64, why: String, log: &mut impl FnMut(&str)) {
+        let Some(c) = self.candidate.take() else {
+            return;
+        };
+        self.mission.reject();
+        if let Some(r) = self.summary.plans.iter_mut().find(|r| r.plan == c.id) {
+            r.outcome = format!("rejected: {why}");
+        }
+        log(&format!("t = {t:.3} s: plan {} dropped: {why}", c.id));
+        forget(&mut self.host, c.id);
+    }
+
+    /// Node → host traffic (the node's host-link bytes), through the injector.
+    fn absorb_up(&mut self, bytes: &[u8], t: f64, log: &mut impl FnMut(&str)) {
+        for frame in bytes.split_inclusive(|&b| b == 0) {
+            let mut copy = frame[..frame.len().saturating_sub(1)].to_vec();
+            if let Ok(f) = decode_frame(&mut copy) {
+                self.sent_up.insert(f.seq, frame.to_vec());
+            }
+            self.host.frames += 1;
+        }
+        self.host.up.send_stream(bytes);
+        let up = self.host.up.deliver();
+        let mut received = Vec::new();
+        self.host.rx.feed(&up, |r| {
+            if let Ok(f) = r {
+                received.push(f);
+            }
+        });
+        for f in received {
+            if HostEnd::check(&self.sent_up, &f) {
+                self.summary.accepted_corrupt_frames += 1;
+            }
+            self.on_message(f.message, t, log);
+        }
+    }
+
+    fn on_message(&mut self, message: Message, t: f64, log: &mut impl FnMut(&str)) {
+        match message {
+            Message::Ack(a) => {
+                self.host.outstanding.remove(&a.seq);
+            }
+            Message::Nack(n) => {
+                *self
+                    .summary
+                    .nacks
+                    .entry(format!("{:?}", n.reason))
+                    .or_default() += 1;
+                let about = self.host.about.get(&n.seq).copied();
+                let sent = self.host.outstanding.remove(&n.seq);
+                let plan = match about {
+                    Some(About::Model(p) | About::Segment(p, _)) => Some(p),
+                    None => None,
+                };
+                match n.reason {
+                    // Transient: the model update or a predecessor is missing, or the buffer
+                    // is full. Resend with the next retransmissions.
+                    NackReason::BufferFull | NackReason::OutOfOrder | NackReason::UnknownPlan => {
+                        if let Some((s, a)) = sent {
+                            let at = t - self.cfg.retransmit_after;
+                            self.host
+                                .outstanding
+                                .insert(n.seq, (Sent { msg: s.msg, at }, a));
+                        }
+                    }
+                    reason if plan.is_some() && plan == self.candidate.as_ref().map(|c| c.id) => {
+                        self.reject_candidate(t, format!("{reason:?}"), log);
+                    }
+                    _ => {}
+                }
+            }
+            Message::Telemetry(tel) => {
+                self.summary.violations = self.summary.violations.max(tel.faults.tube_exits);
+                if self.candidate.as_ref().is_some_and(|c| c.id == tel.plan) {
+                    if let Some(c) = self.candidate.take() {
+                        self.mission.confirm();
+                        self.end = c.plan.t_end();
+                        if let Some(r) = self.summary.plans.iter_mut().find(|r| r.plan == c.id) {
+                            r.outcome = "flown".into();
+                        }
+                        if c.id != 0 {
+                            self.summary.replans += 1;
+                        }
+                        log(&format!(
+                            "t = {t:.3} s: node flies plan {} (ends at {:.3} s)",
+                            c.id,
+                            c.plan.t_end()
+                        ));
+                        if let Some(old) = self.active.take() {
+                            forget(&mut self.host, old.id);
+                        }
+                        self.active = Some(c);
+                    }
+                }
+                self.last_telemetry = Some(tel);
+            }
+            Message::ParameterBounds(pb) => {
+                let inside = self.true_theta.iter().enumerate().all(|(j, v)| {
+                    pb.theta_lo.get(j).is_some_and(|lo| f64::from(*lo) <= *v)
+                        && pb.theta_hi.get(j).is_some_and(|hi| *v <= f64::from(*hi))
+                });
+                self.summary.truth_always_inside &= inside;
+                self.summary.final_theta_lo = pb.theta_lo.iter().map(|v| f64::from(*v)).collect();
+                self.summary.final_theta_hi = pb.theta_hi.iter().map(|v| f64::from(*v)).collect();
+                self.latest_bounds = Some((pb.theta_lo.to_vec(), pb.theta_hi.to_vec()));
+            }
+            Message::Fault(fc) => {
+                *self
+                    .summary
+                    .faults
+                    .entry(format!("{:?}", fc.code))
+                    .or_default() += 1;
+                if fc.code == FaultCode::TubeExit {
+                    self.summary.violations = self.summary.violations.max(1);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Re-plans on new bounds when no candidate is in flight.
+    fn maybe_replan(&mut self, t: f64, log: &mut impl FnMut(&str)) -> Result<(), String> {
+        // A candidate the node never took (its Nack lost): give up a second after its start.
+        if let (Some(c), Some(tel)) = (&self.candidate, &self.last_telemetry) {
+            if c.id != 0 && t > c.plan.t0 + 1.0 && tel.plan != c.id {
+                self.reject_candidate(t, "not taken".into(), log);
+            }
+        }
+        if self.candidate.is_some() {
+            return Ok(());
+        }
+        let (Some((lo, hi)), Some(a)) = (self.latest_bounds.take(), &self.active) else {
+            return Ok(());
+        };
+        if lo == a.plan.theta_lo && hi == a.plan.theta_hi {
+            return Ok(());
+        }
+        let replaced_end = a.plan.t_end();
+        let clock = std::time::Instant::now();
+        let r = self.mission.replan(t + self.cfg.replan_lead, &lo, &hi)?;
+        self.planning += clock.elapsed().as_secs_f64();
+        let Some(p) = r else {
+            return Ok(());
+        };
+        let id = self.next_id;
+        self.next_id = self.next_id.wrapping_add(1) % u16::MAX;
+        log(&format!(
+            "t = {t:.3} s: bounds {lo:?}..{hi:?}: plan {id} from {:.3} s, {}",
+            p.t0,
+            self.mission.describe_candidate()
+        ));
+        self.summary.plans.push(PlanRecord {
+            plan: id,
+            t_start: p.t0,
+            t_end: p.t_end(),
+            replaced_end,
+            theta_lo: lo,
+            theta_hi: hi,
+            solve_ms: p.solve_ms,
+            outcome: "pending".into(),
+        });
+        self.host.send(
+            Message::ModelUpdate(p.model_update(id)),
+            Some(About::Model(id)),
+            t,
+        );
+        self.candidate = Some(Streamed::new(id, p));
+        Ok(())
+    }
+}
+
+/// Pre-flight exchanges allowed before the first plan's model and first segment are on
+/// the node (each one control period of host time; the plant clock has not started).
+pub const PREFLIGHT_TICKS: usize = 5000;
+
+/// Runs one adaptive mission host-in-the-loop. `true_theta` is only used to check that the
+/// reported boxes keep the truth. Before the plant clock starts, the host streams the first
+/// plan until the node has acknowledged its model and first segment (pre-flight; the
+/// vehicle waits), so a lossy link cannot make the first plan start in the past.
+#[allow(clippy::too_many_arguments)]
+pub fn run<const M: usize>(
+    mission: &mut impl Mission<M>,
+    link: &mut impl NodeLink,
+    plant: &impl Plant<M>,
+    disturbance: &Disturbance<M>,
+    sensor: &mut AccelSensor<M>,
+    true_theta: &[f64],
+    cfg: &HilConfig,
+    mut log: impl FnMut(&str),
+) -> Result<HilSummary, String> {
+    let wall = std::time::Instant::now();
+    let clock = std::time::Instant::now();
+    let first = mission.first_plan()?;
+    let planning = clock.elapsed().as_secs_f64();
+    let x0 = OutputState::new(SVector::from(first.y[0]), SVector::from(first.ydot[0]));
+    let hello = Message::Hello(Hello {
+        model: mission.kind(),
+        outputs: M as u8,
+        params: first.theta_lo.len() as u8,
+        segment_capacity: 0,
+        control_period_us: (cfg.control_dt * 1e6).round() as u32,
+    });
+    let mut r = Runner {
+        cfg: *cfg,
+        host: HostEnd {
+            seq: 0,
+            bus_seq: 0,
+            rx: FrameReceiver::new(),
+            bus_rx: FrameReceiver::new(),
+            outstanding: BTreeMap::new(),
+            about: HashMap::new(),
+            sent_down: HashMap::new(),
+            down: FaultInjector::new(cfg.faults),
+            up: FaultInjector::new(FaultConfig {
+                seed: cfg.faults.seed.wrapping_add(1),
+                ..cfg.faults
+            }),
+            frames: 0,
+            bus_frames: 0,
+        },
+        summary: HilSummary {
+            true_theta: true_theta.to_vec(),
+            truth_always_inside: true,
+            node_static_bytes: link.node_static_bytes(),
+            ..HilSummary::default()
+        },
+        active: None,
+        candidate: None,
+        next_id: 1,
+        latest_bounds: None,
+        last_heartbeat: f64::NEG_INFINITY,
+        end: first.t_end(),
+        last_telemetry: None,
+        sent_up: HashMap::new(),
+        hello,
+        planning,
+        true_theta: true_theta.to_vec(),
+        mission,
+    };
+    r.summary.plans.push(PlanRecord {
+        plan: 0,
+        t_start: first.t0,
+        t_end: first.t_end(),
+        replaced_end: first.t_end(),
+        theta_lo: first.theta_lo.clone(),
+        theta_hi: first.theta_hi.clone(),
+        solve_ms: first.solve_ms,
+        outcome: "pending".into(),
+    });
+    r.host.send(
+        Message::ModelUpdate(first.model_update(0)),
+        Some(About::Model(0)),
+        0.0,
+    );
+    r.candidate = Some(Streamed::new(0, first));
+    let h = cfg.control_dt;
+    let h_us = (h * 1e6).round() as u32;
+
+    // Pre-flight: host time runs, the plant clock does not.
+    let mut host_t = 0.0;
+    let on_node = |r: &Runner<'_, M, _>| {
+        !r.host
+            .outstanding
+            .values()
+            .any(|(_, a)| matches!(a, About::Model(0) | About::Segment(0, 0)))
+    };
+    let mut ticks = 0;
+    while !on_node(&r) {
+        ticks += 1;
+        if ticks > PREFLIGHT_TICKS {
+            return Err(format!(
+                "the node did not take the first plan in {PREFLIGHT_TICKS} exchanges"
+            ));
+        }
+        let down = r.pump_down(host_t, 0);
+        let replies = link.exchange(&down, &[])?;
+        r.absorb_up(&replies.host, host_t, &mut log);
+        host_t += h;
+    }
+    let t_offset = host_t;
+
+    let substeps = cfg.substeps.max(1);
+    let mut x = x0;
+    let mut u = SVector::<f64, M>::zeros();
+    let mut step: u32 = 0;
+    loop {
+        let t_us = step * h_us;
+        let t = f64::from(t_us) * 1e-6;
+        if t >= r.end {
+            break;
+        }
+        let down = r.pump_down(t_offset + t, t_us);
+        // The bus: measurement in, command out.
+        let d = disturbance.value(t, &SVector::zeros());
+        let accel = sensor.measure(&plant.accel(&x, &u, &d));
+        let meas = Message::Measurement(Measurement {
+            t_us,
+            y: values(x.y.iter().map(|v| *v as f32)),
+            ydot: values(x.ydot.iter().map(|v| *v as f32)),
+            accel: values(accel.iter().map(|v| *v as f32)),
+        });
+        let bus = encode(r.host.bus_seq, &meas);
+        r.host.bus_seq = r.host.bus_seq.wrapping_add(1);
+        r.host.bus_frames += 1;
+        let replies = link.exchange(&down, &bus)?;
+        for f in &replies.accepted_by_node {
+            if !matches!(f.message, Message::Measurement(_)) && HostEnd::check(&r.host.sent_down, f)
+            {
+                r.summary.accepted_corrupt_frames += 1;
+            }
+        }
+        let mut got_command = false;
+        r.host.bus_rx.feed(&replies.bus, |res| {
+            if let Ok(Frame {
+                message: Message::Command(c),
+                ..
+            }) = res
+            {
+                if c.u.len() == M && c.u.iter().all(|v| v.is_finite()) {
+                    u = SVector::from_iterator(c.u.iter().map(|v| f64::from(*v)));
+                    got_command = true;
+                }
+            }
+        });
+        r.summary.missing_commands += u64::from(!got_command);
+        r.absorb_up(&replies.host, t, &mut log);
+        r.maybe_replan(t, &mut log)?;
+        // The plant.
+        let hs = h / substeps as f64;
+        for j in 0..substeps {
+            let ts = t + j as f64 * hs;
+            x = rk4_step(plant, ts, &x, &u, hs, &mut |tt, _| {
+                disturbance.value(tt, &SVector::zeros())
+            });
+            if let Some(depth) = r.mission.penetration(&x.y) {
+                r.summary.collisions += 1;
+                r.summary.max_penetration = r.summary.max_penetration.max(depth);
+            }
+        }
+        step += 1;
+    }
+    let mut summary = r.summary;
+    let host = r.host;
+    let last_telemetry = r.last_telemetry;
+    let planning = r.planning;
+    summary.preflight_exchanges = ticks;
+    summary.sim_seconds = f64::from(step * h_us) * 1e-6;
+    summary.frames_sent = host.frames + host.bus_frames;
+    summary.bus_frames = host.bus_frames;
+    summary.link_down = host.down.stats();
+    summary.link_up = host.up.stats();
+    summary.frames_rejected = u64::from(host.rx.stats().rejected())
+        + u64::from(host.bus_rx.stats().rejected())
+        + last_telemetry
+            .as_ref()
+            .map_or(0, |t| u64::from(t.faults.frames_rejected));
+    summary.final_plan = last_telemetry.as_ref().map(|t| t.plan);
+    if let Some(p0) = summary.plans.first() {
+        if summary.final_theta_lo.is_empty() {
+            summary.final_theta_lo = p0.theta_lo.iter().map(|v| f64::from(*v)).collect();
+            summary.final_theta_hi = p0.theta_hi.iter().map(|v| f64::from(*v)).collect();
+        }
+        summary.reduction_percent = (0..p0.theta_lo.len())
+            .map(|j| {
+                let w0 = f64::from(p0.theta_hi[j]) - f64::from(p0.theta_lo[j]);
+                let w = summary.final_theta_hi[j] - summary.final_theta_lo[j];
+                if w0 > 0.0 {
+                    100.0 * (1.0 - w / w0)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+    }
+    summary.wall_seconds = wall.elapsed().as_secs_f64();
+    summary.planning_seconds = planning;
+    summary.realtime_factor = summary.sim_seconds / summary.wall_seconds.max(1e-9);
+    summary.realtime_factor_without_planning =
+        summary.sim_seconds / (summary.wall_seconds - planning).max(1e-9);
+    Ok(summary)
+}

@@ -1,0 +1,236 @@
+//! Links between the host harness and a controller node.
+//!
+//! - [`NodeLink`]: the node behind two byte streams, the host link and the sensor/actuator
+//!   bus ([`Channel`]). [`InProcessLink`] runs a firmware-core [`Endpoint`] in this process;
+//!   the bytes are exactly those a serial line would carry.
+//! - [`FaultInjector`]: a seeded, frame-level fault injector in the manner of smoltcp's
+//!   `FaultInjector` — drop, corrupt (one byte XOR a non-zero mask, so a corrupted frame may
+//!   also split in two), duplicate, delay (reordering) — applied by the host-in-the-loop
+//!   runner to the host link in both directions, whatever the [`NodeLink`].
+//!
+//! The sensor/actuator bus is not faulted: on hardware it is on-board wiring, and the tube
+//! guarantee assumes a command every control period.
+
+use firmware_core::model::Model;
+use firmware_core::node::{Channel, Endpoint};
+use firmware_core::protocol::Frame;
+use firmware_core::Real;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// What the node sent back during one [`NodeLink::exchange`].
+#[derive(Clone, Debug, Default)]
+pub struct Replies {
+    /// Bytes on the host link.
+    pub host: Vec<u8>,
+    /// Bytes on the bus.
+    pub bus: Vec<u8>,
+    /// Frames the node accepted, when the link can see them (in-process only).
+    pub accepted_by_node: Vec<Frame>,
+}
+
+/// A node reachable over two byte streams.
+pub trait NodeLink {
+    /// Delivers `host` bytes, then `bus` bytes, to the node and returns what it answered
+    /// once it has processed them all.
+    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String>;
+    /// Static memory of the node (bytes), when known.
+    fn node_static_bytes(&self) -> Option<usize>;
+}
+
+/// A firmware-core endpoint in this process.
+pub struct InProcessLink<
+    T: Real,
+    Mo,
+    const M: usize,
+    const P: usize,
+    const W: usize,
+    const S: usize,
+    const N: usize,
+> {
+    /// The node and its receivers.
+    pub endpoint: Endpoint<T, Mo, M, P, W, S, N>,
+}
+
+impl<
+        T: Real,
+        Mo: Model<T, M, P>,
+        const M: usize,
+        const P: usize,
+        const W: usize,
+        const S: usize,
+        const N: usize,
+    > NodeLink for InProcessLink<T, Mo, M, P, W, S, N>
+{
+    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String> {
+        let mut r = Replies::default();
+        for (ch, bytes) in [(Channel::Host, host), (Channel::Bus, bus)] {
+            let Replies {
+                host: h,
+                bus: b,
+                accepted_by_node: a,
+            } = &mut r;
+            self.endpoint.receive(
+                ch,
+                bytes,
+                |f| a.push(f.clone()),
+                |out, bytes| match out {
+                    Channel::Host => h.extend_from_slice(bytes),
+                    Channel::Bus => b.extend_from_slice(bytes),
+                },
+            );
+        }
+        Ok(r)
+    }
+    fn node_static_bytes(&self) -> Option<usize> {
+        Some(std::mem::size_of::<Endpoint<T, Mo, M, P, W, S, N>>())
+    }
+}
+
+/// Fault probabilities per frame (each in `[0, 1]`) and the seed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct FaultConfig {
+    /// Drop the frame.
+    pub drop: f64,
+    /// Corrupt one byte.
+    pub corrupt: f64,
+    /// Send it twice.
+    pub duplicate: f64,
+    /// Hold it back `1..=max_delay_ticks` ticks (later frames overtake it).
+    pub delay: f64,
+    /// Longest delay (ticks).
+    pub max_delay_ticks: u64,
+    /// RNG seed (ChaCha8).
+    pub seed: u64,
+}
+
+/// What the injector did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct FaultStats {
+    /// Frames offered.
+    pub frames: u64,
+    /// Dropped.
+    pub dropped: u64,
+    /// Corrupted.
+    pub corrupted: u64,
+    /// Duplicated.
+    pub duplicated: u64,
+    /// Delayed.
+    pub delayed: u64,
+}
+
+/// A frame-level fault injector for one direction of a link.
+pub struct FaultInjector {
+    cfg: FaultConfig,
+    rng: ChaCha8Rng,
+    tick: u64,
+    queue: Vec<(u64, Vec<u8>)>,
+    stats: FaultStats,
+}
+
+impl FaultInjector {
+    /// An injector (probabilities are clamped into `[0, 1]`).
+    pub fn new(cfg: FaultConfig) -> Self {
+        Self {
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            cfg,
+            tick: 0,
+            queue: Vec::new(),
+            stats: FaultStats::default(),
+        }
+    }
+    /// Counters.
+    pub fn stats(&self) -> FaultStats {
+        self.stats
+    }
+    fn chance(&mut self, p: f64) -> bool {
+        p > 0.0 && self.rng.random::<f64>() < p.min(1.0)
+    }
+    /// Offers one encoded frame (delimiter included).
+    pub fn send(&mut self, frame: &[u8]) {
+        self.stats.frames += 1;
+        if self.chance(self.cfg.drop) {
+            self.stats.dropped += 1;
+            return;
+        }
+        let mut bytes = frame.to_vec();
+        if self.chance(self.cfg.corrupt) && bytes.len() > 1 {
+            let i = self.rng.random_range(0..bytes.len() - 1);
+            bytes[i] ^= self.rng.random_range(1..=255u8);
+            self.stats.corrupted += 1;
+        }
+        let due = if self.chance(self.cfg.delay) && self.cfg.max_delay_ticks > 0 {
+            self.stats.delayed += 1;
+            self.tick + self.rng.random_range(1..=self.cfg.max_delay_ticks)
+        } else {
+            self.tick
+        };
+        if self.chance(self.cfg.duplicate) {
+            self.stats.duplicated += 1;
+            self.queue.push((due, bytes.clone()));
+        }
+        self.queue.push((due, bytes));
+    }
+    /// Offers a byte stream, frame by frame (split after each `0x00`).
+    pub fn send_stream(&mut self, bytes: &[u8]) {
+        for frame in bytes.split_inclusive(|&b| b == 0) {
+            self.send(frame);
+        }
+    }
+    /// The bytes due now, in order of offering; then advances one tick.
+    pub fn deliver(&mut self) -> Vec<u8> {
+        let now = self.tick;
+        let mut out = Vec::new();
+        self.queue.retain(|(due, bytes)| {
+            if *due <= now {
+                out.extend_from_slice(bytes);
+                false
+            } else {
+                true
+            }
+        });
+        self.tick += 1;
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn injector_is_seeded_and_counts_what_it_did() {
+        let cfg = FaultConfig {
+            drop: 0.2,
+            corrupt: 0.2,
+            duplicate: 0.1,
+            delay: 0.1,
+            max_delay_ticks: 3,
+            seed: 9,
+        };
+        let run = || {
+            let mut f = FaultInjector::new(cfg);
+            let mut out = Vec::new();
+            for k in 0..1000u32 {
+                f.send(&[1, 2, 3, (k % 200) as u8 + 1, 0]);
+                out.extend(f.deliver());
+            }
+            for _ in 0..5 {
+                out.extend(f.deliver());
+            }
+            (out, f.stats())
+        };
+        let (a, sa) = run();
+        let (b, _) = run();
+        assert_eq!(a, b);
+        assert!(sa.dropped > 150 && sa.dropped < 250, "{sa:?}");
+        assert!(
+            sa.corrupted > 100 && sa.duplicated > 40 && sa.delayed > 40,
+            "{sa:?}"
+        );
+        let delivered = a.iter().filter(|&&x| x == 0).count() as u64;
+        // Every kept frame arrives (a corruption to 0x00 adds a delimiter), duplicates twice.
+        assert!(delivered >= sa.frames - sa.dropped + sa.duplicated);
+    }
+}

@@ -1,0 +1,529 @@
+//! The adaptive missions the host-in-the-loop runner flies ([`crate::hil::Mission`]):
+//! ADTMPC collision avoidance (thesis Problem 9 re-solved as SMID shrinks the `C_d` box) and
+//! ADTMPC wing rock (Problem 10: the bandwidth re-optimised with the identified box).
+
+use crate::hil::{HostPlan, Mission};
+use firmware_core::protocol::ModelKind;
+use host_planner::plan::Plan;
+use host_planner::problems::collision::{adaptive_replan, minimum_time, MinimumTimePlan};
+use host_planner::problems::wing_rock::WingRockProblem;
+use host_planner::scenario::{CollisionScenario, Obstacle, WingRockScenario};
+use host_planner::scp::ScpSettings;
+use nalgebra::SVector;
+
+fn usable(p: &Plan) -> bool {
+    p.status.is_usable() && p.certificate.certified
+}
+
+/// Knots `k..` of a plan as a [`HostPlan`] starting at mission time `t0`.
+fn host_plan<const M: usize>(
+    p: &Plan,
+    k: usize,
+    t0: f64,
+    theta_lo: &[f32],
+    theta_hi: &[f32],
+) -> HostPlan<M> {
+    let pick = |f: fn(&host_planner::plan::OutputPlan) -> &Vec<f64>| -> Vec<[f64; M]> {
+        (k..p.t.len())
+            .map(|j| std::array::from_fn(|i| f(&p.outputs[i])[j]))
+            .collect()
+    };
+    let dt = if p.t.len() > 1 {
+        (p.t[p.t.len() - 1] - p.t[0]) / (p.t.len() - 1) as f64
+    } else {
+        0.0
+    };
+    HostPlan {
+        t0,
+        dt,
+        y: pick(|o| &o.y),
+        ydot: pick(|o| &o.ydot),
+        alpha: pick(|o| &o.alpha),
+        theta_lo: theta_lo.to_vec(),
+        theta_hi: theta_hi.to_vec(),
+        phi0: std::array::from_fn(|i| p.outputs[i].phi[k]),
+        omega0: std::array::from_fn(|i| p.outputs[i].omega[k]),
+        solve_ms: p.solve_ms,
+    }
+}
+
+/// ADTMPC collision avoidance: a minimum-time plan with the prior box, re-planned from a
+/// knot ahead with every identified box ([`adaptive_replan`]).
+pub struct CollisionMission {
+    sc: CollisionScenario,
+    settings: ScpSettings,
+    /// The flown plan and its start on the mission clock.
+    current: Option<(MinimumTimePlan, f64)>,
+    candidate: Option<(MinimumTimePlan, f64)>,
+}
+
+impl CollisionMission {
+    /// A mission for a minimum-time collision scenario.
+    pub fn new(sc: &CollisionScenario, settings: ScpSettings) -> Result<Self, String> {
+        if sc.minimum_time.is_none() {
+            return Err("an ADTMPC collision mission needs [collision.minimum_time]".into());
+        }
+        Ok(Self {
+            sc: sc.clone(),
+            settings,
+            current: None,
+            candidate: None,
+        })
+    }
+    fn obstacles(&self) -> &[Obstacle] {
+        &self.sc.obstacles
+    }
+}
+
+impl Mission<3> for CollisionMission {
+    fn kind(&self) -> ModelKind {
+        ModelKind::Drag3d
+    }
+    fn first_plan(&mut self) -> Result<HostPlan<3>, String> {
+        let clock = std::time::Instant::now();
+        let m = minimum_time(&self.sc, &self.settings)?;
+        if !usable(&m.plan) {
+            return Err(format!("no certified first plan: {:?}", m.plan.status));
+        }
+        let (lo, hi) = ([self.sc.cd_lo as f32], [self.sc.cd_hi as f32]);
+        if f64::from(lo[0]) != self.sc.cd_lo || f64::from(hi[0]) != self.sc.cd_hi {
+            return Err("the prior C_d box must be exact in f32 (the node runs in f32)".into());
+        }
+        let mut p = host_plan(&m.plan, 0, 0.0, &lo, &hi);
+        p.solve_ms = clock.elapsed().as_secs_f64() * 1e3;
+        self.candidate = Some((m, 0.0));
+        Ok(p)
+    }
+    fn replan(
+        &mut self,
+        t_earliest: f64,
+        theta_lo: &[f32],
+        theta_hi: &[f32],
+    ) -> Result<Option<HostPlan<3>>, String> {
+        let Some((cur, offset)) = &self.current else {
+            return Ok(None);
+        };
+        let (Some(lo), Some(hi)) = (theta_lo.first(), theta_hi.first()) else {
+            return Err("the C_d box has no entry".into());
+        };
+        let p = &cur.plan;
+        let Some(k) = p.t.iter().position(|t| offset + t >= t_earliest) else {
+            return Ok(None);
+        };
+        if k + 2 >= p.t.len() {
+            return Ok(None);
+        }
+        let clock = std::time::Instant::now();
+        let new = adaptive_replan(cur, k, f64::from(*lo), f64::from(*hi), &self.settings)?;
+        if !usable(&new.plan) {
+            return Ok(None);
+        }
+        let t0 = offset + p.t[k];
+        let mut hp = host_plan(&new.plan, 0, t0, theta_lo, theta_hi);
+        hp.solve_ms = clock.elapsed().as_secs_f64() * 1e3;
+        self.candidate = Some((new, t0));
+        Ok(Some(hp))
+    }
+    fn confirm(&mut self) {
+        if let Some(c) = self.candidate.take() {
+            self.current = Some(c);
+        }
+    }
+    fn reject(&mut self) {
+        self.candidate = None;
+    }
+    fn penetration(&self, y: &SVector<f64, 3>) -> Option<f64> {
+        let d = self
+            .obstacles()
+            .iter()
+            .map(|o| o.surface_distance([y.x, y.y, y.z]))
+            .fold(f64::INFINITY, f64::min);
+        (d < 0.0).then_some(-d)
+    }
+    fn describe_candidate(&self) -> String {
+        match (&self.candidate, &self.current) {
+            (Some((c, t0)), Some((cur, offset))) => format!(
+                "arrives at {:.3} s instead of {:.3} s",
+                t0 + c.plan.t.last().copied().unwrap_or(0.0),
+                offset + cur.plan.t.last().copied().unwrap_or(0.0)
+            ),
+            _ => String::new(),
+        }
+    }
+}
+
+/// ADTMPC wing rock: Problem 7 with the prior box, then Problem 10 with each identified
+/// box, keeping the flown bandwidth up to the switch knot ([`WingRockProblem::fix_prefix`]).
+pub struct WingRockMission {
+    sc: WingRockScenario,
+    settings: ScpSettings,
+    current: Option<Plan>,
+    candidate: Option<Plan>,
+}
+
+impl WingRockMission {
+    /// A mission for a wing-rock scenario.
+    pub fn new(sc: &WingRockScenario, settings: ScpSettings) -> Self {
+        Self {
+            sc: sc.clone(),
+            settings,
+            current: None,
+            candidate: None,
+        }
+    }
+    /// Mean `α` of a plan from knot `k` on.
+    fn mean_alpha_from(p: &Plan, k: usize) -> f64 {
+        let a = &p.outputs[0].alpha[k.min(p.t.len().saturating_sub(1))..];
+        a.iter().sum::<f64>() / a.len().max(1) as f64
+    }
+}
+
+impl Mission<1> for WingRockMission {
+    fn kind(&self) -> ModelKind {
+        ModelKind::WingRock
+    }
+    fn first_plan(&mut self) -> Result<HostPlan<1>, String> {
+        let plan = WingRockProblem::new(&self.sc)?.solve(&self.settings);
+        if !usable(&plan) {
+            return Err(format!("no certified first plan: {:?}", plan.status));
+        }
+        let lo: Vec<f32> = self.sc.theta_lo.iter().map(|v| *v as f32).collect();
+        let hi: Vec<f32> = self.sc.theta_hi.iter().map(|v| *v as f32).collect();
+        // The node's prior is the f32 box rounded outward; plan with that box.
+        let lo: Vec<f32> = lo
+            .iter()
+            .zip(&self.sc.theta_lo)
+            .map(|(f, d)| {
+                if f64::from(*f) > *d {
+                    f.next_down()
+                } else {
+                    *f
+                }
+            })
+            .collect();
+        let hi: Vec<f32> = hi
+            .iter()
+            .zip(&self.sc.theta_hi)
+            .map(|(f, d)| if f64::from(*f) < *d { f.next_up() } else { *f })
+            .collect();
+        let hp = host_plan(&plan, 0, 0.0, &lo, &hi);
+        self.candidate = Some(plan);
+        Ok(hp)
+    }
+    fn replan(
+        &mut self,
+        t_earliest: f64,
+        theta_lo: &[f32],
+        theta_hi: &[f32],
+    ) -> Result<Option<HostPlan<1>>, String> {
+        let Some(cur) = &self.current else {
+            return Ok(None);
+        };
+        let Some(k) = cur.t.iter().position(|t| *t >= t_earliest) else {
+            return Ok(None);
+        };
+        if k + 2 >= cur.t.len() || theta_lo.len() != 4 || theta_hi.len() != 4 {
+            return Ok(None);
+        }
+        let mut sc = self.sc.clone();
+        sc.theta_lo = std::array::from_fn(|j| f64::from(theta_lo[j]));
+        sc.theta_hi = std::array::from_fn(|j| f64::from(theta_hi[j]));
+        let mut problem = WingRockProblem::new(&sc)?;
+        problem.fix_prefix(&cur.outputs[0].alpha[..=k]);
+        let plan = problem.solve(&self.settings);
+        if !usable(&plan) {
+            return Ok(None);
+        }
+        let hp = host_plan(&plan, k, cur.t[k], theta_lo, theta_hi);
+        self.candidate = Some(plan);
+        Ok(Some(hp))
+    }
+    fn confirm(&mut self) {
+        if let Some(c) = self.candidate.take() {
+            self.current = Some(c);
+        }
+    }
+    fn reject(&mut self) {
+        self.candidate = None;
+    }
+    fn penetration(&self, _y: &SVector<f64, 1>) -> Option<f64> {
+        None
+    }
+    fn describe_candidate(&self) -> String {
+        match (&self.candidate, &self.current) {
+            (Some(c), Some(cur)) => format!(
+                "mean alpha {:.3} (was {:.3}), max Omega {:.3} deg",
+                Self::mean_alpha_from(c, 0),
+                Self::mean_alpha_from(cur, 0),
+                c.max_omega().to_degrees()
+            ),
+            _ => String::new(),
+        }
+    }
+}
+
+/// Options of a host-in-the-loop run.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct HilOptions {
+    /// Accelerometer noise bound as a multiple of `D` (thesis Table 6.2's `N`).
+    pub noise_over_d: f64,
+    /// Seed of the disturbance phases and the sensor noise.
+    pub seed: u64,
+    /// Faults on the host link.
+    pub faults: crate::link::FaultConfig,
+}
+
+/// The node's SMID window (samples).
+pub const NODE_SMID_WINDOW: usize = 32;
+/// The node's plan buffer (segments).
+pub const NODE_SEGMENTS: usize = 8;
+
+/// The collision node: `f32`, drag model, window 32, 8 segments.
+pub type CollisionNode = firmware_core::node::Node<
+    f32,
+    firmware_core::models::Drag3d<f32>,
+    3,
+    1,
+    NODE_SMID_WINDOW,
+    NODE_SEGMENTS,
+>;
+/// The wing-rock node: `f32`, window 32, 8 segments.
+pub type WingRockNode = firmware_core::node::Node<
+    f32,
+    firmware_core::models::WingRock,
+    1,
+    4,
+    NODE_SMID_WINDOW,
+    NODE_SEGMENTS,
+>;
+
+fn f32v<const N: usize>(v: [f64; N]) -> SVector<f32, N> {
+    SVector::from(v.map(|x| x as f32))
+}
+
+/// The node configuration of a collision mission (Table 6.1 through the scenario file:
+/// 500 Hz control, SMID at 100 Hz updating at 25 Hz, bounds reported when a width has
+/// dropped by 30 %, telemetry at 20 Hz, link timeout 2 s).
+pub fn collision_node_config(
+    sc: &CollisionScenario,
+    noise: f64,
+) -> Result<firmware_core::node::NodeConfig<f32, 3, 1>, String> {
+    use firmware_core::boundary_layer::SlidingGains;
+    use firmware_core::model::{ParamBox, Uncertainty};
+    use firmware_core::tube::BandwidthLimits;
+    let e = |e: firmware_core::InputError| e.to_string();
+    let theta = ParamBox::new(f32v([sc.cd_lo]), f32v([sc.cd_hi])).map_err(e)?;
+    Ok(firmware_core::node::NodeConfig {
+        kind: ModelKind::Drag3d,
+        gains: SlidingGains::new(f32v([sc.lambda; 3]), f32v([sc.eta; 3])).map_err(e)?,
+        prior: Uncertainty::new(theta, f32v([sc.disturbance_bound; 3])).map_err(e)?,
+        noise_bound: f32v([noise; 3]),
+        limits: BandwidthLimits::new(
+            sc.alpha_lo as f32,
+            sc.alpha_hi as f32,
+            sc.alpha_rate_max as f32,
+        )
+        .map_err(e)?,
+        control_period_us: 2000,
+        smid_sample_every: 5,
+        smid_update_every: 4,
+        report_fraction: 0.3,
+        telemetry_every: 25,
+        link_timeout_us: 2_000_000,
+        y_max: f32v([1e3; 3]),
+        ydot_max: f32v([50.0; 3]),
+        accel_max: f32v([500.0; 3]),
+    })
+}
+
+/// The node configuration of a wing-rock mission (1 kHz control, SMID at 100 Hz updating at
+/// 25 Hz, bounds reported when a width has dropped by 30 %, telemetry at 20 Hz).
+pub fn wing_rock_node_config(
+    hp: &HostPlan<1>,
+    sc: &WingRockScenario,
+    noise: f64,
+) -> Result<firmware_core::node::NodeConfig<f32, 1, 4>, String> {
+    use firmware_core::boundary_layer::SlidingGains;
+    use firmware_core::model::{ParamBox, Uncertainty};
+    use firmware_core::tube::BandwidthLimits;
+    let e = |e: firmware_core::InputError| e.to_string();
+    let lo = SVector::<f32, 4>::from_iterator(hp.theta_lo.iter().copied());
+    let hi = SVector::<f32, 4>::from_iterator(hp.theta_hi.iter().copied());
+    let theta = ParamBox::new(lo, hi).map_err(e)?;
+    Ok(firmware_core::node::NodeConfig {
+        kind: ModelKind::WingRock,
+        gains: SlidingGains::new(f32v([sc.lambda]), f32v([sc.eta])).map_err(e)?,
+        prior: Uncertainty::new(theta, f32v([sc.disturbance_bound])).map_err(e)?,
+        noise_bound: f32v([noise]),
+        limits: BandwidthLimits::new(
+            sc.alpha_lo as f32,
+            sc.alpha_hi as f32,
+            sc.alpha_rate_max as f32,
+        )
+        .map_err(e)?,
+        control_period_us: 1000,
+        smid_sample_every: 10,
+        smid_update_every: 4,
+        report_fraction: 0.3,
+        telemetry_every: 50,
+        link_timeout_us: 2_000_000,
+        y_max: f32v([10.0]),
+        ydot_max: f32v([50.0]),
+        accel_max: f32v([2000.0]),
+    })
+}
+
+/// Host-side settings shared by the missions.
+pub fn hil_config(control_dt: f64, faults: crate::link::FaultConfig) -> crate::hil::HilConfig {
+    crate::hil::HilConfig {
+        control_dt,
+        substeps: 4,
+        replan_lead: 1.0,
+        lookahead: 3,
+        retransmit_after: 0.05,
+        heartbeat: 0.5,
+        faults,
+    }
+}
+
+/// Flies the ADTMPC collision mission in process: true `C_d = 0.15`, a 0.5 Hz sinusoidal
+/// disturbance reaching `±D` on every axis, noise `N = noise_over_d · D`.
+pub fn collision_hil(
+    sc: &CollisionScenario,
+    opts: &HilOptions,
+    log: impl FnMut(&str),
+) -> Result<crate::hil::HilSummary, String> {
+    use crate::disturbance::{Disturbance, DisturbanceKind};
+    use crate::sensor::{AccelSensor, NoiseMode};
+    let mut mission = CollisionMission::new(sc, ScpSettings::default())?;
+    let noise = opts.noise_over_d * sc.disturbance_bound;
+    let cfg = collision_node_config(sc, noise)?;
+    let model = firmware_core::models::Drag3d::new(f32v(sc.gravity));
+    let node = CollisionNode::new(cfg, model).map_err(|e| e.to_string())?;
+    let mut link = crate::link::InProcessLink {
+        endpoint: firmware_core::node::Endpoint::<
+            _,
+            _,
+            3,
+            1,
+            NODE_SMID_WINDOW,
+            NODE_SEGMENTS,
+            { firmware_core::protocol::MAX_FRAME },
+        >::new(node),
+    };
+    let plant = crate::plant::Drag3dPlant {
+        drag: 0.15,
+        gravity: SVector::from(sc.gravity),
+        input_gain: nalgebra::SMatrix::identity(),
+    };
+    let horizon = sc.t_final + 5.0;
+    let d = SVector::repeat(sc.disturbance_bound);
+    let disturbance = Disturbance::new(
+        DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
+        d,
+        horizon,
+        opts.seed,
+    );
+    let mut sensor = AccelSensor::new(SVector::repeat(noise), NoiseMode::Uniform, opts.seed + 1);
+    crate::hil::run(
+        &mut mission,
+        &mut link,
+        &plant,
+        &disturbance,
+        &mut sensor,
+        &[0.15],
+        &hil_config(2e-3, opts.faults),
+        log,
+    )
+}
+
+/// The true wing-rock coefficients of the host-in-the-loop runs (inside Table 4.3's box).
+pub const WING_ROCK_TRUTH: [f64; 4] = [-31.2, 1.71, -6.1, 0.093];
+
+/// Flies the ADTMPC wing-rock mission in process: truth [`WING_ROCK_TRUTH`], a 0.5 Hz
+/// sinusoidal disturbance reaching `±D`, noise `N = noise_over_d · D`.
+pub fn wing_rock_hil(
+    sc: &WingRockScenario,
+    opts: &HilOptions,
+    log: impl FnMut(&str),
+) -> Result<crate::hil::HilSummary, String> {
+    use crate::disturbance::{Disturbance, DisturbanceKind};
+    use crate::sensor::{AccelSensor, NoiseMode};
+    let mut mission = WingRockMission::new(sc, ScpSettings::default());
+    // The node's prior is the first plan's (outward-rounded) box.
+    let first = mission.first_plan()?;
+    let noise = opts.noise_over_d * sc.disturbance_bound;
+    let cfg = wing_rock_node_config(&first, sc, noise)?;
+    let node =
+        WingRockNode::new(cfg, firmware_core::models::WingRock).map_err(|e| e.to_string())?;
+    let mut link = crate::link::InProcessLink {
+        endpoint: firmware_core::node::Endpoint::<
+            _,
+            _,
+            1,
+            4,
+            NODE_SMID_WINDOW,
+            NODE_SEGMENTS,
+            { firmware_core::protocol::MAX_FRAME },
+        >::new(node),
+    };
+    let plant = crate::plant::WingRockPlant {
+        coefficients: WING_ROCK_TRUTH,
+        input_gain: 1.0,
+    };
+    let d = SVector::repeat(sc.disturbance_bound);
+    let disturbance = Disturbance::new(
+        DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
+        d,
+        sc.t_final + 5.0,
+        opts.seed,
+    );
+    let mut sensor = AccelSensor::new(SVector::repeat(noise), NoiseMode::Uniform, opts.seed + 1);
+    let mut mission = Replay {
+        inner: mission,
+        first: Some(first),
+    };
+    crate::hil::run(
+        &mut mission,
+        &mut link,
+        &plant,
+        &disturbance,
+        &mut sensor,
+        &WING_ROCK_TRUTH,
+        &hil_config(1e-3, opts.faults),
+        log,
+    )
+}
+
+/// A mission whose first plan was computed already (to configure the node's prior).
+struct Replay<Mi, const M: usize> {
+    inner: Mi,
+    first: Option<HostPlan<M>>,
+}
+
+impl<Mi: Mission<M>, const M: usize> Mission<M> for Replay<Mi, M> {
+    fn kind(&self) -> ModelKind {
+        self.inner.kind()
+    }
+    fn first_plan(&mut self) -> Result<HostPlan<M>, String> {
+        match self.first.take() {
+            Some(p) => Ok(p),
+            None => self.inner.first_plan(),
+        }
+    }
+    fn replan(&mut self, t: f64, lo: &[f32], hi: &[f32]) -> Result<Option<HostPlan<M>>, String> {
+        self.inner.replan(t, lo, hi)
+    }
+    fn confirm(&mut self) {
+        self.inner.confirm()
+    }
+    fn reject(&mut self) {
+        self.inner.reject()
+    }
+    fn penetration(&self, y: &SVector<f64, M>) -> Option<f64> {
+        self.inner.penetration(y)
+    }
+    fn describe_candidate(&self) -> String {
+        self.inner.describe_candidate()
+    }
+}

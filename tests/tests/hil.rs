@@ -1,0 +1,121 @@
+//! Host-in-the-loop ADTMPC end to end (harness `hil`): plant and planner talk to the
+//! firmware-core node through frames only.
+
+use harness::hil::HilSummary;
+use harness::link::FaultConfig;
+use harness::missions::{collision_hil, wing_rock_hil, HilOptions};
+use host_planner::scenario::Scenario;
+
+fn scenario(name: &str) -> Scenario {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios")
+        .join(name);
+    Scenario::load(&path).unwrap()
+}
+
+fn collision(noise_over_d: f64, faults: FaultConfig) -> HilSummary {
+    let sc = scenario("adtmpc-min-time.toml");
+    let opts = HilOptions {
+        noise_over_d,
+        seed: 3,
+        faults,
+    };
+    let s = collision_hil(sc.collision.as_ref().unwrap(), &opts, |l| eprintln!("{l}")).unwrap();
+    eprintln!("{}", serde_json::to_string(&s).unwrap());
+    s
+}
+
+/// What every run must show: no tube exit, no collision, the truth in every box, no
+/// corrupted frame accepted, a command every period.
+fn assert_safe(s: &HilSummary) {
+    assert_eq!(s.plans[0].outcome, "flown", "{:?}", s.plans);
+    assert!(s.final_plan.is_some());
+    assert_eq!(s.violations, 0, "tube exits");
+    assert_eq!(s.collisions, 0, "collisions, deepest {}", s.max_penetration);
+    assert!(s.truth_always_inside);
+    assert_eq!(s.accepted_corrupt_frames, 0);
+    assert_eq!(s.missing_commands, 0);
+}
+
+/// Thesis Fig. 6-2 / Algorithm 3: every flown re-plan arrives no later than the plan it
+/// replaced (recursive feasibility), and the mission ends sooner than the first plan said.
+fn assert_replans_speed_up(s: &HilSummary) {
+    let flown: Vec<_> = s.plans.iter().filter(|p| p.outcome == "flown").collect();
+    assert!(flown.len() >= 3, "{:?}", s.plans);
+    for p in &flown[1..] {
+        assert!(p.t_end <= p.replaced_end, "{p:?}");
+    }
+    let first = flown[0].t_end;
+    let last = flown.last().unwrap().t_end;
+    assert!(last < first - 1.0, "{first} -> {last}");
+    assert!((s.sim_seconds - last).abs() < 0.01);
+}
+
+#[test]
+fn adtmpc_collision_without_noise_shrinks_the_box_and_arrives_sooner() {
+    let s = collision(0.0, FaultConfig::default());
+    assert_safe(&s);
+    assert_replans_speed_up(&s);
+    assert!(s.reduction_percent[0] > 95.0, "{:?}", s.reduction_percent);
+}
+
+#[test]
+fn adtmpc_collision_with_noise_at_the_disturbance_bound_shrinks_the_box() {
+    let s = collision(1.0, FaultConfig::default());
+    assert_safe(&s);
+    assert_replans_speed_up(&s);
+    assert!(s.reduction_percent[0] > 80.0, "{:?}", s.reduction_percent);
+}
+
+#[test]
+fn adtmpc_collision_over_a_lossy_corrupting_link_completes_safely() {
+    let faults = FaultConfig {
+        drop: 0.05,
+        corrupt: 0.01,
+        seed: 17,
+        ..FaultConfig::default()
+    };
+    let s = collision(1.0, faults);
+    assert_safe(&s);
+    assert_replans_speed_up(&s);
+    // Every corrupted frame was rejected (a corruption that creates a delimiter splits the
+    // frame: both halves are rejected).
+    let corrupted = s.link_down.corrupted + s.link_up.corrupted;
+    assert!(s.frames_rejected >= corrupted, "{s:?}");
+    assert!(s.link_down.dropped + s.link_up.dropped > 0);
+}
+
+#[test]
+fn adtmpc_collision_survives_heavy_loss_duplication_and_reordering() {
+    let faults = FaultConfig {
+        drop: 0.25,
+        corrupt: 0.05,
+        duplicate: 0.05,
+        delay: 0.05,
+        max_delay_ticks: 20,
+        seed: 23,
+    };
+    let s = collision(0.5, faults);
+    assert_safe(&s);
+    assert!(s.retransmissions > 0);
+    let corrupted = s.link_down.corrupted + s.link_up.corrupted;
+    assert!(corrupted > 0 && s.frames_rejected >= corrupted, "{s:?}");
+    assert!(s.replans >= 1, "{:?}", s.plans);
+}
+
+#[test]
+fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
+    let sc = scenario("wing-rock-dtmpc.toml");
+    let opts = HilOptions {
+        noise_over_d: 0.0,
+        seed: 5,
+        faults: FaultConfig::default(),
+    };
+    let s = wing_rock_hil(sc.wing_rock.as_ref().unwrap(), &opts, |l| eprintln!("{l}")).unwrap();
+    eprintln!("{}", serde_json::to_string(&s).unwrap());
+    assert_safe(&s);
+    assert!(s.replans >= 1);
+    // Thesis Table 6.4: a1 98.7 %, a2 39.6 %, a3 71.3 %, a4 0 %.
+    assert!(s.reduction_percent[0] > 80.0, "{:?}", s.reduction_percent);
+    assert!(s.reduction_percent.iter().all(|r| *r >= 0.0));
+}

@@ -1,0 +1,313 @@
+//! The controller node's contract (firmware-core `node`): plan and model switch together
+//! after the tube check, refused plans are Nacked with the reason, bad measurements are
+//! answered with the previous command, and an exhausted buffer is held.
+
+use firmware_core::boundary_layer::SlidingGains;
+use firmware_core::model::{ParamBox, Uncertainty};
+use firmware_core::models::Drag3d;
+use firmware_core::node::{Node, NodeConfig, Outbox};
+use firmware_core::protocol::*;
+use firmware_core::tube::BandwidthLimits;
+use nalgebra::{Vector1, Vector3};
+
+type DragNode = Node<f32, Drag3d<f32>, 3, 1, 16, 4>;
+
+fn node() -> DragNode {
+    let cfg = NodeConfig {
+        kind: ModelKind::Drag3d,
+        gains: SlidingGains::new(Vector3::repeat(2.0), Vector3::repeat(0.1)).unwrap(),
+        prior: Uncertainty::new(
+            ParamBox::new(Vector1::new(0.0), Vector1::new(0.5)).unwrap(),
+            Vector3::repeat(0.5),
+        )
+        .unwrap(),
+        noise_bound: Vector3::repeat(0.0),
+        limits: BandwidthLimits::new(0.5, 4.0, 5.0).unwrap(),
+        control_period_us: 2000,
+        smid_sample_every: 0,
+        smid_update_every: 1,
+        report_fraction: 0.3,
+        telemetry_every: 1,
+        link_timeout_us: 1_000_000,
+        y_max: Vector3::repeat(1e3),
+        ydot_max: Vector3::repeat(50.0),
+        accel_max: Vector3::repeat(500.0),
+    };
+    Node::new(cfg, Drag3d::new(Vector3::new(0.0, 0.0, -9.8))).unwrap()
+}
+
+/// Segment `index` of a straight flight `y = (0, t, 1)`, `ẏ = (0, 1, 0)`, `α = 2`, knots
+/// every 0.5 s from `t_start`; segments share their boundary knots.
+fn segment(plan: u16, index: u16, t_start: f64, last: bool) -> PlanSegment {
+    let knots = (0..KNOTS_PER_SEGMENT)
+        .map(|k| {
+            let t = t_start + 0.5 * (7 * index as usize + k) as f64;
+            Knot {
+                y: values([0.0, t as f32, 1.0]),
+                ydot: values([0.0, 1.0, 0.0]),
+                alpha: values([2.0, 2.0, 2.0]),
+            }
+        })
+        .collect();
+    PlanSegment {
+        plan,
+        index,
+        last,
+        t0_us: ((t_start + 3.5 * index as f64) * 1e6) as u32,
+        dt_us: 500_000,
+        knots,
+    }
+}
+
+fn model_update(plan: u16, lo: f32, hi: f32) -> ModelUpdate {
+    ModelUpdate {
+        plan,
+        theta_lo: values([lo]),
+        theta_hi: values([hi]),
+        phi0: values([0.3; 3]),
+        omega0: values([0.1; 3]),
+    }
+}
+
+fn send(n: &mut DragNode, seq: u16, m: Message) -> Outbox {
+    let mut out = Outbox::new();
+    n.handle(&Frame { seq, message: m }, &mut out);
+    out
+}
+
+fn measure(n: &mut DragNode, t: f64, y: [f32; 3], ydot: [f32; 3]) -> Outbox {
+    send(
+        n,
+        0,
+        Message::Measurement(Measurement {
+            t_us: (t * 1e6).round() as u32,
+            y: values(y),
+            ydot: values(ydot),
+            accel: values([0.0, 0.0, 0.0]),
+        }),
+    )
+}
+
+fn command(out: &Outbox) -> &Command {
+    match out.first() {
+        Some(Message::Command(c)) => c,
+        other => panic!("no command first: {other:?}"),
+    }
+}
+
+fn has(out: &Outbox, pred: impl Fn(&Message) -> bool) -> bool {
+    out.iter().any(pred)
+}
+
+#[test]
+fn plan_and_model_switch_only_when_the_state_is_inside_the_new_tube() {
+    let mut n = node();
+    assert_eq!(
+        send(&mut n, 10, Message::ModelUpdate(model_update(1, 0.0, 0.5)))[0],
+        Message::Ack(Ack { seq: 10 })
+    );
+    assert_eq!(
+        send(&mut n, 11, Message::PlanSegment(segment(1, 0, 0.0, false)))[0],
+        Message::Ack(Ack { seq: 11 })
+    );
+    // 0.5 m off the reference with Ω0 = 0.1: refused, the ModelUpdate's frame is Nacked.
+    let out = measure(&mut n, 0.0, [0.5, 0.0, 1.0], [0.0, 1.0, 0.0]);
+    assert!(
+        has(&out, |m| *m
+            == Message::Nack(Nack {
+                seq: 10,
+                reason: NackReason::TubeCheckFailed
+            })),
+        "{out:?}"
+    );
+    assert_eq!(command(&out).mode, NodeMode::Idle);
+    assert!(command(&out).u.iter().all(|u| *u == 0.0));
+    assert_eq!(n.active_plan(), firmware_core::node::NO_PLAN);
+    // The same plan again, started later, with the state on the reference: flown.
+    send(&mut n, 12, Message::ModelUpdate(model_update(2, 0.0, 0.5)));
+    send(&mut n, 13, Message::PlanSegment(segment(2, 0, 1.0, false)));
+    let out = measure(&mut n, 0.5, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]);
+    assert_eq!(command(&out).mode, NodeMode::Idle);
+    let out = measure(&mut n, 1.0, [0.0, 1.0, 1.0], [0.0, 1.0, 0.0]);
+    assert_eq!(command(&out).mode, NodeMode::Tracking);
+    assert_eq!(n.active_plan(), 2);
+    // Hovering against gravity: the command's z component holds the weight.
+    assert!(
+        (command(&out).u[2] - 9.8).abs() < 1.0,
+        "{:?}",
+        command(&out)
+    );
+    assert!(has(
+        &out,
+        |m| matches!(m, Message::Telemetry(t) if t.plan == 2 && t.in_tube == 0b111)
+    ));
+}
+
+#[test]
+fn a_plan_whose_box_excludes_the_identified_set_is_refused() {
+    let mut n = node();
+    let out = send(&mut n, 4, Message::ModelUpdate(model_update(1, 0.2, 0.5)));
+    assert_eq!(
+        out[0],
+        Message::Nack(Nack {
+            seq: 4,
+            reason: NackReason::ModelExcludesIdentifiedSet
+        })
+    );
+    let out = send(&mut n, 5, Message::ModelUpdate(model_update(1, 0.4, 0.3)));
+    assert_eq!(
+        out[0],
+        Message::Nack(Nack {
+            seq: 5,
+            reason: NackReason::InvalidValue
+        })
+    );
+    let mut wrong = model_update(1, 0.0, 0.5);
+    wrong.phi0 = values([0.3; 2]);
+    let out = send(&mut n, 6, Message::ModelUpdate(wrong));
+    assert_eq!(
+        out[0],
+        Message::Nack(Nack {
+            seq: 6,
+            reason: NackReason::WrongDimensions
+        })
+    );
+    assert_eq!(n.faults().plans_rejected, 3);
+}
+
+#[test]
+fn segments_are_acked_once_and_refused_with_a_reason() {
+    let mut n = node();
+    let nack = |out: &Outbox| match &out[0] {
+        Message::Nack(k) => Some(k.reason),
+        _ => None,
+    };
+    assert_eq!(
+        nack(&send(
+            &mut n,
+            1,
+            Message::PlanSegment(segment(9, 0, 0.0, false))
+        )),
+        Some(NackReason::UnknownPlan)
+    );
+    send(&mut n, 2, Message::ModelUpdate(model_update(1, 0.0, 0.5)));
+    assert_eq!(
+        nack(&send(
+            &mut n,
+            3,
+            Message::PlanSegment(segment(1, 1, 0.0, false))
+        )),
+        Some(NackReason::OutOfOrder)
+    );
+    for (seq, i) in [(4, 0), (5, 1), (6, 1), (7, 2), (8, 3)] {
+        // A retransmitted segment (seq 6) is acknowledged again and not stored twice.
+        assert_eq!(
+            send(&mut n, seq, Message::PlanSegment(segment(1, i, 0.0, false)))[0],
+            Message::Ack(Ack { seq })
+        );
+    }
+    assert_eq!(n.buffered(), 4);
+    assert_eq!(
+        nack(&send(
+            &mut n,
+            9,
+            Message::PlanSegment(segment(1, 4, 0.0, false))
+        )),
+        Some(NackReason::BufferFull)
+    );
+    let mut fast = segment(1, 4, 0.0, false);
+    fast.knots[3].alpha = values([4.5, 2.0, 2.0]);
+    assert_eq!(
+        nack(&send(&mut n, 10, Message::PlanSegment(fast))),
+        Some(NackReason::BandwidthOutOfRange)
+    );
+    assert_eq!(
+        nack(&send(
+            &mut n,
+            11,
+            Message::Command(Command {
+                t_us: 0,
+                u: values([0.0]),
+                mode: NodeMode::Idle
+            })
+        )),
+        Some(NackReason::Unexpected)
+    );
+    // A new plan starting in the past is stale.
+    measure(&mut n, 2.0, [0.0, 2.0, 1.0], [0.0, 1.0, 0.0]);
+    send(&mut n, 12, Message::ModelUpdate(model_update(3, 0.0, 0.5)));
+    assert_eq!(
+        nack(&send(
+            &mut n,
+            13,
+            Message::PlanSegment(segment(3, 0, 1.0, false))
+        )),
+        Some(NackReason::Stale)
+    );
+}
+
+#[test]
+fn bad_measurements_get_the_previous_command_and_a_fault() {
+    let mut n = node();
+    send(&mut n, 1, Message::ModelUpdate(model_update(1, 0.0, 0.5)));
+    send(&mut n, 2, Message::PlanSegment(segment(1, 0, 0.0, false)));
+    let good = measure(&mut n, 0.0, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]);
+    let u0 = command(&good).u.clone();
+    let bad = [
+        measure(&mut n, 0.002, [f32::NAN, 0.0, 1.0], [0.0, 1.0, 0.0]),
+        measure(&mut n, 0.004, [0.0, 0.0, 1e6], [0.0, 1.0, 0.0]),
+        measure(&mut n, 0.0, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]),
+        send(
+            &mut n,
+            0,
+            Message::Measurement(Measurement {
+                t_us: 8000,
+                y: values([0.0]),
+                ydot: values([0.0]),
+                accel: values([0.0]),
+            }),
+        ),
+    ];
+    for out in &bad {
+        assert_eq!(command(out).u, u0);
+        assert!(has(
+            out,
+            |m| matches!(m, Message::Fault(f) if f.code == FaultCode::MeasurementRejected)
+        ));
+    }
+    assert_eq!(n.faults().measurements_rejected, 4);
+}
+
+#[test]
+fn an_exhausted_buffer_is_tracked_to_its_end_then_held() {
+    let mut n = node();
+    send(&mut n, 1, Message::ModelUpdate(model_update(1, 0.0, 0.5)));
+    send(&mut n, 2, Message::PlanSegment(segment(1, 0, 0.0, false)));
+    // Fly the plan exactly (state on the reference) to its end at 3.5 s and beyond.
+    let mut saw_exhausted = false;
+    for k in 0..2000u32 {
+        let t = f64::from(k) * 0.002;
+        let y = t.min(3.5) as f32;
+        let v = if t <= 3.5 { 1.0 } else { 0.0 };
+        let out = measure(&mut n, t, [0.0, y, 1.0], [0.0, v, 0.0]);
+        let c = command(&out);
+        assert!(c.u.iter().all(|u| u.is_finite()));
+        assert_eq!(
+            c.mode,
+            if t <= 3.5 {
+                NodeMode::Tracking
+            } else {
+                NodeMode::Holding
+            },
+            "t = {t}"
+        );
+        saw_exhausted |= has(
+            &out,
+            |m| matches!(m, Message::Fault(f) if f.code == FaultCode::PlanExhausted),
+        );
+    }
+    assert!(saw_exhausted);
+    assert!(n.faults().holding_periods > 0);
+    // Held exactly at the last knot: never outside the tube.
+    assert!(n.faults().tube_exits == 0, "{:?}", n.faults());
+}

@@ -1,0 +1,250 @@
+//! The wire format (docs/wire-format.md): golden bytes, garbage, corruption.
+
+use firmware_core::protocol::*;
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn encode(seq: u16, m: &Message) -> Vec<u8> {
+    let mut buf = [0u8; MAX_FRAME];
+    let n = encode_frame(seq, m, &mut buf).unwrap();
+    buf[..n].to_vec()
+}
+
+fn decode_all(bytes: &[u8]) -> (Vec<Frame>, RxStats) {
+    let mut rx = FrameReceiver::<MAX_FRAME>::new();
+    let mut out = Vec::new();
+    rx.feed(bytes, |r| {
+        if let Ok(f) = r {
+            out.push(f)
+        }
+    });
+    (out, *rx.stats())
+}
+
+/// The examples of docs/wire-format.md, byte for byte (cross-checked there with an
+/// independent Python client using zlib.crc32).
+fn golden() -> Vec<(u16, Message, &'static str)> {
+    vec![
+        (
+            0,
+            Message::Ack(Ack { seq: 0x1234 }),
+            "02 01 01 08 07 b4 24 ee eb 7b c3 00",
+        ),
+        (
+            1,
+            Message::Hello(Hello {
+                model: ModelKind::WingRock,
+                outputs: 1,
+                params: 4,
+                segment_capacity: 8,
+                control_period_us: 1000,
+            }),
+            "03 01 01 01 0b 01 01 04 08 e8 07 b6 c7 bd 64 00",
+        ),
+        (
+            300,
+            Message::Measurement(Measurement {
+                t_us: 2000,
+                y: values([1.0]),
+                ydot: values([-0.5]),
+                accel: values([0.0]),
+            }),
+            "08 01 2c 01 03 d0 0f 01 01 04 80 3f 01 01 01 03 bf 01 01 01 01 05 68 ce 91 0f 00",
+        ),
+        (
+            7,
+            Message::Nack(Nack {
+                seq: 5,
+                reason: NackReason::TubeCheckFailed,
+            }),
+            "03 01 07 08 08 05 07 48 9e be 25 00",
+        ),
+    ]
+}
+
+fn hex(b: &[u8]) -> String {
+    b.iter()
+        .map(|x| format!("{x:02x}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[test]
+fn golden_frames_encode_and_decode_byte_for_byte() {
+    for (seq, msg, bytes) in golden() {
+        assert_eq!(hex(&encode(seq, &msg)), bytes, "{msg:?}");
+        let raw: Vec<u8> = bytes
+            .split(' ')
+            .map(|h| u8::from_str_radix(h, 16).unwrap())
+            .collect();
+        let (frames, _) = decode_all(&raw);
+        assert_eq!(frames, vec![Frame { seq, message: msg }]);
+    }
+}
+
+#[test]
+fn each_rejection_cause_is_counted() {
+    let ack = Message::Ack(Ack { seq: 1 });
+    let good = encode(9, &ack);
+    // CRC: flip a payload bit inside the COBS body (not a code byte: byte 4 is the tag's 0x07).
+    let mut bad_crc = good.clone();
+    bad_crc[4] ^= 0x40;
+    // Version 2 with a correct CRC.
+    let mut raw = vec![2u8, 9, 0, 7, 1];
+    raw.extend_from_slice(&crc32(&raw).to_le_bytes());
+    let mut version = vec![0u8; 16];
+    let n = cobs::encode(&raw, &mut version);
+    version.truncate(n);
+    version.push(0);
+    // Unknown tag 42 with a correct CRC.
+    let mut raw = vec![1u8, 9, 0, 42, 1];
+    raw.extend_from_slice(&crc32(&raw).to_le_bytes());
+    let mut tag = vec![0u8; 16];
+    let n = cobs::encode(&raw, &mut tag);
+    tag.truncate(n);
+    tag.push(0);
+    // Malformed: Ack tag with a missing field, correct CRC.
+    let mut raw = vec![1u8, 9, 0, 7];
+    raw.extend_from_slice(&crc32(&raw).to_le_bytes());
+    let mut malformed = vec![0u8; 16];
+    let n = cobs::encode(&raw, &mut malformed);
+    malformed.truncate(n);
+    malformed.push(0);
+    let short = vec![0x03, 0x01, 0x02, 0x00];
+    let bad_cobs = vec![0x09, 0x01, 0x00];
+    let overflow: Vec<u8> = std::iter::repeat_n(0x11, MAX_FRAME + 5)
+        .chain([0])
+        .collect();
+    let stream: Vec<u8> = [
+        &bad_crc[..],
+        &version,
+        &tag,
+        &malformed,
+        &short,
+        &bad_cobs,
+        &overflow,
+        &good,
+    ]
+    .concat();
+    let (frames, s) = decode_all(&stream);
+    assert_eq!(frames.len(), 1);
+    assert_eq!(
+        (
+            s.crc,
+            s.version,
+            s.unknown_tag,
+            s.malformed,
+            s.length,
+            s.cobs,
+            s.overflow
+        ),
+        (1, 1, 1, 1, 1, 1, 1),
+        "{s:?}"
+    );
+}
+
+fn sample_messages() -> Vec<Message> {
+    let knot = Knot {
+        y: values([1.5, -2.25, 1.0]),
+        ydot: values([0.0, 1.0, 0.0]),
+        alpha: values([2.0, 2.0, 2.0]),
+    };
+    vec![
+        Message::Ack(Ack { seq: 77 }),
+        Message::Measurement(Measurement {
+            t_us: 123_456,
+            y: values([0.1, 5.0, 1.0]),
+            ydot: values([0.0, 1.2, -0.1]),
+            accel: values([0.3, -9.8, 0.0]),
+        }),
+        Message::Telemetry(Telemetry {
+            t_us: 5_000_000,
+            plan: 3,
+            s: values([0.01, -0.02, 0.0]),
+            phi: values([0.3, 0.3, 0.3]),
+            omega: values([0.1, 0.1, 0.1]),
+            in_tube: 7,
+            buffered: 4,
+            faults: FaultCounters::default(),
+        }),
+        Message::PlanSegment(PlanSegment {
+            plan: 2,
+            index: 5,
+            last: false,
+            t0_us: 10_000_000,
+            dt_us: 582_000,
+            knots: (0..KNOTS_PER_SEGMENT).map(|_| knot.clone()).collect(),
+        }),
+        Message::ParameterBounds(ParameterBounds {
+            t_us: 9,
+            theta_lo: values([0.1]),
+            theta_hi: values([0.2]),
+            updates: 40,
+        }),
+    ]
+}
+
+/// The test: a million random single-byte corruptions (a random byte of a valid
+/// frame XOR a random non-zero mask, which may also create a delimiter) yield no accepted
+/// frame. CRC-32 catches every error burst of up to 32 bits in the decoded body; a COBS
+/// code byte change can scatter errors, where the CRC's miss rate is 2⁻³².
+#[test]
+fn a_million_single_byte_corruptions_are_all_rejected() {
+    let frames: Vec<Vec<u8>> = sample_messages()
+        .iter()
+        .enumerate()
+        .map(|(i, m)| encode(i as u16, m))
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(2026);
+    let mut rx = FrameReceiver::<MAX_FRAME>::new();
+    let mut accepted = 0u32;
+    for _ in 0..1_000_000 {
+        let f = &frames[rng.random_range(0..frames.len())];
+        let mut bad = f.clone();
+        let i = rng.random_range(0..bad.len() - 1);
+        bad[i] ^= rng.random_range(1..=255u8);
+        rx.feed(&bad, |r| accepted += u32::from(r.is_ok()));
+    }
+    assert_eq!(accepted, 0);
+    assert!(rx.stats().rejected() >= 1_000_000);
+    // The receiver is still in sync.
+    let (ok, _) = {
+        let mut n = 0;
+        rx.feed(&frames[3], |r| n += usize::from(r.is_ok()));
+        (n, ())
+    };
+    assert_eq!(ok, 1);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, rng_seed: proptest::test_runner::RngSeed::Fixed(11), ..ProptestConfig::default() })]
+
+    /// Arbitrary bytes never panic the receiver, and it recovers for the next good frame.
+    #[test]
+    fn garbage_never_panics_and_the_receiver_resynchronises(garbage in proptest::collection::vec(any::<u8>(), 0..2000)) {
+        let good = encode(5, &sample_messages()[1]);
+        let stream: Vec<u8> = [&garbage[..], &[0u8], &good[..]].concat();
+        let (frames, _) = decode_all(&stream);
+        prop_assert_eq!(frames.last().map(|f| f.seq), Some(5));
+    }
+
+    /// Valid frames with arbitrary byte changes: whatever is accepted is an original frame.
+    #[test]
+    fn no_frame_with_a_bad_crc_is_accepted(
+        which in 0usize..5,
+        edits in proptest::collection::vec((any::<usize>(), 1u8..=255), 1..6),
+    ) {
+        let msg = sample_messages()[which].clone();
+        let good = encode(which as u16, &msg);
+        let mut bad = good.clone();
+        for (pos, mask) in &edits {
+            let i = pos % (bad.len() - 1);
+            bad[i] ^= mask;
+        }
+        let (frames, _) = decode_all(&bad);
+        if bad != good {
+            prop_assert!(frames.is_empty(), "accepted {:?}", frames);
+        }
+    }
+}
