@@ -114,3 +114,120 @@ proptest! {
         let _ = lp.solve(&SVector::<f64, 2>::new(v[30], v[31]), &LpSettings::for_type());
     }
 }
+
+mod node_inputs {
+    use super::wild;
+    use firmware_core::boundary_layer::SlidingGains;
+    use firmware_core::model::{ParamBox, Uncertainty};
+    use firmware_core::models::Drag3d;
+    use firmware_core::node::{Node, NodeConfig, Outbox};
+    use firmware_core::protocol::*;
+    use firmware_core::tube::BandwidthLimits;
+    use nalgebra::{Vector1, Vector3};
+    use proptest::prelude::*;
+
+    fn node() -> Node<f32, Drag3d<f32>, 3, 1, 8, 3> {
+        let cfg = NodeConfig {
+            kind: ModelKind::Drag3d,
+            gains: SlidingGains::new(Vector3::repeat(2.0), Vector3::repeat(0.1)).unwrap(),
+            prior: Uncertainty::new(
+                ParamBox::new(Vector1::new(0.0), Vector1::new(0.5)).unwrap(),
+                Vector3::repeat(0.5),
+            )
+            .unwrap(),
+            noise_bound: Vector3::repeat(0.1),
+            limits: BandwidthLimits::new(0.5, 4.0, 5.0).unwrap(),
+            control_period_us: 2000,
+            smid_sample_every: 1,
+            smid_update_every: 2,
+            report_fraction: 0.1,
+            telemetry_every: 2,
+            link_timeout_us: 5000,
+            y_max: Vector3::repeat(1e3),
+            ydot_max: Vector3::repeat(50.0),
+            accel_max: Vector3::repeat(500.0),
+        };
+        Node::new(cfg, Drag3d::new(Vector3::new(0.0, 0.0, -9.8))).unwrap()
+    }
+
+    fn f(v: &[f64], n: usize) -> heapless::Vec<f32, 3> {
+        values(v.iter().take(n).map(|x| *x as f32))
+    }
+
+    /// One message built from a kind, two small integers and wild numbers. Vector lengths
+    /// vary (1–3) so wrong dimensions are exercised too; `α` is sometimes kept in range so
+    /// that segments get stored and the node really flies them.
+    fn message(kind: u8, a: u16, b: u16, v: &[f64]) -> Message {
+        let n = 1 + (a as usize % 3);
+        let len = if a % 5 == 0 { n } else { 3 };
+        match kind % 4 {
+            0 => Message::ModelUpdate(ModelUpdate {
+                plan: a % 3,
+                theta_lo: values([v[0] as f32]),
+                theta_hi: values([v[1] as f32]),
+                phi0: f(&v[2..], len),
+                omega0: f(&v[5..], len),
+            }),
+            1 => Message::PlanSegment(PlanSegment {
+                plan: a % 3,
+                index: b % 4,
+                last: b % 7 == 0,
+                t0_us: u32::from(b) * 1000,
+                dt_us: 1 + u32::from(a) * 97,
+                knots: (0..2 + (b as usize % 7))
+                    .map(|k| Knot {
+                        y: f(&v[k % 6..], len),
+                        ydot: f(&v[(k + 3) % 6..], len),
+                        alpha: if b % 2 == 0 {
+                            values([2.0f32; 3])
+                        } else {
+                            f(&v[6..], len)
+                        },
+                    })
+                    .collect(),
+            }),
+            2 => Message::Measurement(Measurement {
+                t_us: u32::from(b) * 2000,
+                y: f(&v[0..], len),
+                ydot: f(&v[3..], len),
+                accel: f(&v[6..], len),
+            }),
+            _ => Message::Hello(Hello {
+                model: ModelKind::WingRock,
+                outputs: 0,
+                params: 0,
+                segment_capacity: 0,
+                control_period_us: u32::from(a),
+            }),
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 1000, rng_seed: proptest::test_runner::RngSeed::Fixed(0xfeed), failure_persistence: None, ..ProptestConfig::default() })]
+
+        /// Any sequence of messages: no panic, every measurement answered first by a finite
+        /// command, and everything the node sends encodes into a frame.
+        #[test]
+        fn node_answers_every_measurement_with_a_finite_command(
+            script in prop::collection::vec((any::<u8>(), any::<u16>(), any::<u16>(), prop::collection::vec(wild(), 9)), 1..60)
+        ) {
+            let mut n = node();
+            for (seq, (kind, a, b, v)) in script.iter().enumerate() {
+                let msg = message(*kind, *a, *b, v);
+                let is_measurement = matches!(msg, Message::Measurement(_));
+                let mut out = Outbox::new();
+                n.handle(&Frame { seq: seq as u16, message: msg }, &mut out);
+                if is_measurement {
+                    match out.first() {
+                        Some(Message::Command(c)) => prop_assert!(c.u.iter().all(|u| u.is_finite())),
+                        other => prop_assert!(false, "no command: {:?}", other),
+                    }
+                }
+                for m in &out {
+                    let mut buf = [0u8; MAX_FRAME];
+                    prop_assert!(encode_frame(0, m, &mut buf).is_ok());
+                }
+            }
+        }
+    }
+}
