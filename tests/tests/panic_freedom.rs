@@ -159,7 +159,7 @@ mod node_inputs {
     /// that segments get stored and the node really flies them.
     fn message(kind: u8, a: u16, b: u16, v: &[f64]) -> Message {
         let n = 1 + (a as usize % 3);
-        let len = if a % 5 == 0 { n } else { 3 };
+        let len = if a.is_multiple_of(5) { n } else { 3 };
         match kind % 4 {
             0 => Message::ModelUpdate(ModelUpdate {
                 plan: a % 3,
@@ -171,14 +171,14 @@ mod node_inputs {
             1 => Message::PlanSegment(PlanSegment {
                 plan: a % 3,
                 index: b % 4,
-                last: b % 7 == 0,
+                last: b.is_multiple_of(7),
                 t0_us: u32::from(b) * 1000,
                 dt_us: 1 + u32::from(a) * 97,
                 knots: (0..2 + (b as usize % 7))
                     .map(|k| Knot {
                         y: f(&v[k % 6..], len),
                         ydot: f(&v[(k + 3) % 6..], len),
-                        alpha: if b % 2 == 0 {
+                        alpha: if b.is_multiple_of(2) {
                             values([2.0f32; 3])
                         } else {
                             f(&v[6..], len)
