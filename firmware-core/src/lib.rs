@@ -18,6 +18,7 @@
 //! | [`smid`] | bounded-window set-membership identification with dual certificates | §6, Alg. 1 |
 //! | [`plan_buffer`] | streamed plan segments, Hermite reference, sound step bounds | §3, §7 |
 //! | [`node`] | the controller node: validate, switch, control, monitor, identify, report | §7, DESIGN "The node" |
+//! | [`presets`] | node configurations of the thesis experiments (Tables 4.3/4.4, 6.1) | §8 |
 //! | [`protocol`] | frames (postcard + CRC-32 + COBS) and messages | DESIGN "The wire", `docs/wire-format.md` |
 //!
 //! The corrected forms of SPEC §9 are implemented; where this crate deviates from the SPEC
@@ -43,6 +44,7 @@ pub mod model;
 pub mod models;
 pub mod node;
 pub mod plan_buffer;
+pub mod presets;
 pub mod protocol;
 pub mod real;
 pub mod reference;

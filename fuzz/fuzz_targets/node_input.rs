@@ -9,37 +9,22 @@
 //! node; otherwise the bytes are fed raw.
 #![no_main]
 
-use firmware_core::boundary_layer::SlidingGains;
-use firmware_core::model::{ParamBox, Uncertainty};
 use firmware_core::models::Drag3d;
 use firmware_core::node::{Channel, Endpoint, Node, NodeConfig};
-use firmware_core::protocol::{crc32, Message, ModelKind, MAX_FRAME, PROTOCOL_VERSION};
-use firmware_core::tube::BandwidthLimits;
+use firmware_core::protocol::{crc32, Message, MAX_FRAME, PROTOCOL_VERSION};
 use libfuzzer_sys::fuzz_target;
-use nalgebra::{Vector1, Vector3};
+use nalgebra::Vector3;
 
 type Ep = Endpoint<f32, Drag3d<f32>, 3, 1, 8, 4, MAX_FRAME>;
 
 fn endpoint() -> Ep {
     let cfg = NodeConfig {
-        kind: ModelKind::Drag3d,
-        gains: SlidingGains::new(Vector3::repeat(2.0), Vector3::repeat(0.1)).unwrap(),
-        prior: Uncertainty::new(
-            ParamBox::new(Vector1::new(0.0), Vector1::new(0.5)).unwrap(),
-            Vector3::repeat(0.5),
-        )
-        .unwrap(),
-        noise_bound: Vector3::repeat(0.1),
-        limits: BandwidthLimits::new(0.5, 4.0, 5.0).unwrap(),
-        control_period_us: 2000,
         smid_sample_every: 1,
         smid_update_every: 2,
         report_fraction: 0.1,
         telemetry_every: 3,
         link_timeout_us: 10_000,
-        y_max: Vector3::repeat(1e3),
-        ydot_max: Vector3::repeat(50.0),
-        accel_max: Vector3::repeat(500.0),
+        ..firmware_core::presets::drag3d_adtmpc(0.1).unwrap()
     };
     Endpoint::new(Node::new(cfg, Drag3d::new(Vector3::new(0.0, 0.0, -9.8))).unwrap())
 }

@@ -6,13 +6,10 @@
 //! Run: `cargo bench -p harness --bench node`.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use firmware_core::boundary_layer::SlidingGains;
-use firmware_core::model::{ParamBox, Uncertainty};
 use firmware_core::models::Drag3d;
 use firmware_core::node::{Node, NodeConfig, Outbox};
 use firmware_core::protocol::*;
-use firmware_core::tube::BandwidthLimits;
-use nalgebra::{Vector1, Vector3};
+use nalgebra::Vector3;
 
 fn segment(index: u16) -> PlanSegment {
     PlanSegment {
@@ -36,24 +33,10 @@ fn segment(index: u16) -> PlanSegment {
 
 fn node() -> Node<f32, Drag3d<f32>, 3, 1, 32, 8> {
     let cfg = NodeConfig {
-        kind: ModelKind::Drag3d,
-        gains: SlidingGains::new(Vector3::repeat(2.0), Vector3::repeat(0.1)).unwrap(),
-        prior: Uncertainty::new(
-            ParamBox::new(Vector1::new(0.0), Vector1::new(0.5)).unwrap(),
-            Vector3::repeat(0.5),
-        )
-        .unwrap(),
-        noise_bound: Vector3::repeat(0.0),
-        limits: BandwidthLimits::new(0.5, 4.0, 5.0).unwrap(),
-        control_period_us: 2000,
         smid_sample_every: 0,
-        smid_update_every: 1,
-        report_fraction: 0.3,
         telemetry_every: 0,
         link_timeout_us: u32::MAX,
-        y_max: Vector3::repeat(1e3),
-        ydot_max: Vector3::repeat(50.0),
-        accel_max: Vector3::repeat(500.0),
+        ..firmware_core::presets::drag3d_adtmpc(0.0).unwrap()
     };
     let mut n = Node::new(cfg, Drag3d::new(Vector3::new(0.0, 0.0, -9.8))).unwrap();
     let mut out = Outbox::new();

@@ -301,9 +301,8 @@ fn f32v<const N: usize>(v: [f64; N]) -> SVector<f32, N> {
     SVector::from(v.map(|x| x as f32))
 }
 
-/// The node configuration of a collision mission (Table 6.1 through the scenario file:
-/// 500 Hz control, SMID at 100 Hz updating at 25 Hz, bounds reported when a width has
-/// dropped by 30 %, telemetry at 20 Hz, link timeout 2 s).
+/// The node configuration of a collision mission: [`firmware_core::presets::drag3d_adtmpc`]
+/// with the scenario's `λ`, `η`, `D`, prior box and bandwidth limits.
 pub fn collision_node_config(
     sc: &CollisionScenario,
     noise: f64,
@@ -314,30 +313,21 @@ pub fn collision_node_config(
     let e = |e: firmware_core::InputError| e.to_string();
     let theta = ParamBox::new(f32v([sc.cd_lo]), f32v([sc.cd_hi])).map_err(e)?;
     Ok(firmware_core::node::NodeConfig {
-        kind: ModelKind::Drag3d,
         gains: SlidingGains::new(f32v([sc.lambda; 3]), f32v([sc.eta; 3])).map_err(e)?,
         prior: Uncertainty::new(theta, f32v([sc.disturbance_bound; 3])).map_err(e)?,
-        noise_bound: f32v([noise; 3]),
         limits: BandwidthLimits::new(
             sc.alpha_lo as f32,
             sc.alpha_hi as f32,
             sc.alpha_rate_max as f32,
         )
         .map_err(e)?,
-        control_period_us: 2000,
-        smid_sample_every: 5,
-        smid_update_every: 4,
-        report_fraction: 0.3,
-        telemetry_every: 25,
-        link_timeout_us: 2_000_000,
-        y_max: f32v([1e3; 3]),
-        ydot_max: f32v([50.0; 3]),
-        accel_max: f32v([500.0; 3]),
+        ..firmware_core::presets::drag3d_adtmpc(noise).map_err(e)?
     })
 }
 
-/// The node configuration of a wing-rock mission (1 kHz control, SMID at 100 Hz updating at
-/// 25 Hz, bounds reported when a width has dropped by 30 %, telemetry at 20 Hz).
+/// The node configuration of a wing-rock mission: [`firmware_core::presets::wing_rock_adtmpc`]
+/// with the first plan's (outward-rounded `f32`) box and the scenario's `λ`, `η`, `D` and
+/// bandwidth limits.
 pub fn wing_rock_node_config(
     hp: &HostPlan<1>,
     sc: &WingRockScenario,
@@ -351,25 +341,15 @@ pub fn wing_rock_node_config(
     let hi = SVector::<f32, 4>::from_iterator(hp.theta_hi.iter().copied());
     let theta = ParamBox::new(lo, hi).map_err(e)?;
     Ok(firmware_core::node::NodeConfig {
-        kind: ModelKind::WingRock,
         gains: SlidingGains::new(f32v([sc.lambda]), f32v([sc.eta])).map_err(e)?,
         prior: Uncertainty::new(theta, f32v([sc.disturbance_bound])).map_err(e)?,
-        noise_bound: f32v([noise]),
         limits: BandwidthLimits::new(
             sc.alpha_lo as f32,
             sc.alpha_hi as f32,
             sc.alpha_rate_max as f32,
         )
         .map_err(e)?,
-        control_period_us: 1000,
-        smid_sample_every: 10,
-        smid_update_every: 4,
-        report_fraction: 0.3,
-        telemetry_every: 50,
-        link_timeout_us: 2_000_000,
-        y_max: f32v([10.0]),
-        ydot_max: f32v([50.0]),
-        accel_max: f32v([2000.0]),
+        ..firmware_core::presets::wing_rock_adtmpc(noise).map_err(e)?
     })
 }
 
