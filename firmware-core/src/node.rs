@@ -415,16 +415,22 @@ impl<
 
     /// One control step (module docs). The Command is always the first message in `out`.
     fn step(&mut self, m: &Measurement, out: &mut Outbox) {
-        let mut extra = Outbox::new();
-        let u = self.control(m, &mut extra);
-        self.u_prev = u;
+        // The Command goes first: reserve its slot, fill it in once `u` is known (one
+        // outbox on the stack, not two).
+        let first = out.len();
         let _ = out.push(Message::Command(Command {
             t_us: m.t_us,
-            u: wire(&u),
+            u: wire(&self.u_prev),
             mode: self.mode,
         }));
-        for msg in extra {
-            let _ = out.push(msg);
+        let u = self.control(m, out);
+        self.u_prev = u;
+        if let Some(slot) = out.get_mut(first) {
+            *slot = Message::Command(Command {
+                t_us: m.t_us,
+                u: wire(&u),
+                mode: self.mode,
+            });
         }
     }
 

@@ -39,16 +39,17 @@ pub fn drag3d_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 3, 1>, InputEr
 }
 
 /// ADTMPC wing rock, Tables 4.3 and 4.4: `λ = 2`, `η = 5.7°/s²`, `D = 1 rad/s²`, prior
-/// `a = [−32.7 ± 2.5, 1.43 ± 0.5, −5.48 ± 1.2, 0.1 ± 0.02]`, `α ∈ [4, 10]` with
+/// `a = [−32.7 ± 2.5, 1.43 ± 0.5, −5.48 ± 1.2, 0.1 ± 0.02]` (the corners, each rounded to
+/// the nearest `T`), `α ∈ [4, 10]` with
 /// `v_max = 5`, noise bound `noise`; 1 kHz control, SMID sampling at 100 Hz and updating at
 /// 25 Hz, bounds reported when a width has dropped by 30 %, telemetry at 20 Hz.
 pub fn wing_rock_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 1, 4>, InputError> {
-    let centre = SVector::<T, 4>::new(T::lit(-32.7), T::lit(1.43), T::lit(-5.48), T::lit(0.1));
-    let half = SVector::<T, 4>::new(T::lit(2.5), T::lit(0.5), T::lit(1.2), T::lit(0.02));
+    let lo = SVector::<T, 4>::new(T::lit(-35.2), T::lit(0.93), T::lit(-6.68), T::lit(0.08));
+    let hi = SVector::<T, 4>::new(T::lit(-30.2), T::lit(1.93), T::lit(-4.28), T::lit(0.12));
     Ok(NodeConfig {
         kind: ModelKind::WingRock,
         gains: SlidingGains::new(v(2.0), v(5.7f64.to_radians()))?,
-        prior: Uncertainty::new(ParamBox::from_center(centre, half)?, v(1.0))?,
+        prior: Uncertainty::new(ParamBox::new(lo, hi)?, v(1.0))?,
         noise_bound: v(noise),
         limits: BandwidthLimits::new(T::lit(4.0), T::lit(10.0), T::lit(5.0))?,
         control_period_us: 1000,

@@ -410,9 +410,39 @@ impl RxStats {
     }
 }
 
+/// COBS-decodes `buf` in place and returns the decoded length (`None` for an invalid
+/// encoding: a zero byte, or a code byte pointing past the end).
+///
+/// Written here rather than taken from the `cobs` crate (which does the encoding): that
+/// crate's decoder indexes slices with bounds checks the optimiser cannot remove, which
+/// would leave the panic machinery linked into the firmware image; this one only uses
+/// `get`, so the image provably contains no panic path (`harness measure-firmware`).
+pub fn cobs_decode_in_place(buf: &mut [u8]) -> Option<usize> {
+    let end = buf.len();
+    let (mut src, mut dst) = (0usize, 0usize);
+    while src < end {
+        let code = usize::from(*buf.get(src)?);
+        if code == 0 || src + code > end {
+            return None;
+        }
+        src += 1;
+        for _ in 1..code {
+            let b = *buf.get(src)?;
+            *buf.get_mut(dst)? = b;
+            src += 1;
+            dst += 1;
+        }
+        if code != 0xFF && src < end {
+            *buf.get_mut(dst)? = 0;
+            dst += 1;
+        }
+    }
+    Some(dst)
+}
+
 /// Decodes one frame body (the bytes between delimiters, COBS-encoded) in place.
 pub fn decode_frame(encoded: &mut [u8]) -> Result<Frame, FrameError> {
-    let n = cobs::decode_in_place(encoded).map_err(|_| FrameError::Cobs)?;
+    let n = cobs_decode_in_place(encoded).ok_or(FrameError::Cobs)?;
     let raw = encoded.get(..n).ok_or(FrameError::Cobs)?;
     if n < MIN_RAW_FRAME {
         return Err(FrameError::Length);

@@ -162,6 +162,21 @@ pub struct HilConfig {
     pub heartbeat: f64,
     /// Faults on the host link, node → host direction uses `seed + 1`.
     pub faults: FaultConfig,
+    /// Keep the state and command of every control period in [`HilSummary::trace`].
+    pub record_trace: bool,
+}
+
+/// One control period of a recorded run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TraceRow {
+    /// Time (s).
+    pub t: f64,
+    /// `y`.
+    pub y: Vec<f64>,
+    /// `ẏ`.
+    pub ydot: Vec<f64>,
+    /// The command applied over the period.
+    pub u: Vec<f64>,
 }
 
 /// One (re-)plan of the run.
@@ -245,6 +260,9 @@ pub struct HilSummary {
     pub node_static_bytes: Option<usize>,
     /// The plan the node reported flying last.
     pub final_plan: Option<u16>,
+    /// Every control period, when recorded.
+    #[serde(skip)]
+    pub trace: Vec<TraceRow>,
 }
 
 struct Sent {
@@ -574,7 +592,7 @@ pub const PREFLIGHT_TICKS: usize = 5000;
 #[allow(clippy::too_many_arguments)]
 pub fn run<const M: usize>(
     mission: &mut impl Mission<M>,
-    link: &mut impl NodeLink,
+    link: &mut (impl NodeLink + ?Sized),
     plant: &impl Plant<M>,
     disturbance: &Disturbance<M>,
     sensor: &mut AccelSensor<M>,
@@ -717,6 +735,14 @@ pub fn run<const M: usize>(
             }
         });
         r.summary.missing_commands += u64::from(!got_command);
+        if cfg.record_trace {
+            r.summary.trace.push(TraceRow {
+                t,
+                y: x.y.iter().copied().collect(),
+                ydot: x.ydot.iter().copied().collect(),
+                u: u.iter().copied().collect(),
+            });
+        }
         r.absorb_up(&replies.host, t, &mut log);
         r.maybe_replan(t, &mut log)?;
         // The plant.
@@ -772,4 +798,46 @@ pub fn run<const M: usize>(
     summary.realtime_factor_without_planning =
         summary.sim_seconds / (summary.wall_seconds - planning).max(1e-9);
     Ok(summary)
+}
+
+/// How two runs of the same scenario compare, period by period.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Agreement {
+    /// Periods compared.
+    pub periods: usize,
+    /// Largest `|u_a − u_b|` over periods and outputs.
+    pub max_command_difference: f64,
+    /// Largest `|y_a − y_b|`.
+    pub max_output_difference: f64,
+    /// Largest `|ẏ_a − ẏ_b|`.
+    pub max_rate_difference: f64,
+    /// Every command and state equal bit for bit, and the same number of periods.
+    pub bit_identical: bool,
+    /// The same plans were computed and flown.
+    pub same_plans: bool,
+}
+
+/// Compares two recorded runs.
+pub fn compare(a: &HilSummary, b: &HilSummary) -> Agreement {
+    let mut g = Agreement {
+        periods: a.trace.len().min(b.trace.len()),
+        bit_identical: a.trace.len() == b.trace.len(),
+        same_plans: a.plans.len() == b.plans.len()
+            && a.plans.iter().zip(&b.plans).all(|(p, q)| {
+                p.t_start == q.t_start && p.theta_lo == q.theta_lo && p.theta_hi == q.theta_hi
+            }),
+        ..Agreement::default()
+    };
+    let diff = |x: &[f64], y: &[f64]| {
+        x.iter()
+            .zip(y)
+            .fold(0.0f64, |m, (p, q)| m.max((p - q).abs()))
+    };
+    for (p, q) in a.trace.iter().zip(&b.trace) {
+        g.max_command_difference = g.max_command_difference.max(diff(&p.u, &q.u));
+        g.max_output_difference = g.max_output_difference.max(diff(&p.y, &q.y));
+        g.max_rate_difference = g.max_rate_difference.max(diff(&p.ydot, &q.ydot));
+        g.bit_identical &= p == q;
+    }
+    g
 }

@@ -15,17 +15,21 @@
 //! | [`csvlog`] | CSV logging of runs |
 //! | [`link`] | node links (in-process) and the frame-level fault injector |
 //! | [`hil`] | host-in-the-loop ADTMPC: plant ↔ node through frames only, re-planning on bounds |
+//! | [`qemu`] | the node as Cortex-M4F firmware under QEMU: build, start, lock-step link, timeouts |
+//! | [`elf`] | flash, static RAM and panic symbols of a firmware ELF |
 //! | [`missions`] | the ADTMPC collision and wing-rock missions, node configurations |
 #![deny(missing_docs)]
 
 pub mod closed_loop;
 pub mod csvlog;
 pub mod disturbance;
+pub mod elf;
 pub mod hil;
 pub mod link;
 pub mod missions;
 pub mod montecarlo;
 pub mod plant;
+pub mod qemu;
 pub use host_planner::trajectory as reference;
 pub mod scenarios;
 pub mod sensor;

@@ -34,6 +34,7 @@ enum FloatArg {
 #[derive(Clone, Copy, ValueEnum)]
 enum LinkArg {
     Inproc,
+    Qemu,
 }
 
 #[derive(Subcommand)]
@@ -88,7 +89,9 @@ enum Command {
     Hil {
         /// The scenario (TOML): a minimum-time collision scenario or a wing-rock scenario.
         scenario: PathBuf,
-        /// The node: `inproc` (firmware-core in this process).
+        /// The node: `inproc` (firmware-core in this process) or `qemu` (the Cortex-M4F
+        /// image under qemu-system-arm, built if needed; the run is then repeated in process
+        /// and the two are compared).
         #[arg(long, value_enum, default_value = "inproc")]
         link: LinkArg,
         /// Host-link frame drop probability (both directions).
@@ -113,6 +116,13 @@ enum Command {
         #[arg(long, default_value = "out/hil")]
         out: PathBuf,
         /// Print summary.json's content as the last stdout line.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Instruction counts, stack, flash and static RAM of the Cortex-M4F firmware under
+    /// QEMU (`-icount shift=0`: instructions, not cycles).
+    MeasureFirmware {
+        /// Print the results as a JSON object on the last line.
         #[arg(long)]
         json: bool,
     },
@@ -144,9 +154,16 @@ fn main() -> std::process::ExitCode {
             float,
             json,
         } => smid_sweep(duration, float, json),
+        Command::MeasureFirmware { json } => match measure_firmware(json) {
+            Ok(code) => code,
+            Err(e) => {
+                eprintln!("error: {e}");
+                std::process::ExitCode::FAILURE
+            }
+        },
         Command::Hil {
             scenario,
-            link: LinkArg::Inproc,
+            link,
             drop,
             corrupt,
             duplicate,
@@ -168,8 +185,9 @@ fn main() -> std::process::ExitCode {
                 noise_over_d: noise,
                 seed,
                 faults,
+                record_trace: matches!(link, LinkArg::Qemu),
             };
-            hil_command(&scenario, &opts, &out, json)
+            hil_command(&scenario, &opts, matches!(link, LinkArg::Qemu), &out, json)
         }
         Command::Montecarlo {
             model,
@@ -544,9 +562,69 @@ fn plan_command(
     }
 }
 
+fn hil_on(
+    sc: &host_planner::scenario::Scenario,
+    opts: &harness::missions::HilOptions,
+    site: harness::missions::NodeSite<'_>,
+    log: impl FnMut(&str),
+) -> Result<harness::hil::HilSummary, String> {
+    if let Some(c) = &sc.collision {
+        harness::missions::collision_hil(c, opts, site, log)
+    } else if let Some(w) = &sc.wing_rock {
+        harness::missions::wing_rock_hil(w, opts, site, log)
+    } else {
+        Err("no problem table".into())
+    }
+}
+
+/// The QEMU run, the in-process run of the same scenario and seed, and how they agree.
+fn hil_qemu(
+    sc: &host_planner::scenario::Scenario,
+    opts: &harness::missions::HilOptions,
+    log: impl FnMut(&str),
+) -> Result<(harness::hil::HilSummary, serde_json::Value), String> {
+    let (bin, d) = match (&sc.collision, &sc.wing_rock) {
+        (Some(c), _) => ("node_drag3d", c.disturbance_bound),
+        (_, Some(w)) => ("node_wing_rock", w.disturbance_bound),
+        _ => return Err("no problem table".into()),
+    };
+    let elf = harness::qemu::build_image(bin, opts.noise_over_d * d)?;
+    let mut q = harness::qemu::QemuLink::start(&elf, &[], std::time::Duration::from_secs(10))?;
+    let qemu = hil_on(sc, opts, harness::missions::NodeSite::External(&mut q), log)?;
+    let stack = q.stack_high_water()?;
+    drop(q);
+    let inproc = hil_on(sc, opts, harness::missions::NodeSite::InProcess, |_| {})?;
+    let agreement = harness::hil::compare(&qemu, &inproc);
+    let fp = harness::elf::footprint(&elf)?;
+    println!(
+        "  QEMU vs in-process f32 over {} periods: max |du| {:.3e}, max |dy| {:.3e}, max |dydot| {:.3e}, bit-identical {}, same plans {}",
+        agreement.periods,
+        agreement.max_command_difference,
+        agreement.max_output_difference,
+        agreement.max_rate_difference,
+        agreement.bit_identical,
+        agreement.same_plans
+    );
+    println!(
+        "  image {}: flash {} B, static RAM {} B, stack high-water {} B over the run",
+        elf.display(),
+        fp.flash,
+        fp.static_ram,
+        stack
+    );
+    let extra = serde_json::json!({
+        "link": "qemu",
+        "agreement": agreement,
+        "in_process": {"violations": inproc.violations, "replans": inproc.replans, "final_theta_lo": inproc.final_theta_lo, "final_theta_hi": inproc.final_theta_hi, "wall_seconds": inproc.wall_seconds},
+        "image": {"path": elf.display().to_string(), "flash": fp.flash, "static_ram": fp.static_ram, "stack_high_water": stack},
+    });
+    Ok((qemu, extra))
+}
+
 fn hil_command(
     path: &std::path::Path,
     opts: &harness::missions::HilOptions,
+    qemu: bool,
     out: &std::path::Path,
     json: bool,
 ) -> std::process::ExitCode {
@@ -559,14 +637,13 @@ fn hil_command(
         }
     };
     let log = |line: &str| println!("  {line}");
-    let result = if let Some(c) = &sc.collision {
-        harness::missions::collision_hil(c, opts, log)
-    } else if let Some(w) = &sc.wing_rock {
-        harness::missions::wing_rock_hil(w, opts, log)
+    let result = if qemu {
+        hil_qemu(&sc, opts, log)
     } else {
-        Err("no problem table".into())
+        hil_on(&sc, opts, harness::missions::NodeSite::InProcess, log)
+            .map(|s| (s, serde_json::json!({"link": "inproc"})))
     };
-    let s = match result {
+    let (s, extra) = match result {
         Ok(s) => s,
         Err(e) => {
             eprintln!("error: {}: {e}", path.display());
@@ -609,7 +686,13 @@ fn hil_command(
     if let Some(b) = s.node_static_bytes {
         println!("  node static memory {b} bytes");
     }
-    let text = serde_json::to_string(&s).unwrap_or_default();
+    let mut value = serde_json::to_value(&s).unwrap_or_default();
+    if let (Some(obj), Some(more)) = (value.as_object_mut(), extra.as_object()) {
+        for (k, v) in more {
+            obj.insert(k.clone(), v.clone());
+        }
+    }
+    let text = value.to_string();
     if let Err(e) =
         std::fs::create_dir_all(out).and_then(|_| std::fs::write(out.join("summary.json"), &text))
     {
@@ -631,4 +714,173 @@ fn hil_command(
     } else {
         std::process::ExitCode::FAILURE
     }
+}
+
+/// Targets of the firmware issue: (key, limit, what).
+const FIRMWARE_TARGETS: [(&str, u64, &str); 3] = [
+    (
+        "control_step_wing_rock",
+        2_000,
+        "control step (wing rock) ≤ 2,000 instructions",
+    ),
+    (
+        "control_step_drag3d",
+        2_000,
+        "control step (drag) ≤ 2,000 instructions",
+    ),
+    (
+        "smid_update_wing_rock_p4_w32",
+        200_000,
+        "SMID update (p = 4, W = 32) ≤ 200,000 instructions",
+    ),
+];
+
+fn measure_firmware(json: bool) -> Result<std::process::ExitCode, String> {
+    use harness::qemu::{build_image, run_measurement};
+    let timeout = std::time::Duration::from_secs(120);
+    let elf = build_image("measure", 0.0)?;
+    let counts = run_measurement(&elf, timeout)?;
+    let get = |k: &str| counts.iter().find(|(n, _)| n == k).map(|(_, v)| *v);
+    println!("firmware measurements under QEMU mps2-an386 (Cortex-M4F), -icount shift=0:");
+    println!("instruction counts (not cycles), release build: opt-level 3, fat LTO, codegen-units 1, f32");
+    let mut ok = true;
+    for (k, v) in &counts {
+        if k.starts_with("stack") {
+            continue;
+        }
+        let target = FIRMWARE_TARGETS.iter().find(|(n, _, _)| n == k);
+        let verdict = match target {
+            Some((_, limit, _)) if v <= limit => format!("  (target ≤ {limit}: met)"),
+            Some((_, limit, _)) => {
+                ok = false;
+                format!("  (target ≤ {limit}: MISSED)")
+            }
+            None => String::new(),
+        };
+        println!("  {k:<34} {v:>10}{verdict}");
+    }
+    let mut images = serde_json::Map::new();
+    for bin in ["node_drag3d", "node_wing_rock"] {
+        let e = build_image(bin, 0.0)?;
+        let fp = harness::elf::footprint(&e)?;
+        // The node's own peak stack over a short scripted session.
+        let stack = node_session_stack(&e, bin)?;
+        let total = fp.static_ram as u64 + u64::from(stack);
+        let ram_ok = total <= 16 * 1024;
+        let flash_ok = fp.flash <= 64 * 1024;
+        ok &= ram_ok && flash_ok && fp.panic_symbols.is_empty();
+        println!(
+            "  image {bin:<15} flash {:>6} B (≤ 65536: {}), static RAM {:>5} B + peak stack {:>5} B = {:>5} B (≤ 16384: {}), panic symbols: {}",
+            fp.flash,
+            if flash_ok { "met" } else { "MISSED" },
+            fp.static_ram,
+            stack,
+            total,
+            if ram_ok { "met" } else { "MISSED" },
+            if fp.panic_symbols.is_empty() { "none".to_string() } else { fp.panic_symbols.join(", ") }
+        );
+        images.insert(bin.into(), serde_json::json!({
+            "flash": fp.flash, "static_ram": fp.static_ram, "peak_stack": stack,
+            "static_ram_plus_stack": total, "panic_symbols": fp.panic_symbols, "sections": fp.sections,
+        }));
+    }
+    if let (Some(s), Some(sz)) = (get("stack_peak"), get("stack_size")) {
+        println!("  measurement image peak stack {s} B (all kernels, node and buffers on its stack; region {sz} B)");
+    }
+    if json {
+        let counts: serde_json::Map<String, serde_json::Value> = counts
+            .iter()
+            .map(|(k, v)| (k.clone(), serde_json::json!(v)))
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({"unit": "instructions under QEMU -icount shift=0", "profile": "opt-level 3, lto fat, codegen-units 1", "counts": counts, "images": images, "targets_met": ok})
+        );
+    }
+    Ok(if ok {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    })
+}
+
+/// Boots a node image, feeds it a short session (a plan, 500 control periods with SMID
+/// updates and telemetry) and reads its stack high-water mark.
+fn node_session_stack(elf: &std::path::Path, bin: &str) -> Result<u32, String> {
+    use firmware_core::protocol::*;
+    use harness::link::NodeLink;
+    let mut q = harness::qemu::QemuLink::start(elf, &[], std::time::Duration::from_secs(10))?;
+    let m = if bin == "node_drag3d" { 3 } else { 1 };
+    let p = if bin == "node_drag3d" { 1 } else { 4 };
+    let enc = |seq: u16, msg: &Message| {
+        let mut b = [0u8; MAX_FRAME];
+        encode_frame(seq, msg, &mut b)
+            .map(|n| b[..n].to_vec())
+            .unwrap_or_default()
+    };
+    let prior = if p == 1 {
+        (vec![0.0f32], vec![0.5f32])
+    } else {
+        (
+            vec![-35.2, 0.93, -6.68, 0.08],
+            vec![-30.2, 1.93, -4.28, 0.12],
+        )
+    };
+    let mu = Message::ModelUpdate(ModelUpdate {
+        plan: 1,
+        theta_lo: values(prior.0.iter().copied()),
+        theta_hi: values(prior.1.iter().copied()),
+        phi0: values(std::iter::repeat_n(0.3, m)),
+        omega0: values(std::iter::repeat_n(0.1, m)),
+    });
+    let knot = |k: usize| Knot {
+        y: values((0..m).map(|i| {
+            if i == 1 || m == 1 {
+                0.1 * k as f32
+            } else {
+                0.0
+            }
+        })),
+        ydot: values((0..m).map(|i| if i == 1 || m == 1 { 0.2 } else { 0.0 })),
+        alpha: values(std::iter::repeat_n(if p == 1 { 2.0 } else { 6.0 }, m)),
+    };
+    let seg = Message::PlanSegment(PlanSegment {
+        plan: 1,
+        index: 0,
+        last: true,
+        t0_us: 0,
+        dt_us: 500_000,
+        knots: (0..KNOTS_PER_SEGMENT).map(knot).collect(),
+    });
+    let mut host = enc(0, &mu);
+    host.extend(enc(1, &seg));
+    q.exchange(&host, &[])?;
+    let period = if p == 1 { 2000 } else { 1000 };
+    for k in 0..500u32 {
+        let t = k * period;
+        let ts = f64::from(t) * 1e-6;
+        let y = (0..m).map(|i| {
+            if i == 1 || m == 1 {
+                (0.2 * ts) as f32
+            } else {
+                0.0
+            }
+        });
+        let v = (0..m).map(|i| if i == 1 || m == 1 { 0.2 } else { 0.0 });
+        let a = (0..m).map(|i| {
+            if i == 2 && m == 3 {
+                9.8 * 0.0
+            } else {
+                0.01 * (k % 7) as f32
+            }
+        });
+        let meas = Message::Measurement(Measurement {
+            t_us: t,
+            y: values(y),
+            ydot: values(v),
+            accel: values(a),
+        });
+        q.exchange(&[], &enc(k as u16, &meas))?;
+    }
+    q.stack_high_water()
 }

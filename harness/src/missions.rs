@@ -271,6 +271,17 @@ pub struct HilOptions {
     pub seed: u64,
     /// Faults on the host link.
     pub faults: crate::link::FaultConfig,
+    /// Record every control period ([`crate::hil::HilSummary::trace`]).
+    pub record_trace: bool,
+}
+
+/// Where the node runs.
+pub enum NodeSite<'a> {
+    /// firmware-core in this process.
+    InProcess,
+    /// An already started link (the QEMU image), with its compiled-in configuration: the
+    /// scenario's node configuration must equal it.
+    External(&'a mut dyn crate::link::NodeLink),
 }
 
 /// The node's SMID window (samples).
@@ -326,10 +337,10 @@ pub fn collision_node_config(
 }
 
 /// The node configuration of a wing-rock mission: [`firmware_core::presets::wing_rock_adtmpc`]
-/// with the first plan's (outward-rounded `f32`) box and the scenario's `λ`, `η`, `D` and
+/// with the scenario's box (each corner rounded to the nearest `f32`, as in the preset; the
+/// plans are sent with the box rounded outward, which contains it), `λ`, `η`, `D` and
 /// bandwidth limits.
 pub fn wing_rock_node_config(
-    hp: &HostPlan<1>,
     sc: &WingRockScenario,
     noise: f64,
 ) -> Result<firmware_core::node::NodeConfig<f32, 1, 4>, String> {
@@ -337,9 +348,7 @@ pub fn wing_rock_node_config(
     use firmware_core::model::{ParamBox, Uncertainty};
     use firmware_core::tube::BandwidthLimits;
     let e = |e: firmware_core::InputError| e.to_string();
-    let lo = SVector::<f32, 4>::from_iterator(hp.theta_lo.iter().copied());
-    let hi = SVector::<f32, 4>::from_iterator(hp.theta_hi.iter().copied());
-    let theta = ParamBox::new(lo, hi).map_err(e)?;
+    let theta = ParamBox::new(f32v(sc.theta_lo), f32v(sc.theta_hi)).map_err(e)?;
     Ok(firmware_core::node::NodeConfig {
         gains: SlidingGains::new(f32v([sc.lambda]), f32v([sc.eta])).map_err(e)?,
         prior: Uncertainty::new(theta, f32v([sc.disturbance_bound])).map_err(e)?,
@@ -354,15 +363,16 @@ pub fn wing_rock_node_config(
 }
 
 /// Host-side settings shared by the missions.
-pub fn hil_config(control_dt: f64, faults: crate::link::FaultConfig) -> crate::hil::HilConfig {
+pub fn hil_config(control_dt: f64, opts: &HilOptions) -> crate::hil::HilConfig {
     crate::hil::HilConfig {
+        record_trace: opts.record_trace,
         control_dt,
         substeps: 4,
         replan_lead: 1.0,
         lookahead: 3,
         retransmit_after: 0.05,
         heartbeat: 0.5,
-        faults,
+        faults: opts.faults,
     }
 }
 
@@ -371,6 +381,7 @@ pub fn hil_config(control_dt: f64, faults: crate::link::FaultConfig) -> crate::h
 pub fn collision_hil(
     sc: &CollisionScenario,
     opts: &HilOptions,
+    site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<crate::hil::HilSummary, String> {
     use crate::disturbance::{Disturbance, DisturbanceKind};
@@ -379,8 +390,15 @@ pub fn collision_hil(
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = collision_node_config(sc, noise)?;
     let model = firmware_core::models::Drag3d::new(f32v(sc.gravity));
+    if matches!(site, NodeSite::External(_)) {
+        let preset =
+            firmware_core::presets::drag3d_adtmpc::<f32>(noise).map_err(|e| e.to_string())?;
+        if cfg != preset || model != firmware_core::workloads::drag_model() {
+            return Err("the firmware image runs firmware_core::presets::drag3d_adtmpc; this scenario's node settings differ".into());
+        }
+    }
     let node = CollisionNode::new(cfg, model).map_err(|e| e.to_string())?;
-    let mut link = crate::link::InProcessLink {
+    let mut inproc = crate::link::InProcessLink {
         endpoint: firmware_core::node::Endpoint::<
             _,
             _,
@@ -405,14 +423,18 @@ pub fn collision_hil(
         opts.seed,
     );
     let mut sensor = AccelSensor::new(SVector::repeat(noise), NoiseMode::Uniform, opts.seed + 1);
+    let link: &mut dyn crate::link::NodeLink = match site {
+        NodeSite::InProcess => &mut inproc,
+        NodeSite::External(l) => l,
+    };
     crate::hil::run(
         &mut mission,
-        &mut link,
+        link,
         &plant,
         &disturbance,
         &mut sensor,
         &[0.15],
-        &hil_config(2e-3, opts.faults),
+        &hil_config(2e-3, opts),
         log,
     )
 }
@@ -425,18 +447,17 @@ pub const WING_ROCK_TRUTH: [f64; 4] = [-31.2, 1.71, -6.1, 0.093];
 pub fn wing_rock_hil(
     sc: &WingRockScenario,
     opts: &HilOptions,
+    site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<crate::hil::HilSummary, String> {
     use crate::disturbance::{Disturbance, DisturbanceKind};
     use crate::sensor::{AccelSensor, NoiseMode};
     let mut mission = WingRockMission::new(sc, ScpSettings::default());
-    // The node's prior is the first plan's (outward-rounded) box.
-    let first = mission.first_plan()?;
     let noise = opts.noise_over_d * sc.disturbance_bound;
-    let cfg = wing_rock_node_config(&first, sc, noise)?;
+    let cfg = wing_rock_node_config(sc, noise)?;
     let node =
         WingRockNode::new(cfg, firmware_core::models::WingRock).map_err(|e| e.to_string())?;
-    let mut link = crate::link::InProcessLink {
+    let mut inproc = crate::link::InProcessLink {
         endpoint: firmware_core::node::Endpoint::<
             _,
             _,
@@ -459,51 +480,18 @@ pub fn wing_rock_hil(
         opts.seed,
     );
     let mut sensor = AccelSensor::new(SVector::repeat(noise), NoiseMode::Uniform, opts.seed + 1);
-    let mut mission = Replay {
-        inner: mission,
-        first: Some(first),
+    let link: &mut dyn crate::link::NodeLink = match site {
+        NodeSite::InProcess => &mut inproc,
+        NodeSite::External(l) => l,
     };
     crate::hil::run(
         &mut mission,
-        &mut link,
+        link,
         &plant,
         &disturbance,
         &mut sensor,
         &WING_ROCK_TRUTH,
-        &hil_config(1e-3, opts.faults),
+        &hil_config(1e-3, opts),
         log,
     )
-}
-
-/// A mission whose first plan was computed already (to configure the node's prior).
-struct Replay<Mi, const M: usize> {
-    inner: Mi,
-    first: Option<HostPlan<M>>,
-}
-
-impl<Mi: Mission<M>, const M: usize> Mission<M> for Replay<Mi, M> {
-    fn kind(&self) -> ModelKind {
-        self.inner.kind()
-    }
-    fn first_plan(&mut self) -> Result<HostPlan<M>, String> {
-        match self.first.take() {
-            Some(p) => Ok(p),
-            None => self.inner.first_plan(),
-        }
-    }
-    fn replan(&mut self, t: f64, lo: &[f32], hi: &[f32]) -> Result<Option<HostPlan<M>>, String> {
-        self.inner.replan(t, lo, hi)
-    }
-    fn confirm(&mut self) {
-        self.inner.confirm()
-    }
-    fn reject(&mut self) {
-        self.inner.reject()
-    }
-    fn penetration(&self, y: &SVector<f64, M>) -> Option<f64> {
-        self.inner.penetration(y)
-    }
-    fn describe_candidate(&self) -> String {
-        self.inner.describe_candidate()
-    }
 }

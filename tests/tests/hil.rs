@@ -3,7 +3,7 @@
 
 use harness::hil::HilSummary;
 use harness::link::FaultConfig;
-use harness::missions::{collision_hil, wing_rock_hil, HilOptions};
+use harness::missions::{collision_hil, wing_rock_hil, HilOptions, NodeSite};
 use host_planner::scenario::Scenario;
 
 fn scenario(name: &str) -> Scenario {
@@ -19,8 +19,15 @@ fn collision(noise_over_d: f64, faults: FaultConfig) -> HilSummary {
         noise_over_d,
         seed: 3,
         faults,
+        record_trace: false,
     };
-    let s = collision_hil(sc.collision.as_ref().unwrap(), &opts, |l| eprintln!("{l}")).unwrap();
+    let s = collision_hil(
+        sc.collision.as_ref().unwrap(),
+        &opts,
+        NodeSite::InProcess,
+        |l| eprintln!("{l}"),
+    )
+    .unwrap();
     eprintln!("{}", serde_json::to_string(&s).unwrap());
     s
 }
@@ -110,8 +117,15 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
         noise_over_d: 0.0,
         seed: 5,
         faults: FaultConfig::default(),
+        record_trace: false,
     };
-    let s = wing_rock_hil(sc.wing_rock.as_ref().unwrap(), &opts, |l| eprintln!("{l}")).unwrap();
+    let s = wing_rock_hil(
+        sc.wing_rock.as_ref().unwrap(),
+        &opts,
+        NodeSite::InProcess,
+        |l| eprintln!("{l}"),
+    )
+    .unwrap();
     eprintln!("{}", serde_json::to_string(&s).unwrap());
     assert_safe(&s);
     assert!(s.replans >= 1);

@@ -248,3 +248,23 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, rng_seed: proptest::test_runner::RngSeed::Fixed(12), ..ProptestConfig::default() })]
+
+    /// The in-house COBS decoder inverts the `cobs` crate's encoder, including bodies with
+    /// long zero-free runs (the 254-byte block rule).
+    #[test]
+    fn cobs_decoder_inverts_the_encoder(
+        body in prop_oneof![
+            proptest::collection::vec(any::<u8>(), 0..700),
+            proptest::collection::vec(1u8..=255, 250..520),
+        ]
+    ) {
+        let mut enc = vec![0u8; body.len() + body.len() / 254 + 2];
+        let n = cobs::encode(&body, &mut enc);
+        enc.truncate(n);
+        prop_assert_eq!(cobs_decode_in_place(&mut enc), Some(body.len()));
+        prop_assert_eq!(&enc[..body.len()], &body[..]);
+    }
+}

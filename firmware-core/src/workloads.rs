@@ -1,0 +1,139 @@
+//! Deterministic workloads of the firmware kernels, shared by the host benchmarks
+//! (`harness/benches`) and the on-target instruction counts (`firmware/src/bin/measure.rs`),
+//! so both measure the same thing: one controller evaluation per model, and an SMID update
+//! from a full window of cutting slabs (wing rock `p = 4`, drag `p = 1`, `W = 32`).
+
+use crate::boundary_layer::SlidingGains;
+use crate::model::{OutputState, ParamBox, Uncertainty};
+use crate::models::{Drag3d, WingRock};
+use crate::reference::Reference;
+use crate::smid::{Sample, Smid};
+use crate::{InputError, Real};
+use nalgebra::{SVector, Vector1, Vector3, Vector4};
+
+/// SMID window of the workloads.
+pub const WINDOW: usize = 32;
+
+/// Everything one controller evaluation needs.
+#[derive(Clone, Copy, Debug)]
+pub struct ControlCase<T: Real, const M: usize, const P: usize> {
+    /// Uncertainty.
+    pub unc: Uncertainty<T, M, P>,
+    /// Gains.
+    pub gains: SlidingGains<T, M>,
+    /// State.
+    pub x: OutputState<T, M>,
+    /// Reference.
+    pub r: Reference<T, M>,
+    /// `Φ`.
+    pub phi: SVector<T, M>,
+    /// `α`.
+    pub alpha: SVector<T, M>,
+}
+
+/// Table 4.3's wing-rock box.
+pub fn wing_rock_box<T: Real>() -> Result<ParamBox<T, 4>, InputError> {
+    ParamBox::from_center(
+        Vector4::new(-32.7, 1.43, -5.48, 0.1).map(T::lit),
+        Vector4::new(2.5, 0.5, 1.2, 0.02).map(T::lit),
+    )
+}
+
+/// A wing-rock controller evaluation near the reference.
+pub fn wing_rock_control<T: Real>() -> Result<ControlCase<T, 1, 4>, InputError> {
+    Ok(ControlCase {
+        unc: Uncertainty::new(wing_rock_box()?, Vector1::new(T::one()))?,
+        gains: SlidingGains::new(Vector1::new(T::lit(2.0)), Vector1::new(T::lit(0.1)))?,
+        x: OutputState::new(Vector1::new(T::lit(0.31)), Vector1::new(T::lit(0.42))),
+        r: Reference::new(
+            Vector1::new(T::lit(0.3)),
+            Vector1::new(T::lit(0.4)),
+            Vector1::new(T::lit(-1.0)),
+        ),
+        phi: Vector1::new(T::lit(0.2)),
+        alpha: Vector1::new(T::lit(6.0)),
+    })
+}
+
+/// A drag controller evaluation near the reference (`C_d ∈ [0, 0.2]`, Table 4.1).
+pub fn drag_control<T: Real>() -> Result<ControlCase<T, 3, 1>, InputError> {
+    let theta = ParamBox::new(Vector1::new(T::zero()), Vector1::new(T::lit(0.2)))?;
+    Ok(ControlCase {
+        unc: Uncertainty::new(theta, Vector3::repeat(T::lit(0.5)))?,
+        gains: SlidingGains::new(Vector3::repeat(T::lit(2.0)), Vector3::repeat(T::lit(0.1)))?,
+        x: OutputState::new(
+            Vector3::new(T::lit(0.1), T::lit(5.0), T::lit(1.0)),
+            Vector3::new(T::lit(0.2), T::lit(1.9), T::zero()),
+        ),
+        r: Reference::new(
+            Vector3::new(T::zero(), T::lit(5.1), T::one()),
+            Vector3::new(T::zero(), T::lit(2.0), T::zero()),
+            Vector3::new(T::lit(0.3), T::zero(), T::zero()),
+        ),
+        phi: Vector3::repeat(T::lit(0.3)),
+        alpha: Vector3::repeat(T::lit(2.0)),
+    })
+}
+
+/// The drag model with Earth's gravity.
+pub fn drag_model<T: Real>() -> Drag3d<T> {
+    Drag3d::new(Vector3::new(T::zero(), T::zero(), T::lit(-9.8)))
+}
+
+/// A window of 32 wing-rock samples along a roll oscillation with the disturbance at `±D`
+/// (truth `a = [−31.2, 1.71, −6.1, 0.093]`, noise bound 0.1).
+pub fn wing_rock_window<T: Real>() -> Result<Smid<T, 1, 4, WINDOW>, InputError> {
+    let truth = [-31.2, 1.71, -6.1, 0.093];
+    let b = wing_rock_box::<T>()?;
+    let unc = Uncertainty::new(b, Vector1::new(T::one()))?;
+    let mut smid = Smid::new(b, Vector1::new(T::lit(0.1)))?;
+    for k in 0..WINDOW {
+        let t = k as f64 * 0.05;
+        let (p, r) = (0.5 * libm::sin(2.0 * t), libm::cos(2.0 * t));
+        let u = 5.0 * libm::sin(3.0 * t);
+        let d = if libm::sin(2.0 * t) > 0.0 { 1.0 } else { -1.0 };
+        let a =
+            truth[0] * p + truth[1] * r + truth[2] * p.abs() * r + truth[3] * r.abs() * r + u + d;
+        let x = OutputState::new(Vector1::new(T::lit(p)), Vector1::new(T::lit(r)));
+        let sample = Sample {
+            x,
+            u: Vector1::new(T::lit(u)),
+            accel: Vector1::new(T::lit(a)),
+        };
+        smid.push(&WingRock, &unc, &sample)?;
+    }
+    Ok(smid)
+}
+
+/// A window of 32 drag samples along a planar sweep with the disturbance at `±D`
+/// (truth `C_d = 0.15`, prior `[0, 0.5]`, noise bound 0.05).
+pub fn drag_window<T: Real>() -> Result<Smid<T, 3, 1, WINDOW>, InputError> {
+    let model = drag_model::<T>();
+    let b = ParamBox::new(Vector1::new(T::zero()), Vector1::new(T::lit(0.5)))?;
+    let unc = Uncertainty::new(b, Vector3::repeat(T::lit(0.5)))?;
+    let mut smid = Smid::new(b, Vector3::repeat(T::lit(0.05)))?;
+    for k in 0..WINDOW {
+        let t = k as f64 * 0.05;
+        let v = [
+            0.3 * libm::cos(t),
+            2.0 * libm::cos(t / 3.0),
+            0.1 * libm::sin(2.0 * t),
+        ];
+        let speed = libm::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        let u = [0.2, -0.3 * libm::sin(t), 9.8];
+        let d = if libm::sin(2.0 * t) > 0.0 { 0.5 } else { -0.5 };
+        let g = [0.0, 0.0, -9.8];
+        let a: [f64; 3] = core::array::from_fn(|i| g[i] - 0.15 * speed * v[i] + u[i] + d);
+        let x = OutputState::new(
+            Vector3::new(T::zero(), T::lit(t), T::one()),
+            Vector3::from(v.map(T::lit)),
+        );
+        let sample = Sample {
+            x,
+            u: Vector3::from(u.map(T::lit)),
+            accel: Vector3::from(a.map(T::lit)),
+        };
+        smid.push(&model, &unc, &sample)?;
+    }
+    Ok(smid)
+}

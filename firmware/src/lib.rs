@@ -1,0 +1,158 @@
+//! # dtmpc-firmware — the controller node on a Cortex-M4F (QEMU `mps2-an386`)
+//!
+//! - [`Uart`]: the board's CMSDK APB UART (UART0 at `0x4000_4000`).
+//! - [`serve`]: the processor-in-the-loop loop. Per control period the harness sends one
+//!   *exchange* on UART0: `host_len:u16-LE host_bytes bus_len:u16-LE bus_bytes` — the
+//!   bytes the host link and the sensor bus would carry (frames of `docs/wire-format.md`).
+//!   The node takes the host bytes, then the bus bytes, exactly as the harness's
+//!   in-process link does, and answers each frame it sends with a channel tag (`0x01` host
+//!   link, `0x02` bus) followed by the frame, then `0xFF` (end of exchange). On hardware the
+//!   two channels would be two peripherals; the envelope only multiplexes them onto QEMU's
+//!   one socket deterministically, so a run is lock-step in the plant's time.
+//! - `0xFFFF` as the host length queries the stack high-water mark (painted at boot).
+//! - The panic handler executes `udf` (a fault). No panic is reachable: the release ELF
+//!   contains no `core::panicking` code (checked by `harness measure-firmware`).
+//!
+//! The accelerometer noise bound `N` is compiled in from the environment variable
+//! `DTMPC_NOISE` (default 0; the harness sets it when it builds the image).
+#![no_std]
+
+use core::panic::PanicInfo;
+use firmware_core::model::Model;
+use firmware_core::node::{Channel, Endpoint};
+use firmware_core::Real;
+
+/// A CMSDK APB UART.
+pub struct Uart {
+    base: usize,
+}
+
+/// UART0 of the mps2-an386.
+pub const UART0: usize = 0x4000_4000;
+
+impl Uart {
+    /// The UART at `base`, enabled (TX and RX, baud divider 16).
+    ///
+    /// # Safety
+    /// `base` must be a CMSDK APB UART's register block, used by nothing else.
+    pub unsafe fn new(base: usize) -> Self {
+        let u = Self { base };
+        u.reg(0x10).write_volatile(16);
+        u.reg(0x08).write_volatile(0b11);
+        u
+    }
+    fn reg(&self, offset: usize) -> *mut u32 {
+        (self.base + offset) as *mut u32
+    }
+    /// Blocks for one received byte.
+    pub fn read(&self) -> u8 {
+        // SAFETY: the register block is ours (constructor contract).
+        unsafe {
+            while self.reg(0x04).read_volatile() & 0b10 == 0 {}
+            self.reg(0x00).read_volatile() as u8
+        }
+    }
+    /// Blocks until the byte is in the transmit buffer.
+    pub fn write(&self, b: u8) {
+        // SAFETY: as above.
+        unsafe {
+            while self.reg(0x04).read_volatile() & 0b01 != 0 {}
+            self.reg(0x00).write_volatile(u32::from(b));
+        }
+    }
+    fn read_u16(&self) -> u16 {
+        let lo = self.read();
+        u16::from_le_bytes([lo, self.read()])
+    }
+}
+
+/// The compiled-in accelerometer noise bound (`DTMPC_NOISE`, default 0).
+pub fn noise_bound() -> f64 {
+    option_env!("DTMPC_NOISE")
+        .and_then(|s| s.parse::<f64>().ok())
+        .filter(|n| n.is_finite() && *n >= 0.0)
+        .unwrap_or(0.0)
+}
+
+const PAINT: u32 = 0xA5A5_5A5A;
+const RAM_START: u32 = 0x2000_0000;
+
+/// Fills the stack region below the caller's frame with a pattern (with flip-link the
+/// stack grows down towards the start of RAM), for [`stack_high_water`].
+pub fn paint_stack() {
+    let sp = cortex_m::register::msp::read();
+    let mut p = RAM_START;
+    while p + 64 < sp {
+        // SAFETY: below the live stack, inside RAM, not used by anything else.
+        unsafe { (p as *mut u32).write_volatile(PAINT) };
+        p += 4;
+    }
+}
+
+/// Bytes of stack ever used below the top of the stack (`_stack_start`).
+pub fn stack_high_water() -> u32 {
+    extern "C" {
+        static _stack_start: u32;
+    }
+    let top = core::ptr::addr_of!(_stack_start) as u32;
+    let mut low = RAM_START;
+    // SAFETY: reading RAM below the stack.
+    while low < top && unsafe { (low as *const u32).read_volatile() } == PAINT {
+        low += 4;
+    }
+    top - low
+}
+
+/// Serves exchanges forever (module docs). An exchange whose host length is `0xFFFF`
+/// is a query instead: the node answers `0x03`, its stack high-water mark as `u32-LE`, and
+/// `0xFF`.
+pub fn serve<
+    T: Real,
+    Mo: Model<T, M, P>,
+    const M: usize,
+    const P: usize,
+    const W: usize,
+    const S: usize,
+    const N: usize,
+>(
+    endpoint: &mut Endpoint<T, Mo, M, P, W, S, N>,
+    uart: &Uart,
+) -> ! {
+    loop {
+        for ch in [Channel::Host, Channel::Bus] {
+            let n = uart.read_u16();
+            if n == 0xFFFF && ch == Channel::Host {
+                uart.write(0x03);
+                for b in stack_high_water().to_le_bytes() {
+                    uart.write(b);
+                }
+                break;
+            }
+            for _ in 0..n {
+                let b = uart.read();
+                endpoint.receive(
+                    ch,
+                    &[b],
+                    |_| {},
+                    |out, bytes| {
+                        uart.write(match out {
+                            Channel::Host => 0x01,
+                            Channel::Bus => 0x02,
+                        });
+                        for &x in bytes {
+                            uart.write(x);
+                        }
+                    },
+                );
+            }
+        }
+        uart.write(0xFF);
+    }
+}
+
+#[panic_handler]
+fn panic(_: &PanicInfo) -> ! {
+    loop {
+        cortex_m::asm::udf();
+    }
+}

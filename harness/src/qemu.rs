@@ -1,0 +1,258 @@
+//! The node as Cortex-M4F firmware under QEMU (`mps2-an386`): build or find the image,
+//! start `qemu-system-arm` with UART0 on a TCP socket the harness listens on (`nodelay`),
+//! and exchange lock-step (the envelope of `firmware/src/lib.rs`). Every wait has a
+//! timeout: a QEMU that fails to start, hangs or dies is an error, never a hang, and QEMU
+//! is killed when the link is dropped.
+
+use crate::link::{NodeLink, Replies};
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The firmware crate (`firmware/` beside the workspace members).
+pub fn firmware_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware")
+}
+
+/// Builds a firmware binary (release, thumbv7em-none-eabihf) with the compiled-in noise
+/// bound `noise` and returns the ELF's path. Cargo does nothing when it is up to date.
+pub fn build_image(bin: &str, noise: f64) -> Result<PathBuf, String> {
+    let dir = firmware_dir();
+    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .args(["build", "--release", "--quiet", "--bin", bin])
+        .current_dir(&dir)
+        .env("DTMPC_NOISE", format!("{noise:?}"))
+        .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_TARGET_DIR")
+        .status()
+        .map_err(|e| format!("cannot run cargo in {}: {e}", dir.display()))?;
+    if !status.success() {
+        return Err(format!(
+            "building the firmware image {bin} failed (needs `rustup target add thumbv7em-none-eabihf` and `cargo install flip-link`)"
+        ));
+    }
+    let elf = dir.join("target/thumbv7em-none-eabihf/release").join(bin);
+    if elf.exists() {
+        Ok(elf)
+    } else {
+        Err(format!("no image at {}", elf.display()))
+    }
+}
+
+/// A running QEMU with the node image.
+pub struct QemuLink {
+    child: Child,
+    stream: TcpStream,
+    timeout: Duration,
+    static_bytes: Option<usize>,
+}
+
+fn stderr_of(child: &mut Child) -> String {
+    let mut s = String::new();
+    if let Some(e) = child.stderr.as_mut() {
+        let _ = e.read_to_string(&mut s);
+    }
+    s.trim().to_string()
+}
+
+impl QemuLink {
+    /// Starts QEMU on `elf` with `extra` arguments and waits (at most `timeout`) for UART0
+    /// to connect.
+    pub fn start(elf: &Path, extra: &[&str], timeout: Duration) -> Result<Self, String> {
+        let listener =
+            TcpListener::bind("127.0.0.1:0").map_err(|e| format!("cannot listen: {e}"))?;
+        let port = listener.local_addr().map_err(|e| e.to_string())?.port();
+        listener.set_nonblocking(true).map_err(|e| e.to_string())?;
+        let mut child = Command::new("qemu-system-arm")
+            .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
+            .args(["-display", "none", "-monitor", "none"])
+            .arg("-serial")
+            .arg(format!("tcp:127.0.0.1:{port},nodelay=on"))
+            .args(extra)
+            .arg("-kernel")
+            .arg(elf)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| {
+                format!("cannot start qemu-system-arm (apt-get install qemu-system-arm): {e}")
+            })?;
+        let deadline = Instant::now() + timeout;
+        let stream = loop {
+            match listener.accept() {
+                Ok((s, _)) => break s,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    if let Ok(Some(status)) = child.try_wait() {
+                        return Err(format!(
+                            "qemu-system-arm exited ({status}) before connecting: {}",
+                            stderr_of(&mut child)
+                        ));
+                    }
+                    if Instant::now() > deadline {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        return Err(format!(
+                            "qemu-system-arm did not connect within {timeout:?}"
+                        ));
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                Err(e) => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(format!("accept failed: {e}"));
+                }
+            }
+        };
+        stream
+            .set_nonblocking(false)
+            .and_then(|_| stream.set_nodelay(true))
+            .and_then(|_| stream.set_read_timeout(Some(timeout)))
+            .and_then(|_| stream.set_write_timeout(Some(timeout)))
+            .map_err(|e| e.to_string())?;
+        let static_bytes = crate::elf::footprint(elf).ok().map(|f| f.static_ram);
+        Ok(Self {
+            child,
+            stream,
+            timeout,
+            static_bytes,
+        })
+    }
+
+    /// The node's stack high-water mark (bytes), painted at boot.
+    pub fn stack_high_water(&mut self) -> Result<u32, String> {
+        self.stream
+            .write_all(&[0xFF, 0xFF])
+            .map_err(|e| format!("cannot write to QEMU: {e}"))?;
+        if self.read_byte()? != 0x03 {
+            return Err("bad answer to the stack query".into());
+        }
+        let mut b = [0u8; 4];
+        for x in &mut b {
+            *x = self.read_byte()?;
+        }
+        if self.read_byte()? != 0xFF {
+            return Err("bad end of the stack query".into());
+        }
+        Ok(u32::from_le_bytes(b))
+    }
+
+    fn read_byte(&mut self) -> Result<u8, String> {
+        let mut b = [0u8; 1];
+        match self.stream.read_exact(&mut b) {
+            Ok(()) => Ok(b[0]),
+            Err(e) => {
+                let died = matches!(self.child.try_wait(), Ok(Some(_)));
+                Err(if died {
+                    format!("QEMU died: {}", stderr_of(&mut self.child))
+                } else {
+                    format!("QEMU did not answer within {:?}: {e}", self.timeout)
+                })
+            }
+        }
+    }
+}
+
+impl NodeLink for QemuLink {
+    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String> {
+        let mut msg = Vec::with_capacity(host.len() + bus.len() + 4);
+        for part in [host, bus] {
+            let n = u16::try_from(part.len()).map_err(|_| "exchange too large".to_string())?;
+            msg.extend_from_slice(&n.to_le_bytes());
+            msg.extend_from_slice(part);
+        }
+        self.stream
+            .write_all(&msg)
+            .map_err(|e| format!("cannot write to QEMU: {e}"))?;
+        let mut r = Replies::default();
+        loop {
+            let to_host = match self.read_byte()? {
+                0xFF => return Ok(r),
+                0x01 => true,
+                0x02 => false,
+                other => return Err(format!("bad envelope tag {other:#04x} from the node")),
+            };
+            let mut frame = Vec::new();
+            loop {
+                let b = self.read_byte()?;
+                frame.push(b);
+                if b == 0 {
+                    break;
+                }
+            }
+            if to_host {
+                r.host.extend_from_slice(&frame);
+            } else {
+                r.bus.extend_from_slice(&frame);
+            }
+        }
+    }
+    fn node_static_bytes(&self) -> Option<usize> {
+        self.static_bytes
+    }
+}
+
+impl Drop for QemuLink {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Runs a measurement image to completion under `-icount shift=0` with semihosting and
+/// returns its `key=value` lines (at most `timeout` of wall time).
+pub fn run_measurement(elf: &Path, timeout: Duration) -> Result<Vec<(String, u64)>, String> {
+    let mut child = Command::new("qemu-system-arm")
+        .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
+        .args(["-display", "none", "-monitor", "none", "-serial", "null"])
+        .args([
+            "-semihosting-config",
+            "enable=on,target=native",
+            "-icount",
+            "shift=0",
+        ])
+        .arg("-kernel")
+        .arg(elf)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| {
+            format!("cannot start qemu-system-arm (apt-get install qemu-system-arm): {e}")
+        })?;
+    let deadline = Instant::now() + timeout;
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(s)) => break s,
+            Ok(None) if Instant::now() > deadline => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(format!(
+                    "the measurement image did not finish within {timeout:?}"
+                ));
+            }
+            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+            Err(e) => return Err(e.to_string()),
+        }
+    };
+    let mut out = String::new();
+    if let Some(o) = child.stdout.as_mut() {
+        let _ = o.read_to_string(&mut out);
+    }
+    if !status.success() {
+        return Err(format!(
+            "the measurement image failed ({status}): {out} {}",
+            stderr_of(&mut child)
+        ));
+    }
+    Ok(out
+        .lines()
+        .filter_map(|l| {
+            let (k, v) = l.split_once('=')?;
+            Some((k.trim().to_string(), v.trim().parse().ok()?))
+        })
+        .collect())
+}
