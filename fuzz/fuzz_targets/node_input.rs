@@ -48,7 +48,11 @@ fuzz_target!(|data: &[u8]| {
         let n = (*len as usize).min(tail.len());
         let (chunk, next) = tail.split_at(n);
         rest = next;
-        let ch = if tag & 1 == 0 { Channel::Host } else { Channel::Bus };
+        let ch = if tag & 1 == 0 {
+            Channel::Host
+        } else {
+            Channel::Bus
+        };
         let mut bytes = Vec::new();
         if tag & 2 != 0 {
             frame(seq, chunk, &mut bytes);
@@ -56,13 +60,19 @@ fuzz_target!(|data: &[u8]| {
         } else {
             bytes.extend_from_slice(chunk);
         }
-        ep.receive(ch, &bytes, |_| {}, |_, out| {
-            // Every reply decodes, and every command is finite.
-            let mut copy = out[..out.len() - 1].to_vec();
-            let f = firmware_core::protocol::decode_frame(&mut copy).expect("node sent a bad frame");
-            if let Message::Command(c) = f.message {
-                assert!(c.u.iter().all(|v| v.is_finite()));
-            }
-        });
+        ep.receive(
+            ch,
+            &bytes,
+            |_| {},
+            |_, out| {
+                // Every reply decodes, and every command is finite.
+                let mut copy = out[..out.len() - 1].to_vec();
+                let f = firmware_core::protocol::decode_frame(&mut copy)
+                    .expect("node sent a bad frame");
+                if let Message::Command(c) = f.message {
+                    assert!(c.u.iter().all(|v| v.is_finite()));
+                }
+            },
+        );
     }
 });

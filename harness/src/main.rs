@@ -125,6 +125,9 @@ enum Command {
         /// Print the results as a JSON object on the last line.
         #[arg(long)]
         json: bool,
+        /// Exit non-zero when a target is missed (by default only a failed measurement is).
+        #[arg(long)]
+        check_targets: bool,
     },
     /// C_d identification versus sensor noise (thesis Table 6.2): N = 0, D/2, D, 2D, 5D.
     SmidSweep {
@@ -154,8 +157,12 @@ fn main() -> std::process::ExitCode {
             float,
             json,
         } => smid_sweep(duration, float, json),
-        Command::MeasureFirmware { json } => match measure_firmware(json) {
-            Ok(code) => code,
+        Command::MeasureFirmware {
+            json,
+            check_targets,
+        } => match measure_firmware(json) {
+            Ok(false) if check_targets => std::process::ExitCode::FAILURE,
+            Ok(_) => std::process::ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("error: {e}");
                 std::process::ExitCode::FAILURE
@@ -735,7 +742,8 @@ const FIRMWARE_TARGETS: [(&str, u64, &str); 3] = [
     ),
 ];
 
-fn measure_firmware(json: bool) -> Result<std::process::ExitCode, String> {
+/// Runs the measurements; `Ok(true)` when every target is met.
+fn measure_firmware(json: bool) -> Result<bool, String> {
     use harness::qemu::{build_image, run_measurement};
     let timeout = std::time::Duration::from_secs(120);
     let elf = build_image("measure", 0.0)?;

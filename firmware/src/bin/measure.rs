@@ -267,7 +267,9 @@ fn main() -> ! {
     }
     let Some(cp) = cortex_m::Peripherals::take() else {
         debug::exit(debug::EXIT_FAILURE);
-        loop {}
+        loop {
+            cortex_m::asm::wfi();
+        }
     };
     let mut syst = cp.SYST;
     syst.set_clock_source(SystClkSource::Core);
@@ -290,5 +292,7 @@ fn main() -> ! {
     } else {
         debug::EXIT_FAILURE
     });
-    loop {}
+    loop {
+        cortex_m::asm::wfi();
+    }
 }

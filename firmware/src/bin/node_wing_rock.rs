@@ -24,8 +24,6 @@ fn main() -> ! {
         .and_then(|node| cortex_m::singleton!(: Ep = Endpoint::new(node)));
     match endpoint {
         Some(ep) => serve(ep, &uart),
-        None => loop {
-            cortex_m::asm::udf();
-        },
+        None => cortex_m::asm::udf(),
     }
 }
