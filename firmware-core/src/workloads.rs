@@ -114,24 +114,20 @@ pub fn drag_window<T: Real>() -> Result<Smid<T, 3, 1, WINDOW>, InputError> {
     let mut smid = Smid::new(b, Vector3::repeat(T::lit(0.05)))?;
     for k in 0..WINDOW {
         let t = k as f64 * 0.05;
-        let v = [
+        let v = Vector3::new(
             0.3 * libm::cos(t),
             2.0 * libm::cos(t / 3.0),
             0.1 * libm::sin(2.0 * t),
-        ];
-        let speed = libm::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-        let u = [0.2, -0.3 * libm::sin(t), 9.8];
-        let d = if libm::sin(2.0 * t) > 0.0 { 0.5 } else { -0.5 };
-        let g = [0.0, 0.0, -9.8];
-        let a: [f64; 3] = core::array::from_fn(|i| g[i] - 0.15 * speed * v[i] + u[i] + d);
-        let x = OutputState::new(
-            Vector3::new(T::zero(), T::lit(t), T::one()),
-            Vector3::from(v.map(T::lit)),
         );
+        let u = Vector3::new(0.2, -0.3 * libm::sin(t), 9.8);
+        let d = if libm::sin(2.0 * t) > 0.0 { 0.5 } else { -0.5 };
+        let g = Vector3::new(0.0, 0.0, -9.8);
+        let a = g - v * (0.15 * v.norm()) + u + Vector3::repeat(d);
+        let x = OutputState::new(Vector3::new(T::zero(), T::lit(t), T::one()), v.map(T::lit));
         let sample = Sample {
             x,
-            u: Vector3::from(u.map(T::lit)),
-            accel: Vector3::from(a.map(T::lit)),
+            u: u.map(T::lit),
+            accel: a.map(T::lit),
         };
         smid.push(&model, &unc, &sample)?;
     }

@@ -805,11 +805,7 @@ fn measure_firmware(json: bool) -> Result<bool, String> {
             serde_json::json!({"unit": "instructions under QEMU -icount shift=0", "profile": "opt-level 3, lto fat, codegen-units 1", "counts": counts, "images": images, "targets_met": ok})
         );
     }
-    Ok(if ok {
-        std::process::ExitCode::SUCCESS
-    } else {
-        std::process::ExitCode::FAILURE
-    })
+    Ok(ok)
 }
 
 /// Boots a node image, feeds it a short session (a plan, 500 control periods with SMID

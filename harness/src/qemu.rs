@@ -61,6 +61,9 @@ impl QemuLink {
     /// Starts QEMU on `elf` with `extra` arguments and waits (at most `timeout`) for UART0
     /// to connect.
     pub fn start(elf: &Path, extra: &[&str], timeout: Duration) -> Result<Self, String> {
+        if !elf.is_file() {
+            return Err(format!("no firmware image at {}", elf.display()));
+        }
         let listener =
             TcpListener::bind("127.0.0.1:0").map_err(|e| format!("cannot listen: {e}"))?;
         let port = listener.local_addr().map_err(|e| e.to_string())?.port();
@@ -107,6 +110,14 @@ impl QemuLink {
                 }
             }
         };
+        // QEMU opens the serial socket before it loads the image: give it a moment to fail.
+        std::thread::sleep(Duration::from_millis(150));
+        if let Ok(Some(status)) = child.try_wait() {
+            return Err(format!(
+                "qemu-system-arm exited ({status}) after connecting: {}",
+                stderr_of(&mut child)
+            ));
+        }
         stream
             .set_nonblocking(false)
             .and_then(|_| stream.set_nodelay(true))
@@ -120,6 +131,21 @@ impl QemuLink {
             timeout,
             static_bytes,
         })
+    }
+
+    /// Writes raw bytes and waits for the end of an exchange (for tests of the timeouts).
+    pub fn exchange_raw(&mut self, bytes: &[u8]) -> Result<(), String> {
+        self.stream
+            .write_all(bytes)
+            .map_err(|e| format!("cannot write to QEMU: {e}"))?;
+        while self.read_byte()? != 0xFF {}
+        Ok(())
+    }
+
+    /// Kills QEMU (for tests of a dying node).
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
     }
 
     /// The node's stack high-water mark (bytes), painted at boot.
