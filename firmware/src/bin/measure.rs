@@ -128,6 +128,9 @@ fn measure() -> Option<()> {
         let _ = black_box(w.clone().update());
     });
     hprintln!("smid_update_wing_rock_p4_w32={}", n.saturating_sub(copy));
+    let rep = w.clone().update();
+    hprintln!("smid_lp_iterations_wing_rock={}", rep.lp_iterations);
+    hprintln!("smid_useful_slabs_wing_rock={}", rep.useful_slabs);
     let mut wc = w.clone();
     hprintln!(
         "stack_smid_update_wing_rock={}",
