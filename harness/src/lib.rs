@@ -17,6 +17,7 @@
 //! | [`hil`] | host-in-the-loop ADTMPC: plant ↔ node through frames only, re-planning on bounds |
 //! | [`qemu`] | the node as Cortex-M4F firmware under QEMU: build, start, lock-step link, timeouts |
 //! | [`elf`] | flash, static RAM and panic symbols of a firmware ELF |
+//! | [`experiments`] | the thesis's experiments reproduced (Table 4.2) |
 //! | [`missions`] | the ADTMPC collision and wing-rock missions, node configurations |
 #![deny(missing_docs)]
 
@@ -24,6 +25,7 @@ pub mod closed_loop;
 pub mod csvlog;
 pub mod disturbance;
 pub mod elf;
+pub mod experiments;
 pub mod hil;
 pub mod link;
 pub mod missions;

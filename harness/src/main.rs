@@ -119,6 +119,24 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Regenerates a thesis table or figure into an output folder (CSV + JSON).
+    /// Implemented: `table-4.2` (closed-loop effort, optimised α vs static α_max); `all`.
+    Reproduce {
+        /// Which: `table-4.2` or `all`.
+        id: String,
+        /// Monte Carlo runs (the thesis: 1000).
+        #[arg(long, default_value_t = 1000)]
+        runs: usize,
+        /// Seed (run i uses ChaCha8 stream i).
+        #[arg(long, default_value_t = 2026)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = "out/reproduce")]
+        out: PathBuf,
+        /// Print the results as JSON on the last line.
+        #[arg(long)]
+        json: bool,
+    },
     /// Instruction counts, stack, flash and static RAM of the Cortex-M4F firmware under
     /// QEMU (`-icount shift=0`: instructions, not cycles).
     MeasureFirmware {
@@ -157,6 +175,20 @@ fn main() -> std::process::ExitCode {
             float,
             json,
         } => smid_sweep(duration, float, json),
+        Command::Reproduce {
+            id,
+            runs,
+            seed,
+            out,
+            json,
+        } => match reproduce(&id, runs, seed, &out, json) {
+            Ok(true) => std::process::ExitCode::SUCCESS,
+            Ok(false) => std::process::ExitCode::FAILURE,
+            Err(e) => {
+                eprintln!("error: {e}");
+                std::process::ExitCode::from(2)
+            }
+        },
         Command::MeasureFirmware {
             json,
             check_targets,
@@ -887,4 +919,77 @@ fn node_session_stack(elf: &std::path::Path, bin: &str) -> Result<u32, String> {
         q.exchange(&[], &enc(k as u16, &meas))?;
     }
     q.stack_high_water()
+}
+
+/// Regenerates `id` into `out`; `Ok(false)` when a guarantee failed (a tube violation).
+fn reproduce(
+    id: &str,
+    runs: usize,
+    seed: u64,
+    out: &std::path::Path,
+    json: bool,
+) -> Result<bool, String> {
+    let ids = ["table-4.2"];
+    let chosen: Vec<&str> = match id {
+        "all" => ids.to_vec(),
+        x if ids.contains(&x) => vec![x],
+        other => {
+            return Err(format!(
+                "unknown id {other:?}; implemented: {} (or all)",
+                ids.join(", ")
+            ))
+        }
+    };
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let mut ok = true;
+    let mut results = serde_json::Map::new();
+    for id in chosen {
+        match id {
+            "table-4.2" => {
+                let path = root.join("collision-dtmpc.toml");
+                let sc =
+                    host_planner::scenario::Scenario::load(&path).map_err(|e| e.to_string())?;
+                let c = sc
+                    .collision
+                    .ok_or("collision-dtmpc.toml has no [collision]")?;
+                let t = harness::experiments::table_4_2(&c, runs, seed)?;
+                println!("Table 4.2: closed-loop effort ∫‖u + g‖² dt, {} paired runs (seed {}), white-noise disturbance, f32 firmware", t.runs, t.seed);
+                println!("  optimised alpha (plan mean {:.3}): mean {:.3}, std {:.3}, range [{:.3}, {:.3}]", t.plan_mean_alpha, t.optimised.mean, t.optimised.std, t.optimised.min, t.optimised.max);
+                println!(
+                    "  static alpha = {}:            mean {:.3}, std {:.3}, range [{:.3}, {:.3}]",
+                    t.alpha_max,
+                    t.static_alpha_max.mean,
+                    t.static_alpha_max.std,
+                    t.static_alpha_max.min,
+                    t.static_alpha_max.max
+                );
+                println!("  reduction {:.1} % (thesis {:.1} %); optimised lower in {} of {} runs; runs with a tube violation: {}; {:.1} s", t.reduction_percent, t.thesis_reduction_percent, t.runs_optimised_lower, t.runs, t.runs_with_violations, t.wall_seconds);
+                let mut w =
+                    csv::Writer::from_path(out.join("table-4.2.csv")).map_err(|e| e.to_string())?;
+                for r in &t.per_run {
+                    w.serialize(r).map_err(|e| e.to_string())?;
+                }
+                w.flush().map_err(|e| e.to_string())?;
+                let v = serde_json::to_value(&t).map_err(|e| e.to_string())?;
+                let mut brief = v.clone();
+                if let Some(o) = brief.as_object_mut() {
+                    o.remove("per_run");
+                }
+                std::fs::write(out.join("table-4.2.json"), brief.to_string())
+                    .map_err(|e| e.to_string())?;
+                println!(
+                    "  wrote {} and table-4.2.json",
+                    out.join("table-4.2.csv").display()
+                );
+                ok &= t.runs_with_violations == 0;
+                results.insert(id.into(), brief);
+            }
+            _ => unreachable!("ids are checked above"),
+        }
+    }
+    if json {
+        println!("{}", serde_json::Value::Object(results));
+    }
+    Ok(ok)
 }

@@ -1,0 +1,17 @@
+//! The thesis's experiments (harness `reproduce`), small enough for CI.
+
+use host_planner::scenario::Scenario;
+
+/// Table 4.2: on the same reference and the same disturbance, the DTMPC-optimised bandwidth
+/// needs less closed-loop effort than the static α_max, and neither flight leaves its tube.
+#[test]
+fn optimised_bandwidth_needs_less_effort_than_static_alpha_max() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/collision-dtmpc.toml");
+    let sc = Scenario::load(&path).unwrap().collision.unwrap();
+    let t = harness::experiments::table_4_2(&sc, 24, 7).unwrap();
+    assert_eq!(t.runs_with_violations, 0);
+    assert_eq!(t.runs_optimised_lower, t.runs, "{:?}", t.per_run);
+    assert!(t.reduction_percent > 0.0);
+    assert!(t.plan_mean_alpha < t.alpha_max);
+}
