@@ -372,6 +372,28 @@ fn normalized<T: Real, const N: usize>(
     Ok(Some((a / norm, b / norm, norm)))
 }
 
+/// Row `i` as [`normalized`] gives it, or `None` when it is zero or the direction `d` does
+/// not move towards it (`aᵀd ≤ 0`, so it cannot block a step along `d`).
+fn unit_if_ahead<T: Real, const N: usize>(
+    rows: &impl LpRows<T, N>,
+    i: usize,
+    d: &SVector<T, N>,
+) -> Result<Option<(SVector<T, N>, T)>, LpError> {
+    let (a, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
+    if !(a.iter().all(|v| v.is_finite()) && b.is_finite()) {
+        return Err(LpError::NonFiniteRow(i));
+    }
+    if a.dot(d) <= T::zero() {
+        return Ok(None);
+    }
+    let norm = a.norm();
+    let tiny = T::lit(1.0e-30);
+    if !norm.is_finite() || norm <= tiny {
+        return Ok(None);
+    }
+    Ok(Some((a / norm, b / norm)))
+}
+
 /// Violation of a unit row beyond its tolerance (`≤ 0` means satisfied).
 fn violation<T: Real, const N: usize>(
     a: &SVector<T, N>,
@@ -513,7 +535,11 @@ impl<T: Real, const N: usize> Active<T, N> {
                     if self.w.contains(&j) {
                         continue;
                     }
-                    let Some((a, b, _)) = normalized(rows, j)? else {
+                    // Only rows the step moves towards (`aᵀd > 0`) can block it: the others
+                    // are skipped before their normalisation (a square root and N + 1
+                    // divisions), the inner loop of SMID on a target. For the rest the unit
+                    // row is formed exactly as `normalized` forms it.
+                    let Some((a, b)) = unit_if_ahead(rows, j, &d)? else {
                         continue;
                     };
                     let ad = a.dot(&d);
