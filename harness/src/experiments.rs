@@ -100,7 +100,8 @@ pub struct EffortTable {
     pub wall_seconds: f64,
 }
 
-/// One flight of `reference` with bandwidth `alpha`; returns (effort, violations).
+/// One flight of `reference` with bandwidth `alpha` from the reference's start offset by
+/// `(ỹ0, dỹ0/dt)`; returns the effort `∫‖u + g‖²dt` and the run's summary.
 #[allow(clippy::too_many_arguments)]
 fn fly(
     sc: &CollisionScenario,
@@ -108,8 +109,9 @@ fn fly(
     alpha: Box<dyn BandwidthProfile<3>>,
     drag: f64,
     disturbance: Disturbance<3>,
+    offset: (Vector3<f64>, Vector3<f64>),
     cfg: &LoopConfig,
-) -> Result<(f64, usize), String> {
+) -> Result<(f64, crate::closed_loop::RunSummary), String> {
     let theta =
         ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi)).map_err(|e| e.to_string())?;
     let unc = Uncertainty::new(theta, Vector3::repeat(sc.disturbance_bound))
@@ -134,7 +136,7 @@ fn fly(
             .map_err(|e| e.to_string())?,
         disturbance,
         sensor: AccelSensor::new(Vector3::zeros(), NoiseMode::Uniform, 0),
-        x0: OutputState::new(r0.y, r0.ydot),
+        x0: OutputState::new(r0.y + offset.0, r0.ydot + offset.1),
         tube0: (Vector3::from(sc.phi0), Vector3::from(sc.omega0)),
     };
     let mut effort = 0.0;
@@ -145,12 +147,20 @@ fn fly(
     if summary.firmware_errors > 0 {
         return Err(summary.first_error.unwrap_or_default());
     }
-    Ok((effort, summary.violations))
+    Ok((effort, summary))
 }
 
-/// Table 4.2 on a collision scenario (module docs).
-pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<EffortTable, String> {
-    let start = std::time::Instant::now();
+/// The plan of a collision scenario as a flyable reference and bandwidth profile.
+fn flyable(
+    sc: &CollisionScenario,
+) -> Result<
+    (
+        host_planner::trajectory::CubicSpline<3>,
+        PiecewiseLinearAlpha<3>,
+        f64,
+    ),
+    String,
+> {
     let mut problem = CollisionProblem::new(sc)?;
     let (plan, iterate) = problem.solve(&ScpSettings::default());
     if !(plan.status.is_usable() && plan.certificate.certified) {
@@ -161,7 +171,14 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
     let alpha_knots: Vec<Vector3<f64>> = (0..plan.t.len())
         .map(|k| Vector3::from_fn(|i, _| plan.outputs[i].alpha[k]))
         .collect();
-    let optimised = PiecewiseLinearAlpha::new(plan.t.clone(), alpha_knots)?;
+    let alpha = PiecewiseLinearAlpha::new(plan.t.clone(), alpha_knots)?;
+    Ok((reference, alpha, plan.mean_alpha()))
+}
+
+/// Table 4.2 on a collision scenario (module docs).
+pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<EffortTable, String> {
+    let start = std::time::Instant::now();
+    let (reference, optimised, plan_mean_alpha) = flyable(sc)?;
     let mut cfg = drag_timing(sc.t_final);
     cfg.smid_sample_every = 0;
     cfg.log_every = 1;
@@ -182,22 +199,32 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
                     noise_seed,
                 )
             };
-            let (e_opt, v_opt) = fly(
+            let none = (Vector3::zeros(), Vector3::zeros());
+            let (e_opt, r_opt) = fly(
                 sc,
                 &reference,
                 Box::new(optimised.clone()),
                 drag,
                 disturbance(),
+                none,
                 &cfg,
             )?;
             let fixed = AlphaProfile::constant(Vector3::repeat(sc.alpha_hi));
-            let (e_max, v_max) = fly(sc, &reference, Box::new(fixed), drag, disturbance(), &cfg)?;
+            let (e_max, r_max) = fly(
+                sc,
+                &reference,
+                Box::new(fixed),
+                drag,
+                disturbance(),
+                none,
+                &cfg,
+            )?;
             Ok(EffortRun {
                 run: i,
                 drag,
                 optimised: e_opt,
                 static_alpha_max: e_max,
-                violations: v_opt + v_max,
+                violations: r_opt.violations + r_max.violations,
             })
         })
         .collect();
@@ -208,7 +235,7 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
     Ok(EffortTable {
         runs,
         seed,
-        plan_mean_alpha: plan.mean_alpha(),
+        plan_mean_alpha,
         alpha_max: sc.alpha_hi,
         optimised: so,
         static_alpha_max: sm,
@@ -222,4 +249,226 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
         per_run,
         wall_seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Which runs a shard holds: run `i` belongs to shard `index` of `count` when
+/// `i mod count = index` (any batch scheduler can run the shards independently; every run
+/// draws from its own stream, so the union is the same as one campaign).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct Shard {
+    /// `0..count`.
+    pub index: usize,
+    /// Number of shards (≥ 1).
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    /// `I/K` with `I < K`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (i, k) = s.split_once('/').ok_or("a shard is I/K, e.g. 0/4")?;
+        let (index, count): (usize, usize) = (
+            i.trim()
+                .parse()
+                .map_err(|_| format!("bad shard index {i:?}"))?,
+            k.trim()
+                .parse()
+                .map_err(|_| format!("bad shard count {k:?}"))?,
+        );
+        if count == 0 || index >= count {
+            return Err(format!("shard {index}/{count}: need 0 ≤ I < K"));
+        }
+        Ok(Self { index, count })
+    }
+}
+
+/// One Monte Carlo flight of a scenario's plan.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct PlanRun {
+    /// Run index.
+    pub run: usize,
+    /// True `C_d`.
+    pub drag: f64,
+    /// Disturbance kind.
+    pub disturbance: String,
+    /// Fine-grid points outside the tube.
+    pub violations: usize,
+    /// `max |s|/Φ`.
+    pub max_s_over_phi: f64,
+    /// `max |ỹ|/Ω`.
+    pub max_err_over_omega: f64,
+    /// `∫‖u + g‖² dt`.
+    pub effort: f64,
+}
+
+/// A shard of a scenario Monte Carlo campaign (or, merged, the whole campaign).
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct PlanCampaign {
+    /// Scenario name.
+    pub scenario: String,
+    /// Seed.
+    pub seed: u64,
+    /// Runs in the campaign (all shards).
+    pub runs: usize,
+    /// The shards this record holds.
+    pub shards: Vec<Shard>,
+    /// Runs with a fine-grid tube violation.
+    pub runs_with_violations: usize,
+    /// Largest `|s|/Φ`.
+    pub max_s_over_phi: f64,
+    /// Largest `|ỹ|/Ω`.
+    pub max_err_over_omega: f64,
+    /// Runs with an adversarial disturbance.
+    pub adversarial_runs: usize,
+    /// Every run, by index.
+    pub per_run: Vec<PlanRun>,
+    /// Wall time (s; summed over shards when merged).
+    pub wall_seconds: f64,
+}
+
+impl PlanCampaign {
+    fn summarise(&mut self) {
+        self.per_run.sort_by_key(|r| r.run);
+        self.runs_with_violations = self.per_run.iter().filter(|r| r.violations > 0).count();
+        self.max_s_over_phi = self
+            .per_run
+            .iter()
+            .map(|r| r.max_s_over_phi)
+            .fold(0.0, f64::max);
+        self.max_err_over_omega = self
+            .per_run
+            .iter()
+            .map(|r| r.max_err_over_omega)
+            .fold(0.0, f64::max);
+        self.adversarial_runs = self
+            .per_run
+            .iter()
+            .filter(|r| r.disturbance.starts_with("BangBang") || r.disturbance == "SignOfS")
+            .count();
+    }
+    /// Combines shards of one campaign: same scenario, seed and size, no run twice.
+    pub fn merge(parts: Vec<PlanCampaign>) -> Result<PlanCampaign, String> {
+        let mut it = parts.into_iter();
+        let mut out = it.next().ok_or("nothing to merge")?;
+        for p in it {
+            if p.scenario != out.scenario || p.seed != out.seed || p.runs != out.runs {
+                return Err(format!(
+                    "shards of different campaigns: {}/{}/{} and {}/{}/{}",
+                    out.scenario, out.seed, out.runs, p.scenario, p.seed, p.runs
+                ));
+            }
+            out.shards.extend(p.shards);
+            out.per_run.extend(p.per_run);
+            out.wall_seconds += p.wall_seconds;
+        }
+        out.summarise();
+        if out.per_run.windows(2).any(|w| w[0].run == w[1].run) {
+            return Err("a run appears in two shards".into());
+        }
+        Ok(out)
+    }
+    /// Whether every run of the campaign is present.
+    pub fn complete(&self) -> bool {
+        self.per_run.len() == self.runs
+    }
+}
+
+/// A Monte Carlo campaign of a collision scenario's plan: `runs` flights (those of `shard`)
+/// with the true `C_d` uniform in the box, a random admissible disturbance (a third
+/// adversarial: bang-bang or `D·sign(s)`; otherwise white noise, sinusoid, constant or
+/// uniform) and a random initial error inside `(Φ0, Ω0)`; the tube is checked on the
+/// fine grid. `progress` is called after each run.
+pub fn collision_campaign(
+    name: &str,
+    sc: &CollisionScenario,
+    runs: usize,
+    seed: u64,
+    shard: Shard,
+    progress: &(dyn Fn() + Sync),
+) -> Result<PlanCampaign, String> {
+    let start = std::time::Instant::now();
+    let (reference, alpha, _) = flyable(sc)?;
+    let mut cfg = drag_timing(sc.t_final);
+    cfg.smid_sample_every = 0;
+    cfg.log_every = 1;
+    let mine: Vec<usize> = (0..runs)
+        .filter(|i| i % shard.count == shard.index)
+        .collect();
+    let per_run: Vec<Result<PlanRun, String>> = mine
+        .into_par_iter()
+        .map(|i| {
+            let mut rng = run_rng(seed, i as u64);
+            let drag = rng.random_range(sc.cd_lo..=sc.cd_hi);
+            let kind = if rng.random_bool(1.0 / 3.0) {
+                if rng.random_bool(0.5) {
+                    DisturbanceKind::SignOfS
+                } else {
+                    DisturbanceKind::BangBang {
+                        mean_switch_s: rng.random_range(0.2..2.0),
+                    }
+                }
+            } else {
+                match rng.random_range(0..4) {
+                    0 => DisturbanceKind::WhiteNoise {
+                        hold_s: rng.random_range(0.01..0.2),
+                        sigma: rng.random_range(0.2..1.0),
+                    },
+                    1 => DisturbanceKind::Sinusoid {
+                        frequency_hz: rng.random_range(0.05..2.0),
+                    },
+                    2 => DisturbanceKind::Constant,
+                    _ => DisturbanceKind::UniformRandom {
+                        hold_s: rng.random_range(0.01..0.5),
+                    },
+                }
+            };
+            let d = Disturbance::new(
+                kind,
+                Vector3::repeat(sc.disturbance_bound),
+                sc.t_final + 1.0,
+                rng.random(),
+            );
+            // ỹ0 within Ω0 and s0 = dỹ0/dt + λỹ0 within Φ0 (strictly inside: 0.99).
+            let e0 = Vector3::from_fn(|i, _| 0.99 * sc.omega0[i] * rng.random_range(-1.0..=1.0));
+            let s0 = Vector3::from_fn(|i, _| 0.99 * sc.phi0[i] * rng.random_range(-1.0..=1.0));
+            let edot0 = s0 - e0 * sc.lambda;
+            let (effort, r) = fly(
+                sc,
+                &reference,
+                Box::new(alpha.clone()),
+                drag,
+                d,
+                (e0, edot0),
+                &cfg,
+            )?;
+            progress();
+            Ok(PlanRun {
+                run: i,
+                drag,
+                disturbance: format!("{kind:?}")
+                    .split([' ', '{'])
+                    .next()
+                    .unwrap_or("")
+                    .to_string(),
+                violations: r.violations,
+                max_s_over_phi: r.max_s_over_phi,
+                max_err_over_omega: r.max_err_over_omega,
+                effort,
+            })
+        })
+        .collect();
+    let mut c = PlanCampaign {
+        scenario: name.to_string(),
+        seed,
+        runs,
+        shards: vec![shard],
+        runs_with_violations: 0,
+        max_s_over_phi: 0.0,
+        max_err_over_omega: 0.0,
+        adversarial_runs: 0,
+        per_run: per_run.into_iter().collect::<Result<Vec<_>, _>>()?,
+        wall_seconds: start.elapsed().as_secs_f64(),
+    };
+    c.summarise();
+    Ok(c)
 }

@@ -53,9 +53,19 @@ enum Command {
     },
     /// Monte Carlo tube-invariance campaign over random scenarios.
     Montecarlo {
-        /// Model to fly.
-        #[arg(long, value_enum)]
-        model: ModelArg,
+        /// A collision scenario file: fly its certified plan (random C_d, disturbances, initial
+        /// errors). Without it, `--model` flies random built-in scenarios.
+        scenario: Option<PathBuf>,
+        /// Model to fly (random built-in scenarios).
+        #[arg(long, value_enum, required_unless_present = "scenario")]
+        model: Option<ModelArg>,
+        /// Only the runs of shard I of K (`i mod K = I`), e.g. `--shard 0/4`; combine with
+        /// `harness merge` (scenario campaigns).
+        #[arg(long)]
+        shard: Option<harness::experiments::Shard>,
+        /// Output folder of a scenario campaign (`montecarlo-I-of-K.json`, `.csv`).
+        #[arg(long, default_value = "out/montecarlo")]
+        out: PathBuf,
         /// Number of runs.
         #[arg(long, default_value_t = 100)]
         runs: usize,
@@ -69,6 +79,17 @@ enum Command {
         #[arg(long)]
         threads: Option<usize>,
         /// Print the summary as a JSON object on the last stdout line.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Combines shard files of one scenario Monte Carlo campaign.
+    Merge {
+        /// The shards' JSON files.
+        files: Vec<PathBuf>,
+        /// The merged JSON (a CSV is written beside it).
+        #[arg(long, default_value = "out/montecarlo/merged.json")]
+        out: PathBuf,
+        /// Print the merged summary as JSON on the last line.
         #[arg(long)]
         json: bool,
     },
@@ -228,8 +249,12 @@ fn main() -> std::process::ExitCode {
             };
             hil_command(&scenario, &opts, matches!(link, LinkArg::Qemu), &out, json)
         }
+        Command::Merge { files, out, json } => merge_command(&files, &out, json),
         Command::Montecarlo {
+            scenario,
             model,
+            shard,
+            out,
             runs,
             seed,
             float,
@@ -245,9 +270,12 @@ fn main() -> std::process::ExitCode {
                     return std::process::ExitCode::FAILURE;
                 }
             }
+            if let Some(path) = scenario {
+                return scenario_montecarlo(&path, runs, seed, shard, &out, json);
+            }
             let model = match model {
-                ModelArg::WingRock => ModelKind::WingRock,
-                ModelArg::Drag3d => ModelKind::Drag3d,
+                Some(ModelArg::WingRock) => ModelKind::WingRock,
+                Some(ModelArg::Drag3d) | None => ModelKind::Drag3d,
             };
             let float = match float {
                 FloatArg::F32 => FloatKind::F32,
@@ -992,4 +1020,158 @@ fn reproduce(
         println!("{}", serde_json::Value::Object(results));
     }
     Ok(ok)
+}
+
+fn write_campaign(
+    c: &harness::experiments::PlanCampaign,
+    json_path: &std::path::Path,
+) -> Result<(), String> {
+    if let Some(dir) = json_path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(
+        json_path,
+        serde_json::to_string(c).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| format!("{}: {e}", json_path.display()))?;
+    let mut w =
+        csv::Writer::from_path(json_path.with_extension("csv")).map_err(|e| e.to_string())?;
+    for r in &c.per_run {
+        w.serialize(r).map_err(|e| e.to_string())?;
+    }
+    w.flush().map_err(|e| e.to_string())
+}
+
+fn print_campaign(c: &harness::experiments::PlanCampaign) {
+    println!(
+        "Monte Carlo of {} (seed {}): {} of {} runs here (shards {:?}), {} adversarial",
+        c.scenario,
+        c.seed,
+        c.per_run.len(),
+        c.runs,
+        c.shards
+            .iter()
+            .map(|s| format!("{}/{}", s.index, s.count))
+            .collect::<Vec<_>>(),
+        c.adversarial_runs
+    );
+    println!("  runs with a tube violation {}", c.runs_with_violations);
+    println!(
+        "  max |s|/Phi {:.4}, max |e|/Omega {:.4}",
+        c.max_s_over_phi, c.max_err_over_omega
+    );
+    println!("  wall time {:.1} s", c.wall_seconds);
+}
+
+fn scenario_montecarlo(
+    path: &std::path::Path,
+    runs: usize,
+    seed: u64,
+    shard: Option<harness::experiments::Shard>,
+    out: &std::path::Path,
+    json: bool,
+) -> std::process::ExitCode {
+    let sc = match host_planner::scenario::Scenario::load(path) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    let Some(c) = &sc.collision else {
+        eprintln!(
+            "error: {}: scenario Monte Carlo flies collision scenarios only",
+            path.display()
+        );
+        return std::process::ExitCode::from(2);
+    };
+    let shard = shard.unwrap_or(harness::experiments::Shard { index: 0, count: 1 });
+    let mine = (0..runs).filter(|i| i % shard.count == shard.index).count() as u64;
+    let bar = indicatif::ProgressBar::new(mine);
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let tick = || bar.inc(1);
+    let result = harness::experiments::collision_campaign(&sc.name, c, runs, seed, shard, &tick);
+    bar.finish_and_clear();
+    let campaign = match result {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            return std::process::ExitCode::from(2);
+        }
+    };
+    print_campaign(&campaign);
+    let file = out.join(format!(
+        "montecarlo-{}-of-{}.json",
+        shard.index, shard.count
+    ));
+    if let Err(e) = write_campaign(&campaign, &file) {
+        eprintln!("error: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
+    println!("  wrote {} and .csv", file.display());
+    if json {
+        let mut v = serde_json::to_value(&campaign).unwrap_or_default();
+        if let Some(o) = v.as_object_mut() {
+            o.remove("per_run");
+        }
+        println!("{v}");
+    }
+    if campaign.runs_with_violations == 0 {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
+}
+
+fn merge_command(files: &[PathBuf], out: &std::path::Path, json: bool) -> std::process::ExitCode {
+    let mut parts = Vec::new();
+    for f in files {
+        let text = match std::fs::read_to_string(f) {
+            Ok(t) => t,
+            Err(e) => {
+                eprintln!("error: {}: {e}", f.display());
+                return std::process::ExitCode::from(2);
+            }
+        };
+        match serde_json::from_str::<harness::experiments::PlanCampaign>(&text) {
+            Ok(p) => parts.push(p),
+            Err(e) => {
+                eprintln!("error: {}: not a campaign shard: {e}", f.display());
+                return std::process::ExitCode::from(2);
+            }
+        }
+    }
+    let merged = match harness::experiments::PlanCampaign::merge(parts) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    print_campaign(&merged);
+    if !merged.complete() {
+        println!(
+            "  incomplete: {} of {} runs",
+            merged.per_run.len(),
+            merged.runs
+        );
+    }
+    if let Err(e) = write_campaign(&merged, out) {
+        eprintln!("error: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
+    if json {
+        let mut v = serde_json::to_value(&merged).unwrap_or_default();
+        if let Some(o) = v.as_object_mut() {
+            o.remove("per_run");
+        }
+        println!("{v}");
+    }
+    if merged.runs_with_violations == 0 && merged.complete() {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
 }

@@ -15,3 +15,22 @@ fn optimised_bandwidth_needs_less_effort_than_static_alpha_max() {
     assert!(t.reduction_percent > 0.0);
     assert!(t.plan_mean_alpha < t.alpha_max);
 }
+
+/// A campaign split into shards and merged is the campaign run whole: the same runs, the
+/// same results (each run draws from its own stream); a run in two shards is refused.
+#[test]
+fn sharded_campaign_merges_into_the_whole_campaign() {
+    use harness::experiments::{collision_campaign, PlanCampaign, Shard};
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/collision-dtmpc.toml");
+    let sc = Scenario::load(&path).unwrap().collision.unwrap();
+    let whole = collision_campaign("c", &sc, 12, 5, Shard { index: 0, count: 1 }, &|| {}).unwrap();
+    let parts: Vec<PlanCampaign> = (0..3)
+        .map(|i| collision_campaign("c", &sc, 12, 5, Shard { index: i, count: 3 }, &|| {}).unwrap())
+        .collect();
+    let merged = PlanCampaign::merge(parts.clone()).unwrap();
+    assert!(merged.complete());
+    assert_eq!(merged.per_run, whole.per_run);
+    assert_eq!(merged.runs_with_violations, 0);
+    assert!(PlanCampaign::merge(vec![parts[0].clone(), parts[0].clone()]).is_err());
+}
