@@ -18,6 +18,7 @@
 //! | [`qemu`] | the node as Cortex-M4F firmware under QEMU: build, start, lock-step link, timeouts |
 //! | [`elf`] | flash, static RAM and panic symbols of a firmware ELF |
 //! | [`experiments`] | the thesis's experiments reproduced (Table 4.2) |
+//! | [`plots`] | figures (SVG): the top view of a planar plan with its tube |
 //! | [`missions`] | the ADTMPC collision and wing-rock missions, node configurations |
 #![deny(missing_docs)]
 
@@ -31,6 +32,7 @@ pub mod link;
 pub mod missions;
 pub mod montecarlo;
 pub mod plant;
+pub mod plots;
 pub mod qemu;
 pub use host_planner::trajectory as reference;
 pub mod scenarios;

@@ -141,9 +141,10 @@ enum Command {
         json: bool,
     },
     /// Regenerates a thesis table or figure into an output folder (CSV + JSON).
-    /// Implemented: `table-4.2` (closed-loop effort, optimised α vs static α_max); `all`.
+    /// Implemented: `table-4.2` (closed-loop effort, optimised α vs static α_max), `fig-4-1`,
+    /// `fig-4-4` (top views of the plans, SVG); `all`.
     Reproduce {
-        /// Which: `table-4.2` or `all`.
+        /// Which: `table-4.2`, `fig-4-1`, `fig-4-4` or `all`.
         id: String,
         /// Monte Carlo runs (the thesis: 1000).
         #[arg(long, default_value_t = 1000)]
@@ -957,7 +958,7 @@ fn reproduce(
     out: &std::path::Path,
     json: bool,
 ) -> Result<bool, String> {
-    let ids = ["table-4.2"];
+    let ids = ["table-4.2", "fig-4-1", "fig-4-4"];
     let chosen: Vec<&str> = match id {
         "all" => ids.to_vec(),
         x if ids.contains(&x) => vec![x],
@@ -1013,7 +1014,50 @@ fn reproduce(
                 ok &= t.runs_with_violations == 0;
                 results.insert(id.into(), brief);
             }
-            _ => unreachable!("ids are checked above"),
+            "fig-4-1" | "fig-4-4" => {
+                // Fig. 4-1: collision-dtmpc (bandwidth optimised), coloured by bandwidth.
+                // Fig. 4-4: collision-fixed-alpha (alpha = 2, minimum time), coloured by speed.
+                let (file, colouring, title) = if id == "fig-4-1" {
+                    (
+                        "collision-dtmpc.toml",
+                        harness::plots::Colouring::Bandwidth,
+                        "Fig. 4-1: DTMPC, optimised bandwidth",
+                    )
+                } else {
+                    (
+                        "collision-fixed-alpha.toml",
+                        harness::plots::Colouring::Speed,
+                        "Fig. 4-4: alpha fixed, minimum time",
+                    )
+                };
+                let sc = host_planner::scenario::Scenario::load(&root.join(file))
+                    .map_err(|e| e.to_string())?;
+                let c = sc.collision.ok_or("no [collision]")?;
+                let plan = if c.minimum_time.is_some() {
+                    host_planner::problems::collision::minimum_time(
+                        &c,
+                        &host_planner::scp::ScpSettings::default(),
+                    )?
+                    .plan
+                } else {
+                    host_planner::problems::collision::CollisionProblem::new(&c)?
+                        .solve(&host_planner::scp::ScpSettings::default())
+                        .0
+                };
+                if !(plan.status.is_usable() && plan.certificate.certified) {
+                    return Err(format!("{file}: no certified plan: {:?}", plan.status));
+                }
+                let svg = out.join(format!("{id}.svg"));
+                harness::plots::plan_top_view(&plan, &c.obstacles, colouring, title, &svg)?;
+                harness::csvlog::write_plan(&out.join(format!("{id}.csv")), &plan)
+                    .map_err(|e| e.to_string())?;
+                let brief = serde_json::json!({"scenario": sc.name, "t_final": plan.t.last(), "mean_alpha": plan.mean_alpha(), "max_omega": plan.max_omega(), "certified": plan.certificate.certified});
+                std::fs::write(out.join(format!("{id}.json")), brief.to_string())
+                    .map_err(|e| e.to_string())?;
+                println!("{title}: wrote {} (+ .csv, .json)", svg.display());
+                results.insert(id.into(), brief);
+            }
+            other => return Err(format!("unknown id {other:?}")),
         }
     }
     if json {
