@@ -472,3 +472,64 @@ pub fn collision_campaign(
     c.summarise();
     Ok(c)
 }
+
+/// One row of Table 6.2: the `C_d` box after a run at noise level `N`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct NoiseRow {
+    /// `N / D`.
+    pub noise_over_d: f64,
+    /// Final box.
+    pub cd_lo: f64,
+    /// Final box.
+    pub cd_hi: f64,
+    /// Estimate (the box's centre).
+    pub estimate: f64,
+    /// `|estimate − 0.15|`.
+    pub error: f64,
+    /// Half width of the box (the error bound).
+    pub bound: f64,
+    /// Width reduction (percent).
+    pub reduction_percent: f64,
+    /// The thesis's reduction (percent).
+    pub thesis_percent: f64,
+    /// Fine-grid tube violations.
+    pub violations: usize,
+    /// SMID faults.
+    pub smid_faults: u32,
+    /// Tube kept, truth never excluded, box never grew.
+    pub sound: bool,
+}
+
+/// Table 6.2: `C_d` identification at `N = 0, D/2, D, 2D, 5D` over `duration` seconds
+/// ([`crate::scenarios::smid_drag`]), firmware in `f32` or (`double`) `f64`.
+pub fn table_6_2(duration: f64, double: bool) -> Vec<NoiseRow> {
+    use crate::scenarios::smid_drag;
+    let thesis = [100.0, 96.0, 94.4, 91.2, 82.4];
+    [0.0, 0.5, 1.0, 2.0, 5.0]
+        .into_iter()
+        .zip(thesis)
+        .map(|(factor, thesis_percent)| {
+            let s = if double {
+                let (sc, cfg) = smid_drag::<f64>(factor, duration);
+                run::<f64, 3, 1, _, _>(sc, &cfg, |_| {})
+            } else {
+                let (sc, cfg) = smid_drag::<f32>(factor, duration);
+                run::<f32, 3, 1, _, _>(sc, &cfg, |_| {})
+            };
+            let (lo, hi) = (s.theta_lo[0], s.theta_hi[0]);
+            NoiseRow {
+                noise_over_d: factor,
+                cd_lo: lo,
+                cd_hi: hi,
+                estimate: 0.5 * (lo + hi),
+                error: (0.5 * (lo + hi) - 0.15).abs(),
+                bound: 0.5 * (hi - lo),
+                reduction_percent: 100.0 * s.reduction()[0],
+                thesis_percent,
+                violations: s.violations,
+                smid_faults: s.smid_faults,
+                sound: s.inside() && s.smid_truth_excluded == 0 && s.smid_box_grew == 0,
+            }
+        })
+        .collect()
+}

@@ -142,9 +142,10 @@ enum Command {
     },
     /// Regenerates a thesis table or figure into an output folder (CSV + JSON).
     /// Implemented: `table-4.2` (closed-loop effort, optimised α vs static α_max), `fig-4-1`,
-    /// `fig-4-4` (top views of the plans, SVG); `all`.
+    /// `fig-4-4`, `fig-6-2` (top views of the plans, SVG), `table-6.2` (C_d vs noise),
+    /// `table-6.4` (wing-rock reductions); `all`.
     Reproduce {
-        /// Which: `table-4.2`, `fig-4-1`, `fig-4-4` or `all`.
+        /// Which: `table-4.2`, `fig-4-1`, `fig-4-4`, `fig-6-2`, `table-6.2`, `table-6.4` or `all`.
         id: String,
         /// Monte Carlo runs (the thesis: 1000).
         #[arg(long, default_value_t = 1000)]
@@ -413,38 +414,34 @@ fn run_demo(out: &PathBuf, float: FloatArg, json: bool) -> std::process::ExitCod
 }
 
 fn smid_sweep(duration: f64, float: FloatArg, json: bool) -> std::process::ExitCode {
-    use harness::scenarios::smid_drag;
-    let thesis = [100.0, 96.0, 94.4, 91.2, 82.4];
-    println!("C_d identification, {duration} s, true C_d = 0.15, box [0, 0.5] (thesis Table 6.2)");
-    println!("  N/D   C_d box                 reduction   thesis   tube violations");
-    let mut rows = Vec::new();
-    let mut ok = true;
-    for (k, factor) in [0.0, 0.5, 1.0, 2.0, 5.0].into_iter().enumerate() {
-        let s: RunSummary = match float {
-            FloatArg::F32 => {
-                let (sc, cfg) = smid_drag::<f32>(factor, duration);
-                run::<f32, 3, 1, _, _>(sc, &cfg, |_| {})
-            }
-            FloatArg::F64 => {
-                let (sc, cfg) = smid_drag::<f64>(factor, duration);
-                run::<f64, 3, 1, _, _>(sc, &cfg, |_| {})
-            }
-        };
-        let red = 100.0 * s.reduction()[0];
-        println!(
-            "  {factor:<4}  [{:.5}, {:.5}]   {red:6.2} %   {:5.1} %   {}",
-            s.theta_lo[0], s.theta_hi[0], thesis[k], s.violations
-        );
-        ok &= s.inside() && s.smid_truth_excluded == 0 && s.smid_box_grew == 0;
-        rows.push(serde_json::json!({"noise_over_d": factor, "cd_lo": s.theta_lo[0], "cd_hi": s.theta_hi[0], "reduction_percent": red, "thesis_percent": thesis[k], "violations": s.violations, "smid_faults": s.smid_faults}));
-    }
+    let rows = harness::experiments::table_6_2(duration, matches!(float, FloatArg::F64));
+    print_table_6_2(duration, &rows);
     if json {
-        println!("{}", serde_json::Value::Array(rows));
+        println!("{}", serde_json::to_string(&rows).unwrap_or_default());
     }
-    if ok {
+    if rows.iter().all(|r| r.sound) {
         std::process::ExitCode::SUCCESS
     } else {
         std::process::ExitCode::FAILURE
+    }
+}
+
+fn print_table_6_2(duration: f64, rows: &[harness::experiments::NoiseRow]) {
+    println!("C_d identification, {duration} s, true C_d = 0.15, box [0, 0.5] (thesis Table 6.2)");
+    println!("  N/D   C_d box                 estimate  error     bound     reduction   thesis   tube violations");
+    for r in rows {
+        println!(
+            "  {:<4}  [{:.5}, {:.5}]   {:.5}   {:.5}   {:.5}   {:6.2} %   {:5.1} %   {}",
+            r.noise_over_d,
+            r.cd_lo,
+            r.cd_hi,
+            r.estimate,
+            r.error,
+            r.bound,
+            r.reduction_percent,
+            r.thesis_percent,
+            r.violations
+        );
     }
 }
 
@@ -958,7 +955,14 @@ fn reproduce(
     out: &std::path::Path,
     json: bool,
 ) -> Result<bool, String> {
-    let ids = ["table-4.2", "fig-4-1", "fig-4-4"];
+    let ids = [
+        "table-4.2",
+        "fig-4-1",
+        "fig-4-4",
+        "fig-6-2",
+        "table-6.2",
+        "table-6.4",
+    ];
     let chosen: Vec<&str> = match id {
         "all" => ids.to_vec(),
         x if ids.contains(&x) => vec![x],
@@ -1056,6 +1060,117 @@ fn reproduce(
                     .map_err(|e| e.to_string())?;
                 println!("{title}: wrote {} (+ .csv, .json)", svg.display());
                 results.insert(id.into(), brief);
+            }
+            "fig-6-2" => {
+                // Fig. 6-2: minimum time with the initial and with the SMID-shrunk box.
+                let mut brief = serde_json::Map::new();
+                for (file, name) in [
+                    ("adtmpc-min-time.toml", "initial box"),
+                    ("adtmpc-min-time-shrunk.toml", "shrunk box"),
+                ] {
+                    let sc = host_planner::scenario::Scenario::load(&root.join(file))
+                        .map_err(|e| e.to_string())?;
+                    let c = sc.collision.ok_or("no [collision]")?;
+                    let m = host_planner::problems::collision::minimum_time(
+                        &c,
+                        &host_planner::scp::ScpSettings::default(),
+                    )?;
+                    let stem = format!("fig-6-2-{}", sc.name);
+                    let title = format!(
+                        "Fig. 6-2: minimum time, C_d in [{}, {}] ({name}): {:.2} s",
+                        c.cd_lo,
+                        c.cd_hi,
+                        m.t_min_feasible.unwrap_or(f64::NAN)
+                    );
+                    harness::plots::plan_top_view(
+                        &m.plan,
+                        &c.obstacles,
+                        harness::plots::Colouring::Speed,
+                        &title,
+                        &out.join(format!("{stem}.svg")),
+                    )?;
+                    harness::csvlog::write_plan(&out.join(format!("{stem}.csv")), &m.plan)
+                        .map_err(|e| e.to_string())?;
+                    println!(
+                        "{title}: wrote {}",
+                        out.join(format!("{stem}.svg")).display()
+                    );
+                    brief.insert(sc.name.clone(), serde_json::json!({"cd_lo": c.cd_lo, "cd_hi": c.cd_hi, "t_min_feasible": m.t_min_feasible, "t_max_infeasible": m.t_max_infeasible}));
+                }
+                let brief = serde_json::Value::Object(brief);
+                std::fs::write(out.join("fig-6-2.json"), brief.to_string())
+                    .map_err(|e| e.to_string())?;
+                results.insert(id.into(), brief);
+            }
+            "table-6.2" => {
+                let rows = harness::experiments::table_6_2(20.0, false);
+                print_table_6_2(20.0, &rows);
+                let mut w =
+                    csv::Writer::from_path(out.join("table-6.2.csv")).map_err(|e| e.to_string())?;
+                for r in &rows {
+                    w.serialize(r).map_err(|e| e.to_string())?;
+                }
+                w.flush().map_err(|e| e.to_string())?;
+                let v = serde_json::to_value(&rows).map_err(|e| e.to_string())?;
+                std::fs::write(out.join("table-6.2.json"), v.to_string())
+                    .map_err(|e| e.to_string())?;
+                ok &= rows.iter().all(|r| r.sound);
+                results.insert(id.into(), v);
+            }
+            "table-6.4" => {
+                // Table 6.4: wing-rock ADTMPC host-in-the-loop (in process), N = 0.
+                let sc = host_planner::scenario::Scenario::load(&root.join("wing-rock-dtmpc.toml"))
+                    .map_err(|e| e.to_string())?;
+                let w = sc.wing_rock.ok_or("no [wing_rock]")?;
+                let opts = harness::missions::HilOptions {
+                    noise_over_d: 0.0,
+                    seed: seed.max(1),
+                    faults: Default::default(),
+                    record_trace: false,
+                };
+                let s = harness::missions::wing_rock_hil(
+                    &w,
+                    &opts,
+                    harness::missions::NodeSite::InProcess,
+                    |_| {},
+                )?;
+                let thesis = [98.7, 39.6, 71.3, 0.0];
+                println!("Table 6.4: wing-rock ADTMPC, width reduction of a1..a4 after {:.0} s (host in the loop, N = 0)", s.sim_seconds);
+                let mut rows = Vec::new();
+                for (j, name) in ["a1", "a2", "a3", "a4"].iter().enumerate() {
+                    let r = s.reduction_percent.get(j).copied().unwrap_or(f64::NAN);
+                    println!(
+                        "  {name}: [{:+.4}, {:+.4}] reduced {r:5.1} % (thesis {:5.1} %)",
+                        s.final_theta_lo[j], s.final_theta_hi[j], thesis[j]
+                    );
+                    rows.push(serde_json::json!({"parameter": name, "lo": s.final_theta_lo[j], "hi": s.final_theta_hi[j], "reduction_percent": r, "thesis_percent": thesis[j]}));
+                }
+                let mut wtr =
+                    csv::Writer::from_path(out.join("table-6.4.csv")).map_err(|e| e.to_string())?;
+                wtr.write_record([
+                    "parameter",
+                    "lo",
+                    "hi",
+                    "reduction_percent",
+                    "thesis_percent",
+                ])
+                .map_err(|e| e.to_string())?;
+                for (j, name) in ["a1", "a2", "a3", "a4"].iter().enumerate() {
+                    wtr.write_record([
+                        name.to_string(),
+                        s.final_theta_lo[j].to_string(),
+                        s.final_theta_hi[j].to_string(),
+                        s.reduction_percent[j].to_string(),
+                        thesis[j].to_string(),
+                    ])
+                    .map_err(|e| e.to_string())?;
+                }
+                wtr.flush().map_err(|e| e.to_string())?;
+                let v = serde_json::json!({"rows": rows, "violations": s.violations, "replans": s.replans, "truth_always_inside": s.truth_always_inside});
+                std::fs::write(out.join("table-6.4.json"), v.to_string())
+                    .map_err(|e| e.to_string())?;
+                ok &= s.violations == 0 && s.truth_always_inside;
+                results.insert(id.into(), v);
             }
             other => return Err(format!("unknown id {other:?}")),
         }
