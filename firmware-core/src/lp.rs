@@ -354,22 +354,36 @@ pub fn dual_bound<T: Real, const N: usize>(
     bound.is_finite().then_some(bound)
 }
 
+/// Row `i`, checked finite.
+fn finite_row<T: Real, const N: usize>(
+    rows: &impl LpRows<T, N>,
+    i: usize,
+) -> Result<(SVector<T, N>, T), LpError> {
+    let (a, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
+    if !(a.iter().all(|v| v.is_finite()) && b.is_finite()) {
+        return Err(LpError::NonFiniteRow(i));
+    }
+    Ok((a, b))
+}
+
+/// `(a/‖a‖, b/‖a‖, ‖a‖)`; `None` for a zero row.
+fn unit<T: Real, const N: usize>(a: SVector<T, N>, b: T) -> Option<(SVector<T, N>, T, T)> {
+    let norm = a.norm();
+    // Rows shorter than this are treated as `0 ≤ b` (representable in f32 and f64).
+    let tiny = T::lit(1.0e-30);
+    if !norm.is_finite() || norm <= tiny {
+        return None;
+    }
+    Some((a / norm, b / norm, norm))
+}
+
 /// Row `i` scaled to unit norm: `(a/‖a‖, b/‖a‖, ‖a‖)`; `None` for a zero row.
 fn normalized<T: Real, const N: usize>(
     rows: &impl LpRows<T, N>,
     i: usize,
 ) -> Result<Option<(SVector<T, N>, T, T)>, LpError> {
-    let (a, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
-    if !(a.iter().all(|v| v.is_finite()) && b.is_finite()) {
-        return Err(LpError::NonFiniteRow(i));
-    }
-    let norm = a.norm();
-    // Rows shorter than this are treated as `0 ≤ b` (representable in f32 and f64).
-    let tiny = T::lit(1.0e-30);
-    if !norm.is_finite() || norm <= tiny {
-        return Ok(None);
-    }
-    Ok(Some((a / norm, b / norm, norm)))
+    let (a, b) = finite_row(rows, i)?;
+    Ok(unit(a, b))
 }
 
 /// Row `i` as [`normalized`] gives it, or `None` when it is zero or the direction `d` does
@@ -379,19 +393,11 @@ fn unit_if_ahead<T: Real, const N: usize>(
     i: usize,
     d: &SVector<T, N>,
 ) -> Result<Option<(SVector<T, N>, T)>, LpError> {
-    let (a, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
-    if !(a.iter().all(|v| v.is_finite()) && b.is_finite()) {
-        return Err(LpError::NonFiniteRow(i));
-    }
+    let (a, b) = finite_row(rows, i)?;
     if a.dot(d) <= T::zero() {
         return Ok(None);
     }
-    let norm = a.norm();
-    let tiny = T::lit(1.0e-30);
-    if !norm.is_finite() || norm <= tiny {
-        return Ok(None);
-    }
-    Ok(Some((a / norm, b / norm)))
+    Ok(unit(a, b).map(|(a, b, _)| (a, b)))
 }
 
 /// Violation of a unit row beyond its tolerance (`≤ 0` means satisfied).
