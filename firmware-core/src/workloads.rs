@@ -1,11 +1,16 @@
 //! Deterministic workloads of the firmware kernels, shared by the host benchmarks
 //! (`harness/benches`) and the on-target instruction counts (`firmware/src/bin/measure.rs`),
 //! so both measure the same thing: one controller evaluation per model, and an SMID update
-//! from a full window of cutting slabs (wing rock `p = 4`, drag `p = 1`, `W = 32`).
+//! from a full window of cutting slabs (wing rock `p = 4`, drag `p = 1`, `W = 32`), and a
+//! drag node flying a straight plan (segments, measurements, the node itself).
 
 use crate::boundary_layer::SlidingGains;
 use crate::model::{OutputState, ParamBox, Uncertainty};
 use crate::models::{Drag3d, WingRock};
+use crate::node::{Node, NodeConfig, Outbox};
+use crate::protocol::{
+    values, Frame, Knot, Measurement, Message, ModelUpdate, PlanSegment, KNOTS_PER_SEGMENT,
+};
 use crate::reference::Reference;
 use crate::smid::{Sample, Smid};
 use crate::{InputError, Real};
@@ -132,4 +137,69 @@ pub fn drag_window<T: Real>() -> Result<Smid<T, 3, 1, WINDOW>, InputError> {
         smid.push(&model, &unc, &sample)?;
     }
     Ok(smid)
+}
+
+/// Plan id of [`straight_segment`].
+pub const STRAIGHT_PLAN: u16 = 1;
+
+/// Segment `index` of a straight drag plan: `y* = (0, t, 1)` m, `ẏ* = (0, 1, 0)` m/s,
+/// `α = 2`, knots every 0.5 s; consecutive segments share their boundary knot.
+pub fn straight_segment(index: u16) -> PlanSegment {
+    PlanSegment {
+        plan: STRAIGHT_PLAN,
+        index,
+        last: false,
+        t0_us: 3_500_000 * u32::from(index),
+        dt_us: 500_000,
+        knots: (0..KNOTS_PER_SEGMENT)
+            .map(|k| {
+                let t = 0.5 * (7 * usize::from(index) + k) as f32;
+                Knot {
+                    y: values([0.0, t, 1.0]),
+                    ydot: values([0.0, 1.0, 0.0]),
+                    alpha: values([2.0, 2.0, 2.0]),
+                }
+            })
+            .collect(),
+    }
+}
+
+/// The measurement of a vehicle exactly on the straight plan at `t_us`.
+pub fn straight_measurement(t_us: u32) -> Message {
+    Message::Measurement(Measurement {
+        t_us,
+        y: values([0.0, t_us as f32 * 1e-6, 1.0]),
+        ydot: values([0.0, 1.0, 0.0]),
+        accel: values([0.0; 3]),
+    })
+}
+
+/// The drag node of [`crate::presets::drag3d_adtmpc`] (window 32, 8 segments) holding the
+/// straight plan's model and its first `segments` segments, with telemetry, SMID and the
+/// link timeout off, so that a measurement exercises exactly the control path.
+pub fn drag_node_on_straight_plan<T: Real>(
+    segments: u16,
+) -> Result<Node<T, Drag3d<T>, 3, 1, WINDOW, 8>, InputError> {
+    let cfg = NodeConfig {
+        telemetry_every: 0,
+        smid_sample_every: 0,
+        link_timeout_us: u32::MAX,
+        ..crate::presets::drag3d_adtmpc(0.0)?
+    };
+    let mut node = Node::new(cfg, drag_model())?;
+    let mut out = Outbox::new();
+    let model = ModelUpdate {
+        plan: STRAIGHT_PLAN,
+        theta_lo: values([0.0]),
+        theta_hi: values([0.5]),
+        phi0: values([0.3; 3]),
+        omega0: values([0.1; 3]),
+    };
+    let frames = core::iter::once(Message::ModelUpdate(model))
+        .chain((0..segments).map(|i| Message::PlanSegment(straight_segment(i))));
+    for (seq, message) in (0u16..).zip(frames) {
+        out.clear();
+        node.handle(&Frame { seq, message }, &mut out);
+    }
+    Ok(node)
 }

@@ -89,18 +89,37 @@ pub fn paint_stack() {
     }
 }
 
-/// Bytes of stack ever used below the top of the stack (`_stack_start`).
-pub fn stack_high_water() -> u32 {
+/// The lowest stack address written since the last [`paint_stack`].
+pub fn lowest_touched() -> u32 {
+    let sp = cortex_m::register::msp::read();
+    let mut low = RAM_START;
+    // SAFETY: reading RAM below the live stack.
+    while low < sp && unsafe { (low as *const u32).read_volatile() } == PAINT {
+        low += 4;
+    }
+    low
+}
+
+/// The top of the stack (`_stack_start`).
+pub fn stack_top() -> u32 {
     extern "C" {
         static _stack_start: u32;
     }
-    let top = core::ptr::addr_of!(_stack_start) as u32;
-    let mut low = RAM_START;
-    // SAFETY: reading RAM below the stack.
-    while low < top && unsafe { (low as *const u32).read_volatile() } == PAINT {
-        low += 4;
-    }
-    top - low
+    core::ptr::addr_of!(_stack_start) as u32
+}
+
+/// Bytes of stack ever used below the top of the stack since [`paint_stack`].
+pub fn stack_high_water() -> u32 {
+    stack_top() - lowest_touched()
+}
+
+/// Bytes of stack `f` uses below the caller's frame (paint, run, scan).
+#[inline(never)]
+pub fn stack_of(f: impl FnOnce()) -> u32 {
+    let sp = cortex_m::register::msp::read();
+    paint_stack();
+    f();
+    sp.saturating_sub(lowest_touched())
 }
 
 /// Serves exchanges forever (module docs). An exchange whose host length is `0xFFFF`

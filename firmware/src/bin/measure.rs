@@ -12,23 +12,19 @@ use core::hint::black_box;
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
-use dtmpc_firmware as _; // the panic handler
+use dtmpc_firmware::{paint_stack, stack_high_water, stack_of, stack_top};
 use firmware_core::boundary_layer::BoundaryLayerController;
 use firmware_core::models::WingRock;
-use firmware_core::node::{Node, Outbox};
+use firmware_core::node::Outbox;
 use firmware_core::plan_buffer::{PlanBuffer, Segment};
 use firmware_core::protocol::*;
 use firmware_core::workloads::{
-    drag_control, drag_model, drag_window, wing_rock_control, wing_rock_window,
+    drag_control, drag_model, drag_node_on_straight_plan, drag_window, straight_measurement,
+    straight_segment, wing_rock_control, wing_rock_window,
 };
 
 /// Instructions per SysTick tick under `-icount shift=0` on the mps2-an386 (25 MHz).
 const INSTRUCTIONS_PER_TICK: u32 = 40;
-const PAINT: u32 = 0xA5A5_5A5A;
-
-extern "C" {
-    static _stack_start: u32;
-}
 
 fn ticks() -> u32 {
     cortex_m::peripheral::SYST::get_current()
@@ -42,46 +38,6 @@ fn count(reps: u32, mut f: impl FnMut()) -> u32 {
     }
     let b = ticks();
     (a.wrapping_sub(b) & 0x00FF_FFFF) * INSTRUCTIONS_PER_TICK / reps
-}
-
-/// Peak stack (bytes below the caller's frame) used by `f`: paint, run, scan.
-#[inline(never)]
-fn stack_of(f: impl FnOnce()) -> u32 {
-    let sp = cortex_m::register::msp::read();
-    let bottom = 0x2000_0000u32;
-    let mut p = bottom;
-    while p + 64 < sp {
-        // SAFETY: below the live stack, inside RAM.
-        unsafe { (p as *mut u32).write_volatile(PAINT) };
-        p += 4;
-    }
-    f();
-    let mut low = bottom;
-    // SAFETY: reading the painted region.
-    while low < sp && unsafe { (low as *const u32).read_volatile() } == PAINT {
-        low += 4;
-    }
-    sp - low
-}
-
-fn segment(index: u16) -> PlanSegment {
-    PlanSegment {
-        plan: 1,
-        index,
-        last: false,
-        t0_us: 3_500_000 * u32::from(index),
-        dt_us: 500_000,
-        knots: (0..KNOTS_PER_SEGMENT)
-            .map(|k| {
-                let t = 0.5 * (7 * index as usize + k) as f32;
-                Knot {
-                    y: values([0.0, t, 1.0]),
-                    ydot: values([0.0, 1.0, 0.0]),
-                    alpha: values([2.0, 2.0, 2.0]),
-                }
-            })
-            .collect(),
-    }
 }
 
 #[inline(never)]
@@ -155,7 +111,7 @@ fn measure() -> Option<()> {
     });
     for (name, msg) in [
         ("measurement", meas),
-        ("plan_segment", Message::PlanSegment(segment(2))),
+        ("plan_segment", Message::PlanSegment(straight_segment(2))),
     ] {
         let mut buf = [0u8; MAX_FRAME];
         let enc = count(20, || {
@@ -179,7 +135,7 @@ fn measure() -> Option<()> {
     let mut plans = PlanBuffer::<f32, 3, 8>::new();
     for i in 0..3 {
         plans
-            .push(Segment::from_wire(&segment(i), &limits).ok()?)
+            .push(Segment::from_wire(&straight_segment(i), &limits).ok()?)
             .ok()?;
     }
     let mut t = 3_000_000u32;
@@ -190,67 +146,32 @@ fn measure() -> Option<()> {
     });
     hprintln!("plan_sample={}", n);
     // One whole node step (measurement in, command out) on the drag node.
-    let cfg = firmware_core::presets::drag3d_adtmpc::<f32>(0.0).ok()?;
-    let mut node = Node::<f32, _, 3, 1, 32, 8>::new(
-        firmware_core::node::NodeConfig {
-            telemetry_every: 0,
-            smid_sample_every: 0,
-            ..cfg
-        },
-        drag_model(),
-    )
-    .ok()?;
-    let mut out = Outbox::new();
-    let mu = ModelUpdate {
-        plan: 1,
-        theta_lo: values([0.0]),
-        theta_hi: values([0.5]),
-        phi0: values([0.3; 3]),
-        omega0: values([0.1; 3]),
-    };
-    node.handle(
-        &Frame {
-            seq: 0,
-            message: Message::ModelUpdate(mu),
-        },
-        &mut out,
-    );
-    for i in 0..3 {
-        node.handle(
-            &Frame {
-                seq: 1 + i,
-                message: Message::PlanSegment(segment(i)),
-            },
-            &mut out,
-        );
-    }
+    let mut node = drag_node_on_straight_plan::<f32>(3).ok()?;
     let mut k = 0u32;
     let n = count(100, || {
         k += 1;
-        let t = k * 2000;
-        let m = Message::Measurement(Measurement {
-            t_us: t,
-            y: values([0.0, t as f32 * 1e-6, 1.0]),
-            ydot: values([0.0, 1.0, 0.0]),
-            accel: values([0.0; 3]),
-        });
         let mut out = Outbox::new();
-        node.handle(&Frame { seq: 0, message: m }, &mut out);
+        node.handle(
+            &Frame {
+                seq: 0,
+                message: straight_measurement(k * 2000),
+            },
+            &mut out,
+        );
         black_box(out);
     });
     hprintln!("node_step_drag3d={}", n);
     hprintln!(
         "stack_node_step_drag3d={}",
         stack_of(|| {
-            let t = 900_000;
-            let m = Message::Measurement(Measurement {
-                t_us: t,
-                y: values([0.0, 0.9, 1.0]),
-                ydot: values([0.0, 1.0, 0.0]),
-                accel: values([0.0; 3]),
-            });
             let mut out = Outbox::new();
-            node.handle(&Frame { seq: 0, message: m }, &mut out);
+            node.handle(
+                &Frame {
+                    seq: 0,
+                    message: straight_measurement(900_000),
+                },
+                &mut out,
+            );
             black_box(out);
         })
     );
@@ -259,15 +180,7 @@ fn measure() -> Option<()> {
 
 #[entry]
 fn main() -> ! {
-    // Paint the stack region [RAM start, SP − 256).
-    let sp = cortex_m::register::msp::read();
-    let bottom = 0x2000_0000u32;
-    let mut p = bottom;
-    while p + 256 < sp {
-        // SAFETY: below the live stack, inside RAM, not used by anything yet.
-        unsafe { (p as *mut u32).write_volatile(PAINT) };
-        p += 4;
-    }
+    paint_stack();
     let Some(cp) = cortex_m::Peripherals::take() else {
         debug::exit(debug::EXIT_FAILURE);
         loop {
@@ -280,16 +193,8 @@ fn main() -> ! {
     syst.clear_current();
     syst.enable_counter();
     let ok = measure().is_some();
-    // Peak stack: the lowest overwritten word.
-    let mut low = bottom;
-    // SAFETY: reading the painted region.
-    while low < sp && unsafe { (low as *const u32).read_volatile() } == PAINT {
-        low += 4;
-    }
-    // SAFETY: a linker symbol; only its address is used.
-    let top = core::ptr::addr_of!(_stack_start) as u32;
-    hprintln!("stack_peak={}", top - low);
-    hprintln!("stack_size={}", top - bottom);
+    hprintln!("stack_peak={}", stack_high_water());
+    hprintln!("stack_size={}", stack_top() - 0x2000_0000);
     debug::exit(if ok {
         debug::EXIT_SUCCESS
     } else {
