@@ -41,6 +41,22 @@ pub fn build_image(bin: &str, noise: f64) -> Result<PathBuf, String> {
     }
 }
 
+/// Starts `qemu-system-arm` on the mps2-an386 (Cortex-M4) with `elf`, no display or
+/// monitor, and `args`; stderr is kept for error messages.
+fn spawn_qemu(elf: &Path, args: &[&str], stdout: Stdio) -> Result<Child, String> {
+    Command::new("qemu-system-arm")
+        .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
+        .args(["-display", "none", "-monitor", "none"])
+        .args(args)
+        .arg("-kernel")
+        .arg(elf)
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("cannot start qemu-system-arm (apt-get install qemu-system-arm): {e}"))
+}
+
 /// A running QEMU with the node image.
 pub struct QemuLink {
     child: Child,
@@ -68,21 +84,10 @@ impl QemuLink {
             TcpListener::bind("127.0.0.1:0").map_err(|e| format!("cannot listen: {e}"))?;
         let port = listener.local_addr().map_err(|e| e.to_string())?.port();
         listener.set_nonblocking(true).map_err(|e| e.to_string())?;
-        let mut child = Command::new("qemu-system-arm")
-            .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
-            .args(["-display", "none", "-monitor", "none"])
-            .arg("-serial")
-            .arg(format!("tcp:127.0.0.1:{port},nodelay=on"))
-            .args(extra)
-            .arg("-kernel")
-            .arg(elf)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| {
-                format!("cannot start qemu-system-arm (apt-get install qemu-system-arm): {e}")
-            })?;
+        let serial = format!("tcp:127.0.0.1:{port},nodelay=on");
+        let mut args = vec!["-serial", serial.as_str()];
+        args.extend_from_slice(extra);
+        let mut child = spawn_qemu(elf, &args, Stdio::null())?;
         let deadline = Instant::now() + timeout;
         let stream = loop {
             match listener.accept() {
@@ -231,24 +236,15 @@ impl Drop for QemuLink {
 /// Runs a measurement image to completion under `-icount shift=0` with semihosting and
 /// returns its `key=value` lines (at most `timeout` of wall time).
 pub fn run_measurement(elf: &Path, timeout: Duration) -> Result<Vec<(String, u64)>, String> {
-    let mut child = Command::new("qemu-system-arm")
-        .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
-        .args(["-display", "none", "-monitor", "none", "-serial", "null"])
-        .args([
-            "-semihosting-config",
-            "enable=on,target=native",
-            "-icount",
-            "shift=0",
-        ])
-        .arg("-kernel")
-        .arg(elf)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| {
-            format!("cannot start qemu-system-arm (apt-get install qemu-system-arm): {e}")
-        })?;
+    let args = [
+        "-serial",
+        "null",
+        "-semihosting-config",
+        "enable=on,target=native",
+        "-icount",
+        "shift=0",
+    ];
+    let mut child = spawn_qemu(elf, &args, Stdio::piped())?;
     let deadline = Instant::now() + timeout;
     let status = loop {
         match child.try_wait() {
