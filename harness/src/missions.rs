@@ -376,16 +376,71 @@ pub fn hil_config(control_dt: f64, opts: &HilOptions) -> crate::hil::HilConfig {
     }
 }
 
-/// Flies the ADTMPC collision mission in process: true `C_d = 0.15`, a 0.5 Hz sinusoidal
-/// disturbance reaching `±D` on every axis, noise `N = noise_over_d · D`.
+/// Flies `mission` host-in-the-loop against `plant`: on the node of `site`, built by `node`
+/// when in process; a 0.5 Hz sinusoidal disturbance reaching `±D` on every output (over
+/// `horizon` s) and uniform accelerometer noise `±noise`, seeded from `opts.seed`.
+#[allow(clippy::too_many_arguments)]
+fn fly_mission<const M: usize, const P: usize, Mo: firmware_core::model::Model<f32, M, P>>(
+    mission: &mut impl Mission<M>,
+    site: NodeSite<'_>,
+    node: impl FnOnce() -> Result<
+        firmware_core::node::Node<f32, Mo, M, P, NODE_SMID_WINDOW, NODE_SEGMENTS>,
+        String,
+    >,
+    plant: &impl crate::plant::Plant<M>,
+    (disturbance_bound, horizon, noise): (f64, f64, f64),
+    truth: &[f64],
+    control_dt: f64,
+    opts: &HilOptions,
+    log: impl FnMut(&str),
+) -> Result<crate::hil::HilSummary, String> {
+    use crate::disturbance::{Disturbance, DisturbanceKind};
+    use crate::sensor::{AccelSensor, NoiseMode};
+    let disturbance = Disturbance::new(
+        DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
+        SVector::repeat(disturbance_bound),
+        horizon,
+        opts.seed,
+    );
+    let mut sensor = AccelSensor::new(SVector::repeat(noise), NoiseMode::Uniform, opts.seed + 1);
+    let mut inproc;
+    let link: &mut dyn crate::link::NodeLink = match site {
+        NodeSite::InProcess => {
+            inproc = crate::link::InProcessLink {
+                endpoint: firmware_core::node::Endpoint::<
+                    _,
+                    _,
+                    M,
+                    P,
+                    NODE_SMID_WINDOW,
+                    NODE_SEGMENTS,
+                    { firmware_core::protocol::MAX_FRAME },
+                >::new(node()?),
+            };
+            &mut inproc
+        }
+        NodeSite::External(l) => l,
+    };
+    crate::hil::run(
+        mission,
+        link,
+        plant,
+        &disturbance,
+        &mut sensor,
+        truth,
+        &hil_config(control_dt, opts),
+        log,
+    )
+}
+
+/// Flies the ADTMPC collision mission: true `C_d = 0.15`, a 0.5 Hz sinusoidal disturbance
+/// reaching `±D` on every axis, noise `N = noise_over_d · D`.
 pub fn collision_hil(
     sc: &CollisionScenario,
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<crate::hil::HilSummary, String> {
-    use crate::disturbance::{Disturbance, DisturbanceKind};
-    use crate::sensor::{AccelSensor, NoiseMode};
     let mut mission = CollisionMission::new(sc, ScpSettings::default())?;
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = collision_node_config(sc, noise)?;
@@ -397,44 +452,20 @@ pub fn collision_hil(
             return Err("the firmware image runs firmware_core::presets::drag3d_adtmpc; this scenario's node settings differ".into());
         }
     }
-    let node = CollisionNode::new(cfg, model).map_err(|e| e.to_string())?;
-    let mut inproc = crate::link::InProcessLink {
-        endpoint: firmware_core::node::Endpoint::<
-            _,
-            _,
-            3,
-            1,
-            NODE_SMID_WINDOW,
-            NODE_SEGMENTS,
-            { firmware_core::protocol::MAX_FRAME },
-        >::new(node),
-    };
     let plant = crate::plant::Drag3dPlant {
         drag: 0.15,
         gravity: SVector::from(sc.gravity),
         input_gain: nalgebra::SMatrix::identity(),
     };
-    let horizon = sc.t_final + 5.0;
-    let d = SVector::repeat(sc.disturbance_bound);
-    let disturbance = Disturbance::new(
-        DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
-        d,
-        horizon,
-        opts.seed,
-    );
-    let mut sensor = AccelSensor::new(SVector::repeat(noise), NoiseMode::Uniform, opts.seed + 1);
-    let link: &mut dyn crate::link::NodeLink = match site {
-        NodeSite::InProcess => &mut inproc,
-        NodeSite::External(l) => l,
-    };
-    crate::hil::run(
+    fly_mission(
         &mut mission,
-        link,
+        site,
+        || CollisionNode::new(cfg, model).map_err(|e| e.to_string()),
         &plant,
-        &disturbance,
-        &mut sensor,
+        (sc.disturbance_bound, sc.t_final + 5.0, noise),
         &[0.15],
-        &hil_config(2e-3, opts),
+        2e-3,
+        opts,
         log,
     )
 }
@@ -442,56 +473,37 @@ pub fn collision_hil(
 /// The true wing-rock coefficients of the host-in-the-loop runs (inside Table 4.3's box).
 pub const WING_ROCK_TRUTH: [f64; 4] = [-31.2, 1.71, -6.1, 0.093];
 
-/// Flies the ADTMPC wing-rock mission in process: truth [`WING_ROCK_TRUTH`], a 0.5 Hz
-/// sinusoidal disturbance reaching `±D`, noise `N = noise_over_d · D`.
+/// Flies the ADTMPC wing-rock mission: truth [`WING_ROCK_TRUTH`], a 0.5 Hz sinusoidal
+/// disturbance reaching `±D`, noise `N = noise_over_d · D`.
 pub fn wing_rock_hil(
     sc: &WingRockScenario,
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<crate::hil::HilSummary, String> {
-    use crate::disturbance::{Disturbance, DisturbanceKind};
-    use crate::sensor::{AccelSensor, NoiseMode};
     let mut mission = WingRockMission::new(sc, ScpSettings::default());
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = wing_rock_node_config(sc, noise)?;
-    let node =
-        WingRockNode::new(cfg, firmware_core::models::WingRock).map_err(|e| e.to_string())?;
-    let mut inproc = crate::link::InProcessLink {
-        endpoint: firmware_core::node::Endpoint::<
-            _,
-            _,
-            1,
-            4,
-            NODE_SMID_WINDOW,
-            NODE_SEGMENTS,
-            { firmware_core::protocol::MAX_FRAME },
-        >::new(node),
-    };
+    if matches!(site, NodeSite::External(_)) {
+        let preset =
+            firmware_core::presets::wing_rock_adtmpc::<f32>(noise).map_err(|e| e.to_string())?;
+        if cfg != preset {
+            return Err("the firmware image runs firmware_core::presets::wing_rock_adtmpc; this scenario's node settings differ".into());
+        }
+    }
     let plant = crate::plant::WingRockPlant {
         coefficients: WING_ROCK_TRUTH,
         input_gain: 1.0,
     };
-    let d = SVector::repeat(sc.disturbance_bound);
-    let disturbance = Disturbance::new(
-        DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
-        d,
-        sc.t_final + 5.0,
-        opts.seed,
-    );
-    let mut sensor = AccelSensor::new(SVector::repeat(noise), NoiseMode::Uniform, opts.seed + 1);
-    let link: &mut dyn crate::link::NodeLink = match site {
-        NodeSite::InProcess => &mut inproc,
-        NodeSite::External(l) => l,
-    };
-    crate::hil::run(
+    fly_mission(
         &mut mission,
-        link,
+        site,
+        || WingRockNode::new(cfg, firmware_core::models::WingRock).map_err(|e| e.to_string()),
         &plant,
-        &disturbance,
-        &mut sensor,
+        (sc.disturbance_bound, sc.t_final + 5.0, noise),
         &WING_ROCK_TRUTH,
-        &hil_config(1e-3, opts),
+        1e-3,
+        opts,
         log,
     )
 }
