@@ -78,3 +78,13 @@ pub fn write_plan(path: &Path, plan: &host_planner::plan::Plan) -> Result<(), cs
     w.flush()?;
     Ok(())
 }
+
+/// Writes serialisable rows as CSV (a header from the field names, one line per row).
+pub fn write_rows<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<(), String> {
+    let mut w = csv::Writer::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    for r in rows {
+        w.serialize(r)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    w.flush().map_err(|e| format!("{}: {e}", path.display()))
+}

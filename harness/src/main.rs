@@ -445,20 +445,26 @@ fn print_table_6_2(duration: f64, rows: &[harness::experiments::NoiseRow]) {
     }
 }
 
+/// Loads a scenario file; a bad one prints the error (file, key, reason) and gives exit 2.
+fn load_scenario(
+    path: &std::path::Path,
+) -> Result<host_planner::scenario::Scenario, std::process::ExitCode> {
+    host_planner::scenario::Scenario::load(path).map_err(|e| {
+        eprintln!("error: {e}");
+        std::process::ExitCode::from(2)
+    })
+}
+
 fn plan_command(
     path: &std::path::Path,
     out: &std::path::Path,
     json: bool,
 ) -> std::process::ExitCode {
     use host_planner::problems::wing_rock::WingRockProblem;
-    use host_planner::scenario::Scenario;
     use host_planner::scp::ScpSettings;
-    let sc = match Scenario::load(path) {
+    let sc = match load_scenario(path) {
         Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return std::process::ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
     let settings = ScpSettings::default();
     let mut extra = serde_json::json!({});
@@ -693,13 +699,9 @@ fn hil_command(
     out: &std::path::Path,
     json: bool,
 ) -> std::process::ExitCode {
-    use host_planner::scenario::Scenario;
-    let sc = match Scenario::load(path) {
+    let sc = match load_scenario(path) {
         Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return std::process::ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
     let log = |line: &str| println!("  {line}");
     let result = if qemu {
@@ -998,12 +1000,7 @@ fn reproduce(
                     t.static_alpha_max.max
                 );
                 println!("  reduction {:.1} % (thesis {:.1} %); optimised lower in {} of {} runs; runs with a tube violation: {}; {:.1} s", t.reduction_percent, t.thesis_reduction_percent, t.runs_optimised_lower, t.runs, t.runs_with_violations, t.wall_seconds);
-                let mut w =
-                    csv::Writer::from_path(out.join("table-4.2.csv")).map_err(|e| e.to_string())?;
-                for r in &t.per_run {
-                    w.serialize(r).map_err(|e| e.to_string())?;
-                }
-                w.flush().map_err(|e| e.to_string())?;
+                harness::csvlog::write_rows(&out.join("table-4.2.csv"), &t.per_run)?;
                 let v = serde_json::to_value(&t).map_err(|e| e.to_string())?;
                 let mut brief = v.clone();
                 if let Some(o) = brief.as_object_mut() {
@@ -1105,12 +1102,7 @@ fn reproduce(
             "table-6.2" => {
                 let rows = harness::experiments::table_6_2(20.0, false);
                 print_table_6_2(20.0, &rows);
-                let mut w =
-                    csv::Writer::from_path(out.join("table-6.2.csv")).map_err(|e| e.to_string())?;
-                for r in &rows {
-                    w.serialize(r).map_err(|e| e.to_string())?;
-                }
-                w.flush().map_err(|e| e.to_string())?;
+                harness::csvlog::write_rows(&out.join("table-6.2.csv"), &rows)?;
                 let v = serde_json::to_value(&rows).map_err(|e| e.to_string())?;
                 std::fs::write(out.join("table-6.2.json"), v.to_string())
                     .map_err(|e| e.to_string())?;
@@ -1136,36 +1128,33 @@ fn reproduce(
                 )?;
                 let thesis = [98.7, 39.6, 71.3, 0.0];
                 println!("Table 6.4: wing-rock ADTMPC, width reduction of a1..a4 after {:.0} s (host in the loop, N = 0)", s.sim_seconds);
-                let mut rows = Vec::new();
-                for (j, name) in ["a1", "a2", "a3", "a4"].iter().enumerate() {
-                    let r = s.reduction_percent.get(j).copied().unwrap_or(f64::NAN);
+                #[derive(serde::Serialize)]
+                struct Row {
+                    parameter: &'static str,
+                    lo: f64,
+                    hi: f64,
+                    reduction_percent: f64,
+                    thesis_percent: f64,
+                }
+                let rows: Vec<Row> = ["a1", "a2", "a3", "a4"]
+                    .into_iter()
+                    .zip(thesis)
+                    .enumerate()
+                    .map(|(j, (parameter, thesis_percent))| Row {
+                        parameter,
+                        lo: s.final_theta_lo.get(j).copied().unwrap_or(f64::NAN),
+                        hi: s.final_theta_hi.get(j).copied().unwrap_or(f64::NAN),
+                        reduction_percent: s.reduction_percent.get(j).copied().unwrap_or(f64::NAN),
+                        thesis_percent,
+                    })
+                    .collect();
+                for r in &rows {
                     println!(
-                        "  {name}: [{:+.4}, {:+.4}] reduced {r:5.1} % (thesis {:5.1} %)",
-                        s.final_theta_lo[j], s.final_theta_hi[j], thesis[j]
+                        "  {}: [{:+.4}, {:+.4}] reduced {:5.1} % (thesis {:5.1} %)",
+                        r.parameter, r.lo, r.hi, r.reduction_percent, r.thesis_percent
                     );
-                    rows.push(serde_json::json!({"parameter": name, "lo": s.final_theta_lo[j], "hi": s.final_theta_hi[j], "reduction_percent": r, "thesis_percent": thesis[j]}));
                 }
-                let mut wtr =
-                    csv::Writer::from_path(out.join("table-6.4.csv")).map_err(|e| e.to_string())?;
-                wtr.write_record([
-                    "parameter",
-                    "lo",
-                    "hi",
-                    "reduction_percent",
-                    "thesis_percent",
-                ])
-                .map_err(|e| e.to_string())?;
-                for (j, name) in ["a1", "a2", "a3", "a4"].iter().enumerate() {
-                    wtr.write_record([
-                        name.to_string(),
-                        s.final_theta_lo[j].to_string(),
-                        s.final_theta_hi[j].to_string(),
-                        s.reduction_percent[j].to_string(),
-                        thesis[j].to_string(),
-                    ])
-                    .map_err(|e| e.to_string())?;
-                }
-                wtr.flush().map_err(|e| e.to_string())?;
+                harness::csvlog::write_rows(&out.join("table-6.4.csv"), &rows)?;
                 let v = serde_json::json!({"rows": rows, "violations": s.violations, "replans": s.replans, "truth_always_inside": s.truth_always_inside});
                 std::fs::write(out.join("table-6.4.json"), v.to_string())
                     .map_err(|e| e.to_string())?;
@@ -1193,12 +1182,7 @@ fn write_campaign(
         serde_json::to_string(c).map_err(|e| e.to_string())?,
     )
     .map_err(|e| format!("{}: {e}", json_path.display()))?;
-    let mut w =
-        csv::Writer::from_path(json_path.with_extension("csv")).map_err(|e| e.to_string())?;
-    for r in &c.per_run {
-        w.serialize(r).map_err(|e| e.to_string())?;
-    }
-    w.flush().map_err(|e| e.to_string())
+    harness::csvlog::write_rows(&json_path.with_extension("csv"), &c.per_run)
 }
 
 fn print_campaign(c: &harness::experiments::PlanCampaign) {
@@ -1230,12 +1214,9 @@ fn scenario_montecarlo(
     out: &std::path::Path,
     json: bool,
 ) -> std::process::ExitCode {
-    let sc = match host_planner::scenario::Scenario::load(path) {
+    let sc = match load_scenario(path) {
         Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return std::process::ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
     let Some(c) = &sc.collision else {
         eprintln!(
