@@ -203,3 +203,18 @@ pub fn drag_node_on_straight_plan<T: Real>(
     }
     Ok(node)
 }
+
+/// The messages whose frame encode/decode is measured: a Measurement and a full
+/// PlanSegment (the largest message).
+pub fn frame_workloads() -> [(&'static str, Message); 2] {
+    let measurement = Message::Measurement(Measurement {
+        t_us: 123_456,
+        y: values([0.1, 5.0, 1.0]),
+        ydot: values([0.0, 1.2, -0.1]),
+        accel: values([0.3, -9.8, 0.0]),
+    });
+    [
+        ("measurement", measurement),
+        ("plan_segment", Message::PlanSegment(straight_segment(2))),
+    ]
+}

@@ -8,9 +8,7 @@
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use firmware_core::node::Outbox;
 use firmware_core::protocol::*;
-use firmware_core::workloads::{
-    drag_node_on_straight_plan, straight_measurement, straight_segment,
-};
+use firmware_core::workloads::{drag_node_on_straight_plan, frame_workloads, straight_measurement};
 
 fn benches(c: &mut Criterion) {
     // 1000 control steps (2 s of a 14 s plan, state on the reference) per iteration.
@@ -28,16 +26,7 @@ fn benches(c: &mut Criterion) {
             criterion::BatchSize::LargeInput,
         )
     });
-    let meas = Message::Measurement(Measurement {
-        t_us: 123_456,
-        y: values([0.1, 5.0, 1.0]),
-        ydot: values([0.0, 1.2, -0.1]),
-        accel: values([0.3, -9.8, 0.0]),
-    });
-    for (name, msg) in [
-        ("measurement", meas),
-        ("plan_segment", Message::PlanSegment(straight_segment(2))),
-    ] {
+    for (name, msg) in frame_workloads() {
         let mut buf = [0u8; MAX_FRAME];
         c.bench_function(&format!("frame_encode/{name}"), |b| {
             b.iter(|| encode_frame(7, black_box(&msg), &mut buf).unwrap())

@@ -19,8 +19,8 @@ use firmware_core::node::Outbox;
 use firmware_core::plan_buffer::{PlanBuffer, Segment};
 use firmware_core::protocol::*;
 use firmware_core::workloads::{
-    drag_control, drag_model, drag_node_on_straight_plan, drag_window, straight_measurement,
-    straight_segment, wing_rock_control, wing_rock_window,
+    drag_control, drag_model, drag_node_on_straight_plan, drag_window, frame_workloads,
+    straight_measurement, straight_segment, wing_rock_control, wing_rock_window,
 };
 
 /// Instructions per SysTick tick under `-icount shift=0` on the mps2-an386 (25 MHz).
@@ -103,16 +103,7 @@ fn measure() -> Option<()> {
     });
     hprintln!("smid_update_drag_p1_w32={}", n.saturating_sub(copy));
     // Frames.
-    let meas = Message::Measurement(Measurement {
-        t_us: 123_456,
-        y: values([0.1, 5.0, 1.0]),
-        ydot: values([0.0, 1.2, -0.1]),
-        accel: values([0.3, -9.8, 0.0]),
-    });
-    for (name, msg) in [
-        ("measurement", meas),
-        ("plan_segment", Message::PlanSegment(straight_segment(2))),
-    ] {
+    for (name, msg) in frame_workloads() {
         let mut buf = [0u8; MAX_FRAME];
         let enc = count(20, || {
             let _ = black_box(encode_frame(7, black_box(&msg), &mut buf));
