@@ -716,8 +716,7 @@ pub fn run<const M: usize>(
         r.host.bus_frames += 1;
         let replies = link.exchange(&down, &bus)?;
         for f in &replies.accepted_by_node {
-            if !matches!(f.message, Message::Measurement(_)) && HostEnd::check(&r.host.sent_down, f)
-            {
+            if HostEnd::check(&r.host.sent_down, f) {
                 r.summary.accepted_corrupt_frames += 1;
             }
         }

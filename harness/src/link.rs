@@ -26,7 +26,8 @@ pub struct Replies {
     pub host: Vec<u8>,
     /// Bytes on the bus.
     pub bus: Vec<u8>,
-    /// Frames the node accepted, when the link can see them (in-process only).
+    /// Frames the node accepted on the host link, when the link can see them (in-process
+    /// only; the bus is not faulted, so its frames are not collected).
     pub accepted_by_node: Vec<Frame>,
 }
 
@@ -74,7 +75,11 @@ impl<
             self.endpoint.receive(
                 ch,
                 bytes,
-                |f| a.push(f.clone()),
+                |f| {
+                    if ch == Channel::Host {
+                        a.push(f.clone());
+                    }
+                },
                 |out, bytes| match out {
                     Channel::Host => h.extend_from_slice(bytes),
                     Channel::Bus => b.extend_from_slice(bytes),

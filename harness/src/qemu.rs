@@ -61,6 +61,8 @@ fn spawn_qemu(elf: &Path, args: &[&str], stdout: Stdio) -> Result<Child, String>
 pub struct QemuLink {
     child: Child,
     stream: TcpStream,
+    /// The same socket, buffered for reading (the node answers byte by byte).
+    reader: std::io::BufReader<TcpStream>,
     timeout: Duration,
     static_bytes: Option<usize>,
 }
@@ -130,9 +132,11 @@ impl QemuLink {
             .and_then(|_| stream.set_write_timeout(Some(timeout)))
             .map_err(|e| e.to_string())?;
         let static_bytes = crate::elf::footprint(elf).ok().map(|f| f.static_ram);
+        let reader = std::io::BufReader::new(stream.try_clone().map_err(|e| e.to_string())?);
         Ok(Self {
             child,
             stream,
+            reader,
             timeout,
             static_bytes,
         })
@@ -173,7 +177,7 @@ impl QemuLink {
 
     fn read_byte(&mut self) -> Result<u8, String> {
         let mut b = [0u8; 1];
-        match self.stream.read_exact(&mut b) {
+        match self.reader.read_exact(&mut b) {
             Ok(()) => Ok(b[0]),
             Err(e) => {
                 let died = matches!(self.child.try_wait(), Ok(Some(_)));

@@ -165,7 +165,7 @@ fn bad(edit: &str, find: &str, key: &str) {
 #[test]
 fn bad_scenarios_are_rejected_with_the_file_and_key() {
     bad("alpha_lo = 12.0", "alpha_lo = 4.0", "wing_rock.alpha_lo");
-    bad("eta = nan", "eta = 0.0994838", "wing_rock.eta");
+    bad("eta = nan", "eta = 0.09948376736367678", "wing_rock.eta");
     bad("lambda = -2.0", "lambda = 2.0", "wing_rock.lambda");
     bad("phi0 = 0.0", "phi0 = 0.261799", "wing_rock.phi0");
     bad(
