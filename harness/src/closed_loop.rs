@@ -96,6 +96,10 @@ pub struct LogRow<const M: usize, const P: usize> {
     pub alpha: SVector<f64, M>,
     /// Disturbance at `t`.
     pub d: SVector<f64, M>,
+    /// True acceleration at `t` (with the previous command).
+    pub accel_true: SVector<f64, M>,
+    /// The accelerometer's reading of it (what SMID got).
+    pub accel_measured: SVector<f64, M>,
     /// SMID box.
     pub theta_lo: SVector<f64, P>,
     /// SMID box.
@@ -283,7 +287,8 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
         let (alpha, alpha_next) = (sc.alpha.at(t), sc.alpha.at(t + h));
         let s_true = sliding_variable(&x, &r, &lambda);
         let d_now = sc.disturbance.value(t, &s_true);
-        let accel = sc.sensor.measure(&sc.plant.accel(&x, &u_prev, &d_now));
+        let accel_true = sc.plant.accel(&x, &u_prev, &d_now);
+        let accel = sc.sensor.measure(&accel_true);
 
         let x_t = OutputState::new(cast(&x.y), cast(&x.ydot));
         let r_t = cast_ref::<T, M>(&r);
@@ -355,6 +360,8 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
                 omega: uncast(tube.omega()),
                 alpha,
                 d: d_now,
+                accel_true,
+                accel_measured: accel,
                 theta_lo: uncast(smid.theta().lo()),
                 theta_hi: uncast(smid.theta().hi()),
             });

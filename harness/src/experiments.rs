@@ -7,7 +7,7 @@
 //! `∫ ‖u + g‖² dt`, the commanded acceleration beyond gravity compensation (SPEC §9.5; the
 //! hover thrust would otherwise dominate both). The thesis reports a 21.4 % reduction.
 
-use crate::closed_loop::{run, LoopConfig, Scenario};
+use crate::closed_loop::{run, LogRow, LoopConfig, Scenario};
 use crate::disturbance::{Disturbance, DisturbanceKind};
 use crate::plant::Drag3dPlant;
 use crate::reference::{AlphaProfile, BandwidthProfile, PiecewiseLinearAlpha};
@@ -101,7 +101,8 @@ pub struct EffortTable {
 }
 
 /// One flight of `reference` with bandwidth `alpha` from the reference's start offset by
-/// `(ỹ0, dỹ0/dt)`; returns the effort `∫‖u + g‖²dt` and the run's summary.
+/// `(ỹ0, dỹ0/dt)`, accelerometer noise uniform in `±noise` (seeded); returns the effort
+/// `∫‖u + g‖²dt` and the run's summary.
 #[allow(clippy::too_many_arguments)]
 fn fly(
     sc: &CollisionScenario,
@@ -110,7 +111,9 @@ fn fly(
     drag: f64,
     disturbance: Disturbance<3>,
     offset: (Vector3<f64>, Vector3<f64>),
+    (noise, noise_seed): (f64, u64),
     cfg: &LoopConfig,
+    log: &mut dyn FnMut(&LogRow<3, 1>),
 ) -> Result<(f64, crate::closed_loop::RunSummary), String> {
     let theta =
         ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi)).map_err(|e| e.to_string())?;
@@ -135,7 +138,7 @@ fn fly(
         alpha_limits: BandwidthLimits::new(sc.alpha_lo, sc.alpha_hi, sc.alpha_rate_max)
             .map_err(|e| e.to_string())?,
         disturbance,
-        sensor: AccelSensor::new(Vector3::zeros(), NoiseMode::Uniform, 0),
+        sensor: AccelSensor::new(Vector3::repeat(noise), NoiseMode::Uniform, noise_seed),
         x0: OutputState::new(r0.y + offset.0, r0.ydot + offset.1),
         tube0: (Vector3::from(sc.phi0), Vector3::from(sc.omega0)),
     };
@@ -143,6 +146,7 @@ fn fly(
     let h = cfg.control_dt;
     let summary = run::<f32, 3, 1, _, _>(scenario, cfg, |row| {
         effort += (row.u + g).norm_squared() * h;
+        log(&row);
     });
     if summary.firmware_errors > 0 {
         return Err(summary.first_error.unwrap_or_default());
@@ -150,36 +154,55 @@ fn fly(
     Ok((effort, summary))
 }
 
-/// The plan of a collision scenario as a flyable reference and bandwidth profile.
-fn flyable(
-    sc: &CollisionScenario,
-) -> Result<
-    (
-        host_planner::trajectory::CubicSpline<3>,
-        PiecewiseLinearAlpha<3>,
-        f64,
-    ),
-    String,
-> {
-    let mut problem = CollisionProblem::new(sc)?;
-    let (plan, iterate) = problem.solve(&ScpSettings::default());
+/// The plan of a collision scenario (the minimum-time plan when the scenario asks for one)
+/// as a flyable reference and bandwidth profile.
+fn flyable(sc: &CollisionScenario) -> Result<Flyable, String> {
+    let (plan, reference) = if sc.minimum_time.is_some() {
+        let m = host_planner::problems::collision::minimum_time(sc, &ScpSettings::default())?;
+        let it = m.iterate.as_ref().ok_or("no iterate")?;
+        let reference = m.problem.spline(it)?;
+        (m.plan, reference)
+    } else {
+        let mut problem = CollisionProblem::new(sc)?;
+        let (plan, iterate) = problem.solve(&ScpSettings::default());
+        let it = iterate.ok_or("no iterate")?;
+        let reference = problem.spline(&it)?;
+        (plan, reference)
+    };
     if !(plan.status.is_usable() && plan.certificate.certified) {
         return Err(format!("no certified plan: {:?}", plan.status));
     }
-    let it = iterate.ok_or("no iterate")?;
-    let reference = problem.spline(&it)?;
     let alpha_knots: Vec<Vector3<f64>> = (0..plan.t.len())
         .map(|k| Vector3::from_fn(|i, _| plan.outputs[i].alpha[k]))
         .collect();
     let alpha = PiecewiseLinearAlpha::new(plan.t.clone(), alpha_knots)?;
-    Ok((reference, alpha, plan.mean_alpha()))
+    Ok(Flyable {
+        reference,
+        alpha,
+        mean_alpha: plan.mean_alpha(),
+        duration: plan.t.last().copied().unwrap_or(0.0),
+    })
+}
+
+/// A certified collision plan ready to fly.
+struct Flyable {
+    reference: host_planner::trajectory::CubicSpline<3>,
+    alpha: PiecewiseLinearAlpha<3>,
+    mean_alpha: f64,
+    /// The plan's horizon (s).
+    duration: f64,
 }
 
 /// Table 4.2 on a collision scenario (module docs).
 pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<EffortTable, String> {
     let start = std::time::Instant::now();
-    let (reference, optimised, plan_mean_alpha) = flyable(sc)?;
-    let mut cfg = drag_timing(sc.t_final);
+    let Flyable {
+        reference,
+        alpha: optimised,
+        mean_alpha: plan_mean_alpha,
+        duration,
+    } = flyable(sc)?;
+    let mut cfg = drag_timing(duration);
     cfg.smid_sample_every = 0;
     cfg.log_every = 1;
     let per_run: Vec<Result<EffortRun, String>> = (0..runs)
@@ -207,7 +230,9 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
                 drag,
                 disturbance(),
                 none,
+                (0.0, 0),
                 &cfg,
+                &mut |_| {},
             )?;
             let fixed = AlphaProfile::constant(Vector3::repeat(sc.alpha_hi));
             let (e_max, r_max) = fly(
@@ -217,7 +242,9 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
                 drag,
                 disturbance(),
                 none,
+                (0.0, 0),
                 &cfg,
+                &mut |_| {},
             )?;
             Ok(EffortRun {
                 run: i,
@@ -249,6 +276,123 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
         per_run,
         wall_seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Run `i` of a scenario campaign: the true `C_d` (uniform in the box), the disturbance
+/// (one third adversarial: `D·sign(s)` or bang-bang; else white noise, sinusoid, constant or
+/// held uniform, parameters drawn), and the initial error `(ỹ0, dỹ0/dt)` with `ỹ0` within
+/// `0.99 Ω0` and `s0` within `0.99 Φ0`.
+fn campaign_draw(
+    sc: &CollisionScenario,
+    seed: u64,
+    i: usize,
+) -> (
+    f64,
+    DisturbanceKind,
+    Disturbance<3>,
+    Vector3<f64>,
+    Vector3<f64>,
+) {
+    let mut rng = run_rng(seed, i as u64);
+    let drag = rng.random_range(sc.cd_lo..=sc.cd_hi);
+    let kind = if rng.random_bool(1.0 / 3.0) {
+        if rng.random_bool(0.5) {
+            DisturbanceKind::SignOfS
+        } else {
+            DisturbanceKind::BangBang {
+                mean_switch_s: rng.random_range(0.2..2.0),
+            }
+        }
+    } else {
+        match rng.random_range(0..4) {
+            0 => DisturbanceKind::WhiteNoise {
+                hold_s: rng.random_range(0.01..0.2),
+                sigma: rng.random_range(0.2..1.0),
+            },
+            1 => DisturbanceKind::Sinusoid {
+                frequency_hz: rng.random_range(0.05..2.0),
+            },
+            2 => DisturbanceKind::Constant,
+            _ => DisturbanceKind::UniformRandom {
+                hold_s: rng.random_range(0.01..0.5),
+            },
+        }
+    };
+    let d = Disturbance::new(
+        kind,
+        Vector3::repeat(sc.disturbance_bound),
+        sc.t_final + 1.0,
+        rng.random(),
+    );
+    let e0 = Vector3::from_fn(|i, _| 0.99 * sc.omega0[i] * rng.random_range(-1.0..=1.0));
+    let s0 = Vector3::from_fn(|i, _| 0.99 * sc.phi0[i] * rng.random_range(-1.0..=1.0));
+    let edot0 = s0 - e0 * sc.lambda;
+    (drag, kind, d, e0, edot0)
+}
+
+/// The tracking error of some runs against the tube they must stay in (thesis Fig. 4-2).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TubeTrace {
+    /// Run index in the campaign (same draws as [`collision_campaign`]).
+    pub run: usize,
+    /// Disturbance kind.
+    pub disturbance: String,
+    /// Logged times (s).
+    pub t: Vec<f64>,
+    /// `ỹ = y − y*` per axis at those times.
+    pub error: Vec<[f64; 3]>,
+    /// The firmware's `Ω` per axis at those times.
+    pub omega: Vec<[f64; 3]>,
+    /// Fine-grid tube violations of the run.
+    pub violations: usize,
+}
+
+/// Flies runs `0..runs` of the scenario campaign with logging every `every` control periods
+/// (thesis Fig. 4-2: closed-loop trajectories inside the time-varying tube).
+pub fn tube_traces(
+    sc: &CollisionScenario,
+    runs: usize,
+    seed: u64,
+    every: usize,
+) -> Result<Vec<TubeTrace>, String> {
+    let Flyable {
+        reference,
+        alpha,
+        duration,
+        ..
+    } = flyable(sc)?;
+    let mut cfg = drag_timing(duration);
+    cfg.smid_sample_every = 0;
+    cfg.log_every = every.max(1);
+    (0..runs)
+        .into_par_iter()
+        .map(|i| {
+            let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
+            let mut tr = TubeTrace {
+                run: i,
+                disturbance: format!("{kind:?}"),
+                ..TubeTrace::default()
+            };
+            let (_, r) = fly(
+                sc,
+                &reference,
+                Box::new(alpha.clone()),
+                drag,
+                d,
+                (e0, edot0),
+                (0.0, 0),
+                &cfg,
+                &mut |row| {
+                    tr.t.push(row.t);
+                    tr.error
+                        .push(std::array::from_fn(|j| row.x.y[j] - row.r.y[j]));
+                    tr.omega.push(std::array::from_fn(|j| row.omega[j]));
+                },
+            )?;
+            tr.violations = r.violations;
+            Ok(tr)
+        })
+        .collect()
 }
 
 /// Which runs a shard holds: run `i` belongs to shard `index` of `count` when
@@ -387,8 +531,13 @@ pub fn collision_campaign(
     progress: &(dyn Fn() + Sync),
 ) -> Result<PlanCampaign, String> {
     let start = std::time::Instant::now();
-    let (reference, alpha, _) = flyable(sc)?;
-    let mut cfg = drag_timing(sc.t_final);
+    let Flyable {
+        reference,
+        alpha,
+        duration,
+        ..
+    } = flyable(sc)?;
+    let mut cfg = drag_timing(duration);
     cfg.smid_sample_every = 0;
     cfg.log_every = 1;
     let mine: Vec<usize> = (0..runs)
@@ -397,41 +546,7 @@ pub fn collision_campaign(
     let per_run: Vec<Result<PlanRun, String>> = mine
         .into_par_iter()
         .map(|i| {
-            let mut rng = run_rng(seed, i as u64);
-            let drag = rng.random_range(sc.cd_lo..=sc.cd_hi);
-            let kind = if rng.random_bool(1.0 / 3.0) {
-                if rng.random_bool(0.5) {
-                    DisturbanceKind::SignOfS
-                } else {
-                    DisturbanceKind::BangBang {
-                        mean_switch_s: rng.random_range(0.2..2.0),
-                    }
-                }
-            } else {
-                match rng.random_range(0..4) {
-                    0 => DisturbanceKind::WhiteNoise {
-                        hold_s: rng.random_range(0.01..0.2),
-                        sigma: rng.random_range(0.2..1.0),
-                    },
-                    1 => DisturbanceKind::Sinusoid {
-                        frequency_hz: rng.random_range(0.05..2.0),
-                    },
-                    2 => DisturbanceKind::Constant,
-                    _ => DisturbanceKind::UniformRandom {
-                        hold_s: rng.random_range(0.01..0.5),
-                    },
-                }
-            };
-            let d = Disturbance::new(
-                kind,
-                Vector3::repeat(sc.disturbance_bound),
-                sc.t_final + 1.0,
-                rng.random(),
-            );
-            // ỹ0 within Ω0 and s0 = dỹ0/dt + λỹ0 within Φ0 (strictly inside: 0.99).
-            let e0 = Vector3::from_fn(|i, _| 0.99 * sc.omega0[i] * rng.random_range(-1.0..=1.0));
-            let s0 = Vector3::from_fn(|i, _| 0.99 * sc.phi0[i] * rng.random_range(-1.0..=1.0));
-            let edot0 = s0 - e0 * sc.lambda;
+            let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
             let (effort, r) = fly(
                 sc,
                 &reference,
@@ -439,7 +554,9 @@ pub fn collision_campaign(
                 drag,
                 d,
                 (e0, edot0),
+                (0.0, 0),
                 &cfg,
+                &mut |_| {},
             )?;
             progress();
             Ok(PlanRun {
@@ -500,14 +617,117 @@ pub struct NoiseRow {
     pub sound: bool,
 }
 
+/// Thesis Table 6.2's reductions at `N = 0, D/2, D, 2D, 5D`.
+pub const TABLE_6_2_THESIS: [(f64, f64); 5] = [
+    (0.0, 100.0),
+    (0.5, 96.0),
+    (1.0, 94.4),
+    (2.0, 91.2),
+    (5.0, 82.4),
+];
+
+impl NoiseRow {
+    /// The row of a run at noise `N = noise_over_d · D` (true `C_d = 0.15`).
+    pub fn of_run(
+        noise_over_d: f64,
+        thesis_percent: f64,
+        s: &crate::closed_loop::RunSummary,
+    ) -> Self {
+        let (lo, hi) = (s.theta_lo[0], s.theta_hi[0]);
+        NoiseRow {
+            noise_over_d,
+            cd_lo: lo,
+            cd_hi: hi,
+            estimate: 0.5 * (lo + hi),
+            error: (0.5 * (lo + hi) - 0.15).abs(),
+            bound: 0.5 * (hi - lo),
+            reduction_percent: 100.0 * s.reduction()[0],
+            thesis_percent,
+            violations: s.violations,
+            smid_faults: s.smid_faults,
+            sound: s.inside() && s.smid_truth_excluded == 0 && s.smid_box_grew == 0,
+        }
+    }
+}
+
+/// One noise level of [`identification`]: the Table 6.2 row and the traces of thesis
+/// Figs. 6-3 to 6-7.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Identification {
+    /// The table row.
+    pub row: NoiseRow,
+    /// Logged times (s).
+    pub t: Vec<f64>,
+    /// True acceleration (per axis).
+    pub accel_true: Vec<[f64; 3]>,
+    /// Its noisy reading.
+    pub accel_measured: Vec<[f64; 3]>,
+    /// The `C_d` box over time.
+    pub cd_lo: Vec<f64>,
+    /// See `cd_lo`.
+    pub cd_hi: Vec<f64>,
+}
+
+/// Thesis Table 6.2 and Figs. 6-3 to 6-7 as the thesis ran them: the *initial* ADTMPC plan
+/// (minimum time with the prior box; Fig. 6-2a) tracked for its entirety with SMID running
+/// (100 Hz samples, 25 Hz updates, box fed to the controller), true `C_d = 0.15`, a 0.5 Hz
+/// sinusoidal disturbance reaching `±D` on every axis (phases from `seed`), accelerometer
+/// noise uniform in `±N` for `N = 0, D/2, D, 2D, 5D`; firmware in `f32`.
+pub fn identification(sc: &CollisionScenario, seed: u64) -> Result<Vec<Identification>, String> {
+    let Flyable {
+        reference,
+        alpha,
+        duration,
+        ..
+    } = flyable(sc)?;
+    let cfg = drag_timing(duration);
+    TABLE_6_2_THESIS
+        .par_iter()
+        .map(|&(factor, thesis_percent)| {
+            let d = Disturbance::new(
+                DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
+                Vector3::repeat(sc.disturbance_bound),
+                duration + 1.0,
+                seed,
+            );
+            let (mut t, mut accel_true, mut accel_measured, mut cd_lo, mut cd_hi) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            let none = (Vector3::zeros(), Vector3::zeros());
+            let (_, r) = fly(
+                sc,
+                &reference,
+                Box::new(alpha.clone()),
+                0.15,
+                d,
+                none,
+                (factor * sc.disturbance_bound, seed + 1),
+                &cfg,
+                &mut |row| {
+                    t.push(row.t);
+                    accel_true.push(row.accel_true.into());
+                    accel_measured.push(row.accel_measured.into());
+                    cd_lo.push(row.theta_lo[0]);
+                    cd_hi.push(row.theta_hi[0]);
+                },
+            )?;
+            Ok(Identification {
+                row: NoiseRow::of_run(factor, thesis_percent, &r),
+                t,
+                accel_true,
+                accel_measured,
+                cd_lo,
+                cd_hi,
+            })
+        })
+        .collect()
+}
+
 /// Table 6.2: `C_d` identification at `N = 0, D/2, D, 2D, 5D` over `duration` seconds
 /// ([`crate::scenarios::smid_drag`]), firmware in `f32` or (`double`) `f64`.
 pub fn table_6_2(duration: f64, double: bool) -> Vec<NoiseRow> {
     use crate::scenarios::smid_drag;
-    let thesis = [100.0, 96.0, 94.4, 91.2, 82.4];
-    [0.0, 0.5, 1.0, 2.0, 5.0]
+    TABLE_6_2_THESIS
         .into_iter()
-        .zip(thesis)
         .map(|(factor, thesis_percent)| {
             let s = if double {
                 let (sc, cfg) = smid_drag::<f64>(factor, duration);
@@ -516,20 +736,7 @@ pub fn table_6_2(duration: f64, double: bool) -> Vec<NoiseRow> {
                 let (sc, cfg) = smid_drag::<f32>(factor, duration);
                 run::<f32, 3, 1, _, _>(sc, &cfg, |_| {})
             };
-            let (lo, hi) = (s.theta_lo[0], s.theta_hi[0]);
-            NoiseRow {
-                noise_over_d: factor,
-                cd_lo: lo,
-                cd_hi: hi,
-                estimate: 0.5 * (lo + hi),
-                error: (0.5 * (lo + hi) - 0.15).abs(),
-                bound: 0.5 * (hi - lo),
-                reduction_percent: 100.0 * s.reduction()[0],
-                thesis_percent,
-                violations: s.violations,
-                smid_faults: s.smid_faults,
-                sound: s.inside() && s.smid_truth_excluded == 0 && s.smid_box_grew == 0,
-            }
+            NoiseRow::of_run(factor, thesis_percent, &s)
         })
         .collect()
 }

@@ -177,6 +177,23 @@ pub struct TraceRow {
     pub ydot: Vec<f64>,
     /// The command applied over the period.
     pub u: Vec<f64>,
+    /// The disturbance at `t`.
+    pub d: Vec<f64>,
+    /// The true acceleration at `t` (with the previous command).
+    pub accel_true: Vec<f64>,
+    /// The accelerometer's reading of it (what the node got).
+    pub accel_measured: Vec<f64>,
+}
+
+/// A parameter box the node reported.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct BoundsReport {
+    /// Mission time of its arrival at the host (s).
+    pub t: f64,
+    /// Lower corner.
+    pub lo: Vec<f64>,
+    /// Upper corner.
+    pub hi: Vec<f64>,
 }
 
 /// One (re-)plan of the run.
@@ -263,6 +280,9 @@ pub struct HilSummary {
     /// Every control period, when recorded.
     #[serde(skip)]
     pub trace: Vec<TraceRow>,
+    /// Every box the node reported, in order of arrival.
+    #[serde(skip)]
+    pub bounds_history: Vec<BoundsReport>,
 }
 
 struct Sent {
@@ -514,6 +534,11 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                 self.summary.truth_always_inside &= inside;
                 self.summary.final_theta_lo = pb.theta_lo.iter().map(|v| f64::from(*v)).collect();
                 self.summary.final_theta_hi = pb.theta_hi.iter().map(|v| f64::from(*v)).collect();
+                self.summary.bounds_history.push(BoundsReport {
+                    t,
+                    lo: self.summary.final_theta_lo.clone(),
+                    hi: self.summary.final_theta_hi.clone(),
+                });
                 self.latest_bounds = Some((pb.theta_lo.to_vec(), pb.theta_hi.to_vec()));
             }
             Message::Fault(fc) => {
@@ -704,7 +729,8 @@ pub fn run<const M: usize>(
         let down = r.pump_down(t_offset + t, t_us);
         // The bus: measurement in, command out.
         let d = disturbance.value(t, &SVector::zeros());
-        let accel = sensor.measure(&plant.accel(&x, &u, &d));
+        let accel_true = plant.accel(&x, &u, &d);
+        let accel = sensor.measure(&accel_true);
         let meas = Message::Measurement(Measurement {
             t_us,
             y: values(x.y.iter().map(|v| *v as f32)),
@@ -740,6 +766,9 @@ pub fn run<const M: usize>(
                 y: x.y.iter().copied().collect(),
                 ydot: x.ydot.iter().copied().collect(),
                 u: u.iter().copied().collect(),
+                d: d.iter().copied().collect(),
+                accel_true: accel_true.iter().copied().collect(),
+                accel_measured: accel.iter().copied().collect(),
             });
         }
         r.absorb_up(&replies.host, t, &mut log);

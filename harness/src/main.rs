@@ -104,6 +104,24 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Plan, fly host-in-the-loop, plot and summarise one scenario file (ADTMPC scenarios
+    /// re-plan with the node's identified boxes; others fly their certified plan).
+    Run {
+        /// The scenario (TOML); its `[flight]` table sets noise, seed and link faults.
+        scenario: PathBuf,
+        /// Output folder (plan.csv, trace.csv, bounds.csv, summary.json, figures).
+        #[arg(long, default_value = "out/run")]
+        out: PathBuf,
+        /// Override `[flight].noise_over_d` (accelerometer noise bound as a multiple of D).
+        #[arg(long)]
+        noise: Option<f64>,
+        /// Override `[flight].seed`.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Print summary.json's content as the last stdout line.
+        #[arg(long)]
+        json: bool,
+    },
     /// Host-in-the-loop ADTMPC: plant and planner talk to the controller node through frames
     /// only; the node's SMID bounds trigger re-plans (collision: minimum time; wing rock:
     /// bandwidth).
@@ -140,12 +158,11 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Regenerates a thesis table or figure into an output folder (CSV + JSON).
-    /// Implemented: `table-4.2` (closed-loop effort, optimised α vs static α_max), `fig-4-1`,
-    /// `fig-4-4`, `fig-6-2` (top views of the plans, SVG), `table-6.2` (C_d vs noise),
-    /// `table-6.4` (wing-rock reductions); `all`.
+    /// Regenerates a thesis figure or table into an output folder: figures as SVG + PNG,
+    /// the plotted data as CSV, the numbers as JSON (thesis values beside ours).
     Reproduce {
-        /// Which: `table-4.2`, `fig-4-1`, `fig-4-4`, `fig-6-2`, `table-6.2`, `table-6.4` or `all`.
+        /// Which: fig-4-1, fig-4-2, fig-4-3, fig-4-4, table-4.2, fig-4-7, fig-4-8, fig-6-1 …
+        /// fig-6-11, table-6.2, table-6.4, or `all`.
         id: String,
         /// Monte Carlo runs (the thesis: 1000).
         #[arg(long, default_value_t = 1000)]
@@ -188,6 +205,13 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Demo { out, float, json } => run_demo(&out, float, json),
+        Command::Run {
+            scenario,
+            out,
+            noise,
+            seed,
+            json,
+        } => run_command(&scenario, &out, noise, seed, json),
         Command::Plan {
             scenario,
             out,
@@ -460,144 +484,38 @@ fn plan_command(
     out: &std::path::Path,
     json: bool,
 ) -> std::process::ExitCode {
-    use host_planner::problems::wing_rock::WingRockProblem;
-    use host_planner::scp::ScpSettings;
     let sc = match load_scenario(path) {
         Ok(s) => s,
         Err(code) => return code,
     };
-    let settings = ScpSettings::default();
-    let mut extra = serde_json::json!({});
-    let (plan, min_obstacle_margin) = if let Some(w) = &sc.wing_rock {
-        match WingRockProblem::new(w) {
-            Ok(p) => (p.solve(&settings), None),
-            Err(e) => {
-                eprintln!("error: {}: {e}", path.display());
-                return std::process::ExitCode::from(2);
-            }
+    let planned = match harness::planning::plan_scenario(
+        &sc,
+        &host_planner::scp::ScpSettings::default(),
+        |l| println!("  {l}"),
+    ) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            return std::process::ExitCode::from(2);
         }
-    } else if let Some(c) = &sc.collision {
-        use host_planner::problems::collision::{minimum_time, CollisionProblem};
-        let solved = if c.receding_horizon.is_some() {
-            use host_planner::problems::collision::{receding_horizon, stitch};
-            receding_horizon(c, &settings).and_then(|segs| {
-                for s in &segs {
-                    println!(
-                        "  t = {:6.2} s: plan with obstacles {:?}: {:?}, certified {} ({} SCP iterations, {:.0} ms), flown to knot {}",
-                        s.t_start, s.known, s.plan.status, s.plan.certificate.certified,
-                        s.plan.scp_iterations, s.plan.solve_ms, s.switch_knot
-                    );
-                }
-                extra["replans"] = serde_json::json!(segs.len().saturating_sub(1));
-                extra["segments"] = serde_json::json!(segs.iter().map(|s| serde_json::json!({
-                    "t_start": s.t_start, "known_obstacles": s.known, "status": s.plan.status,
-                    "certified": s.plan.certificate.certified,
-                    "scp_iterations": s.plan.scp_iterations, "solve_ms": s.plan.solve_ms,
-                })).collect::<Vec<_>>());
-                let plan = stitch(&segs).ok_or_else(|| "no plan".to_string())?;
-                Ok((plan, None))
-            })
-        } else if c.minimum_time.is_some() {
-            minimum_time(c, &settings).map(|m| {
-                for a in &m.attempts {
-                    println!(
-                        "  t_f = {:7.3} s: {} ({} SCP iterations, {:.0} ms)",
-                        a.t_final,
-                        if a.feasible {
-                            "certified plan"
-                        } else {
-                            "no certified plan"
-                        },
-                        a.scp_iterations,
-                        a.solve_ms
-                    );
-                }
-                extra["minimum_time"] = serde_json::json!({
-                    "t_min_feasible": m.t_min_feasible,
-                    "t_max_infeasible": m.t_max_infeasible,
-                    "attempts": m.attempts.iter().map(|a| serde_json::json!({
-                        "t_final": a.t_final, "feasible": a.feasible, "status": a.status,
-                        "scp_iterations": a.scp_iterations, "solve_ms": a.solve_ms,
-                    })).collect::<Vec<_>>(),
-                    "total_solve_ms": m.attempts.iter().map(|a| a.solve_ms).sum::<f64>(),
-                });
-                let px = m.iterate.as_ref().map(|it| m.problem.proximity(it, 1.0));
-                (m.plan, px)
-            })
-        } else {
-            CollisionProblem::new(c).map(|mut p| {
-                let (plan, it) = p.solve(&settings);
-                let px = it.as_ref().map(|it| p.proximity(it, 1.0));
-                (plan, px)
-            })
-        };
-        match solved {
-            Ok((plan, proximity)) => {
-                if let Some(px) = proximity {
-                    println!(
-                        "  within 1 m of obstacles ({} knots) / open ({}): mean planar alpha {:.3} / {:.3}, mean speed {:.3} / {:.3} m/s",
-                        px.knots_near, px.knots_open, px.mean_alpha_near, px.mean_alpha_open,
-                        px.mean_speed_near, px.mean_speed_open
-                    );
-                    extra["proximity"] = serde_json::json!({
-                        "within": px.within,
-                        "mean_alpha_near": px.mean_alpha_near, "mean_alpha_open": px.mean_alpha_open,
-                        "mean_speed_near": px.mean_speed_near, "mean_speed_open": px.mean_speed_open,
-                    });
-                }
-                let margin = (!c.obstacles.is_empty()).then(|| {
-                    plan.certificate
-                        .margins
-                        .iter()
-                        .find(|(n, _)| n == "obstacle")
-                        .map_or(f64::NAN, |(_, m)| *m)
-                });
-                (plan, margin)
-            }
-            Err(e) => {
-                eprintln!("error: {}: {e}", path.display());
-                return std::process::ExitCode::from(2);
-            }
-        }
-    } else {
-        eprintln!("error: {}: no problem table", path.display());
-        return std::process::ExitCode::from(2);
     };
+    let plan = &planned.plan;
+    if let Some(px) = &planned.proximity {
+        println!(
+            "  within 1 m of obstacles ({} knots) / open ({}): mean planar alpha {:.3} / {:.3}, mean speed {:.3} / {:.3} m/s",
+            px.knots_near, px.knots_open, px.mean_alpha_near, px.mean_alpha_open,
+            px.mean_speed_near, px.mean_speed_open
+        );
+    }
     if let Err(e) = std::fs::create_dir_all(out) {
         eprintln!("error: cannot create {}: {e}", out.display());
         return std::process::ExitCode::FAILURE;
     }
-    if let Err(e) = harness::csvlog::write_plan(&out.join("plan.csv"), &plan) {
+    if let Err(e) = harness::csvlog::write_plan(&out.join("plan.csv"), plan) {
         eprintln!("error: cannot write plan.csv: {e}");
         return std::process::ExitCode::FAILURE;
     }
-    let mut summary = serde_json::json!({
-        "scenario": sc.name,
-        "status": plan.status,
-        "certified": plan.certificate.certified,
-        "scp_iterations": plan.scp_iterations,
-        "solve_ms": plan.solve_ms,
-        "cost": plan.cost,
-        "mean_alpha": plan.mean_alpha(),
-        "max_omega": plan.max_omega(),
-        "max_velocity_margin_violation": plan.certificate.margins.iter().find(|(n, _)| n == "velocity").map_or(0.0, |(_, m)| (-m).max(0.0)),
-        "certificate_margins": plan.certificate.margins,
-        "certify_dt": plan.certificate.fine_dt,
-        "certified_points": plan.certificate.points,
-    });
-    if let Some(m) = min_obstacle_margin {
-        summary["min_obstacle_margin"] = serde_json::json!(m);
-    }
-    summary["t_final"] = serde_json::json!(plan.t.last().copied().unwrap_or(0.0));
-    if let (Some(obj), Some(more)) = (summary.as_object_mut(), extra.as_object()) {
-        for (k, v) in more {
-            obj.insert(k.clone(), v.clone());
-        }
-    }
-    if let Some((name, m)) = plan.certificate.binding() {
-        summary["binding_constraint"] = serde_json::json!({"name": name, "margin": m});
-    }
-    let text = summary.to_string();
+    let text = planned.summary(&sc).to_string();
     if let Err(e) = std::fs::write(out.join("summary.json"), &text) {
         eprintln!("error: cannot write summary.json: {e}");
         return std::process::ExitCode::FAILURE;
@@ -626,10 +544,51 @@ fn plan_command(
     if json {
         println!("{text}");
     }
-    if plan.status.is_usable() && plan.certificate.certified {
+    if planned.certified() {
         std::process::ExitCode::SUCCESS
     } else {
         std::process::ExitCode::FAILURE
+    }
+}
+
+fn run_command(
+    path: &std::path::Path,
+    out: &std::path::Path,
+    noise: Option<f64>,
+    seed: Option<u64>,
+    json: bool,
+) -> std::process::ExitCode {
+    let sc = match load_scenario(path) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
+    let mut flight = sc.flight;
+    if let Some(n) = noise {
+        if !(n.is_finite() && n >= 0.0) {
+            eprintln!("error: --noise must be a finite number >= 0, got {n}");
+            return std::process::ExitCode::from(2);
+        }
+        flight.noise_over_d = n;
+    }
+    if let Some(s) = seed {
+        flight.seed = s;
+    }
+    match harness::mission_run::run_scenario(&sc, &flight, out, &mut |l| println!("{l}")) {
+        Ok(r) => {
+            println!("  wrote {} files to {}", r.files.len(), out.display());
+            if json {
+                println!("{}", r.summary);
+            }
+            if r.ok {
+                std::process::ExitCode::SUCCESS
+            } else {
+                std::process::ExitCode::FAILURE
+            }
+        }
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            std::process::ExitCode::FAILURE
+        }
     }
 }
 
@@ -639,13 +598,7 @@ fn hil_on(
     site: harness::missions::NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<harness::hil::HilSummary, String> {
-    if let Some(c) = &sc.collision {
-        harness::missions::collision_hil(c, opts, site, log)
-    } else if let Some(w) = &sc.wing_rock {
-        harness::missions::wing_rock_hil(w, opts, site, log)
-    } else {
-        Err("no problem table".into())
-    }
+    harness::missions::scenario_hil(sc, opts, site, log).map(|r| r.summary)
 }
 
 /// The QEMU run, the in-process run of the same scenario and seed, and how they agree.
@@ -949,7 +902,7 @@ fn node_session_stack(elf: &std::path::Path, bin: &str) -> Result<u32, String> {
     q.stack_high_water()
 }
 
-/// Regenerates `id` into `out`; `Ok(false)` when a guarantee failed (a tube violation).
+/// Regenerates `id` (or `all`) into `out`; `Ok(false)` when a guarantee failed.
 fn reproduce(
     id: &str,
     runs: usize,
@@ -957,212 +910,27 @@ fn reproduce(
     out: &std::path::Path,
     json: bool,
 ) -> Result<bool, String> {
-    let ids = [
-        "table-4.2",
-        "fig-4-1",
-        "fig-4-4",
-        "fig-6-2",
-        "table-6.2",
-        "table-6.4",
-    ];
+    use harness::reproduce::{Context, IDS};
     let chosen: Vec<&str> = match id {
-        "all" => ids.to_vec(),
-        x if ids.contains(&x) => vec![x],
+        "all" => IDS.to_vec(),
+        x if IDS.contains(&x) => vec![x],
         other => {
             return Err(format!(
-                "unknown id {other:?}; implemented: {} (or all)",
-                ids.join(", ")
+                "unknown id {other:?}; known: {} (or all)",
+                IDS.join(", ")
             ))
         }
     };
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let mut ctx = Context::new(out, runs, seed);
     let mut ok = true;
     let mut results = serde_json::Map::new();
     for id in chosen {
-        match id {
-            "table-4.2" => {
-                let path = root.join("collision-dtmpc.toml");
-                let sc =
-                    host_planner::scenario::Scenario::load(&path).map_err(|e| e.to_string())?;
-                let c = sc
-                    .collision
-                    .ok_or("collision-dtmpc.toml has no [collision]")?;
-                let t = harness::experiments::table_4_2(&c, runs, seed)?;
-                println!("Table 4.2: closed-loop effort ∫‖u + g‖² dt, {} paired runs (seed {}), white-noise disturbance, f32 firmware", t.runs, t.seed);
-                println!("  optimised alpha (plan mean {:.3}): mean {:.3}, std {:.3}, range [{:.3}, {:.3}]", t.plan_mean_alpha, t.optimised.mean, t.optimised.std, t.optimised.min, t.optimised.max);
-                println!(
-                    "  static alpha = {}:            mean {:.3}, std {:.3}, range [{:.3}, {:.3}]",
-                    t.alpha_max,
-                    t.static_alpha_max.mean,
-                    t.static_alpha_max.std,
-                    t.static_alpha_max.min,
-                    t.static_alpha_max.max
-                );
-                println!("  reduction {:.1} % (thesis {:.1} %); optimised lower in {} of {} runs; runs with a tube violation: {}; {:.1} s", t.reduction_percent, t.thesis_reduction_percent, t.runs_optimised_lower, t.runs, t.runs_with_violations, t.wall_seconds);
-                harness::csvlog::write_rows(&out.join("table-4.2.csv"), &t.per_run)?;
-                let v = serde_json::to_value(&t).map_err(|e| e.to_string())?;
-                let mut brief = v.clone();
-                if let Some(o) = brief.as_object_mut() {
-                    o.remove("per_run");
-                }
-                std::fs::write(out.join("table-4.2.json"), brief.to_string())
-                    .map_err(|e| e.to_string())?;
-                println!(
-                    "  wrote {} and table-4.2.json",
-                    out.join("table-4.2.csv").display()
-                );
-                ok &= t.runs_with_violations == 0;
-                results.insert(id.into(), brief);
-            }
-            "fig-4-1" | "fig-4-4" => {
-                // Fig. 4-1: collision-dtmpc (bandwidth optimised), coloured by bandwidth.
-                // Fig. 4-4: collision-fixed-alpha (alpha = 2, minimum time), coloured by speed.
-                let (file, colouring, title) = if id == "fig-4-1" {
-                    (
-                        "collision-dtmpc.toml",
-                        harness::plots::Colouring::Bandwidth,
-                        "Fig. 4-1: DTMPC, optimised bandwidth",
-                    )
-                } else {
-                    (
-                        "collision-fixed-alpha.toml",
-                        harness::plots::Colouring::Speed,
-                        "Fig. 4-4: alpha fixed, minimum time",
-                    )
-                };
-                let sc = host_planner::scenario::Scenario::load(&root.join(file))
-                    .map_err(|e| e.to_string())?;
-                let c = sc.collision.ok_or("no [collision]")?;
-                let plan = if c.minimum_time.is_some() {
-                    host_planner::problems::collision::minimum_time(
-                        &c,
-                        &host_planner::scp::ScpSettings::default(),
-                    )?
-                    .plan
-                } else {
-                    host_planner::problems::collision::CollisionProblem::new(&c)?
-                        .solve(&host_planner::scp::ScpSettings::default())
-                        .0
-                };
-                if !(plan.status.is_usable() && plan.certificate.certified) {
-                    return Err(format!("{file}: no certified plan: {:?}", plan.status));
-                }
-                let svg = out.join(format!("{id}.svg"));
-                harness::plots::plan_top_view(&plan, &c.obstacles, colouring, title, &svg)?;
-                harness::csvlog::write_plan(&out.join(format!("{id}.csv")), &plan)
-                    .map_err(|e| e.to_string())?;
-                let brief = serde_json::json!({"scenario": sc.name, "t_final": plan.t.last(), "mean_alpha": plan.mean_alpha(), "max_omega": plan.max_omega(), "certified": plan.certificate.certified});
-                std::fs::write(out.join(format!("{id}.json")), brief.to_string())
-                    .map_err(|e| e.to_string())?;
-                println!("{title}: wrote {} (+ .csv, .json)", svg.display());
-                results.insert(id.into(), brief);
-            }
-            "fig-6-2" => {
-                // Fig. 6-2: minimum time with the initial and with the SMID-shrunk box.
-                let mut brief = serde_json::Map::new();
-                for (file, name) in [
-                    ("adtmpc-min-time.toml", "initial box"),
-                    ("adtmpc-min-time-shrunk.toml", "shrunk box"),
-                ] {
-                    let sc = host_planner::scenario::Scenario::load(&root.join(file))
-                        .map_err(|e| e.to_string())?;
-                    let c = sc.collision.ok_or("no [collision]")?;
-                    let m = host_planner::problems::collision::minimum_time(
-                        &c,
-                        &host_planner::scp::ScpSettings::default(),
-                    )?;
-                    let stem = format!("fig-6-2-{}", sc.name);
-                    let title = format!(
-                        "Fig. 6-2: minimum time, C_d in [{}, {}] ({name}): {:.2} s",
-                        c.cd_lo,
-                        c.cd_hi,
-                        m.t_min_feasible.unwrap_or(f64::NAN)
-                    );
-                    harness::plots::plan_top_view(
-                        &m.plan,
-                        &c.obstacles,
-                        harness::plots::Colouring::Speed,
-                        &title,
-                        &out.join(format!("{stem}.svg")),
-                    )?;
-                    harness::csvlog::write_plan(&out.join(format!("{stem}.csv")), &m.plan)
-                        .map_err(|e| e.to_string())?;
-                    println!(
-                        "{title}: wrote {}",
-                        out.join(format!("{stem}.svg")).display()
-                    );
-                    brief.insert(sc.name.clone(), serde_json::json!({"cd_lo": c.cd_lo, "cd_hi": c.cd_hi, "t_min_feasible": m.t_min_feasible, "t_max_infeasible": m.t_max_infeasible}));
-                }
-                let brief = serde_json::Value::Object(brief);
-                std::fs::write(out.join("fig-6-2.json"), brief.to_string())
-                    .map_err(|e| e.to_string())?;
-                results.insert(id.into(), brief);
-            }
-            "table-6.2" => {
-                let rows = harness::experiments::table_6_2(20.0, false);
-                print_table_6_2(20.0, &rows);
-                harness::csvlog::write_rows(&out.join("table-6.2.csv"), &rows)?;
-                let v = serde_json::to_value(&rows).map_err(|e| e.to_string())?;
-                std::fs::write(out.join("table-6.2.json"), v.to_string())
-                    .map_err(|e| e.to_string())?;
-                ok &= rows.iter().all(|r| r.sound);
-                results.insert(id.into(), v);
-            }
-            "table-6.4" => {
-                // Table 6.4: wing-rock ADTMPC host-in-the-loop (in process), N = 0.
-                let sc = host_planner::scenario::Scenario::load(&root.join("wing-rock-dtmpc.toml"))
-                    .map_err(|e| e.to_string())?;
-                let w = sc.wing_rock.ok_or("no [wing_rock]")?;
-                let opts = harness::missions::HilOptions {
-                    noise_over_d: 0.0,
-                    seed: seed.max(1),
-                    faults: Default::default(),
-                    record_trace: false,
-                };
-                let s = harness::missions::wing_rock_hil(
-                    &w,
-                    &opts,
-                    harness::missions::NodeSite::InProcess,
-                    |_| {},
-                )?;
-                let thesis = [98.7, 39.6, 71.3, 0.0];
-                println!("Table 6.4: wing-rock ADTMPC, width reduction of a1..a4 after {:.0} s (host in the loop, N = 0)", s.sim_seconds);
-                #[derive(serde::Serialize)]
-                struct Row {
-                    parameter: &'static str,
-                    lo: f64,
-                    hi: f64,
-                    reduction_percent: f64,
-                    thesis_percent: f64,
-                }
-                let rows: Vec<Row> = ["a1", "a2", "a3", "a4"]
-                    .into_iter()
-                    .zip(thesis)
-                    .enumerate()
-                    .map(|(j, (parameter, thesis_percent))| Row {
-                        parameter,
-                        lo: s.final_theta_lo.get(j).copied().unwrap_or(f64::NAN),
-                        hi: s.final_theta_hi.get(j).copied().unwrap_or(f64::NAN),
-                        reduction_percent: s.reduction_percent.get(j).copied().unwrap_or(f64::NAN),
-                        thesis_percent,
-                    })
-                    .collect();
-                for r in &rows {
-                    println!(
-                        "  {}: [{:+.4}, {:+.4}] reduced {:5.1} % (thesis {:5.1} %)",
-                        r.parameter, r.lo, r.hi, r.reduction_percent, r.thesis_percent
-                    );
-                }
-                harness::csvlog::write_rows(&out.join("table-6.4.csv"), &rows)?;
-                let v = serde_json::json!({"rows": rows, "violations": s.violations, "replans": s.replans, "truth_always_inside": s.truth_always_inside});
-                std::fs::write(out.join("table-6.4.json"), v.to_string())
-                    .map_err(|e| e.to_string())?;
-                ok &= s.violations == 0 && s.truth_always_inside;
-                results.insert(id.into(), v);
-            }
-            other => return Err(format!("unknown id {other:?}")),
+        let o = harness::reproduce::reproduce(&mut ctx, id, &mut |l| println!("{l}"))?;
+        if !o.ok {
+            println!("  {id}: a guarantee FAILED (see above)");
         }
+        ok &= o.ok;
+        results.insert(id.into(), o.summary);
     }
     if json {
         println!("{}", serde_json::Value::Object(results));

@@ -47,6 +47,119 @@ fn host_plan<const M: usize>(
     }
 }
 
+/// A box in `f32` that contains `[lo, hi]` (each corner rounded outward).
+fn outward(lo: &[f64], hi: &[f64]) -> (Vec<f32>, Vec<f32>) {
+    let down = |d: &f64| {
+        let f = *d as f32;
+        if f64::from(f) > *d {
+            f.next_down()
+        } else {
+            f
+        }
+    };
+    let up = |d: &f64| {
+        let f = *d as f32;
+        if f64::from(f) < *d {
+            f.next_up()
+        } else {
+            f
+        }
+    };
+    (lo.iter().map(down).collect(), hi.iter().map(up).collect())
+}
+
+/// How far inside the nearest obstacle `y` is (`None` when clear).
+fn penetration(obstacles: &[Obstacle], y: &SVector<f64, 3>) -> Option<f64> {
+    let d = obstacles
+        .iter()
+        .map(|o| o.surface_distance([y.x, y.y, y.z]))
+        .fold(f64::INFINITY, f64::min);
+    (d < 0.0).then_some(-d)
+}
+
+/// DTMPC: one certified collision plan flown as it is (no re-plans; the node's SMID still
+/// runs and reports, and the host logs the boxes).
+pub struct FixedPlanMission {
+    plan: Plan,
+    obstacles: Vec<Obstacle>,
+    theta: (Vec<f32>, Vec<f32>),
+    flown: Vec<FlownPlan>,
+}
+
+impl FixedPlanMission {
+    /// A mission flying `plan` (planned with the scenario's box) among the scenario's
+    /// obstacles. The plan's knots must be uniform (every planner here makes them so).
+    pub fn new(sc: &CollisionScenario, plan: Plan) -> Result<Self, String> {
+        if !usable(&plan) {
+            return Err(format!("the plan is not certified: {:?}", plan.status));
+        }
+        let dt = plan.t.get(1).zip(plan.t.first()).map(|(b, a)| b - a);
+        if plan
+            .t
+            .windows(2)
+            .any(|w| dt.is_none_or(|d| ((w[1] - w[0]) - d).abs() > 1e-9 * d.max(1.0)))
+        {
+            return Err(
+                "the plan's knots are not uniform; the node's segments need one step".into(),
+            );
+        }
+        Ok(Self {
+            plan,
+            obstacles: sc.obstacles.clone(),
+            theta: outward(&[sc.cd_lo], &[sc.cd_hi]),
+            flown: Vec::new(),
+        })
+    }
+}
+
+impl Mission<3> for FixedPlanMission {
+    fn kind(&self) -> ModelKind {
+        ModelKind::Drag3d
+    }
+    fn first_plan(&mut self) -> Result<HostPlan<3>, String> {
+        Ok(host_plan(&self.plan, 0, 0.0, &self.theta.0, &self.theta.1))
+    }
+    fn replan(&mut self, _: f64, _: &[f32], _: &[f32]) -> Result<Option<HostPlan<3>>, String> {
+        Ok(None)
+    }
+    fn confirm(&mut self) {
+        if self.flown.is_empty() {
+            self.flown.push(FlownPlan {
+                offset: 0.0,
+                from: 0.0,
+                plan: self.plan.clone(),
+            });
+        }
+    }
+    fn reject(&mut self) {}
+    fn penetration(&self, y: &SVector<f64, 3>) -> Option<f64> {
+        penetration(&self.obstacles, y)
+    }
+    fn describe_candidate(&self) -> String {
+        String::new()
+    }
+}
+
+/// A plan the node took, with its place on the mission clock.
+#[derive(Clone, Debug)]
+pub struct FlownPlan {
+    /// Mission time of the plan's own `t = 0` (s).
+    pub offset: f64,
+    /// Mission time from which the node flew it (s).
+    pub from: f64,
+    /// The plan.
+    pub plan: Plan,
+}
+
+/// A host-in-the-loop mission's outcome: the run's summary and every plan the node took.
+#[derive(Clone, Debug)]
+pub struct MissionRun {
+    /// The run.
+    pub summary: crate::hil::HilSummary,
+    /// The plans the node flew, in order.
+    pub plans: Vec<FlownPlan>,
+}
+
 /// ADTMPC collision avoidance: a minimum-time plan with the prior box, re-planned from a
 /// knot ahead with every identified box ([`adaptive_replan`]).
 pub struct CollisionMission {
@@ -55,6 +168,7 @@ pub struct CollisionMission {
     /// The flown plan and its start on the mission clock.
     current: Option<(MinimumTimePlan, f64)>,
     candidate: Option<(MinimumTimePlan, f64)>,
+    flown: Vec<FlownPlan>,
 }
 
 impl CollisionMission {
@@ -68,10 +182,15 @@ impl CollisionMission {
             settings,
             current: None,
             candidate: None,
+            flown: Vec::new(),
         })
     }
     fn obstacles(&self) -> &[Obstacle] {
         &self.sc.obstacles
+    }
+    /// The plans the node took, in order.
+    pub fn flown_plans(&self) -> &[FlownPlan] {
+        &self.flown
     }
 }
 
@@ -126,6 +245,11 @@ impl Mission<3> for CollisionMission {
     }
     fn confirm(&mut self) {
         if let Some(c) = self.candidate.take() {
+            self.flown.push(FlownPlan {
+                offset: c.1,
+                from: c.1,
+                plan: c.0.plan.clone(),
+            });
             self.current = Some(c);
         }
     }
@@ -133,12 +257,7 @@ impl Mission<3> for CollisionMission {
         self.candidate = None;
     }
     fn penetration(&self, y: &SVector<f64, 3>) -> Option<f64> {
-        let d = self
-            .obstacles()
-            .iter()
-            .map(|o| o.surface_distance([y.x, y.y, y.z]))
-            .fold(f64::INFINITY, f64::min);
-        (d < 0.0).then_some(-d)
+        penetration(self.obstacles(), y)
     }
     fn describe_candidate(&self) -> String {
         match (&self.candidate, &self.current) {
@@ -158,7 +277,9 @@ pub struct WingRockMission {
     sc: WingRockScenario,
     settings: ScpSettings,
     current: Option<Plan>,
-    candidate: Option<Plan>,
+    /// A candidate and the mission time from which it would be flown.
+    candidate: Option<(Plan, f64)>,
+    flown: Vec<FlownPlan>,
 }
 
 impl WingRockMission {
@@ -169,7 +290,13 @@ impl WingRockMission {
             settings,
             current: None,
             candidate: None,
+            flown: Vec::new(),
         }
+    }
+    /// The plans the node took, in order (each on the mission clock from 0; the later ones
+    /// keep the flown bandwidth up to their switch time).
+    pub fn flown_plans(&self) -> &[FlownPlan] {
+        &self.flown
     }
     /// Mean `α` of a plan from knot `k` on.
     fn mean_alpha_from(p: &Plan, k: usize) -> f64 {
@@ -187,27 +314,10 @@ impl Mission<1> for WingRockMission {
         if !usable(&plan) {
             return Err(format!("no certified first plan: {:?}", plan.status));
         }
-        let lo: Vec<f32> = self.sc.theta_lo.iter().map(|v| *v as f32).collect();
-        let hi: Vec<f32> = self.sc.theta_hi.iter().map(|v| *v as f32).collect();
         // The node's prior is the f32 box rounded outward; plan with that box.
-        let lo: Vec<f32> = lo
-            .iter()
-            .zip(&self.sc.theta_lo)
-            .map(|(f, d)| {
-                if f64::from(*f) > *d {
-                    f.next_down()
-                } else {
-                    *f
-                }
-            })
-            .collect();
-        let hi: Vec<f32> = hi
-            .iter()
-            .zip(&self.sc.theta_hi)
-            .map(|(f, d)| if f64::from(*f) < *d { f.next_up() } else { *f })
-            .collect();
+        let (lo, hi) = outward(&self.sc.theta_lo, &self.sc.theta_hi);
         let hp = host_plan(&plan, 0, 0.0, &lo, &hi);
-        self.candidate = Some(plan);
+        self.candidate = Some((plan, 0.0));
         Ok(hp)
     }
     fn replan(
@@ -235,12 +345,17 @@ impl Mission<1> for WingRockMission {
             return Ok(None);
         }
         let hp = host_plan(&plan, k, cur.t[k], theta_lo, theta_hi);
-        self.candidate = Some(plan);
+        self.candidate = Some((plan, cur.t[k]));
         Ok(Some(hp))
     }
     fn confirm(&mut self) {
-        if let Some(c) = self.candidate.take() {
-            self.current = Some(c);
+        if let Some((plan, from)) = self.candidate.take() {
+            self.flown.push(FlownPlan {
+                offset: 0.0,
+                from,
+                plan: plan.clone(),
+            });
+            self.current = Some(plan);
         }
     }
     fn reject(&mut self) {
@@ -251,7 +366,7 @@ impl Mission<1> for WingRockMission {
     }
     fn describe_candidate(&self) -> String {
         match (&self.candidate, &self.current) {
-            (Some(c), Some(cur)) => format!(
+            (Some((c, _)), Some(cur)) => format!(
                 "mean alpha {:.3} (was {:.3}), max Omega {:.3} deg",
                 Self::mean_alpha_from(c, 0),
                 Self::mean_alpha_from(cur, 0),
@@ -440,8 +555,40 @@ pub fn collision_hil(
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
-) -> Result<crate::hil::HilSummary, String> {
+) -> Result<MissionRun, String> {
     let mut mission = CollisionMission::new(sc, ScpSettings::default())?;
+    let summary = fly_collision(&mut mission, sc, opts, site, log)?;
+    Ok(MissionRun {
+        summary,
+        plans: mission.flown,
+    })
+}
+
+/// Flies one certified DTMPC collision plan host-in-the-loop ([`FixedPlanMission`]), with
+/// the plant, disturbance and noise of [`collision_hil`].
+pub fn fixed_plan_hil(
+    sc: &CollisionScenario,
+    plan: Plan,
+    opts: &HilOptions,
+    site: NodeSite<'_>,
+    log: impl FnMut(&str),
+) -> Result<MissionRun, String> {
+    let mut mission = FixedPlanMission::new(sc, plan)?;
+    let summary = fly_collision(&mut mission, sc, opts, site, log)?;
+    Ok(MissionRun {
+        summary,
+        plans: mission.flown,
+    })
+}
+
+/// A collision mission on the drag plant (true `C_d = 0.15`) and node of `site`.
+fn fly_collision(
+    mission: &mut impl Mission<3>,
+    sc: &CollisionScenario,
+    opts: &HilOptions,
+    site: NodeSite<'_>,
+    log: impl FnMut(&str),
+) -> Result<crate::hil::HilSummary, String> {
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = collision_node_config(sc, noise)?;
     let model = firmware_core::models::Drag3d::new(f32v(sc.gravity));
@@ -458,7 +605,7 @@ pub fn collision_hil(
         input_gain: nalgebra::SMatrix::identity(),
     };
     fly_mission(
-        &mut mission,
+        mission,
         site,
         || CollisionNode::new(cfg, model).map_err(|e| e.to_string()),
         &plant,
@@ -480,7 +627,7 @@ pub fn wing_rock_hil(
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
-) -> Result<crate::hil::HilSummary, String> {
+) -> Result<MissionRun, String> {
     let mut mission = WingRockMission::new(sc, ScpSettings::default());
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = wing_rock_node_config(sc, noise)?;
@@ -495,7 +642,7 @@ pub fn wing_rock_hil(
         coefficients: WING_ROCK_TRUTH,
         input_gain: 1.0,
     };
-    fly_mission(
+    let summary = fly_mission(
         &mut mission,
         site,
         || WingRockNode::new(cfg, firmware_core::models::WingRock).map_err(|e| e.to_string()),
@@ -505,5 +652,26 @@ pub fn wing_rock_hil(
         1e-3,
         opts,
         log,
-    )
+    )?;
+    Ok(MissionRun {
+        summary,
+        plans: mission.flown,
+    })
+}
+
+/// Flies a scenario file's mission host-in-the-loop: [`collision_hil`] for a minimum-time
+/// collision scenario, [`wing_rock_hil`] for a wing-rock one.
+pub fn scenario_hil(
+    sc: &host_planner::scenario::Scenario,
+    opts: &HilOptions,
+    site: NodeSite<'_>,
+    log: impl FnMut(&str),
+) -> Result<MissionRun, String> {
+    if let Some(c) = &sc.collision {
+        collision_hil(c, opts, site, log)
+    } else if let Some(w) = &sc.wing_rock {
+        wing_rock_hil(w, opts, site, log)
+    } else {
+        Err("no problem table".into())
+    }
 }

@@ -20,6 +20,59 @@ pub struct Scenario {
     pub wing_rock: Option<WingRockScenario>,
     /// Collision-avoidance DTMPC for the drag double integrator (thesis Problem 6).
     pub collision: Option<CollisionScenario>,
+    /// How `harness run` flies the plan (sensor noise, seed, link faults); the planner
+    /// ignores it.
+    #[serde(default)]
+    pub flight: Flight,
+}
+
+/// The `[flight]` table: the host-in-the-loop conditions of `harness run`.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Flight {
+    /// Accelerometer noise bound as a multiple of `D` (thesis Table 6.2's `N / D`).
+    pub noise_over_d: f64,
+    /// Seed of the disturbance phases, the sensor noise and the link faults.
+    pub seed: u64,
+    /// Host-link frame drop probability (both directions).
+    pub drop: f64,
+    /// Host-link frame corruption probability.
+    pub corrupt: f64,
+    /// Host-link frame duplication probability.
+    pub duplicate: f64,
+    /// Host-link frame delay probability.
+    pub delay: f64,
+}
+
+impl Default for Flight {
+    fn default() -> Self {
+        Self {
+            noise_over_d: 0.0,
+            seed: 3,
+            drop: 0.0,
+            corrupt: 0.0,
+            duplicate: 0.0,
+            delay: 0.0,
+        }
+    }
+}
+
+impl Flight {
+    fn validate(&self) -> Result<(), (String, String)> {
+        nonnegative("noise_over_d", self.noise_over_d)?;
+        for (key, p) in [
+            ("drop", self.drop),
+            ("corrupt", self.corrupt),
+            ("duplicate", self.duplicate),
+            ("delay", self.delay),
+        ] {
+            nonnegative(key, p)?;
+            if p > 1.0 {
+                return Err((key.into(), format!("a probability must be <= 1, got {p}")));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A cylinder-like obstacle `‖H(r − c)‖ ≥ radius` with `H = diag(shape)`.
@@ -230,23 +283,77 @@ impl std::fmt::Display for ScenarioError {
 impl std::error::Error for ScenarioError {}
 
 impl Scenario {
-    /// Reads and validates a scenario file.
+    /// Reads and validates a scenario file. A file may start from another one with
+    /// `extends = "other.toml"` (a path relative to its own folder): its tables are merged
+    /// key by key over the other file's (arrays such as obstacles are replaced whole), so a
+    /// variant states only what differs.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let file = path.display().to_string();
+        let table = Self::merged_table(path, 0)?;
+        Self::from_table(table, &file)
+    }
+
+    /// Parses and validates scenario text (`file` names it in errors; `extends` is resolved
+    /// against the current folder).
+    pub fn parse(text: &str, file: &str) -> Result<Self, ScenarioError> {
+        let table = Self::table_of(text, file)?;
+        let table = Self::resolve_extends(table, Path::new("."), file, 0)?;
+        Self::from_table(table, file)
+    }
+
+    fn table_of(text: &str, file: &str) -> Result<toml::Table, ScenarioError> {
+        text.parse::<toml::Table>().map_err(|e| ScenarioError {
+            file: file.into(),
+            key: String::new(),
+            reason: e.to_string(),
+        })
+    }
+
+    fn merged_table(path: &Path, depth: usize) -> Result<toml::Table, ScenarioError> {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
             file: file.clone(),
             key: String::new(),
             reason: format!("cannot read: {e}"),
         })?;
-        Self::parse(&text, &file)
+        let table = Self::table_of(&text, &file)?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        Self::resolve_extends(table, dir, &file, depth)
     }
-    /// Parses and validates scenario text (`file` names it in errors).
-    pub fn parse(text: &str, file: &str) -> Result<Self, ScenarioError> {
-        let sc: Scenario = toml::from_str(text).map_err(|e| ScenarioError {
+
+    fn resolve_extends(
+        mut table: toml::Table,
+        dir: &Path,
+        file: &str,
+        depth: usize,
+    ) -> Result<toml::Table, ScenarioError> {
+        let Some(base) = table.remove("extends") else {
+            return Ok(table);
+        };
+        let err = |reason: String| ScenarioError {
             file: file.into(),
-            key: String::new(),
-            reason: e.to_string(),
-        })?;
+            key: "extends".into(),
+            reason,
+        };
+        let base = base
+            .as_str()
+            .ok_or_else(|| err("must be a file name (a string)".into()))?;
+        if depth >= 8 {
+            return Err(err("more than 8 levels of `extends` (a cycle?)".into()));
+        }
+        let mut merged = Self::merged_table(&dir.join(base), depth + 1)?;
+        merge_into(&mut merged, table);
+        Ok(merged)
+    }
+
+    fn from_table(table: toml::Table, file: &str) -> Result<Self, ScenarioError> {
+        let sc: Scenario = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| ScenarioError {
+                file: file.into(),
+                key: String::new(),
+                reason: e.to_string(),
+            })?;
         sc.validate().map_err(|(key, reason)| ScenarioError {
             file: file.into(),
             key,
@@ -256,6 +363,9 @@ impl Scenario {
     }
 
     fn validate(&self) -> Result<(), (String, String)> {
+        self.flight
+            .validate()
+            .map_err(|(k, r)| (format!("flight.{k}"), r))?;
         match (&self.wing_rock, &self.collision) {
             (Some(w), None) => w.validate().map_err(|(k, r)| (format!("wing_rock.{k}"), r)),
             (None, Some(c)) => c.validate().map_err(|(k, r)| (format!("collision.{k}"), r)),
@@ -267,6 +377,18 @@ impl Scenario {
                 "wing_rock".into(),
                 "no problem table: expected [wing_rock] or [collision]".into(),
             )),
+        }
+    }
+}
+
+/// Merges `over` into `base`: tables key by key, anything else replaced.
+fn merge_into(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_into(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
         }
     }
 }

@@ -27,7 +27,8 @@ fn collision(noise_over_d: f64, faults: FaultConfig) -> HilSummary {
         NodeSite::InProcess,
         |l| eprintln!("{l}"),
     )
-    .unwrap();
+    .unwrap()
+    .summary;
     eprintln!("{}", serde_json::to_string(&s).unwrap());
     s
 }
@@ -119,16 +120,25 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
         faults: FaultConfig::default(),
         record_trace: false,
     };
-    let s = wing_rock_hil(
+    let run = wing_rock_hil(
         sc.wing_rock.as_ref().unwrap(),
         &opts,
         NodeSite::InProcess,
         |l| eprintln!("{l}"),
     )
     .unwrap();
-    eprintln!("{}", serde_json::to_string(&s).unwrap());
-    assert_safe(&s);
+    let s = &run.summary;
+    eprintln!("{}", serde_json::to_string(s).unwrap());
+    assert_safe(s);
     assert!(s.replans >= 1);
+    // Every plan the node took is kept, switched in order, and the boxes reported over time
+    // only shrink.
+    assert_eq!(run.plans.len(), s.replans + 1);
+    assert!(run.plans.windows(2).all(|p| p[0].from < p[1].from));
+    assert!(!s.bounds_history.is_empty());
+    assert!(s.bounds_history.windows(2).all(|b| b[0].t <= b[1].t
+        && b[1].lo.iter().zip(&b[0].lo).all(|(n, o)| n >= o)
+        && b[1].hi.iter().zip(&b[0].hi).all(|(n, o)| n <= o)));
     // Thesis Table 6.4: a1 98.7 %, a2 39.6 %, a3 71.3 %, a4 0 %.
     assert!(s.reduction_percent[0] > 80.0, "{:?}", s.reduction_percent);
     assert!(s.reduction_percent.iter().all(|r| *r >= 0.0));

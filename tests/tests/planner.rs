@@ -482,3 +482,56 @@ mod collision {
         }
     }
 }
+
+/// `extends` merges a variant over its base table by table; `[flight]` is validated by key;
+/// cycles and missing bases are errors naming the file.
+#[test]
+fn scenario_variants_extend_a_base_file_and_flight_settings_are_checked() {
+    let dir = scenarios_dir();
+    let base = Scenario::load(&dir.join("adtmpc-min-time.toml")).unwrap();
+    let noisy = Scenario::load(&dir.join("adtmpc-noise-d.toml")).unwrap();
+    assert_eq!(noisy.collision, base.collision);
+    assert_eq!(noisy.flight.noise_over_d, 1.0);
+    assert_eq!(base.flight, host_planner::scenario::Flight::default());
+    let shrunk = Scenario::load(&dir.join("adtmpc-min-time-shrunk.toml")).unwrap();
+    let (b, s) = (base.collision.unwrap(), shrunk.collision.unwrap());
+    assert_eq!((s.cd_lo, s.cd_hi), (0.1, 0.2));
+    assert_eq!(s.obstacles, b.obstacles);
+    assert_eq!(s.minimum_time, b.minimum_time);
+    let wr = Scenario::load(&dir.join("wing-rock-adtmpc.toml")).unwrap();
+    let wd = Scenario::load(&dir.join("wing-rock-dtmpc.toml")).unwrap();
+    let (wr, wd) = (wr.wing_rock.unwrap(), wd.wing_rock.unwrap());
+    assert_ne!(wr.theta_lo, wd.theta_lo);
+    assert_eq!(wr.reference, wd.reference);
+
+    let tmp = std::env::temp_dir().join(format!("dtmpc-extends-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let write = |name: &str, text: &str| std::fs::write(tmp.join(name), text).unwrap();
+    write("a.toml", "extends = \"b.toml\"\nname = \"a\"\n");
+    write("b.toml", "extends = \"a.toml\"\nname = \"b\"\n");
+    let err = Scenario::load(&tmp.join("a.toml")).unwrap_err();
+    assert_eq!(err.key, "extends", "{err}");
+    write("c.toml", "extends = \"missing.toml\"\nname = \"c\"\n");
+    let err = Scenario::load(&tmp.join("c.toml")).unwrap_err();
+    assert!(err.file.ends_with("missing.toml"), "{err}");
+    let variant = |flight: &str| {
+        format!(
+            "extends = \"{}\"\nname = \"v\"\n[flight]\n{flight}\n",
+            dir.join("collision-dtmpc.toml").display()
+        )
+    };
+    write("d.toml", &variant("drop = 1.5"));
+    let err = Scenario::load(&tmp.join("d.toml")).unwrap_err();
+    assert_eq!(err.key, "flight.drop", "{err}");
+    write("e.toml", &variant("noise_over_d = -1.0"));
+    let err = Scenario::load(&tmp.join("e.toml")).unwrap_err();
+    assert_eq!(err.key, "flight.noise_over_d", "{err}");
+    write("f.toml", &variant("nosie_over_d = 1.0"));
+    let err = Scenario::load(&tmp.join("f.toml")).unwrap_err();
+    assert!(err.reason.contains("nosie_over_d"), "{err}");
+    write("g.toml", &variant("seed = 9"));
+    let ok = Scenario::load(&tmp.join("g.toml")).unwrap();
+    assert_eq!(ok.flight.seed, 9);
+    assert_eq!(ok.name, "v");
+    let _ = std::fs::remove_dir_all(&tmp);
+}

@@ -112,6 +112,25 @@ impl WingRockProblem {
         &self.reference
     }
 
+    /// The certified tube (SPEC §3 sound propagation on the `certify_dt` grid from `Φ0`,
+    /// `Ω0`) for bandwidth knots `alpha` on [`Self::grid`] — the plan's own certificate,
+    /// and the comparison of thesis Fig. 4-8 for a constant `α_lo` or `α_hi`. `None` on a
+    /// length mismatch or an invalid bandwidth.
+    pub fn certified_tube(&self, alpha: &[f64]) -> Option<crate::certify::CertifiedTube<1>> {
+        let sc = &self.sc;
+        certify_tube(
+            &WingRock,
+            &self.unc,
+            &self.gains,
+            &self.reference,
+            &self.t,
+            &alpha.iter().map(|a| Vector1::new(*a)).collect::<Vec<_>>(),
+            Vector1::new(sc.phi0),
+            Vector1::new(sc.omega0),
+            sc.certify_dt,
+        )
+    }
+
     /// Exact (plan-grid) propagation of `(Φ, Ω)` for bandwidth knots `alpha`.
     fn propagate(&self, alpha: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let dt = self.sc.dt;
@@ -257,17 +276,7 @@ impl WingRockProblem {
                     break;
                 }
             }
-            let Some(tube) = certify_tube(
-                &WingRock,
-                &self.unc,
-                &self.gains,
-                &self.reference,
-                &self.t,
-                &alpha.iter().map(|a| Vector1::new(*a)).collect::<Vec<_>>(),
-                Vector1::new(sc.phi0),
-                Vector1::new(sc.omega0),
-                sc.certify_dt,
-            ) else {
+            let Some(tube) = self.certified_tube(&alpha) else {
                 status = PlanStatus::SolverError {
                     message: "certification propagation failed".into(),
                 };

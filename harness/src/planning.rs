@@ -1,0 +1,173 @@
+//! Plans a scenario file whatever its problem (thesis Problems 6, 7, 9 and the variants of
+//! Chapter 4): the one entry point of `harness plan`, `harness run` and `harness reproduce`.
+
+use host_planner::plan::Plan;
+use host_planner::problems::collision::{
+    minimum_time, receding_horizon, stitch, CollisionProblem, Proximity, Segment,
+};
+use host_planner::problems::wing_rock::WingRockProblem;
+use host_planner::scenario::Scenario;
+use host_planner::scp::ScpSettings;
+use serde_json::{json, Map, Value};
+
+/// A planned scenario.
+#[derive(Clone, Debug)]
+pub struct Planned {
+    /// The plan (receding horizon: the flown parts of every plan, stitched).
+    pub plan: Plan,
+    /// Receding horizon: every plan, in order (empty otherwise).
+    pub segments: Vec<Segment>,
+    /// Collision: bandwidth and speed near obstacles versus in the open (thesis Figs. 4-1,
+    /// 4-4).
+    pub proximity: Option<Proximity>,
+    /// Problem-specific results for the summary (minimum-time attempts, receding segments).
+    pub details: Map<String, Value>,
+}
+
+impl Planned {
+    /// A plan made elsewhere (e.g. a mission's first plan), without details.
+    pub fn of(plan: Plan) -> Self {
+        Self {
+            plan,
+            segments: Vec::new(),
+            proximity: None,
+            details: Map::new(),
+        }
+    }
+
+    /// Usable and certified.
+    pub fn certified(&self) -> bool {
+        self.plan.status.is_usable() && self.plan.certificate.certified
+    }
+
+    /// The least certified obstacle margin `‖H(r* − p_c)‖ − r_o − ‖HΩ‖` (collision with
+    /// obstacles only; `NaN` when the certificate has no obstacle entry).
+    pub fn min_obstacle_margin(&self, sc: &Scenario) -> Option<f64> {
+        let c = sc.collision.as_ref()?;
+        (!c.obstacles.is_empty()).then(|| {
+            self.plan
+                .certificate
+                .margins
+                .iter()
+                .find(|(n, _)| n == "obstacle")
+                .map_or(f64::NAN, |(_, m)| *m)
+        })
+    }
+
+    /// The `summary.json` object of `harness plan` (issue 3's fields and the details).
+    pub fn summary(&self, sc: &Scenario) -> Value {
+        let plan = &self.plan;
+        let mut s = json!({
+            "scenario": sc.name,
+            "status": plan.status,
+            "certified": plan.certificate.certified,
+            "scp_iterations": plan.scp_iterations,
+            "solve_ms": plan.solve_ms,
+            "cost": plan.cost,
+            "mean_alpha": plan.mean_alpha(),
+            "max_omega": plan.max_omega(),
+            "max_velocity_margin_violation": plan.certificate.margins.iter()
+                .find(|(n, _)| n == "velocity").map_or(0.0, |(_, m)| (-m).max(0.0)),
+            "certificate_margins": plan.certificate.margins,
+            "certify_dt": plan.certificate.fine_dt,
+            "certified_points": plan.certificate.points,
+            "t_final": plan.t.last().copied().unwrap_or(0.0),
+        });
+        if let Some(m) = self.min_obstacle_margin(sc) {
+            s["min_obstacle_margin"] = json!(m);
+        }
+        if let Some(px) = &self.proximity {
+            s["proximity"] = json!({
+                "within": px.within,
+                "mean_alpha_near": px.mean_alpha_near, "mean_alpha_open": px.mean_alpha_open,
+                "mean_speed_near": px.mean_speed_near, "mean_speed_open": px.mean_speed_open,
+            });
+        }
+        if let Some((name, m)) = plan.certificate.binding() {
+            s["binding_constraint"] = json!({"name": name, "margin": m});
+        }
+        if let Some(obj) = s.as_object_mut() {
+            obj.extend(self.details.clone());
+        }
+        s
+    }
+}
+
+/// Plans `sc` (wing rock: Problem 7; collision: Problem 6, receding horizon when the file
+/// has `[collision.receding_horizon]`, minimum time when it has
+/// `[collision.minimum_time]`); `log` gets one line per plan or horizon tried. An
+/// uncertified plan is returned (with its status), not an error; errors are bad scenarios.
+pub fn plan_scenario(
+    sc: &Scenario,
+    settings: &ScpSettings,
+    mut log: impl FnMut(&str),
+) -> Result<Planned, String> {
+    let planned = Planned::of;
+    if let Some(w) = &sc.wing_rock {
+        return Ok(planned(WingRockProblem::new(w)?.solve(settings)));
+    }
+    let c = sc.collision.as_ref().ok_or("no problem table")?;
+    if c.receding_horizon.is_some() {
+        let segments = receding_horizon(c, settings)?;
+        for s in &segments {
+            log(&format!(
+                "t = {:6.2} s: plan with obstacles {:?}: {:?}, certified {} ({} SCP iterations, {:.0} ms), flown to knot {}",
+                s.t_start, s.known, s.plan.status, s.plan.certificate.certified,
+                s.plan.scp_iterations, s.plan.solve_ms, s.switch_knot
+            ));
+        }
+        let mut p = planned(stitch(&segments).ok_or("no plan")?);
+        p.details
+            .insert("replans".into(), json!(segments.len().saturating_sub(1)));
+        p.details.insert(
+            "segments".into(),
+            json!(segments
+                .iter()
+                .map(|s| json!({
+                    "t_start": s.t_start, "known_obstacles": s.known, "status": s.plan.status,
+                    "certified": s.plan.certificate.certified,
+                    "scp_iterations": s.plan.scp_iterations, "solve_ms": s.plan.solve_ms,
+                }))
+                .collect::<Vec<_>>()),
+        );
+        p.segments = segments;
+        return Ok(p);
+    }
+    if c.minimum_time.is_some() {
+        let m = minimum_time(c, settings)?;
+        for a in &m.attempts {
+            log(&format!(
+                "t_f = {:7.3} s: {} ({} SCP iterations, {:.0} ms)",
+                a.t_final,
+                if a.feasible {
+                    "certified plan"
+                } else {
+                    "no certified plan"
+                },
+                a.scp_iterations,
+                a.solve_ms
+            ));
+        }
+        let proximity = m.iterate.as_ref().map(|it| m.problem.proximity(it, 1.0));
+        let mut p = planned(m.plan);
+        p.proximity = proximity;
+        p.details.insert(
+            "minimum_time".into(),
+            json!({
+                "t_min_feasible": m.t_min_feasible,
+                "t_max_infeasible": m.t_max_infeasible,
+                "attempts": m.attempts.iter().map(|a| json!({
+                    "t_final": a.t_final, "feasible": a.feasible, "status": a.status,
+                    "scp_iterations": a.scp_iterations, "solve_ms": a.solve_ms,
+                })).collect::<Vec<_>>(),
+                "total_solve_ms": m.attempts.iter().map(|a| a.solve_ms).sum::<f64>(),
+            }),
+        );
+        return Ok(p);
+    }
+    let mut problem = CollisionProblem::new(c)?;
+    let (plan, it) = problem.solve(settings);
+    let mut p = planned(plan);
+    p.proximity = it.as_ref().map(|it| problem.proximity(it, 1.0));
+    Ok(p)
+}
