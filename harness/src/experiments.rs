@@ -278,24 +278,10 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
     })
 }
 
-/// Run `i` of a scenario campaign: the true `C_d` (uniform in the box), the disturbance
-/// (one third adversarial: `D·sign(s)` or bang-bang; else white noise, sinusoid, constant or
-/// held uniform, parameters drawn), and the initial error `(ỹ0, dỹ0/dt)` with `ỹ0` within
-/// `0.99 Ω0` and `s0` within `0.99 Φ0`.
-fn campaign_draw(
-    sc: &CollisionScenario,
-    seed: u64,
-    i: usize,
-) -> (
-    f64,
-    DisturbanceKind,
-    Disturbance<3>,
-    Vector3<f64>,
-    Vector3<f64>,
-) {
-    let mut rng = run_rng(seed, i as u64);
-    let drag = rng.random_range(sc.cd_lo..=sc.cd_hi);
-    let kind = if rng.random_bool(1.0 / 3.0) {
+/// A campaign's disturbance: one third adversarial (`D·sign(s)` or bang-bang), else white
+/// noise, sinusoid, constant or held uniform, with drawn parameters.
+fn draw_disturbance_kind(rng: &mut impl Rng) -> DisturbanceKind {
+    if rng.random_bool(1.0 / 3.0) {
         if rng.random_bool(0.5) {
             DisturbanceKind::SignOfS
         } else {
@@ -317,7 +303,36 @@ fn campaign_draw(
                 hold_s: rng.random_range(0.01..0.5),
             },
         }
-    };
+    }
+}
+
+/// The name of a disturbance kind without its parameters.
+fn kind_name(kind: &DisturbanceKind) -> String {
+    format!("{kind:?}")
+        .split([' ', '{'])
+        .next()
+        .unwrap_or("")
+        .to_string()
+}
+
+/// Run `i` of a scenario campaign: the true `C_d` (uniform in the box), the disturbance
+/// (one third adversarial: `D·sign(s)` or bang-bang; else white noise, sinusoid, constant or
+/// held uniform, parameters drawn), and the initial error `(ỹ0, dỹ0/dt)` with `ỹ0` within
+/// `0.99 Ω0` and `s0` within `0.99 Φ0`.
+fn campaign_draw(
+    sc: &CollisionScenario,
+    seed: u64,
+    i: usize,
+) -> (
+    f64,
+    DisturbanceKind,
+    Disturbance<3>,
+    Vector3<f64>,
+    Vector3<f64>,
+) {
+    let mut rng = run_rng(seed, i as u64);
+    let drag = rng.random_range(sc.cd_lo..=sc.cd_hi);
+    let kind = draw_disturbance_kind(&mut rng);
     let d = Disturbance::new(
         kind,
         Vector3::repeat(sc.disturbance_bound),
@@ -431,8 +446,8 @@ impl std::str::FromStr for Shard {
 pub struct PlanRun {
     /// Run index.
     pub run: usize,
-    /// True `C_d`.
-    pub drag: f64,
+    /// The true parameter drawn for the run (collision: `C_d`; wing rock: `a1`).
+    pub parameter: f64,
     /// Disturbance kind.
     pub disturbance: String,
     /// Fine-grid points outside the tube.
@@ -441,7 +456,7 @@ pub struct PlanRun {
     pub max_s_over_phi: f64,
     /// `max |ỹ|/Ω`.
     pub max_err_over_omega: f64,
-    /// `∫‖u + g‖² dt`.
+    /// Effort: `∫‖u + g‖² dt` (collision), `∫u² dt` (wing rock).
     pub effort: f64,
 }
 
@@ -540,40 +555,45 @@ pub fn collision_campaign(
     let mut cfg = drag_timing(duration);
     cfg.smid_sample_every = 0;
     cfg.log_every = 1;
+    sharded(name, runs, seed, shard, start, |i| {
+        let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
+        let (effort, r) = fly(
+            sc,
+            &reference,
+            Box::new(alpha.clone()),
+            drag,
+            d,
+            (e0, edot0),
+            (0.0, 0),
+            &cfg,
+            &mut |_| {},
+        )?;
+        progress();
+        Ok(PlanRun {
+            run: i,
+            parameter: drag,
+            disturbance: kind_name(&kind),
+            violations: r.violations,
+            max_s_over_phi: r.max_s_over_phi,
+            max_err_over_omega: r.max_err_over_omega,
+            effort,
+        })
+    })
+}
+
+/// The runs of `shard` (in parallel, `fly_run(i)` each) as a campaign.
+fn sharded(
+    name: &str,
+    runs: usize,
+    seed: u64,
+    shard: Shard,
+    start: std::time::Instant,
+    fly_run: impl Fn(usize) -> Result<PlanRun, String> + Sync,
+) -> Result<PlanCampaign, String> {
     let mine: Vec<usize> = (0..runs)
         .filter(|i| i % shard.count == shard.index)
         .collect();
-    let per_run: Vec<Result<PlanRun, String>> = mine
-        .into_par_iter()
-        .map(|i| {
-            let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
-            let (effort, r) = fly(
-                sc,
-                &reference,
-                Box::new(alpha.clone()),
-                drag,
-                d,
-                (e0, edot0),
-                (0.0, 0),
-                &cfg,
-                &mut |_| {},
-            )?;
-            progress();
-            Ok(PlanRun {
-                run: i,
-                drag,
-                disturbance: format!("{kind:?}")
-                    .split([' ', '{'])
-                    .next()
-                    .unwrap_or("")
-                    .to_string(),
-                violations: r.violations,
-                max_s_over_phi: r.max_s_over_phi,
-                max_err_over_omega: r.max_err_over_omega,
-                effort,
-            })
-        })
-        .collect();
+    let per_run: Vec<Result<PlanRun, String>> = mine.into_par_iter().map(&fly_run).collect();
     let mut c = PlanCampaign {
         scenario: name.to_string(),
         seed,
@@ -588,6 +608,67 @@ pub fn collision_campaign(
     };
     c.summarise();
     Ok(c)
+}
+
+/// A wing-rock scenario's Monte Carlo campaign: its certified plan (Problem 7) flown by the
+/// f32 firmware, run `i` drawing (from ChaCha8 stream `i` of `seed`) the true coefficients
+/// (a corner of Θ in one run of three, else uniform in Θ), the disturbance (as
+/// [`collision_campaign`]) and the initial sliding error `s0 ∈ ±0.99 Φ0`.
+pub fn wing_rock_campaign(
+    name: &str,
+    sc: &host_planner::scenario::WingRockScenario,
+    runs: usize,
+    seed: u64,
+    shard: Shard,
+    progress: &(dyn Fn() + Sync),
+) -> Result<PlanCampaign, String> {
+    let start = std::time::Instant::now();
+    let problem = host_planner::problems::wing_rock::WingRockProblem::new(sc)?;
+    let plan = problem.solve(&ScpSettings::default());
+    if !(plan.status.is_usable() && plan.certificate.certified) {
+        return Err(format!("no certified plan: {:?}", plan.status));
+    }
+    sharded(name, runs, seed, shard, start, |i| {
+        let mut rng = run_rng(seed, i as u64);
+        let corner = rng.random_bool(1.0 / 3.0);
+        let truth: [f64; 4] = std::array::from_fn(|j| {
+            let (lo, hi) = (sc.theta_lo[j], sc.theta_hi[j]);
+            if corner {
+                if rng.random_bool(0.5) {
+                    lo
+                } else {
+                    hi
+                }
+            } else {
+                rng.random_range(lo..=hi)
+            }
+        });
+        let kind = draw_disturbance_kind(&mut rng);
+        let s0 = rng.random_range(-0.99..=0.99);
+        let (scenario, mut cfg) = crate::scenarios::wing_rock_plan_flight(
+            &problem,
+            &plan,
+            truth,
+            kind,
+            s0,
+            rng.random(),
+        )?;
+        cfg.smid_sample_every = 0;
+        let r = run::<f32, 1, 4, _, _>(scenario, &cfg, |_| {});
+        if r.firmware_errors > 0 {
+            return Err(r.first_error.unwrap_or_default());
+        }
+        progress();
+        Ok(PlanRun {
+            run: i,
+            parameter: truth[0],
+            disturbance: kind_name(&kind),
+            violations: r.violations,
+            max_s_over_phi: r.max_s_over_phi,
+            max_err_over_omega: r.max_err_over_omega,
+            effort: r.effort,
+        })
+    })
 }
 
 /// One row of Table 6.2: the `C_d` box after a run at noise level `N`.

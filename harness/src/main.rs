@@ -53,8 +53,8 @@ enum Command {
     },
     /// Monte Carlo tube-invariance campaign over random scenarios.
     Montecarlo {
-        /// A collision scenario file: fly its certified plan (random C_d, disturbances, initial
-        /// errors). Without it, `--model` flies random built-in scenarios.
+        /// A scenario file: fly its certified plan (random true parameters, disturbances,
+        /// initial errors). Without it, `--model` flies random built-in scenarios.
         scenario: Option<PathBuf>,
         /// Model to fly (random built-in scenarios).
         #[arg(long, value_enum, required_unless_present = "scenario")]
@@ -986,13 +986,6 @@ fn scenario_montecarlo(
         Ok(s) => s,
         Err(code) => return code,
     };
-    let Some(c) = &sc.collision else {
-        eprintln!(
-            "error: {}: scenario Monte Carlo flies collision scenarios only",
-            path.display()
-        );
-        return std::process::ExitCode::from(2);
-    };
     let shard = shard.unwrap_or(harness::experiments::Shard { index: 0, count: 1 });
     let mine = (0..runs).filter(|i| i % shard.count == shard.index).count() as u64;
     let bar = indicatif::ProgressBar::new(mine);
@@ -1000,7 +993,15 @@ fn scenario_montecarlo(
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let tick = || bar.inc(1);
-    let result = harness::experiments::collision_campaign(&sc.name, c, runs, seed, shard, &tick);
+    let result = match (&sc.collision, &sc.wing_rock) {
+        (Some(c), _) => {
+            harness::experiments::collision_campaign(&sc.name, c, runs, seed, shard, &tick)
+        }
+        (_, Some(w)) => {
+            harness::experiments::wing_rock_campaign(&sc.name, w, runs, seed, shard, &tick)
+        }
+        _ => Err("no problem table".into()),
+    };
     bar.finish_and_clear();
     let campaign = match result {
         Ok(c) => c,

@@ -1175,13 +1175,20 @@ fn fig_6_11(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Str
     let before1 = mean_from(&first.plan.t, &first.plan.outputs[0].alpha, first_switch);
     let after1 = mean_from(&last.plan.t, &last.plan.outputs[0].alpha, first_switch);
     let factor = before / after;
+    // The thesis's comparison: the bandwidth after t = 6 s, where it re-optimised once.
+    let before6 = mean_from(&first.plan.t, &first.plan.outputs[0].alpha, 6.0);
+    let after6 = mean_from(&last.plan.t, &last.plan.outputs[0].alpha, 6.0);
+    let factor6 = before6 / after6;
     say(&format!(
-        "Fig. 6-11: {} plans; after the last switch (t = {switch:.2} s) mean alpha {before:.3} → {after:.3}: factor {factor:.2} (thesis {FIG_6_11_THESIS_FACTOR}); after the first switch (t = {first_switch:.2} s) {:.2}",
+        "Fig. 6-11: {} plans; mean alpha over t ≥ 6 s {before6:.3} → {after6:.3}: factor {factor6:.2} (thesis {FIG_6_11_THESIS_FACTOR}); after the last switch (t = {switch:.2} s) {factor:.2}; after the first (t = {first_switch:.2} s) {:.2}",
         run.plans.len(),
         before1 / after1
     ));
     Ok(Outcome {
-        summary: json!({"plans": run.plans.len(), "last_switch_s": switch, "mean_alpha_before": before,
+        summary: json!({"plans": run.plans.len(), "factor_after_6s": factor6,
+            "mean_alpha_after_6s_before": before6, "mean_alpha_after_6s_after": after6,
+            "min_alpha_last_plan": last.plan.outputs[0].alpha.iter().copied().fold(f64::INFINITY, f64::min),
+            "last_switch_s": switch, "mean_alpha_before": before,
             "mean_alpha_after": after, "factor": factor, "first_switch_s": first_switch,
             "factor_after_first_switch": before1 / after1, "thesis_factor": FIG_6_11_THESIS_FACTOR,
             "certified": usable(&last.plan)}),

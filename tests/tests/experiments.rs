@@ -35,6 +35,28 @@ fn sharded_campaign_merges_into_the_whole_campaign() {
     assert!(PlanCampaign::merge(vec![parts[0].clone(), parts[0].clone()]).is_err());
 }
 
+/// The wing-rock campaign: every run stays in the tube (true coefficients anywhere in Θ,
+/// adversarial disturbances among them), and shards merge into the whole campaign.
+#[test]
+fn wing_rock_campaign_stays_in_the_tube_and_shards_merge() {
+    use harness::experiments::{wing_rock_campaign, PlanCampaign, Shard};
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/wing-rock-dtmpc.toml");
+    let sc = Scenario::load(&path).unwrap().wing_rock.unwrap();
+    let whole = wing_rock_campaign("w", &sc, 40, 9, Shard { index: 0, count: 1 }, &|| {}).unwrap();
+    assert_eq!(whole.runs_with_violations, 0, "{:?}", whole.per_run);
+    assert!(whole.adversarial_runs > 0);
+    assert!(whole.max_s_over_phi <= 1.0 && whole.max_err_over_omega <= 1.0);
+    assert!(whole
+        .per_run
+        .iter()
+        .all(|r| sc.theta_lo[0] <= r.parameter && r.parameter <= sc.theta_hi[0]));
+    let parts: Vec<PlanCampaign> = (0..2)
+        .map(|i| wing_rock_campaign("w", &sc, 40, 9, Shard { index: i, count: 2 }, &|| {}).unwrap())
+        .collect();
+    assert_eq!(PlanCampaign::merge(parts).unwrap().per_run, whole.per_run);
+}
+
 /// The top view draws every obstacle, every tube cross-section and every reference segment.
 #[test]
 fn top_view_draws_obstacles_tube_sections_and_reference() {
