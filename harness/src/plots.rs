@@ -426,7 +426,8 @@ impl Figure for Chart {
                 .configure_mesh()
                 .x_desc(panel.x_label.as_str())
                 .y_desc(panel.y_label.as_str())
-                .light_line_style(RGBColor(235, 235, 235))
+                .light_line_style(RGBColor(240, 240, 240))
+                .max_light_lines(1)
                 .draw()
                 .map_err(err)?;
             for b in &panel.bands {

@@ -292,8 +292,32 @@ fn collision_plan_figure(
             px.mean_alpha_near, px.mean_alpha_open, px.mean_speed_near, px.mean_speed_open
         ));
     }
+    // The gap (the first two obstacles side by side, as in SPEC §8): speed through its
+    // extent in y versus elsewhere (Fig. 4-4's claim).
+    let gap = match c.obstacles.as_slice() {
+        [a, b, ..] if a.center[1] == b.center[1] && plan.outputs.len() >= 2 => {
+            let (mut through, mut rest) = (Vec::new(), Vec::new());
+            for k in 0..plan.t.len() {
+                let v = plan.outputs[0].ydot[k].hypot(plan.outputs[1].ydot[k]);
+                if (plan.outputs[1].y[k] - a.center[1]).abs() <= a.radius.max(b.radius) {
+                    through.push(v);
+                } else {
+                    rest.push(v);
+                }
+            }
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+            Some((mean(&through), mean(&rest)))
+        }
+        _ => None,
+    };
+    if let Some((g, r)) = gap {
+        say(&format!(
+            "  through the gap / elsewhere: mean speed {g:.3} / {r:.3} m/s"
+        ));
+    }
     Ok(Outcome {
         summary: json!({
+            "mean_speed_gap": gap.map(|g| g.0), "mean_speed_outside_gap": gap.map(|g| g.1),
             "scenario": sc.name, "t_final": plan.t.last(), "mean_alpha": plan.mean_alpha(),
             "max_omega": plan.max_omega(), "certified": plan.certificate.certified,
             "scp_iterations": plan.scp_iterations,
