@@ -4,6 +4,13 @@
 //!
 //! [`Subproblem`] collects rows by kind as sparse triplets, then [`Subproblem::solve`] orders
 //! them as Clarabel wants and returns the solution or a [`SolveFailure`].
+//!
+//! Across SCP iterations the subproblems of one problem usually share their sparsity
+//! pattern and cones; [`Subproblem::solve_reusing`] then updates the values of the solver
+//! kept in a [`SolverCache`] (Clarabel's data updating) instead of building a new one,
+//! which skips the equilibration set-up, the KKT's symbolic factorisation and the
+//! allocations. The problems emit every coefficient, zeros included, so that the pattern
+//! depends only on the problem's structure.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -98,6 +105,22 @@ impl Subproblem {
 
     /// Solves with Clarabel to the given gap and feasibility tolerance.
     pub fn solve_to(&self, tolerance: f64) -> Result<Solution, SolveFailure> {
+        self.solve_reusing(tolerance, &mut SolverCache::default())
+    }
+
+    /// The data in Clarabel's form: `(P, q, A, b, cones)`.
+    #[allow(clippy::type_complexity)]
+    fn assemble(
+        &self,
+    ) -> Result<
+        (
+            CscMatrix<f64>,
+            CscMatrix<f64>,
+            Vec<f64>,
+            Vec<SupportedConeT<f64>>,
+        ),
+        SolveFailure,
+    > {
         // Clarabel: A x + s = b, s ∈ K. Equalities: s = 0. Inequalities a·x ≤ b: s = b − a·x ≥ 0.
         // SOC (t, u) with t = f0 + c0: s = (f0 + c0, …) means A = −coefficients, b = constants.
         let mut triplets: Vec<(usize, usize, f64)> = Vec::new();
@@ -156,16 +179,52 @@ impl Subproblem {
         for cone in &self.soc {
             cones.push(SupportedConeT::SecondOrderConeT(cone.len()));
         }
-        let settings = DefaultSettingsBuilder::default()
-            .verbose(false)
-            .max_iter(200)
-            .tol_gap_abs(tolerance)
-            .tol_gap_rel(tolerance)
-            .tol_feas(tolerance)
-            .build()
-            .map_err(|e| SolveFailure::Setup(format!("{e:?}")))?;
-        let mut solver = DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings)
-            .map_err(|e| SolveFailure::Setup(format!("{e:?}")))?;
+        Ok((p, a, b, cones))
+    }
+
+    /// Solves like [`Self::solve_to`], updating the solver in `cache` when this subproblem
+    /// has the same pattern, cones and tolerance as the one it was built for (else it is
+    /// rebuilt and kept).
+    pub fn solve_reusing(
+        &self,
+        tolerance: f64,
+        cache: &mut SolverCache,
+    ) -> Result<Solution, SolveFailure> {
+        let (p, a, b, cones) = self.assemble()?;
+        let pattern = Pattern {
+            p: (p.colptr.clone(), p.rowval.clone()),
+            a: (a.colptr.clone(), a.rowval.clone()),
+            cones: cones.iter().map(cone_key).collect(),
+            tolerance: tolerance.to_bits(),
+        };
+        let reusable = cache.solver.as_ref().is_some_and(|(_, q)| *q == pattern);
+        let solver = match (reusable, cache.solver.take()) {
+            (true, Some((mut solver, pattern))) => match solver.update_data(&p, &self.q, &a, &b) {
+                Ok(()) => {
+                    cache.reused += 1;
+                    cache.solver.insert((solver, pattern))
+                }
+                Err(e) => return Err(SolveFailure::Setup(format!("{e:?}"))),
+            },
+            _ => {
+                let settings = DefaultSettingsBuilder::default()
+                    .verbose(false)
+                    .max_iter(200)
+                    .tol_gap_abs(tolerance)
+                    .tol_gap_rel(tolerance)
+                    .tol_feas(tolerance)
+                    // Data updates need the problem as given: no presolve, zeros kept.
+                    .presolve_enable(false)
+                    .input_sparse_dropzeros(false)
+                    .build()
+                    .map_err(|e| SolveFailure::Setup(format!("{e:?}")))?;
+                let solver = DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings)
+                    .map_err(|e| SolveFailure::Setup(format!("{e:?}")))?;
+                cache.built += 1;
+                cache.solver.insert((solver, pattern))
+            }
+        };
+        let solver = &mut solver.0;
         solver.solve();
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Solution {
@@ -178,6 +237,45 @@ impl Subproblem {
             }
             other => Err(SolveFailure::Solver(format!("{other:?}"))),
         }
+    }
+}
+
+/// What must match for a kept solver to take new data.
+#[derive(Clone, Debug, PartialEq, Eq)]
+struct Pattern {
+    p: (Vec<usize>, Vec<usize>),
+    a: (Vec<usize>, Vec<usize>),
+    cones: Vec<(u8, usize)>,
+    tolerance: u64,
+}
+
+fn cone_key(c: &SupportedConeT<f64>) -> (u8, usize) {
+    match c {
+        SupportedConeT::ZeroConeT(n) => (0, *n),
+        SupportedConeT::NonnegativeConeT(n) => (1, *n),
+        SupportedConeT::SecondOrderConeT(n) => (2, *n),
+        // Not emitted by `Subproblem`; never matched, so never reused.
+        _ => (3, usize::MAX),
+    }
+}
+
+/// A Clarabel solver kept between the subproblems of one SCP run
+/// ([`Subproblem::solve_reusing`]), with counts of how often it was built and reused.
+#[derive(Default)]
+pub struct SolverCache {
+    solver: Option<(DefaultSolver<f64>, Pattern)>,
+    /// Solvers built (a new pattern).
+    pub built: usize,
+    /// Solves that updated the kept solver's data.
+    pub reused: usize,
+}
+
+impl std::fmt::Debug for SolverCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SolverCache")
+            .field("built", &self.built)
+            .field("reused", &self.reused)
+            .finish()
     }
 }
 
@@ -224,6 +322,60 @@ mod tests {
         ]);
         let s = sp.solve().unwrap();
         assert!((s.objective + 2f64.sqrt()).abs() < 1e-6, "{s:?}");
+    }
+
+    /// A kept solver takes new values when the pattern holds (and then solves the new
+    /// problem, not the old one), and is rebuilt when the pattern or the cones change.
+    #[test]
+    fn a_kept_solver_is_updated_for_the_same_pattern_and_rebuilt_otherwise() {
+        // min ½‖x‖² − c·x  s.t.  x0 + x1 ≤ u,  ‖x‖ ≤ 10:  x = c/2 projected.
+        let problem = |c: [f64; 2], u: f64| {
+            let mut sp = Subproblem::new(2);
+            sp.add_square(0, 1.0);
+            sp.add_square(1, 1.0);
+            sp.add_linear(0, -c[0]);
+            sp.add_linear(1, -c[1]);
+            sp.at_most(vec![(0, 1.0), (1, 1.0)], u);
+            sp.second_order_cone(vec![
+                (vec![], 10.0),
+                (vec![(0, 1.0)], 0.0),
+                (vec![(1, 1.0)], 0.0),
+            ]);
+            sp
+        };
+        let mut cache = SolverCache::default();
+        let a = problem([1.0, 2.0], 100.0)
+            .solve_reusing(1e-9, &mut cache)
+            .unwrap();
+        assert!(
+            (a.x[0] - 1.0).abs() < 1e-6 && (a.x[1] - 2.0).abs() < 1e-6,
+            "{a:?}"
+        );
+        // New values, same pattern: updated, and the answer is the new problem's
+        // (x0 + x1 = 1 binds with multiplier 1.5: x = (2.5, −1.5)).
+        let b = problem([4.0, 0.0], 1.0)
+            .solve_reusing(1e-9, &mut cache)
+            .unwrap();
+        assert_eq!((cache.built, cache.reused), (1, 1));
+        assert!(
+            (b.x[0] - 2.5).abs() < 1e-6 && (b.x[1] + 1.5).abs() < 1e-6,
+            "{b:?}"
+        );
+        // A fresh solver agrees to the tolerance (not to the bit: the kept one keeps the
+        // equilibration of its first data).
+        let fresh = problem([4.0, 0.0], 1.0).solve_to(1e-9).unwrap();
+        assert!(b.x.iter().zip(&fresh.x).all(|(p, q)| (p - q).abs() < 1e-7));
+        // A new row: rebuilt.
+        let mut c = problem([4.0, 0.0], 1.0);
+        c.at_most(vec![(0, 1.0)], 0.5);
+        let c = c.solve_reusing(1e-9, &mut cache).unwrap();
+        assert_eq!((cache.built, cache.reused), (2, 1));
+        assert!((c.x[0] - 0.5).abs() < 1e-6, "{c:?}");
+        // A different tolerance: rebuilt too.
+        problem([4.0, 0.0], 1.0)
+            .solve_reusing(1e-6, &mut cache)
+            .unwrap();
+        assert_eq!(cache.built, 3);
     }
 
     #[test]

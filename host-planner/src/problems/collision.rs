@@ -27,7 +27,7 @@ use crate::certify::certify_tube;
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
 use crate::scenario::{CollisionScenario, Obstacle, UncertaintyKind};
 use crate::scp::{exponential_step, ScpSettings};
-use crate::subproblem::{Linear, SolveFailure, Subproblem};
+use crate::subproblem::{Linear, SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::{CubicSpline, Trajectory};
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{ParamBox, Uncertainty};
@@ -523,11 +523,11 @@ impl CollisionProblem {
             for i in 0..3 {
                 let mut form: Linear = vec![(idx(k, ib, i), -1.0)];
                 let mut rhs = -t0[i];
+                // Every coefficient, zeros included: the pattern must not depend on the
+                // iterate (the solver is reused across iterations).
                 for j in 0..12 {
-                    if grad[i][j] != 0.0 {
-                        form.push((cols(j), grad[i][j]));
-                        rhs += grad[i][j] * xbar[j];
-                    }
+                    form.push((cols(j), grad[i][j]));
+                    rhs += grad[i][j] * xbar[j];
                 }
                 sp.at_most(form, rhs);
             }
@@ -562,17 +562,17 @@ impl CollisionProblem {
                 let c = V3::from(o.center);
                 let d = h.component_mul(&(it.r[k] - c));
                 let nd = d.norm();
-                // Far obstacles cannot bind within this trust region (the knot moves at most
-                // 2ρ per axis and ‖HΩ‖ stays far below the 3 m kept); certification checks all.
-                if nd < 1e-9 || nd - o.radius > 3.0 + 3.0 * rho {
-                    continue;
-                }
-                let nh = h.component_mul(&(d / nd));
+                // Every obstacle at every knot, far ones too (they cannot bind): the pattern
+                // stays fixed and the solver is reused. n̂ᵀd ≤ ‖d‖ for any unit n̂, so a
+                // knot on an obstacle's axis gets a valid (conservative) row along x.
+                let nh = if nd < 1e-9 {
+                    h.component_mul(&V3::x())
+                } else {
+                    h.component_mul(&(d / nd))
+                };
                 let mut t_form: Linear = vec![(idx(k, iso, oi), 1.0)];
                 for j in 0..3 {
-                    if nh[j] != 0.0 {
-                        t_form.push((idx(k, ir, j), nh[j]));
-                    }
+                    t_form.push((idx(k, ir, j), nh[j]));
                 }
                 // Tightened by the chord sag between knots (see `chord_sag`).
                 let mut entries = vec![(
@@ -640,10 +640,8 @@ impl CollisionProblem {
                         ];
                         let mut rhs = -f + fx * phi[k][i] + fa * it.alpha[ka][i];
                         for j in 0..3 {
-                            if grad[j] != 0.0 {
-                                form.push((idx(kw, iv, j), fw * grad[j]));
-                                rhs += fw * grad[j] * it.v[kw][j];
-                            }
+                            form.push((idx(kw, iv, j), fw * grad[j]));
+                            rhs += fw * grad[j] * it.v[kw][j];
                         }
                         sp.at_most(form, rhs);
                     }
@@ -781,6 +779,8 @@ impl CollisionProblem {
         // The trust region carries over between certification rounds: the tightened problem
         // is close to the last one.
         let mut rho = settings.trust_region;
+        // One Clarabel solver for the whole run: updated in place while the pattern holds.
+        let mut cache = SolverCache::default();
         'rounds: for _round in 0..=settings.certification_rounds {
             let (mut phi, mut omega) = self.propagate(&it);
             let mut converged = false;
@@ -799,7 +799,7 @@ impl CollisionProblem {
                         break 'rounds;
                     }
                 };
-                let sol = match sp.solve_to(settings.solver_tolerance) {
+                let sol = match sp.solve_reusing(settings.solver_tolerance, &mut cache) {
                     Ok(s) => s,
                     Err(SolveFailure::Infeasible) => {
                         status = PlanStatus::Infeasible {

@@ -18,7 +18,7 @@ use crate::certify::{certify_tube, forcing_over, CertifiedTube};
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
 use crate::scenario::WingRockScenario;
 use crate::scp::{exponential_step, ScpSettings};
-use crate::subproblem::{SolveFailure, Subproblem};
+use crate::subproblem::{SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::{MinJerkMove, MinJerkSteps, Trajectory};
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{nominal_drift, Model, ParamBox, Uncertainty};
@@ -213,6 +213,8 @@ impl WingRockProblem {
         let mut status = PlanStatus::IterationLimit;
         let mut certificate = Certificate::default();
         let mut certified_tube = None;
+        // One Clarabel solver for the whole run: every subproblem has the same pattern.
+        let mut cache = SolverCache::default();
         'rounds: for _round in 0..=settings.certification_rounds {
             let cap = sc.omega_max * (1.0 - margin);
             let mut rho = settings.trust_region;
@@ -222,7 +224,7 @@ impl WingRockProblem {
                 iterations += 1;
                 let sol = match self
                     .subproblem(&alpha, &phi, rho, cap)
-                    .solve_to(settings.solver_tolerance)
+                    .solve_reusing(settings.solver_tolerance, &mut cache)
                 {
                     Ok(s) => s,
                     Err(SolveFailure::Infeasible) if rho < sc.alpha_hi - sc.alpha_lo => {
