@@ -59,6 +59,23 @@ pub struct Iterate {
     pub alpha: Vec<V3>,
 }
 
+impl Iterate {
+    /// `self + τ (other − self)`: on the segment between two iterates. The dynamics and
+    /// boundary rows of the subproblem are linear, so a point between two of their
+    /// solutions satisfies them too.
+    fn towards(&self, other: &Iterate, tau: f64) -> Iterate {
+        let mix = |a: &[V3], b: &[V3]| -> Vec<V3> {
+            a.iter().zip(b).map(|(x, y)| x + (y - x) * tau).collect()
+        };
+        Iterate {
+            r: mix(&self.r, &other.r),
+            v: mix(&self.v, &other.v),
+            a: mix(&self.a, &other.a),
+            alpha: mix(&self.alpha, &other.alpha),
+        }
+    }
+}
+
 /// The problem built from a validated scenario.
 pub struct CollisionProblem {
     sc: CollisionScenario,
@@ -832,10 +849,28 @@ impl CollisionProblem {
                 let ratio = (merit - actual) / expected;
                 if ratio < 0.1 {
                     rho *= 0.5;
-                    if rho < settings.step_tol {
-                        converged = true;
-                        break;
-                    }
+                    // Before another solve, a line search on the step: the true merit at
+                    // fractions of it costs a propagation each, not a solve. Accept the
+                    // first that gains a tenth of its share of the predicted decrease.
+                    let searched = [0.5, 0.25].into_iter().find_map(|tau| {
+                        let cand = it.towards(&new, tau);
+                        let (cp, co) = self.propagate(&cand);
+                        let cv = self.violation_sum(&cand, &cp, &co);
+                        let ca = self.cost(&cand) + PENALTY * cv;
+                        ((merit - ca) >= 0.1 * tau * expected).then_some((cand, cp, co, cv, ca))
+                    });
+                    let Some((cand, cp, co, cv, ca)) = searched else {
+                        if rho < settings.step_tol {
+                            converged = true;
+                            break;
+                        }
+                        continue;
+                    };
+                    it = cand;
+                    phi = cp;
+                    omega = co;
+                    violation = cv;
+                    merit = ca;
                     continue;
                 }
                 if ratio > 0.75 {
