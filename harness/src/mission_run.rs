@@ -157,8 +157,11 @@ pub fn run_scenario(
         }
     } else {
         say(&format!("{}: planning", sc.name));
-        let planned = plan_scenario(sc, &ScpSettings::default(), |l| say(&format!("  {l}")))?;
-        let c = sc.collision.as_ref().ok_or("no problem table")?;
+        // Planned with the box the node holds (f32, rounded outward).
+        let mut flown = sc.clone();
+        flown.collision = sc.collision.as_ref().map(crate::missions::with_f32_box);
+        let planned = plan_scenario(&flown, &ScpSettings::default(), |l| say(&format!("  {l}")))?;
+        let c = flown.collision.as_ref().ok_or("no problem table")?;
         if planned.certified() {
             say(&format!(
                 "  certified plan, {:.2} s, {} SCP iterations; flying it host in the loop (N = {} D, seed {})",

@@ -68,6 +68,16 @@ fn outward(lo: &[f64], hi: &[f64]) -> (Vec<f32>, Vec<f32>) {
     (lo.iter().map(down).collect(), hi.iter().map(up).collect())
 }
 
+/// `sc` with its `C_d` box rounded outward to `f32` values: the box the node can hold
+/// exactly, so a plan made with it is certified for the box the node flies with.
+pub fn with_f32_box(sc: &CollisionScenario) -> CollisionScenario {
+    let (lo, hi) = outward(&[sc.cd_lo], &[sc.cd_hi]);
+    let mut s = sc.clone();
+    s.cd_lo = lo.first().map_or(sc.cd_lo, |v| f64::from(*v));
+    s.cd_hi = hi.first().map_or(sc.cd_hi, |v| f64::from(*v));
+    s
+}
+
 /// How far inside the nearest obstacle `y` is (`None` when clear).
 fn penetration(obstacles: &[Obstacle], y: &SVector<f64, 3>) -> Option<f64> {
     let d = obstacles
@@ -178,7 +188,8 @@ impl CollisionMission {
             return Err("an ADTMPC collision mission needs [collision.minimum_time]".into());
         }
         Ok(Self {
-            sc: sc.clone(),
+            // Planned with the box the node holds (f32, rounded outward).
+            sc: with_f32_box(sc),
             settings,
             current: None,
             candidate: None,
@@ -285,8 +296,15 @@ pub struct WingRockMission {
 impl WingRockMission {
     /// A mission for a wing-rock scenario.
     pub fn new(sc: &WingRockScenario, settings: ScpSettings) -> Self {
+        // Planned with the box sent to the node (f32, rounded outward).
+        let (lo, hi) = outward(&sc.theta_lo, &sc.theta_hi);
+        let mut sc = sc.clone();
+        for j in 0..4 {
+            sc.theta_lo[j] = lo.get(j).map_or(sc.theta_lo[j], |v| f64::from(*v));
+            sc.theta_hi[j] = hi.get(j).map_or(sc.theta_hi[j], |v| f64::from(*v));
+        }
         Self {
-            sc: sc.clone(),
+            sc,
             settings,
             current: None,
             candidate: None,

@@ -143,3 +143,22 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
     assert!(s.reduction_percent[0] > 80.0, "{:?}", s.reduction_percent);
     assert!(s.reduction_percent.iter().all(|r| *r >= 0.0));
 }
+
+/// A prior box that `f32` cannot hold exactly ([0.1, 0.2]) is planned with its outward
+/// `f32` rounding — the box the node holds — so the first plan is made and is certified
+/// for a box containing the node's. (It used to be refused.)
+#[test]
+fn a_box_not_exact_in_f32_is_planned_with_its_outward_rounding() {
+    use harness::hil::Mission;
+    use harness::missions::{with_f32_box, CollisionMission};
+    let sc = scenario("adtmpc-min-time-shrunk.toml").collision.unwrap();
+    let f = with_f32_box(&sc);
+    assert!(f.cd_lo <= sc.cd_lo && sc.cd_hi <= f.cd_hi);
+    assert_eq!(f64::from(f.cd_lo as f32), f.cd_lo);
+    assert_eq!(f64::from(f.cd_hi as f32), f.cd_hi);
+    assert!((f.cd_hi - f.cd_lo) - (sc.cd_hi - sc.cd_lo) < 1e-7);
+    let mut m = CollisionMission::new(&sc, Default::default()).unwrap();
+    let first = m.first_plan().unwrap();
+    assert_eq!(first.theta_lo, vec![f.cd_lo as f32]);
+    assert_eq!(first.theta_hi, vec![f.cd_hi as f32]);
+}
