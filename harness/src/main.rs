@@ -911,6 +911,9 @@ fn reproduce(
     json: bool,
 ) -> Result<bool, String> {
     use harness::reproduce::{Context, IDS};
+    if runs == 0 {
+        return Err("--runs must be at least 1".into());
+    }
     let chosen: Vec<&str> = match id {
         "all" => IDS.to_vec(),
         x if IDS.contains(&x) => vec![x],
