@@ -17,9 +17,12 @@
 //! | [`hil`] | host-in-the-loop ADTMPC: plant ↔ node through frames only, re-planning on bounds |
 //! | [`qemu`] | the node as Cortex-M4F firmware under QEMU: build, start, lock-step link, timeouts |
 //! | [`elf`] | flash, static RAM and panic symbols of a firmware ELF |
-//! | [`experiments`] | the thesis's experiments reproduced (Table 4.2) |
-//! | [`plots`] | figures (SVG): the top view of a planar plan with its tube |
-//! | [`missions`] | the ADTMPC collision and wing-rock missions, node configurations |
+//! | [`experiments`] | the thesis's experiments: Table 4.2, Fig. 4-2 traces, the identification runs of Table 6.2, sharded scenario campaigns |
+//! | [`plots`] | figures (SVG + PNG): top views of planar plans with their tubes, time-series charts |
+//! | [`missions`] | the ADTMPC collision and wing-rock missions, the fixed-plan mission, node configurations |
+//! | [`planning`] | plans any scenario file (one entry point for `plan`, `run`, `reproduce`) |
+//! | [`mission_run`] | `harness run`: plan, fly host in the loop, plot, summarise |
+//! | [`reproduce`] | every reproduced thesis figure and table |
 #![deny(missing_docs)]
 
 pub mod closed_loop;
