@@ -58,7 +58,7 @@ pub enum LpError {
     NonFiniteObjective,
     /// Row `i` has a NaN/±∞ entry.
     NonFiniteRow(usize),
-    /// Row `i` was announced by [`LpRows::len`] but not delivered by [`LpRows::row`].
+    /// Row `i` was announced by [`LpRows::count`] but not delivered by [`LpRows::row`].
     MissingRow(usize),
     /// The warm-start point or working set is malformed.
     BadStart,

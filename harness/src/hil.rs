@@ -7,12 +7,12 @@
 //!    flown per plan), retransmissions of un-acknowledged frames — through the
 //!    [`FaultInjector`];
 //! 2. the sensor reads the plant (`x`, the held `u`, `d(t)`, bounded noise) and the
-//!    [`Measurement`] goes on the bus; the node answers with a [`Command`];
+//!    [`Measurement`] goes on the bus; the node answers with a [`Command`](firmware_core::protocol::Command);
 //! 3. the node's host-link output (telemetry, parameter bounds, acks, faults) comes back
 //!    through a second injector; every accepted frame is re-encoded and compared with what
 //!    its sender sent under that sequence number (a corrupted frame that got through would
 //!    show up in `accepted_corrupt_frames`);
-//! 4. on a [`ParameterBounds`] the host re-plans with the identified box ([`Mission`]) from
+//! 4. on a [`ParameterBounds`](firmware_core::protocol::ParameterBounds) the host re-plans with the identified box ([`Mission`]) from
 //!    a knot at least `replan_lead` ahead, sends the new [`ModelUpdate`] and segments, and
 //!    treats the plan as flown once telemetry reports it (a Nack drops it);
 //! 5. the plant integrates `substeps` RK4 steps with `u` held; collisions are checked on

@@ -8,7 +8,7 @@
 //! | [`plant`] | true dynamics (drag, wing rock) and RK4 |
 //! | [`disturbance`] | zero, constant, sinusoid, uniform, white noise, bang-bang, `D·sign(s)` |
 //! | [`sensor`] | acceleration sensor with bounded noise |
-//! | [`reference`] | reference trajectories with jerk bounds, bandwidth profiles |
+//! | [`reference`](mod@reference) | reference trajectories with jerk bounds, bandwidth profiles |
 //! | [`closed_loop`] | the runner: ZOH control, plant sub-steps, fine-grid tube check, SMID |
 //! | [`scenarios`] | built-in scenarios (the demo, SPEC §8 parameters) and random ones |
 //! | [`montecarlo`] | Monte Carlo campaigns over random scenarios |
