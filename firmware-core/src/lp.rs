@@ -92,7 +92,7 @@ impl<T: Real> LpSettings<T> {
     pub fn for_type() -> Self {
         let eps = T::default_epsilon();
         Self {
-            feasibility_tol: eps.powf(T::lit(2.0 / 3.0)),
+            feasibility_tol: eps.pow_libm(T::lit(2.0 / 3.0)),
             optimality_tol: eps * T::lit(1.0e4),
             pivot_tol: eps.sqrt(),
             direction_tol: eps.sqrt(),

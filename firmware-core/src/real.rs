@@ -2,11 +2,52 @@
 //!
 //! [`Real`] is nalgebra's [`RealField`] (through simba, backed by `libm` in `no_std`) plus
 //! `Copy`, with a few helpers used for documented rounding allowances.
+//!
+//! Transcendental functions go through [`LibmMath`], i.e. the `libm` crate, on every
+//! platform: on a `std` host simba would call the platform's C library instead, whose
+//! `expf` differs from `libm`'s in the last bit for about one argument in eight — enough to
+//! make a host run and the same run on the microcontroller drift apart. With one
+//! implementation the host reproduces the firmware bit for bit.
 
 use nalgebra::RealField;
 
+/// The transcendental functions this crate uses, from the `libm` crate for both float
+/// types (module docs: the same bits on the host and the target).
+pub trait LibmMath: Sized {
+    /// `e^x`.
+    fn exp_libm(self) -> Self;
+    /// `e^x − 1`, accurate near 0.
+    fn exp_m1_libm(self) -> Self;
+    /// `x^y`.
+    fn pow_libm(self, y: Self) -> Self;
+}
+
+impl LibmMath for f32 {
+    fn exp_libm(self) -> Self {
+        libm::expf(self)
+    }
+    fn exp_m1_libm(self) -> Self {
+        libm::expm1f(self)
+    }
+    fn pow_libm(self, y: Self) -> Self {
+        libm::powf(self, y)
+    }
+}
+
+impl LibmMath for f64 {
+    fn exp_libm(self) -> Self {
+        libm::exp(self)
+    }
+    fn exp_m1_libm(self) -> Self {
+        libm::expm1(self)
+    }
+    fn pow_libm(self, y: Self) -> Self {
+        libm::pow(self, y)
+    }
+}
+
 /// A floating-point scalar usable by every algorithm in this crate (`f32` or `f64`).
-pub trait Real: RealField + Copy {
+pub trait Real: RealField + Copy + LibmMath {
     /// Converts an `f64` literal or host value into this type (rounding to nearest).
     fn lit(x: f64) -> Self {
         nalgebra::convert(x)
@@ -32,7 +73,7 @@ pub trait Real: RealField + Copy {
     }
 }
 
-impl<T: RealField + Copy> Real for T {}
+impl<T: RealField + Copy + LibmMath> Real for T {}
 
 /// `true` when every element of the iterator is finite.
 pub fn all_finite<'a, T: Real + 'a>(values: impl IntoIterator<Item = &'a T>) -> bool {

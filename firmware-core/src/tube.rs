@@ -116,8 +116,8 @@ impl<T: Real> BandwidthLimits<T> {
 /// `e^{−a τ} x0 + f (1 − e^{−a τ}) / a` for `a > 0`, rounded up by `(1 + 8u)`: the sound
 /// exponential step of SPEC §3 (`(1 − e^{−aτ})/a` through `expm1` for accuracy at small `aτ`).
 pub fn exponential_bound<T: Real>(x0: T, rate: T, forcing: T, tau: T) -> T {
-    let decay = (-rate * tau).exp();
-    let gain = -(-rate * tau).exp_m1() / rate;
+    let decay = (-rate * tau).exp_libm();
+    let gain = -(-rate * tau).exp_m1_libm() / rate;
     (decay * x0 + forcing * gain) * (T::one() + T::lit(8.0) * T::unit_roundoff())
 }
 

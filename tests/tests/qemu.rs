@@ -51,3 +51,32 @@ fn a_qemu_that_dies_is_reported() {
         "{err}"
     );
 }
+
+/// Processor in the loop: the wing-rock ADTMPC run with the node as Cortex-M4F firmware
+/// under QEMU and the same run in process agree bit for bit, command and state, every
+/// period, with the same plans (firmware-core's transcendental functions come from `libm`
+/// on both; with the host C library's `expf` the runs drifted apart by ~1e-5).
+#[test]
+#[ignore = "needs qemu-system-arm and the firmware toolchain"]
+fn wing_rock_under_qemu_is_bit_identical_to_the_in_process_node() {
+    use harness::missions::{scenario_hil, HilOptions, NodeSite};
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/wing-rock-dtmpc.toml");
+    let sc = host_planner::scenario::Scenario::load(&path).unwrap();
+    let opts = HilOptions {
+        noise_over_d: 0.0,
+        seed: 1,
+        faults: Default::default(),
+        record_trace: true,
+    };
+    let elf = build_image("node_wing_rock", 0.0).unwrap();
+    let mut q = QemuLink::start(&elf, &[], Duration::from_secs(10)).unwrap();
+    let qemu = scenario_hil(&sc, &opts, NodeSite::External(&mut q), |_| {}).unwrap();
+    drop(q);
+    let inproc = scenario_hil(&sc, &opts, NodeSite::InProcess, |_| {}).unwrap();
+    let a = harness::hil::compare(&qemu.summary, &inproc.summary);
+    assert!(a.periods >= 11_000, "{a:?}");
+    assert!(a.bit_identical && a.same_plans, "{a:?}");
+    assert_eq!(a.max_command_difference, 0.0);
+    assert_eq!(qemu.summary.violations, 0);
+}
