@@ -79,6 +79,22 @@ pub fn write_plan(path: &Path, plan: &host_planner::plan::Plan) -> Result<(), cs
     Ok(())
 }
 
+/// Writes numeric rows as CSV under a header.
+pub fn write_table<H: AsRef<str>>(
+    path: &Path,
+    header: &[H],
+    rows: &[Vec<f64>],
+) -> Result<(), String> {
+    let e = |e: csv::Error| format!("{}: {e}", path.display());
+    let mut w = csv::Writer::from_path(path).map_err(e)?;
+    w.write_record(header.iter().map(|h| h.as_ref()))
+        .map_err(e)?;
+    for r in rows {
+        w.write_record(r.iter().map(|v| v.to_string())).map_err(e)?;
+    }
+    w.flush().map_err(|e| format!("{}: {e}", path.display()))
+}
+
 /// Writes serialisable rows as CSV (a header from the field names, one line per row).
 pub fn write_rows<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<(), String> {
     let mut w = csv::Writer::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;

@@ -345,6 +345,40 @@ fn campaign_draw(
     (drag, kind, d, e0, edot0)
 }
 
+/// The timing of a campaign flight: the plan's horizon at 500 Hz, no SMID, a log row every
+/// `log_every` periods.
+fn campaign_timing(duration: f64, log_every: usize) -> LoopConfig {
+    let mut cfg = drag_timing(duration);
+    cfg.smid_sample_every = 0;
+    cfg.log_every = log_every.max(1);
+    cfg
+}
+
+/// Flies run `i` of the scenario campaign ([`campaign_draw`]) on `plan`; returns the true
+/// `C_d`, the disturbance kind, the effort and the run's summary.
+fn fly_campaign_run(
+    sc: &CollisionScenario,
+    plan: &Flyable,
+    seed: u64,
+    i: usize,
+    cfg: &LoopConfig,
+    log: &mut dyn FnMut(&LogRow<3, 1>),
+) -> Result<(f64, DisturbanceKind, f64, crate::closed_loop::RunSummary), String> {
+    let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
+    let (effort, r) = fly(
+        sc,
+        &plan.reference,
+        Box::new(plan.alpha.clone()),
+        drag,
+        d,
+        (e0, edot0),
+        (0.0, 0),
+        cfg,
+        log,
+    )?;
+    Ok((drag, kind, effort, r))
+}
+
 /// The tracking error of some runs against the tube they must stay in (thesis Fig. 4-2).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TubeTrace {
@@ -370,42 +404,25 @@ pub fn tube_traces(
     seed: u64,
     every: usize,
 ) -> Result<Vec<TubeTrace>, String> {
-    let Flyable {
-        reference,
-        alpha,
-        duration,
-        ..
-    } = flyable(sc)?;
-    let mut cfg = drag_timing(duration);
-    cfg.smid_sample_every = 0;
-    cfg.log_every = every.max(1);
+    let plan = flyable(sc)?;
+    let cfg = campaign_timing(plan.duration, every);
     (0..runs)
         .into_par_iter()
         .map(|i| {
-            let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
-            let mut tr = TubeTrace {
+            let (mut t, mut error, mut omega) = (Vec::new(), Vec::new(), Vec::new());
+            let (_, kind, _, r) = fly_campaign_run(sc, &plan, seed, i, &cfg, &mut |row| {
+                t.push(row.t);
+                error.push(std::array::from_fn(|j| row.x.y[j] - row.r.y[j]));
+                omega.push(std::array::from_fn(|j| row.omega[j]));
+            })?;
+            Ok(TubeTrace {
                 run: i,
                 disturbance: format!("{kind:?}"),
-                ..TubeTrace::default()
-            };
-            let (_, r) = fly(
-                sc,
-                &reference,
-                Box::new(alpha.clone()),
-                drag,
-                d,
-                (e0, edot0),
-                (0.0, 0),
-                &cfg,
-                &mut |row| {
-                    tr.t.push(row.t);
-                    tr.error
-                        .push(std::array::from_fn(|j| row.x.y[j] - row.r.y[j]));
-                    tr.omega.push(std::array::from_fn(|j| row.omega[j]));
-                },
-            )?;
-            tr.violations = r.violations;
-            Ok(tr)
+                t,
+                error,
+                omega,
+                violations: r.violations,
+            })
         })
         .collect()
 }
@@ -546,28 +563,10 @@ pub fn collision_campaign(
     progress: &(dyn Fn() + Sync),
 ) -> Result<PlanCampaign, String> {
     let start = std::time::Instant::now();
-    let Flyable {
-        reference,
-        alpha,
-        duration,
-        ..
-    } = flyable(sc)?;
-    let mut cfg = drag_timing(duration);
-    cfg.smid_sample_every = 0;
-    cfg.log_every = 1;
+    let plan = flyable(sc)?;
+    let cfg = campaign_timing(plan.duration, 1);
     sharded(name, runs, seed, shard, start, |i| {
-        let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
-        let (effort, r) = fly(
-            sc,
-            &reference,
-            Box::new(alpha.clone()),
-            drag,
-            d,
-            (e0, edot0),
-            (0.0, 0),
-            &cfg,
-            &mut |_| {},
-        )?;
+        let (drag, kind, effort, r) = fly_campaign_run(sc, &plan, seed, i, &cfg, &mut |_| {})?;
         progress();
         Ok(PlanRun {
             run: i,
@@ -708,6 +707,27 @@ pub const TABLE_6_2_THESIS: [(f64, f64); 5] = [
 ];
 
 impl NoiseRow {
+    /// The column heads of [`Self::line`].
+    pub const HEADER: &'static str =
+        "  N/D   C_d box              estimate  error    bound    reduction (thesis)  tube violations  sound";
+
+    /// The row as one line of a printed table under [`Self::HEADER`].
+    pub fn line(&self) -> String {
+        format!(
+            "  {:<4}  [{:.5}, {:.5}]  {:.5}   {:.5}  {:.5}  {:5.1} % ({:5.1} %)   {:<15}  {}",
+            self.noise_over_d,
+            self.cd_lo,
+            self.cd_hi,
+            self.estimate,
+            self.error,
+            self.bound,
+            self.reduction_percent,
+            self.thesis_percent,
+            self.violations,
+            self.sound
+        )
+    }
+
     /// The row of a run at noise `N = noise_over_d · D` (true `C_d = 0.15`).
     pub fn of_run(
         noise_over_d: f64,

@@ -452,20 +452,9 @@ fn smid_sweep(duration: f64, float: FloatArg, json: bool) -> std::process::ExitC
 
 fn print_table_6_2(duration: f64, rows: &[harness::experiments::NoiseRow]) {
     println!("C_d identification, {duration} s, true C_d = 0.15, box [0, 0.5] (thesis Table 6.2)");
-    println!("  N/D   C_d box                 estimate  error     bound     reduction   thesis   tube violations");
+    println!("{}", harness::experiments::NoiseRow::HEADER);
     for r in rows {
-        println!(
-            "  {:<4}  [{:.5}, {:.5}]   {:.5}   {:.5}   {:.5}   {:6.2} %   {:5.1} %   {}",
-            r.noise_over_d,
-            r.cd_lo,
-            r.cd_hi,
-            r.estimate,
-            r.error,
-            r.bound,
-            r.reduction_percent,
-            r.thesis_percent,
-            r.violations
-        );
+        println!("{}", r.line());
     }
 }
 

@@ -39,16 +39,6 @@ pub struct RunReport {
     pub files: Vec<PathBuf>,
 }
 
-fn csv_table(path: &Path, header: &[String], rows: &[Vec<f64>]) -> Result<(), String> {
-    let e = |e: csv::Error| format!("{}: {e}", path.display());
-    let mut w = csv::Writer::from_path(path).map_err(e)?;
-    w.write_record(header).map_err(e)?;
-    for r in rows {
-        w.write_record(r.iter().map(|v| v.to_string())).map_err(e)?;
-    }
-    w.flush().map_err(|e| format!("{}: {e}", path.display()))
-}
-
 /// Output names of a scenario's problem.
 fn output_names(sc: &Scenario) -> Vec<&'static str> {
     if sc.wing_rock.is_some() {
@@ -220,7 +210,7 @@ pub fn run_scenario(
         })
         .collect();
     let trace_csv = out.join("trace.csv");
-    csv_table(&trace_csv, &header, &rows)?;
+    crate::csvlog::write_table(&trace_csv, &header, &rows)?;
     files.push(trace_csv);
     let params = parameter_names(sc);
     let mut header = vec!["t".to_string()];
@@ -236,7 +226,7 @@ pub fn run_scenario(
         })
         .collect();
     let bounds_csv = out.join("bounds.csv");
-    csv_table(&bounds_csv, &header, &rows)?;
+    crate::csvlog::write_table(&bounds_csv, &header, &rows)?;
     files.push(bounds_csv);
     // Figures.
     if let Some(c) = &sc.collision {
@@ -273,11 +263,7 @@ pub fn run_scenario(
         && s.collisions == 0
         && s.truth_always_inside
         && s.accepted_corrupt_frames == 0;
-    let arrivals: Vec<f64> = run
-        .plans
-        .iter()
-        .map(|p| p.offset + p.plan.t.last().copied().unwrap_or(0.0))
-        .collect();
+    let arrivals = run.arrivals();
     say(&format!(
         "  flown {:.1} s in {:.2} s wall ({:.0}x real time; planning {:.1} s): {} plan(s), ends {}",
         s.sim_seconds,

@@ -161,6 +161,13 @@ pub struct FlownPlan {
     pub plan: Plan,
 }
 
+impl FlownPlan {
+    /// Mission time of the plan's last knot (s): where it arrives.
+    pub fn arrival(&self) -> f64 {
+        self.offset + self.plan.t.last().copied().unwrap_or(0.0)
+    }
+}
+
 /// A host-in-the-loop mission's outcome: the run's summary and every plan the node took.
 #[derive(Clone, Debug)]
 pub struct MissionRun {
@@ -168,6 +175,13 @@ pub struct MissionRun {
     pub summary: crate::hil::HilSummary,
     /// The plans the node flew, in order.
     pub plans: Vec<FlownPlan>,
+}
+
+impl MissionRun {
+    /// Each flown plan's arrival (s), in order.
+    pub fn arrivals(&self) -> Vec<f64> {
+        self.plans.iter().map(FlownPlan::arrival).collect()
+    }
 }
 
 /// ADTMPC collision avoidance: a minimum-time plan with the prior box, re-planned from a

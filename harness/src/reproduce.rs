@@ -6,6 +6,7 @@
 //! identification runs (Figs. 6-3 to 6-7, Table 6.2) are computed once per invocation and
 //! shared by the items that use them.
 
+use crate::csvlog::write_table;
 use crate::experiments::{identification, table_4_2, tube_traces, Identification, NoiseRow};
 use crate::hil::HilSummary;
 use crate::missions::{scenario_hil, HilOptions, MissionRun, NodeSite};
@@ -170,17 +171,6 @@ fn thin<T: Clone>(v: &[T], step: usize) -> Vec<T> {
     v.iter().step_by(step.max(1)).cloned().collect()
 }
 
-/// Writes `rows` as CSV with a header.
-fn write_table(path: &Path, header: &[&str], rows: &[Vec<f64>]) -> Result<(), String> {
-    let mut w = csv::Writer::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let e = |e: csv::Error| format!("{}: {e}", path.display());
-    w.write_record(header).map_err(e)?;
-    for r in rows {
-        w.write_record(r.iter().map(|v| v.to_string())).map_err(e)?;
-    }
-    w.flush().map_err(|e| format!("{}: {e}", path.display()))
-}
-
 /// Regenerates item `id` (one of [`IDS`]) into `ctx.out`; `say` gets the human-readable
 /// lines.
 pub fn reproduce(
@@ -218,7 +208,7 @@ pub fn reproduce(
         }
         "fig-6-2" => {
             let run = ctx.collision_quiet()?.clone();
-            adaptive_collision_figure(ctx, id, &run, "N = 0", say)?
+            adaptive_collision_figure(ctx, id, &run, &noise_label(0.0), say)?
         }
         "fig-6-3" | "fig-6-4" | "fig-6-5" | "fig-6-6" | "fig-6-7" => {
             identification_figure(ctx, id, say)?
@@ -226,7 +216,7 @@ pub fn reproduce(
         "table-6.2" => table_6_2_item(ctx, say)?,
         "fig-6-8" => {
             let run = ctx.collision_noisy()?.clone();
-            adaptive_collision_figure(ctx, id, &run, "N = D", say)?
+            adaptive_collision_figure(ctx, id, &run, &noise_label(1.0), say)?
         }
         "fig-6-9" => {
             let title = "Fig. 6-9: sinusoidal disturbance on wing rock (host in the loop)";
@@ -788,11 +778,7 @@ fn adaptive_collision_figure(
         &rows,
     )?;
     files.push(csv);
-    let arrivals: Vec<f64> = run
-        .plans
-        .iter()
-        .map(|p| p.offset + p.plan.t.last().copied().unwrap_or(0.0))
-        .collect();
+    let arrivals = run.arrivals();
     say(&format!(
         "Fig. {}: {} plans, arrival {}; tube exits {}, collisions {}, truth always inside {}; C_d box → [{:.5}, {:.5}]",
         &id[4..],
@@ -832,7 +818,7 @@ pub fn mission_top_view(
         .enumerate()
         .filter_map(|(m, &k)| {
             let fp = run.plans.get(k)?;
-            let arrival = fp.offset + fp.plan.t.last().copied().unwrap_or(0.0);
+            let arrival = fp.arrival();
             let model = &fp.plan.model;
             let (lo, hi) = match (model.theta_hat.first(), model.theta_tilde.first()) {
                 (Some(h), Some(w)) => (h - w, h + w),
@@ -986,20 +972,9 @@ fn identification_figure(
 fn table_6_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
     let rows: Vec<NoiseRow> = ctx.identification()?.iter().map(|r| r.row).collect();
     say("Table 6.2: C_d identification, initial ADTMPC plan tracked, true C_d = 0.15");
-    say("  N/D   C_d box              estimate  error    bound    reduction (thesis)  sound");
+    say(NoiseRow::HEADER);
     for r in &rows {
-        say(&format!(
-            "  {:<4}  [{:.5}, {:.5}]  {:.5}   {:.5}  {:.5}  {:5.1} % ({:5.1} %)   {}",
-            r.noise_over_d,
-            r.cd_lo,
-            r.cd_hi,
-            r.estimate,
-            r.error,
-            r.bound,
-            r.reduction_percent,
-            r.thesis_percent,
-            r.sound
-        ));
+        say(&r.line());
     }
     let csv = ctx.path("table-6.2.csv");
     crate::csvlog::write_rows(&csv, &rows)?;

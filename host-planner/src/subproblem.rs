@@ -191,13 +191,15 @@ impl Subproblem {
         cache: &mut SolverCache,
     ) -> Result<Solution, SolveFailure> {
         let (p, a, b, cones) = self.assemble()?;
-        let pattern = Pattern {
-            p: (p.colptr.clone(), p.rowval.clone()),
-            a: (a.colptr.clone(), a.rowval.clone()),
-            cones: cones.iter().map(cone_key).collect(),
-            tolerance: tolerance.to_bits(),
-        };
-        let reusable = cache.solver.as_ref().is_some_and(|(_, q)| *q == pattern);
+        let keys: Vec<(u8, usize)> = cones.iter().map(cone_key).collect();
+        let reusable = cache.solver.as_ref().is_some_and(|(_, q)| {
+            q.p.0 == p.colptr
+                && q.p.1 == p.rowval
+                && q.a.0 == a.colptr
+                && q.a.1 == a.rowval
+                && q.cones == keys
+                && q.tolerance == tolerance.to_bits()
+        });
         let solver = match (reusable, cache.solver.take()) {
             (true, Some((mut solver, pattern))) => match solver.update_data(&p, &self.q, &a, &b) {
                 Ok(()) => {
@@ -221,6 +223,13 @@ impl Subproblem {
                 let solver = DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings)
                     .map_err(|e| SolveFailure::Setup(format!("{e:?}")))?;
                 cache.built += 1;
+                // The pattern is copied only when a solver is built.
+                let pattern = Pattern {
+                    p: (p.colptr, p.rowval),
+                    a: (a.colptr, a.rowval),
+                    cones: keys,
+                    tolerance: tolerance.to_bits(),
+                };
                 cache.solver.insert((solver, pattern))
             }
         };
