@@ -4,7 +4,8 @@
 //! Each iteration linearises the non-convex parts about the last iterate, solves the convex
 //! subproblem ([`crate::subproblem`]) inside a trust region and re-propagates the tube
 //! exactly from the new decision. The wing-rock problem accepts a step only if the
-//! re-propagated iterate meets `Ω ≤ φ̃_max` within `feasibility_tol`; the collision problem
+//! re-propagated iterate meets `Ω ≤ φ̃_max` within `feasibility_tol`, else the longest
+//! fraction of it that does (bisection); the collision problem
 //! (SCvx) keeps every subproblem feasible with L1-penalised slacks and accepts a step when the
 //! merit (cost + penalty × re-propagated violations) falls by at least a tenth of what the
 //! convex model predicted, doubling the radius when it falls by three quarters. Both shrink
@@ -18,8 +19,13 @@
 pub struct ScpSettings {
     /// Iteration limit.
     pub max_iterations: usize,
-    /// Initial trust-region radius (in the decision's units).
+    /// Initial (and largest) trust-region radius of the collision problem: ±2ρ m on
+    /// positions, ±ρ m/s on velocities, ±ρ α/α_hi on bandwidths.
     pub trust_region: f64,
+    /// Initial (and largest) trust-region radius of the wing-rock problem on `α`, as a
+    /// fraction of `α_hi − α_lo`. The default, the whole range, leaves the globalisation to
+    /// the line search on the re-propagated `Ω`.
+    pub bandwidth_trust_region: f64,
     /// Convergence: largest decision change below this …
     pub step_tol: f64,
     /// … or relative cost change below this.
@@ -40,7 +46,8 @@ impl Default for ScpSettings {
     fn default() -> Self {
         Self {
             max_iterations: 20,
-            trust_region: 1.0,
+            trust_region: 2.0,
+            bandwidth_trust_region: 1.0,
             step_tol: 1e-2,
             cost_tol: 1e-2,
             feasibility_tol: 2e-2,

@@ -218,6 +218,10 @@ impl Subproblem {
                     // Data updates need the problem as given: no presolve, zeros kept.
                     .presolve_enable(false)
                     .input_sparse_dropzeros(false)
+                    // No iterative refinement of the KKT solves: it cost a third of the
+                    // solve time and changed neither the iteration counts nor the plans
+                    // (every iterate is re-propagated and the plan certified anyway).
+                    .iterative_refinement_enable(false)
                     .build()
                     .map_err(|e| SolveFailure::Setup(format!("{e:?}")))?;
                 let solver = DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings)

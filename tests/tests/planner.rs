@@ -116,7 +116,6 @@ fn scp_finds_the_known_optimum_when_the_requirement_cannot_bind() {
     sc.disturbance_bound = 0.0;
     sc.alpha0 = sc.alpha_lo;
     let settings = ScpSettings {
-        trust_region: 2.0,
         solver_tolerance: 1e-8,
         ..ScpSettings::default()
     };

@@ -798,6 +798,10 @@ impl CollisionProblem {
         let mut rho = settings.trust_region;
         // One Clarabel solver for the whole run: updated in place while the pattern holds.
         let mut cache = SolverCache::default();
+        // Whether `it` meets the subproblem's linear rows (dynamics, boundary, fixed first
+        // knot): the straight line of a continued plan does not fix its first acceleration, so
+        // a line search from it would not either. After a full step it does.
+        let mut on_rows = self.start.is_none();
         'rounds: for _round in 0..=settings.certification_rounds {
             let (mut phi, mut omega) = self.propagate(&it);
             let mut converged = false;
@@ -852,7 +856,12 @@ impl CollisionProblem {
                     // Before another solve, a line search on the step: the true merit at
                     // fractions of it costs a propagation each, not a solve. Accept the
                     // first that gains a tenth of its share of the predicted decrease.
-                    let searched = [0.5, 0.25].into_iter().find_map(|tau| {
+                    let taus: &[f64] = if on_rows {
+                        &[0.75, 0.5, 0.25, 0.125]
+                    } else {
+                        &[]
+                    };
+                    let searched = taus.iter().find_map(|&tau| {
                         let cand = it.towards(&new, tau);
                         let (cp, co) = self.propagate(&cand);
                         let cv = self.violation_sum(&cand, &cp, &co);
@@ -876,6 +885,7 @@ impl CollisionProblem {
                 if ratio > 0.75 {
                     rho = (2.0 * rho).min(settings.trust_region);
                 }
+                on_rows = true;
                 it = new;
                 phi = np;
                 omega = no;

@@ -146,6 +146,37 @@ impl WingRockProblem {
         (phi, omega)
     }
 
+    /// The longest step `τ ∈ (0, 1)` from `from` towards `to` (found by bisection on `τ`, one
+    /// propagation each) whose re-propagated `Ω` stays within `limit`, with its iterate and
+    /// `Φ`; `None` when not even `τ = 1/64` does.
+    fn longest_feasible_step(
+        &self,
+        from: &[f64],
+        to: &[f64],
+        limit: f64,
+    ) -> Option<(Vec<f64>, Vec<f64>)> {
+        let at = |tau: f64| -> Vec<f64> {
+            from.iter()
+                .zip(to)
+                .map(|(a, b)| a + tau * (b - a))
+                .collect()
+        };
+        let (mut lo, mut hi) = (0.0, 1.0);
+        let mut best = None;
+        for _ in 0..6 {
+            let tau = 0.5 * (lo + hi);
+            let cand = at(tau);
+            let (cp, co) = self.propagate(&cand);
+            if co.iter().all(|o| *o <= limit) {
+                lo = tau;
+                best = Some((cand, cp));
+            } else {
+                hi = tau;
+            }
+        }
+        best
+    }
+
     fn cost(&self, alpha: &[f64]) -> f64 {
         alpha
             .iter()
@@ -215,9 +246,10 @@ impl WingRockProblem {
         let mut certified_tube = None;
         // One Clarabel solver for the whole run: every subproblem has the same pattern.
         let mut cache = SolverCache::default();
+        let radius = settings.bandwidth_trust_region * (sc.alpha_hi - sc.alpha_lo);
         'rounds: for _round in 0..=settings.certification_rounds {
             let cap = sc.omega_max * (1.0 - margin);
-            let mut rho = settings.trust_region;
+            let mut rho = radius;
             let (mut phi, _) = self.propagate(&alpha);
             let mut converged = false;
             while iterations < settings.max_iterations {
@@ -257,17 +289,26 @@ impl WingRockProblem {
                     .zip(&alpha)
                     .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
                 if worst > cap * (1.0 + settings.feasibility_tol) {
-                    // The linearisation overshot: reject, shrink the trust region.
+                    // The linearisation overshot: shrink the trust region, and before another
+                    // solve try fractions of the step (a propagation each). The cost is
+                    // convex, so a point on the segment costs no more than its ends.
                     rho *= 0.5;
-                    if rho < settings.step_tol {
-                        break;
+                    let limit = cap * (1.0 + settings.feasibility_tol);
+                    let searched = self.longest_feasible_step(&alpha, &new_alpha, limit);
+                    match searched {
+                        Some((cand, cp)) => {
+                            alpha = cand;
+                            phi = cp;
+                        }
+                        None if rho < settings.step_tol => break,
+                        None => {}
                     }
                     continue;
                 }
                 let cost_change = (self.cost(&new_alpha) - self.cost(&alpha)).abs();
                 if step >= 0.99 * rho {
                     // The trust region bound the step and the model held: widen it.
-                    rho = (2.0 * rho).min(settings.trust_region);
+                    rho = (2.0 * rho).min(radius);
                 }
                 alpha = new_alpha;
                 phi = new_phi;
