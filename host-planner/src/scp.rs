@@ -46,7 +46,7 @@ impl Default for ScpSettings {
     fn default() -> Self {
         Self {
             max_iterations: 20,
-            trust_region: 2.0,
+            trust_region: 3.0,
             bandwidth_trust_region: 1.0,
             step_tol: 1e-2,
             cost_tol: 1e-2,

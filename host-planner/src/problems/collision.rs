@@ -17,7 +17,11 @@
 //! ```
 //!
 //! The drag term in `e`, the forcing `w`, the products `αΦ` (inside `f`) and the obstacle
-//! normals are linearised about the last iterate; `ū_fb` is evaluated at it. The result is
+//! normals are linearised about the last iterate; `ū_fb` is evaluated at it. `|v_i|` in `w`
+//! and in `ū_fb` is a variable `m_i ≥ |v_i|` (both grow with it, so `m = |v|` at the optimum):
+//! the kink at `v_i = 0` — the vertical axis, the turns of a slalom — is modelled exactly,
+//! where a linearisation there let the SCP chatter on tiny steps. `w` is a variable too, so
+//! the tube rows stay short. The result is
 //! certified on the fine grid against every tightened constraint ([`CollisionProblem::certify`]).
 
 // Knot arrays (r, v, a, α, Φ, Ω) are indexed together throughout.
@@ -36,15 +40,37 @@ use nalgebra::{Vector1, Vector3};
 
 type V3 = Vector3<f64>;
 
-/// Variables per knot before the obstacle slacks: r, v, a, e, α, Φ, Ω, b (3 each), then
-/// s_e, s_b, and the slacks σ_v (velocity), σ_u (actuator); then one σ per obstacle.
-const KNOT_BASE: usize = 28;
+/// Variables per knot before the obstacle slacks: Φ, Ω, α, w, m, v, r, a, e, b (3 each; w the
+/// linearised forcing, m ≥ |v| componentwise), then s_e, s_b, and the slacks σ_v (velocity),
+/// σ_u (actuator); then one σ per obstacle.
+const KNOT_BASE: usize = 34;
+
+/// Offsets in a knot's block: boundary layer, tube, bandwidth, forcing `w`, speed magnitudes
+/// `m ≥ |v|`, velocity, position, acceleration, net command, feedback terms, `s_e ≥ ‖e‖`,
+/// `s_b ≥ ‖b‖`, and the first slack (σ_v, then σ_u, then the obstacles' σ). The order only
+/// matters to the fill of Clarabel's KKT factorisation (its AMD ordering breaks ties by it):
+/// this one measured 1.2 ms per interior-point iteration, the order r, v, m, w, a, e, α, Φ, Ω,
+/// b 1.5 ms.
+const PHI: usize = 0;
+const OMEGA: usize = 3;
+const ALPHA: usize = 6;
+const FORCING: usize = 9;
+const SPEED: usize = 12;
+const V: usize = 15;
+const R: usize = 18;
+const A: usize = 21;
+const E: usize = 24;
+const B: usize = 27;
+const S_E: usize = 30;
+const S_B: usize = 31;
+const SLACKS: usize = 32;
 
 /// Penalty weight on constraint slacks and on re-propagated violations (the merit).
 const PENALTY: f64 = 100.0;
 
-/// Smoothing of `|v_i|` in the linearised forcing (m/s): `|v_i| ≤ √(v_i² + ε²)`.
-const ABS_SMOOTHING: f64 = 1e-3;
+/// Smoothing of `‖v‖` in the linearised forcing (m/s): `‖v‖ ≤ √(‖v‖² + ε²)`, so that its
+/// gradient exists at rest. (`|v_i|` needs none: it enters through `m_i ≥ |v_i|`, exactly.)
+const NORM_SMOOTHING: f64 = 1e-3;
 
 /// A nominal trajectory with its bandwidth on the knots.
 #[derive(Clone, Debug, PartialEq)]
@@ -266,26 +292,33 @@ impl CollisionProblem {
             .unwrap_or_else(|| self.straight_line(hi))
     }
 
-    /// The model-error part of the forcing on axis `i` at velocity `v`, and its gradient.
-    fn drag_error(&self, v: &V3, i: usize) -> (f64, V3) {
+    /// The model-error part of the forcing on an axis, `θ̃‖v‖m` with `m = |v_i|` of that axis, and
+    /// its gradients in `v` and in `m`. The subproblem keeps `m ≥ |v|` as its own variable: the
+    /// forcing grows with `m`, so `m = |v|` at its optimum and the kink of `|v_i|` at 0 (the
+    /// vertical axis, the turns of a slalom) is modelled exactly instead of linearised.
+    fn drag_error(&self, v: &V3, m: f64) -> (f64, V3, f64) {
         match self.sc.uncertainty {
             UncertaintyKind::Constant => (
                 self.c_tilde * 3f64.sqrt() * self.sc.speed_max.powi(2),
                 V3::zeros(),
+                0.0,
             ),
             UncertaintyKind::StateDependent => {
-                let n = (v.norm_squared() + ABS_SMOOTHING * ABS_SMOOTHING).sqrt();
-                let ai = (v[i] * v[i] + ABS_SMOOTHING * ABS_SMOOTHING).sqrt();
-                let mut g = v * (ai / n);
-                g[i] += n * v[i] / ai;
-                (self.c_tilde * n * ai, g * self.c_tilde)
+                let n = (v.norm_squared() + NORM_SMOOTHING * NORM_SMOOTHING).sqrt();
+                (
+                    self.c_tilde * n * m,
+                    v * (self.c_tilde * m / n),
+                    self.c_tilde * n,
+                )
             }
         }
     }
 
     /// Forcing `w_i(v) = Δ_F,i + D + η` (value only).
     fn forcing(&self, v: &V3) -> V3 {
-        V3::from_fn(|i, _| self.drag_error(v, i).0 + self.sc.disturbance_bound + self.sc.eta)
+        V3::from_fn(|i, _| {
+            self.drag_error(v, v[i].abs()).0 + self.sc.disturbance_bound + self.sc.eta
+        })
     }
 
     /// Plan-grid propagation of `(Φ, Ω)` along an iterate (max forcing of the two knots).
@@ -309,44 +342,47 @@ impl CollisionProblem {
     /// axis `2Ĉ(‖v*‖ + ‖e_v‖)‖e_v‖ + λ e_v,i + max(0, θ̃[(‖v*‖+‖e_v‖)(|v*_i|+e_v,i) − ‖v*‖|v*_i|]) + α_iΦ_i`
     /// with `e_v = Φ + λΩ`, combined by the Euclidean norm.
     pub fn feedback_bound(&self, v: &V3, phi: &V3, omega: &V3, alpha: &V3) -> f64 {
-        self.feedback_terms(v, phi, omega, alpha).norm()
+        self.feedback_terms(v, &v.abs(), phi, omega, alpha).norm()
     }
 
-    /// The per-axis terms of [`Self::feedback_bound`].
-    fn feedback_terms(&self, v: &V3, phi: &V3, omega: &V3, alpha: &V3) -> V3 {
+    /// The per-axis terms of [`Self::feedback_bound`], with `m = |v|` given separately (the
+    /// subproblem's speed magnitudes). With `e_v ≥ 0` the bracket of the extra gain is
+    /// `‖e_v‖m_i + (‖v‖ + ‖e_v‖)e_v,i ≥ 0`, so no `max(0, ·)` is needed and the terms are smooth
+    /// in `(v, m, Φ, Ω, α)` wherever `v ≠ 0`.
+    fn feedback_terms(&self, v: &V3, m: &V3, phi: &V3, omega: &V3, alpha: &V3) -> V3 {
         let lam = self.sc.lambda;
         let ev = phi + omega * lam;
         let (nv, ne) = (v.norm(), ev.norm());
         V3::from_fn(|i, _| {
             let drift = 2.0 * self.c_hat * (nv + ne) * ne;
-            let k_extra =
-                (self.c_tilde * ((nv + ne) * (v[i].abs() + ev[i]) - nv * v[i].abs())).max(0.0);
+            let k_extra = (self.c_tilde * (ne * m[i] + (nv + ne) * ev[i])).max(0.0);
             drift + lam * ev[i] + k_extra + alpha[i] * phi[i]
         })
     }
 
-    /// Values and central-difference gradients of the feedback terms w.r.t. the 12 knot
-    /// variables `(v, Φ, Ω, α)` (for their linearisation in the subproblem).
+    /// Values and central-difference gradients of the feedback terms w.r.t. the 15 knot
+    /// variables `(v, m, Φ, Ω, α)` (for their linearisation in the subproblem), at `m = |v|`.
     fn feedback_linearisation(
         &self,
         v: &V3,
         phi: &V3,
         omega: &V3,
         alpha: &V3,
-    ) -> (V3, [[f64; 12]; 3]) {
-        let base = self.feedback_terms(v, phi, omega, alpha);
-        let mut grad = [[0.0; 12]; 3];
-        let x: [f64; 12] = [
-            v[0], v[1], v[2], phi[0], phi[1], phi[2], omega[0], omega[1], omega[2], alpha[0],
-            alpha[1], alpha[2],
+    ) -> (V3, [[f64; 15]; 3]) {
+        let m = v.abs();
+        let base = self.feedback_terms(v, &m, phi, omega, alpha);
+        let mut grad = [[0.0; 15]; 3];
+        let x: [f64; 15] = [
+            v[0], v[1], v[2], m[0], m[1], m[2], phi[0], phi[1], phi[2], omega[0], omega[1],
+            omega[2], alpha[0], alpha[1], alpha[2],
         ];
-        for j in 0..12 {
+        for j in 0..15 {
             let h = 1e-6 * (1.0 + x[j].abs());
             let eval = |d: f64| {
                 let mut y = x;
                 y[j] += d;
                 let f = |o: usize| V3::new(y[o], y[o + 1], y[o + 2]);
-                self.feedback_terms(&f(0), &f(3), &f(6), &f(9))
+                self.feedback_terms(&f(0), &f(3), &f(6), &f(9), &f(12))
             };
             let g = (eval(h) - eval(-h)) / (2.0 * h);
             for i in 0..3 {
@@ -447,8 +483,9 @@ impl CollisionProblem {
         rho: f64,
     ) -> Result<Subproblem, PlanStatus> {
         let w_knot = KNOT_BASE + self.sc.obstacles.len();
-        let (ir, iv, ia, ie, ial, ip, io, ib, ise, isb, isv, isu, iso) =
-            (0, 3, 6, 9, 12, 15, 18, 21, 24, 25, 26, 27, 28);
+        let (ir, iv, ia, ie, ial, ip, io, ib, im, iw, ise, isb) =
+            (R, V, A, E, ALPHA, PHI, OMEGA, B, SPEED, FORCING, S_E, S_B);
+        let (isv, isu, iso) = (SLACKS, SLACKS + 1, SLACKS + 2);
         let idx = |k: usize, off: usize, i: usize| w_knot * k + off + i;
         let sc = &self.sc;
         let n1 = it.r.len();
@@ -485,6 +522,18 @@ impl CollisionProblem {
                     it.r[k][i] + 2.0 * rho,
                 );
                 sp.bounds(idx(k, iv, i), it.v[k][i] - rho, it.v[k][i] + rho);
+                // m ≥ |v| (see `drag_error`), and the forcing w = θ̃‖v‖m + D + η linearised:
+                // one variable per knot and axis keeps the tube rows below short (sparse).
+                sp.at_most(vec![(idx(k, iv, i), 1.0), (idx(k, im, i), -1.0)], 0.0);
+                sp.at_most(vec![(idx(k, iv, i), -1.0), (idx(k, im, i), -1.0)], 0.0);
+                let (g0, grad, grad_m) = self.drag_error(&it.v[k], it.v[k][i].abs());
+                let mut form: Linear = vec![(idx(k, iw, i), 1.0), (idx(k, im, i), -grad_m)];
+                let mut rhs = g0 + sc.disturbance_bound + sc.eta - grad_m * it.v[k][i].abs();
+                for j in 0..3 {
+                    form.push((idx(k, iv, j), -grad[j]));
+                    rhs -= grad[j] * it.v[k][j];
+                }
+                sp.equal(form, rhs);
                 // Corollary 2: |v| + Φ + λΩ ≤ ṙ_max, tightened by the velocity bump between
                 // knots and paired with the neighbours' tube (see `node_violations`).
                 let vmax = sc.speed_max - self.speed_margin - self.speed_bump(it, k, i);
@@ -521,6 +570,9 @@ impl CollisionProblem {
                 it.v[k][0],
                 it.v[k][1],
                 it.v[k][2],
+                it.v[k][0].abs(),
+                it.v[k][1].abs(),
+                it.v[k][2].abs(),
                 phi[k][0],
                 phi[k][1],
                 phi[k][2],
@@ -533,16 +585,17 @@ impl CollisionProblem {
             ];
             let cols = |j: usize| match j {
                 0..=2 => idx(k, iv, j),
-                3..=5 => idx(k, ip, j - 3),
-                6..=8 => idx(k, io, j - 6),
-                _ => idx(k, ial, j - 9),
+                3..=5 => idx(k, im, j - 3),
+                6..=8 => idx(k, ip, j - 6),
+                9..=11 => idx(k, io, j - 9),
+                _ => idx(k, ial, j - 12),
             };
             for i in 0..3 {
                 let mut form: Linear = vec![(idx(k, ib, i), -1.0)];
                 let mut rhs = -t0[i];
                 // Every coefficient, zeros included: the pattern must not depend on the
                 // iterate (the solver is reused across iterations).
-                for j in 0..12 {
+                for j in 0..15 {
                     form.push((cols(j), grad[i][j]));
                     rhs += grad[i][j] * xbar[j];
                 }
@@ -643,24 +696,21 @@ impl CollisionProblem {
                     sp.at_most(vec![(idx(k + 1, ial, i), 1.0), (idx(k, ial, i), -1.0)], dv);
                     sp.at_most(vec![(idx(k + 1, ial, i), -1.0), (idx(k, ial, i), 1.0)], dv);
                 }
-                // Tube: Φ_{k+1} ≥ f(Φ_k, α_j, w_l(v_l)) linearised, j, l ∈ {k, k+1}.
+                // Tube: Φ_{k+1} ≥ f(Φ_k, α_j, w_l) linearised (exact in w), j, l ∈ {k, k+1}.
                 for ka in [k, k + 1] {
                     for kw in [k, k + 1] {
-                        let (g0, grad) = self.drag_error(&it.v[kw], i);
-                        let wbar = g0 + sc.disturbance_bound + sc.eta;
+                        let wbar = self.forcing(&it.v[kw])[i];
                         let (f, fx, fa) = exponential_step(phi[k][i], it.alpha[ka][i], wbar, dt);
                         let fw = -(-it.alpha[ka][i] * dt).exp_m1() / it.alpha[ka][i];
-                        let mut form: Linear = vec![
-                            (idx(k + 1, ip, i), -1.0),
-                            (idx(k, ip, i), fx),
-                            (idx(ka, ial, i), fa),
-                        ];
-                        let mut rhs = -f + fx * phi[k][i] + fa * it.alpha[ka][i];
-                        for j in 0..3 {
-                            form.push((idx(kw, iv, j), fw * grad[j]));
-                            rhs += fw * grad[j] * it.v[kw][j];
-                        }
-                        sp.at_most(form, rhs);
+                        sp.at_most(
+                            vec![
+                                (idx(k + 1, ip, i), -1.0),
+                                (idx(k, ip, i), fx),
+                                (idx(ka, ial, i), fa),
+                                (idx(kw, iw, i), fw),
+                            ],
+                            -f + fx * phi[k][i] + fa * it.alpha[ka][i] + fw * wbar,
+                        );
                     }
                 }
                 for j in [k, k + 1] {
@@ -685,11 +735,11 @@ impl CollisionProblem {
             |k: usize, off: usize| V3::new(x[w * k + off], x[w * k + off + 1], x[w * k + off + 2]);
         let sc = &self.sc;
         Iterate {
-            r: (0..n1).map(|k| get(k, 0)).collect(),
-            v: (0..n1).map(|k| get(k, 3)).collect(),
-            a: (0..n1).map(|k| get(k, 6)).collect(),
+            r: (0..n1).map(|k| get(k, R)).collect(),
+            v: (0..n1).map(|k| get(k, V)).collect(),
+            a: (0..n1).map(|k| get(k, A)).collect(),
             alpha: (0..n1)
-                .map(|k| get(k, 12).map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi)))
+                .map(|k| get(k, ALPHA).map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi)))
                 .collect(),
         }
     }
@@ -704,16 +754,16 @@ impl CollisionProblem {
         let mut m = 0.0;
         for k in 0..n1 {
             let at = |off: usize| V3::new(x[w * k + off], x[w * k + off + 1], x[w * k + off + 2]);
-            let alpha = at(12).map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi));
+            let alpha = at(ALPHA).map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi));
             m += self.dt
-                * (sc.weight_effort * at(9).norm_squared()
+                * (sc.weight_effort * at(E).norm_squared()
                     + sc.weight_alpha * (alpha - lo).norm_squared());
             if k + 1 == n1 {
                 m += sc.weight_alpha_final * (alpha - lo).norm_squared();
             }
             m += PENALTY
                 * (0..2 + sc.obstacles.len())
-                    .map(|j| x[w * k + 26 + j].max(0.0))
+                    .map(|j| x[w * k + SLACKS + j].max(0.0))
                     .sum::<f64>();
         }
         m
