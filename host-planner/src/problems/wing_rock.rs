@@ -12,7 +12,10 @@
 //! with `f(x, a) = e^{−aΔt}x + w̄_k (1 − e^{−aΔt})/a` and `w̄_k` the sound forcing bound of
 //! the interval (`Σ|θ̃_i||φ_i(x*)| + D + η` over the reference box, SPEC §9.3). `f` is
 //! linearised in `(Φ_k, α)` about the last iterate (SCP); the returned tube is certified on
-//! the fine grid ([`crate::certify`]).
+//! the fine grid ([`crate::certify`]). The SCP starts from the least constant bandwidth level
+//! that meets `φ̃_max` ([`WingRockProblem::solve`]); its trust region on `α` is the whole range
+//! by default, and a step whose re-propagated `Ω` overshoots is cut back to the longest
+//! fraction that does not (bisection) before the next solve.
 
 use crate::certify::{certify_tube, forcing_over, CertifiedTube};
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
@@ -187,58 +190,92 @@ impl WingRockProblem {
     /// One convex subproblem about `(alpha, phi)` with trust radius `rho` and `Ω ≤ omega_cap`.
     fn subproblem(&self, alpha: &[f64], phi: &[f64], rho: f64, omega_cap: f64) -> Subproblem {
         let n1 = alpha.len();
-        let (ia, ip, io) = (0, n1, 2 * n1);
+        // Knot-major variables (α_k, Φ_k, Ω_k): less fill in the KKT factorisation than
+        // three blocks.
+        let (ia, ip, io) = (|k: usize| 3 * k, |k: usize| 3 * k + 1, |k: usize| 3 * k + 2);
         let sc = &self.sc;
         let mut sp = Subproblem::new(3 * n1);
         let dt = sc.dt;
         for (k, a) in alpha.iter().enumerate() {
-            sp.add_square(ia + k, 2.0 * sc.weight_alpha * dt);
-            sp.add_linear(ia + k, -2.0 * sc.weight_alpha * dt * sc.alpha_lo);
-            sp.bounds(ia + k, sc.alpha_lo.max(a - rho), sc.alpha_hi.min(a + rho));
-            sp.bounds(io + k, f64::NEG_INFINITY, omega_cap);
+            sp.add_square(ia(k), 2.0 * sc.weight_alpha * dt);
+            sp.add_linear(ia(k), -2.0 * sc.weight_alpha * dt * sc.alpha_lo);
+            sp.bounds(ia(k), sc.alpha_lo.max(a - rho), sc.alpha_hi.min(a + rho));
+            sp.bounds(io(k), f64::NEG_INFINITY, omega_cap);
         }
         for (k, a) in self.prefix.iter().enumerate() {
-            sp.equal(vec![(ia + k, 1.0)], *a);
+            sp.equal(vec![(ia(k), 1.0)], *a);
         }
-        sp.equal(vec![(ip, 1.0)], sc.phi0);
-        sp.equal(vec![(io, 1.0)], sc.omega0);
+        sp.equal(vec![(ip(0), 1.0)], sc.phi0);
+        sp.equal(vec![(io(0), 1.0)], sc.omega0);
         let el = (-sc.lambda * dt).exp();
         let gl = -(-sc.lambda * dt).exp_m1() / sc.lambda;
         #[allow(clippy::needless_range_loop)] // k indexes α, Φ and w̄ together
         for k in 0..n1 - 1 {
             let dv = sc.alpha_rate_max * dt;
-            sp.at_most(vec![(ia + k + 1, 1.0), (ia + k, -1.0)], dv);
-            sp.at_most(vec![(ia + k + 1, -1.0), (ia + k, 1.0)], dv);
+            sp.at_most(vec![(ia(k + 1), 1.0), (ia(k), -1.0)], dv);
+            sp.at_most(vec![(ia(k + 1), -1.0), (ia(k), 1.0)], dv);
             for ka in [k, k + 1] {
                 let (f, fx, fa) = exponential_step(phi[k], alpha[ka], self.w[k], dt);
                 // Φ_{k+1} ≥ f + fx (Φ_k − Φ̄_k) + fa (α − ᾱ)
                 sp.at_most(
-                    vec![(ip + k + 1, -1.0), (ip + k, fx), (ia + ka, fa)],
+                    vec![(ip(k + 1), -1.0), (ip(k), fx), (ia(ka), fa)],
                     -f + fx * phi[k] + fa * alpha[ka],
                 );
             }
             for j in [k, k + 1] {
-                sp.at_most(vec![(io + k + 1, -1.0), (io + k, el), (ip + j, gl)], 0.0);
+                sp.at_most(vec![(io(k + 1), -1.0), (io(k), el), (ip(j), gl)], 0.0);
             }
         }
         sp
     }
 
-    /// Solves Problem 7 by SCP from the ramp `α = min(α_hi, α0 + v_max t)`, then certifies.
-    pub fn solve(&self, settings: &ScpSettings) -> Plan {
-        let start = std::time::Instant::now();
+    /// The initial guess: after the fixed prefix, `α` ramps at the rate limit towards the
+    /// least constant level `α_c` whose re-propagated `Ω` meets `φ̃_max` (bisection, one
+    /// propagation each), or towards `α_hi` when none does.
+    fn initial_guess(&self) -> Vec<f64> {
         let sc = &self.sc;
         let np = self.prefix.len();
         let (a_last, t_last) = (self.prefix[np - 1], self.t[np - 1]);
-        let mut alpha: Vec<f64> = self
-            .t
-            .iter()
-            .enumerate()
-            .map(|(k, t)| match self.prefix.get(k) {
-                Some(a) => *a,
-                None => (a_last + sc.alpha_rate_max * (t - t_last)).min(sc.alpha_hi),
-            })
-            .collect();
+        let towards = |level: f64| -> Vec<f64> {
+            self.t
+                .iter()
+                .enumerate()
+                .map(|(k, t)| match self.prefix.get(k) {
+                    Some(a) => *a,
+                    None => {
+                        let reach = sc.alpha_rate_max * (t - t_last);
+                        level.clamp(a_last - reach, a_last + reach)
+                    }
+                })
+                .collect()
+        };
+        let meets = |alpha: &[f64]| {
+            let (_, omega) = self.propagate(alpha);
+            omega.iter().all(|o| *o <= sc.omega_max)
+        };
+        if !meets(&towards(sc.alpha_hi)) {
+            return towards(sc.alpha_hi);
+        }
+        let (mut lo, mut hi) = (sc.alpha_lo, sc.alpha_hi);
+        if meets(&towards(lo)) {
+            return towards(lo);
+        }
+        while hi - lo > 1e-3 * (sc.alpha_hi - sc.alpha_lo) {
+            let mid = 0.5 * (lo + hi);
+            if meets(&towards(mid)) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        towards(hi)
+    }
+
+    /// Solves Problem 7 by SCP from [`Self::initial_guess`], then certifies.
+    pub fn solve(&self, settings: &ScpSettings) -> Plan {
+        let start = std::time::Instant::now();
+        let sc = &self.sc;
+        let mut alpha = self.initial_guess();
         let mut margin = 0.0;
         let mut iterations = 0;
         let mut status = PlanStatus::IterationLimit;
@@ -275,9 +312,8 @@ impl WingRockProblem {
                     }
                 };
                 // The interior-point solution meets equalities to ~1e-9: pin the prefix exactly.
-                let mut new_alpha: Vec<f64> = sol.x[..alpha.len()]
-                    .iter()
-                    .map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi))
+                let mut new_alpha: Vec<f64> = (0..alpha.len())
+                    .map(|k| sol.x[3 * k].clamp(sc.alpha_lo, sc.alpha_hi))
                     .collect();
                 for (a, p) in new_alpha.iter_mut().zip(&self.prefix) {
                     *a = *p;
