@@ -329,6 +329,34 @@ mod collision {
             .unwrap()
     }
 
+    /// Every plan of the shipped collision scenarios — the plan, each receding-horizon
+    /// segment, the minimum-time plan — is a converged SCP solution (`Solved`), not one cut
+    /// off at the iteration limit. (With the trust radius at 2 and `|v_i|` linearised at
+    /// `v_i = 0`, a receding-horizon segment ended at the limit, chattering on tiny steps.)
+    #[test]
+    fn every_shipped_collision_plan_converges() {
+        for file in [
+            "collision-dtmpc.toml",
+            "collision-fixed-alpha.toml",
+            "collision-receding.toml",
+            "adtmpc-min-time.toml",
+        ] {
+            let sc = Scenario::load(&scenarios_dir().join(file)).unwrap();
+            let planned =
+                harness::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {}).unwrap();
+            assert_eq!(planned.plan.status, PlanStatus::Solved, "{file}");
+            assert!(planned.plan.certificate.certified, "{file}");
+            for s in &planned.segments {
+                assert_eq!(
+                    s.plan.status,
+                    PlanStatus::Solved,
+                    "{file} at {} s",
+                    s.t_start
+                );
+            }
+        }
+    }
+
     /// Minimum time at a CI-sized bisection tolerance (1 s; the shipped files use 0.25 s).
     fn min_time(file: &str) -> host_planner::problems::collision::MinimumTimePlan {
         use host_planner::problems::collision::minimum_time;

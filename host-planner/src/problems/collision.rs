@@ -1392,3 +1392,43 @@ pub fn stitch(segments: &[Segment]) -> Option<Plan> {
     }
     Some(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    fn problem(name: &str) -> CollisionProblem {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(name);
+        let sc = Scenario::load(&path).unwrap().collision.unwrap();
+        CollisionProblem::new(&sc).unwrap()
+    }
+
+    /// Within a vanishing trust region the convex model can gain no more than first order
+    /// in the radius: its predicted merit must match the true merit (cost + penalised
+    /// violations of the re-propagated tube) at its own linearisation point, for an
+    /// iterate with violations (the straight line) and for the solution. The tolerance is
+    /// Clarabel's: its tolerances apply to the equilibrated problem, which leaves actuator
+    /// slacks of ~1e-4 accurate to ~1e-5 each (2.4e-4 of the merit in all); a row stated
+    /// differently from `node_violations` shows up at the percent level.
+    #[test]
+    fn the_convex_model_matches_the_true_merit_at_its_linearisation_point() {
+        let mut p = problem("collision-dtmpc.toml");
+        let guess = p.initial_guess();
+        let (_, solved) = p.solve(&ScpSettings::default());
+        let p = problem("collision-dtmpc.toml");
+        for (name, it) in [("initial guess", guess), ("solution", solved.unwrap())] {
+            let (phi, omega) = p.propagate(&it);
+            let truth = p.cost(&it) + PENALTY * p.violation_sum(&it, &phi, &omega);
+            let sp = p.subproblem(&it, &phi, &omega, 1e-7).unwrap();
+            let x = sp.solve_to(1e-9).unwrap().x;
+            let model = p.model_merit(&x);
+            assert!(
+                (model - truth).abs() <= 1e-3 * truth,
+                "{name}: model {model} against true merit {truth}"
+            );
+        }
+    }
+}

@@ -459,3 +459,58 @@ impl WingRockProblem {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    fn problem(name: &str) -> WingRockProblem {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(name);
+        WingRockProblem::new(&Scenario::load(&path).unwrap().wing_rock.unwrap()).unwrap()
+    }
+
+    /// The initial guess keeps the fixed prefix, respects the bandwidth range and rate, and
+    /// its propagated tube meets `φ̃_max`; a lower constant level would not.
+    #[test]
+    fn the_initial_guess_is_the_least_feasible_constant_level() {
+        let mut p = problem("wing-rock-dtmpc.toml");
+        p.fix_prefix(&[4.0, 4.1, 4.3]);
+        let sc = p.scenario().clone();
+        let guess = p.initial_guess();
+        assert_eq!(&guess[..3], &[4.0, 4.1, 4.3]);
+        assert!(guess.iter().all(|a| *a >= sc.alpha_lo && *a <= sc.alpha_hi));
+        let rate = sc.alpha_rate_max * sc.dt * (1.0 + 1e-12);
+        assert!(guess.windows(2).all(|w| (w[1] - w[0]).abs() <= rate));
+        let worst = |alpha: &[f64]| p.propagate(alpha).1.into_iter().fold(0.0, f64::max);
+        assert!(worst(&guess) <= sc.omega_max);
+        let level = guess.iter().fold(0.0f64, |m, a| m.max(*a));
+        assert!(level > sc.alpha_lo && level < sc.alpha_hi, "{level}");
+        let lower: Vec<f64> = guess.iter().map(|a| a.min(level - 0.01)).collect();
+        assert!(worst(&lower) > sc.omega_max);
+    }
+
+    /// The line search returns the longest feasible fraction of an overshooting step: its
+    /// iterate meets the limit, and a sixty-fourth more of the step would not.
+    #[test]
+    fn the_line_search_keeps_the_longest_feasible_fraction_of_a_step() {
+        let p = problem("wing-rock-dtmpc.toml");
+        let sc = p.scenario().clone();
+        let from = vec![sc.alpha_hi; p.grid().len()];
+        let to = vec![sc.alpha_lo; p.grid().len()];
+        let worst = |alpha: &[f64]| p.propagate(alpha).1.into_iter().fold(0.0, f64::max);
+        assert!(worst(&to) > sc.omega_max);
+        let (cand, phi) = p.longest_feasible_step(&from, &to, sc.omega_max).unwrap();
+        assert!(worst(&cand) <= sc.omega_max);
+        assert_eq!(phi, p.propagate(&cand).0);
+        let tau = (sc.alpha_hi - cand[0]) / (sc.alpha_hi - sc.alpha_lo);
+        let further: Vec<f64> = from
+            .iter()
+            .zip(&to)
+            .map(|(a, b)| a + (tau + 1.0 / 64.0) * (b - a))
+            .collect();
+        assert!(worst(&further) > sc.omega_max, "tau {tau}");
+    }
+}
