@@ -744,6 +744,15 @@ impl CollisionProblem {
         }
     }
 
+    /// The sum of a subproblem solution's slacks: the violation the convex model keeps.
+    fn model_violation(&self, x: &[f64]) -> f64 {
+        let w = KNOT_BASE + self.sc.obstacles.len();
+        (0..self.t.len())
+            .flat_map(|k| (0..2 + self.sc.obstacles.len()).map(move |j| w * k + SLACKS + j))
+            .map(|i| x[i].max(0.0))
+            .sum()
+    }
+
     /// The convex model's merit at a subproblem solution: effort with the linearised net
     /// command `e`, the bandwidth cost, and the penalised slacks.
     fn model_merit(&self, x: &[f64]) -> f64 {
@@ -761,12 +770,8 @@ impl CollisionProblem {
             if k + 1 == n1 {
                 m += sc.weight_alpha_final * (alpha - lo).norm_squared();
             }
-            m += PENALTY
-                * (0..2 + sc.obstacles.len())
-                    .map(|j| x[w * k + SLACKS + j].max(0.0))
-                    .sum::<f64>();
         }
-        m
+        m + PENALTY * self.model_violation(x)
     }
 
     /// The spline through an iterate's knots.
@@ -893,10 +898,13 @@ impl CollisionProblem {
                 let expected = merit - predicted;
                 // Stop when the model promises little — unless the iterate still violates a
                 // constraint the model can still reduce (the penalty part of a small merit
-                // gain may be a real violation).
+                // gain may be a real violation). A model that keeps most of the violation
+                // itself has reached a stationary point of the penalised problem: stop there
+                // too (an infeasible horizon ends instead of creeping to the iteration limit).
                 let small = expected <= settings.cost_tol * merit.abs().max(1.0);
                 let violating = violation > 0.1 * settings.feasibility_tol;
-                if expected <= 1e-9 * merit.abs().max(1.0) || (small && !violating) {
+                let stuck = self.model_violation(&sol.x) >= 0.5 * violation;
+                if expected <= 1e-9 * merit.abs().max(1.0) || (small && (!violating || stuck)) {
                     converged = true;
                     break;
                 }
