@@ -8,9 +8,11 @@
 //! Across SCP iterations the subproblems of one problem usually share their sparsity
 //! pattern and cones; [`Subproblem::solve_reusing`] then updates the values of the solver
 //! kept in a [`SolverCache`] (Clarabel's data updating) instead of building a new one,
-//! which skips the equilibration set-up, the KKT's symbolic factorisation and the
-//! allocations. The problems emit every coefficient, zeros included, so that the pattern
-//! depends only on the problem's structure.
+//! which skips the KKT's symbolic factorisation and the allocations, and gives the same
+//! bits as a fresh solver (the solvers run without equilibration, so nothing of the first
+//! data is kept). The problems emit every coefficient, zeros included, so that the pattern
+//! depends only on the problem's structure. Clarabel runs without iterative refinement and
+//! without equilibration (see [`Subproblem::solve_reusing`]).
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -222,6 +224,11 @@ impl Subproblem {
                     // solve time and changed neither the iteration counts nor the plans
                     // (every iterate is re-propagated and the plan certified anyway).
                     .iterative_refinement_enable(false)
+                    // No equilibration: a kept solver would keep the scaling computed for
+                    // its first data, which suits the later iterates worse than none (24 %
+                    // more interior-point iterations for wing rock, 16 % for collision). The
+                    // problems are stated in SI units, within a few decades of 1.
+                    .equilibrate_enable(false)
                     .build()
                     .map_err(|e| SolveFailure::Setup(format!("{e:?}")))?;
                 let solver = DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings)
@@ -374,10 +381,10 @@ mod tests {
             (b.x[0] - 2.5).abs() < 1e-6 && (b.x[1] + 1.5).abs() < 1e-6,
             "{b:?}"
         );
-        // A fresh solver agrees to the tolerance (not to the bit: the kept one keeps the
-        // equilibration of its first data).
+        // A fresh solver gives the same bits: without equilibration the kept solver carries
+        // nothing over from its first data.
         let fresh = problem([4.0, 0.0], 1.0).solve_to(1e-9).unwrap();
-        assert!(b.x.iter().zip(&fresh.x).all(|(p, q)| (p - q).abs() < 1e-7));
+        assert_eq!(b.x, fresh.x);
         // A new row: rebuilt.
         let mut c = problem([4.0, 0.0], 1.0);
         c.at_most(vec![(0, 1.0)], 0.5);

@@ -271,7 +271,8 @@ impl WingRockProblem {
         towards(hi)
     }
 
-    /// Solves Problem 7 by SCP from [`Self::initial_guess`], then certifies.
+    /// Solves Problem 7 by SCP from the least constant bandwidth level that meets `φ̃_max`
+    /// (ramped from the fixed prefix at the rate limit), then certifies.
     pub fn solve(&self, settings: &ScpSettings) -> Plan {
         let start = std::time::Instant::now();
         let sc = &self.sc;
