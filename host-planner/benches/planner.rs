@@ -1,13 +1,15 @@
 //! Planner benchmarks (no timing assertions anywhere; numbers go in the issue notes): one
 //! full solve — SCP from the initial guess, certification included — of the shipped
-//! collision-avoidance scenario (Problem 6: 40 intervals = 41 knots, 28 + 5 variables per
-//! knot) and of the wing-rock scenarios (Problems 7/10: 241 knots). Each benchmark prints
-//! the SCP iterations of its solve once.
+//! collision-avoidance scenario (Problem 6: 40 intervals = 41 knots, 34 + 5 variables per
+//! knot), of the wing-rock scenarios (Problems 7/10: 241 knots), and the minimum-time search
+//! of `adtmpc-min-time.toml` (Problem 9: a bisection over horizons, one SCP solve each — what
+//! bounds the host-in-the-loop collision runs). Each benchmark prints the SCP iterations of
+//! its solve once.
 //!
 //! Run: `cargo bench -p host-planner --bench planner`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use host_planner::problems::collision::CollisionProblem;
+use host_planner::problems::collision::{minimum_time, CollisionProblem};
 use host_planner::problems::wing_rock::WingRockProblem;
 use host_planner::scenario::Scenario;
 use host_planner::scp::ScpSettings;
@@ -59,5 +61,23 @@ fn wing_rock(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, collision, wing_rock);
+fn minimum_time_search(c: &mut Criterion) {
+    let sc = load("adtmpc-min-time.toml").collision.unwrap();
+    let settings = ScpSettings::default();
+    let m = minimum_time(&sc, &settings).unwrap_or_else(|e| panic!("{e}"));
+    println!(
+        "adtmpc-min-time: t_min {:?} s, {} horizons, {} SCP iterations in all",
+        m.t_min_feasible,
+        m.attempts.len(),
+        m.attempts.iter().map(|a| a.scp_iterations).sum::<usize>()
+    );
+    let mut g = c.benchmark_group("planner");
+    g.sample_size(10);
+    g.bench_function("adtmpc_minimum_time_search", |b| {
+        b.iter(|| minimum_time(&sc, &settings))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, collision, wing_rock, minimum_time_search);
 criterion_main!(benches);
