@@ -627,3 +627,12 @@ impl CollisionScenario {
         Ok(())
     }
 }
+
+/// A scenario shipped in the repository's `scenarios/` folder, for unit tests.
+#[cfg(test)]
+pub(crate) fn shipped(name: &str) -> Scenario {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios")
+        .join(name);
+    Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}

@@ -1404,14 +1404,10 @@ pub fn stitch(segments: &[Segment]) -> Option<Plan> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::Scenario;
+    use crate::scenario::shipped;
 
     fn problem(name: &str) -> CollisionProblem {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../scenarios")
-            .join(name);
-        let sc = Scenario::load(&path).unwrap().collision.unwrap();
-        CollisionProblem::new(&sc).unwrap()
+        CollisionProblem::new(&shipped(name).collision.unwrap()).unwrap()
     }
 
     /// Within a vanishing trust region the convex model can gain no more than first order

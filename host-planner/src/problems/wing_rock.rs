@@ -464,13 +464,10 @@ impl WingRockProblem {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::Scenario;
+    use crate::scenario::shipped;
 
     fn problem(name: &str) -> WingRockProblem {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../scenarios")
-            .join(name);
-        WingRockProblem::new(&Scenario::load(&path).unwrap().wing_rock.unwrap()).unwrap()
+        WingRockProblem::new(&shipped(name).wing_rock.unwrap()).unwrap()
     }
 
     /// The initial guess keeps the fixed prefix, respects the bandwidth range and rate, and
