@@ -483,10 +483,10 @@ impl CollisionProblem {
         rho: f64,
     ) -> Result<Subproblem, PlanStatus> {
         let w_knot = KNOT_BASE + self.sc.obstacles.len();
-        let (ir, iv, ia, ie, ial, ip, io, ib, im, iw, ise, isb) =
-            (R, V, A, E, ALPHA, PHI, OMEGA, B, SPEED, FORCING, S_E, S_B);
-        let (isv, isu, iso) = (SLACKS, SLACKS + 1, SLACKS + 2);
+        let (sigma_v, sigma_u, sigma_o) = (SLACKS, SLACKS + 1, SLACKS + 2);
         let idx = |k: usize, off: usize, i: usize| w_knot * k + off + i;
+        // The forcing at every knot, once: the tube rows of both intervals meeting at a knot use it.
+        let forcing: Vec<V3> = it.v.iter().map(|v| self.forcing(v)).collect();
         let sc = &self.sc;
         let n1 = it.r.len();
         let dt = self.dt;
@@ -500,37 +500,33 @@ impl CollisionProblem {
                 dt
             };
             for i in 0..3 {
-                sp.add_square(idx(k, ie, i), 2.0 * sc.weight_effort * dt);
-                sp.add_square(idx(k, ial, i), 2.0 * sc.weight_alpha * wk);
-                sp.add_linear(idx(k, ial, i), -2.0 * sc.weight_alpha * wk * sc.alpha_lo);
+                sp.add_square(idx(k, E, i), 2.0 * sc.weight_effort * dt);
+                sp.add_square(idx(k, ALPHA, i), 2.0 * sc.weight_alpha * wk);
+                sp.add_linear(idx(k, ALPHA, i), -2.0 * sc.weight_alpha * wk * sc.alpha_lo);
                 match (sc.alpha_fixed, self.start.filter(|_| k == 0)) {
-                    (Some(a), _) => sp.equal(vec![(idx(k, ial, i), 1.0)], a),
-                    (None, Some((a0, _))) => sp.equal(vec![(idx(k, ial, i), 1.0)], a0[i]),
+                    (Some(a), _) => sp.equal(vec![(idx(k, ALPHA, i), 1.0)], a),
+                    (None, Some((a0, _))) => sp.equal(vec![(idx(k, ALPHA, i), 1.0)], a0[i]),
                     // Φ ∝ 1/α near α_lo: the trust region on α is relative to α.
                     (None, None) => {
                         let ra = rho * it.alpha[k][i] / sc.alpha_hi;
                         sp.bounds(
-                            idx(k, ial, i),
+                            idx(k, ALPHA, i),
                             sc.alpha_lo.max(it.alpha[k][i] - ra),
                             sc.alpha_hi.min(it.alpha[k][i] + ra),
                         )
                     }
                 }
-                sp.bounds(
-                    idx(k, ir, i),
-                    it.r[k][i] - 2.0 * rho,
-                    it.r[k][i] + 2.0 * rho,
-                );
-                sp.bounds(idx(k, iv, i), it.v[k][i] - rho, it.v[k][i] + rho);
+                sp.bounds(idx(k, R, i), it.r[k][i] - 2.0 * rho, it.r[k][i] + 2.0 * rho);
+                sp.bounds(idx(k, V, i), it.v[k][i] - rho, it.v[k][i] + rho);
                 // m ≥ |v| (see `drag_error`), and the forcing w = θ̃‖v‖m + D + η linearised:
                 // one variable per knot and axis keeps the tube rows below short (sparse).
-                sp.at_most(vec![(idx(k, iv, i), 1.0), (idx(k, im, i), -1.0)], 0.0);
-                sp.at_most(vec![(idx(k, iv, i), -1.0), (idx(k, im, i), -1.0)], 0.0);
+                sp.at_most(vec![(idx(k, V, i), 1.0), (idx(k, SPEED, i), -1.0)], 0.0);
+                sp.at_most(vec![(idx(k, V, i), -1.0), (idx(k, SPEED, i), -1.0)], 0.0);
                 let (g0, grad, grad_m) = self.drag_error(&it.v[k], it.v[k][i].abs());
-                let mut form: Linear = vec![(idx(k, iw, i), 1.0), (idx(k, im, i), -grad_m)];
+                let mut form: Linear = vec![(idx(k, FORCING, i), 1.0), (idx(k, SPEED, i), -grad_m)];
                 let mut rhs = g0 + sc.disturbance_bound + sc.eta - grad_m * it.v[k][i].abs();
                 for j in 0..3 {
-                    form.push((idx(k, iv, j), -grad[j]));
+                    form.push((idx(k, V, j), -grad[j]));
                     rhs -= grad[j] * it.v[k][j];
                 }
                 sp.equal(form, rhs);
@@ -541,10 +537,10 @@ impl CollisionProblem {
                     for sign in [1.0, -1.0] {
                         sp.at_most(
                             vec![
-                                (idx(k, iv, i), sign),
-                                (idx(l, ip, i), 1.0),
-                                (idx(l, io, i), lam),
-                                (idx(k, isv, 0), -1.0),
+                                (idx(k, V, i), sign),
+                                (idx(l, PHI, i), 1.0),
+                                (idx(l, OMEGA, i), lam),
+                                (idx(k, sigma_v, 0), -1.0),
                             ],
                             vmax,
                         );
@@ -557,9 +553,9 @@ impl CollisionProblem {
             let jac = nalgebra::Matrix3::identity() * nv + vb * vb.transpose() / nv;
             let drag = vb * nv;
             for i in 0..3 {
-                let mut form: Linear = vec![(idx(k, ie, i), 1.0), (idx(k, ia, i), -1.0)];
+                let mut form: Linear = vec![(idx(k, E, i), 1.0), (idx(k, A, i), -1.0)];
                 for j in 0..3 {
-                    form.push((idx(k, iv, j), -self.c_hat * jac[(i, j)]));
+                    form.push((idx(k, V, j), -self.c_hat * jac[(i, j)]));
                 }
                 sp.equal(form, self.c_hat * (drag[i] - (jac.row(i) * vb).x));
             }
@@ -584,14 +580,14 @@ impl CollisionProblem {
                 it.alpha[k][2],
             ];
             let cols = |j: usize| match j {
-                0..=2 => idx(k, iv, j),
-                3..=5 => idx(k, im, j - 3),
-                6..=8 => idx(k, ip, j - 6),
-                9..=11 => idx(k, io, j - 9),
-                _ => idx(k, ial, j - 12),
+                0..=2 => idx(k, V, j),
+                3..=5 => idx(k, SPEED, j - 3),
+                6..=8 => idx(k, PHI, j - 6),
+                9..=11 => idx(k, OMEGA, j - 9),
+                _ => idx(k, ALPHA, j - 12),
             };
             for i in 0..3 {
-                let mut form: Linear = vec![(idx(k, ib, i), -1.0)];
+                let mut form: Linear = vec![(idx(k, B, i), -1.0)];
                 let mut rhs = -t0[i];
                 // Every coefficient, zeros included: the pattern must not depend on the
                 // iterate (the solver is reused across iterations).
@@ -602,29 +598,29 @@ impl CollisionProblem {
                 sp.at_most(form, rhs);
             }
             sp.second_order_cone(vec![
-                (vec![(idx(k, ise, 0), 1.0)], 0.0),
-                (vec![(idx(k, ie, 0), 1.0)], 0.0),
-                (vec![(idx(k, ie, 1), 1.0)], 0.0),
-                (vec![(idx(k, ie, 2), 1.0)], 0.0),
+                (vec![(idx(k, S_E, 0), 1.0)], 0.0),
+                (vec![(idx(k, E, 0), 1.0)], 0.0),
+                (vec![(idx(k, E, 1), 1.0)], 0.0),
+                (vec![(idx(k, E, 2), 1.0)], 0.0),
             ]);
             sp.second_order_cone(vec![
-                (vec![(idx(k, isb, 0), 1.0)], 0.0),
-                (vec![(idx(k, ib, 0), 1.0)], 0.0),
-                (vec![(idx(k, ib, 1), 1.0)], 0.0),
-                (vec![(idx(k, ib, 2), 1.0)], 0.0),
+                (vec![(idx(k, S_B, 0), 1.0)], 0.0),
+                (vec![(idx(k, B, 0), 1.0)], 0.0),
+                (vec![(idx(k, B, 1), 1.0)], 0.0),
+                (vec![(idx(k, B, 2), 1.0)], 0.0),
             ]);
             sp.at_most(
                 vec![
-                    (idx(k, ise, 0), 1.0),
-                    (idx(k, isb, 0), 1.0),
-                    (idx(k, isu, 0), -1.0),
+                    (idx(k, S_E, 0), 1.0),
+                    (idx(k, S_B, 0), 1.0),
+                    (idx(k, sigma_u, 0), -1.0),
                 ],
                 sc.u_max - self.actuator_margin,
             );
             // Slacks (virtual constraint relaxation, SCvx): non-negative, L1-penalised.
             for j in 0..2 + sc.obstacles.len() {
-                sp.bounds(idx(k, isv, j), 0.0, f64::INFINITY);
-                sp.add_linear(idx(k, isv, j), PENALTY);
+                sp.bounds(idx(k, sigma_v, j), 0.0, f64::INFINITY);
+                sp.add_linear(idx(k, sigma_v, j), PENALTY);
             }
             // Obstacles: n̂ᵀH(r − c) − r_o ≥ ‖HΩ‖ about the iterate.
             for (oi, o) in sc.obstacles.iter().enumerate() {
@@ -640,9 +636,9 @@ impl CollisionProblem {
                 } else {
                     h.component_mul(&(d / nd))
                 };
-                let mut t_form: Linear = vec![(idx(k, iso, oi), 1.0)];
+                let mut t_form: Linear = vec![(idx(k, sigma_o, oi), 1.0)];
                 for j in 0..3 {
-                    t_form.push((idx(k, ir, j), nh[j]));
+                    t_form.push((idx(k, R, j), nh[j]));
                 }
                 // Tightened by the chord sag between knots (see `chord_sag`).
                 let mut entries = vec![(
@@ -651,7 +647,7 @@ impl CollisionProblem {
                 )];
                 for j in 0..3 {
                     if h[j] != 0.0 {
-                        entries.push((vec![(idx(k, io, j), h[j])], 0.0));
+                        entries.push((vec![(idx(k, OMEGA, j), h[j])], 0.0));
                     }
                 }
                 sp.second_order_cone(entries);
@@ -660,54 +656,60 @@ impl CollisionProblem {
         // Boundary conditions.
         let last = n1 - 1;
         for i in 0..3 {
-            sp.equal(vec![(idx(0, ir, i), 1.0)], sc.r0[i]);
+            sp.equal(vec![(idx(0, R, i), 1.0)], sc.r0[i]);
             if let Some((_, a0)) = self.start {
-                sp.equal(vec![(idx(0, ia, i), 1.0)], a0[i]);
+                sp.equal(vec![(idx(0, A, i), 1.0)], a0[i]);
             }
-            sp.equal(vec![(idx(0, iv, i), 1.0)], sc.v0[i]);
-            sp.equal(vec![(idx(last, ir, i), 1.0)], sc.rf[i]);
-            sp.equal(vec![(idx(last, iv, i), 1.0)], sc.vf[i]);
-            sp.equal(vec![(idx(0, ip, i), 1.0)], sc.phi0[i]);
-            sp.equal(vec![(idx(0, io, i), 1.0)], sc.omega0[i]);
+            sp.equal(vec![(idx(0, V, i), 1.0)], sc.v0[i]);
+            sp.equal(vec![(idx(last, R, i), 1.0)], sc.rf[i]);
+            sp.equal(vec![(idx(last, V, i), 1.0)], sc.vf[i]);
+            sp.equal(vec![(idx(0, PHI, i), 1.0)], sc.phi0[i]);
+            sp.equal(vec![(idx(0, OMEGA, i), 1.0)], sc.omega0[i]);
         }
         for k in 0..n1 - 1 {
             for i in 0..3 {
                 sp.equal(
                     vec![
-                        (idx(k + 1, ir, i), 1.0),
-                        (idx(k, ir, i), -1.0),
-                        (idx(k, iv, i), -dt),
-                        (idx(k, ia, i), -dt * dt / 3.0),
-                        (idx(k + 1, ia, i), -dt * dt / 6.0),
+                        (idx(k + 1, R, i), 1.0),
+                        (idx(k, R, i), -1.0),
+                        (idx(k, V, i), -dt),
+                        (idx(k, A, i), -dt * dt / 3.0),
+                        (idx(k + 1, A, i), -dt * dt / 6.0),
                     ],
                     0.0,
                 );
                 sp.equal(
                     vec![
-                        (idx(k + 1, iv, i), 1.0),
-                        (idx(k, iv, i), -1.0),
-                        (idx(k, ia, i), -dt / 2.0),
-                        (idx(k + 1, ia, i), -dt / 2.0),
+                        (idx(k + 1, V, i), 1.0),
+                        (idx(k, V, i), -1.0),
+                        (idx(k, A, i), -dt / 2.0),
+                        (idx(k + 1, A, i), -dt / 2.0),
                     ],
                     0.0,
                 );
                 if sc.alpha_fixed.is_none() {
                     let dv = sc.alpha_rate_max * dt;
-                    sp.at_most(vec![(idx(k + 1, ial, i), 1.0), (idx(k, ial, i), -1.0)], dv);
-                    sp.at_most(vec![(idx(k + 1, ial, i), -1.0), (idx(k, ial, i), 1.0)], dv);
+                    sp.at_most(
+                        vec![(idx(k + 1, ALPHA, i), 1.0), (idx(k, ALPHA, i), -1.0)],
+                        dv,
+                    );
+                    sp.at_most(
+                        vec![(idx(k + 1, ALPHA, i), -1.0), (idx(k, ALPHA, i), 1.0)],
+                        dv,
+                    );
                 }
                 // Tube: Φ_{k+1} ≥ f(Φ_k, α_j, w_l) linearised (exact in w), j, l ∈ {k, k+1}.
                 for ka in [k, k + 1] {
                     for kw in [k, k + 1] {
-                        let wbar = self.forcing(&it.v[kw])[i];
+                        let wbar = forcing[kw][i];
                         let (f, fx, fa) = exponential_step(phi[k][i], it.alpha[ka][i], wbar, dt);
                         let fw = -(-it.alpha[ka][i] * dt).exp_m1() / it.alpha[ka][i];
                         sp.at_most(
                             vec![
-                                (idx(k + 1, ip, i), -1.0),
-                                (idx(k, ip, i), fx),
-                                (idx(ka, ial, i), fa),
-                                (idx(kw, iw, i), fw),
+                                (idx(k + 1, PHI, i), -1.0),
+                                (idx(k, PHI, i), fx),
+                                (idx(ka, ALPHA, i), fa),
+                                (idx(kw, FORCING, i), fw),
                             ],
                             -f + fx * phi[k][i] + fa * it.alpha[ka][i] + fw * wbar,
                         );
@@ -716,9 +718,9 @@ impl CollisionProblem {
                 for j in [k, k + 1] {
                     sp.at_most(
                         vec![
-                            (idx(k + 1, io, i), -1.0),
-                            (idx(k, io, i), el),
-                            (idx(j, ip, i), gl),
+                            (idx(k + 1, OMEGA, i), -1.0),
+                            (idx(k, OMEGA, i), el),
+                            (idx(j, PHI, i), gl),
                         ],
                         0.0,
                     );
@@ -1414,9 +1416,9 @@ mod tests {
     /// in the radius: its predicted merit must match the true merit (cost + penalised
     /// violations of the re-propagated tube) at its own linearisation point, for an
     /// iterate with violations (the straight line) and for the solution. The tolerance is
-    /// Clarabel's: its tolerances apply to the equilibrated problem, which leaves actuator
-    /// slacks of ~1e-4 accurate to ~1e-5 each (2.4e-4 of the merit in all); a row stated
-    /// differently from `node_violations` shows up at the percent level.
+    /// Clarabel's accuracy: its interior-point solution meets actuator slacks of ~1e-4 only
+    /// to ~1e-5 each (2.4e-4 of the merit in all, measured); a row stated differently from
+    /// `node_violations` shows up at the percent level.
     #[test]
     fn the_convex_model_matches_the_true_merit_at_its_linearisation_point() {
         let mut p = problem("collision-dtmpc.toml");
