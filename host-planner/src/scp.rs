@@ -36,9 +36,13 @@ pub struct ScpSettings {
     /// Certification rounds: after a failed certification the constraint is tightened by
     /// the measured excess and the SCP resumes, at most this many times.
     pub certification_rounds: usize,
-    /// Clarabel's gap and feasibility tolerance for each subproblem. An SCP iterate needs
-    /// no more than `1e-6`: it is re-propagated, and the final plan certified, independently
-    /// of the solver's accuracy.
+    /// Clarabel's gap (absolute and relative) and feasibility tolerance for each
+    /// subproblem. The SCP's own tests are relative to `cost_tol` = `1e-2` (and
+    /// `feasibility_tol`), so a subproblem solved a decade finer, `1e-3`, resolves every
+    /// decision the SCP takes from it; every iterate is re-propagated, and the final plan
+    /// certified, independently of the solver's accuracy. A cost change below this absolute
+    /// gap is within the solver's accuracy and counts as none (wing rock, whose optimal cost
+    /// may be `0`).
     pub solver_tolerance: f64,
 }
 
@@ -52,7 +56,7 @@ impl Default for ScpSettings {
             cost_tol: 1e-2,
             feasibility_tol: 2e-2,
             certification_rounds: 4,
-            solver_tolerance: 1e-6,
+            solver_tolerance: 1e-3,
         }
     }
 }

@@ -299,28 +299,41 @@ impl std::fmt::Debug for SolverCache {
     }
 }
 
-/// A CSC matrix from triplets (duplicates summed).
+/// A CSC matrix from triplets (duplicates summed, in the order given): bucketed by column
+/// (a counting sort), then each column's few entries sorted by row.
 fn csc(m: usize, n: usize, triplets: &[(usize, usize, f64)]) -> CscMatrix<f64> {
-    let mut sorted: Vec<(usize, usize, f64)> = triplets.to_vec();
-    sorted.sort_by_key(|&(r, c, _)| (c, r));
-    let mut colptr = vec![0usize; n + 1];
-    let mut rowval = Vec::with_capacity(sorted.len());
-    let mut nzval: Vec<f64> = Vec::with_capacity(sorted.len());
-    let mut last: Option<(usize, usize)> = None;
-    for (r, c, v) in sorted {
-        if last == Some((r, c)) {
-            if let Some(x) = nzval.last_mut() {
-                *x += v;
-            }
-            continue;
-        }
-        rowval.push(r);
-        nzval.push(v);
-        colptr[c + 1] += 1;
-        last = Some((r, c));
+    let mut start = vec![0usize; n + 1];
+    for &(_, c, _) in triplets {
+        start[c + 1] += 1;
     }
     for c in 0..n {
-        colptr[c + 1] += colptr[c];
+        start[c + 1] += start[c];
+    }
+    let mut next = start.clone();
+    let mut bucketed = vec![(0usize, 0.0f64); triplets.len()];
+    for &(r, c, v) in triplets {
+        bucketed[next[c]] = (r, v);
+        next[c] += 1;
+    }
+    let mut colptr = vec![0usize; n + 1];
+    let mut rowval = Vec::with_capacity(triplets.len());
+    let mut nzval: Vec<f64> = Vec::with_capacity(triplets.len());
+    for c in 0..n {
+        let column = &mut bucketed[start[c]..start[c + 1]];
+        // Stable: duplicates are summed in the order they were given.
+        column.sort_by_key(|&(r, _)| r);
+        let first = rowval.len();
+        for &(r, v) in column.iter() {
+            if rowval.len() > first && rowval.last() == Some(&r) {
+                if let Some(x) = nzval.last_mut() {
+                    *x += v;
+                }
+                continue;
+            }
+            rowval.push(r);
+            nzval.push(v);
+        }
+        colptr[c + 1] = rowval.len();
     }
     CscMatrix::new(m, n, colptr, rowval, nzval)
 }
@@ -396,6 +409,37 @@ mod tests {
             .solve_reusing(1e-6, &mut cache)
             .unwrap();
         assert_eq!(cache.built, 3);
+    }
+
+    /// The CSC matrix holds every triplet, duplicates summed, with rows sorted in each column
+    /// (compared entry by entry with a dense accumulation; columns left empty stay empty).
+    #[test]
+    fn csc_sums_duplicates_and_sorts_rows_within_columns() {
+        let (m, n) = (7, 5);
+        let triplets: Vec<(usize, usize, f64)> = (0..40)
+            .map(|i: usize| ((i * 5 + 3) % m, (i * 3) % 4, i as f64 * 0.5 - 3.0))
+            .collect();
+        let a = csc(m, n, &triplets);
+        let mut dense = vec![vec![None::<f64>; m]; n];
+        for &(r, c, v) in &triplets {
+            *dense[c][r].get_or_insert(0.0) += v;
+        }
+        assert_eq!(a.colptr.len(), n + 1);
+        assert_eq!(a.colptr[n], a.rowval.len());
+        for (c, column) in dense.iter().enumerate() {
+            let rows = &a.rowval[a.colptr[c]..a.colptr[c + 1]];
+            assert!(rows.windows(2).all(|w| w[0] < w[1]), "column {c}: {rows:?}");
+            let expected: Vec<(usize, f64)> = column
+                .iter()
+                .enumerate()
+                .filter_map(|(r, v)| v.map(|v| (r, v)))
+                .collect();
+            let got: Vec<(usize, f64)> = (a.colptr[c]..a.colptr[c + 1])
+                .map(|i| (a.rowval[i], a.nzval[i]))
+                .collect();
+            assert_eq!(got, expected, "column {c}");
+        }
+        assert_eq!(a.colptr[4], a.colptr[5], "column 4 has no triplet");
     }
 
     #[test]

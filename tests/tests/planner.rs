@@ -131,11 +131,11 @@ fn scp_finds_the_known_optimum_when_the_requirement_cannot_bind() {
         "{:?}",
         p.outputs[0].alpha
     );
-    // (Clarabel's tolerances apply to its equilibrated problem, so allow 1e-6 ≪ the 7.4 of
-    // the real scenario.)
+    // The cost of that bound, Σ R Δt (α − α_lo)² ≤ 241 · 0.005 · (2.9e-3)² ≈ 1e-8; allow
+    // 1e-6 ≪ the 7.4 of the real scenario.
     assert!(p.cost < 1e-6, "cost {}", p.cost);
-    // From the ramp up to α_hi = 10 with a trust region of 2: three steps down, one to confirm.
-    assert!(p.scp_iterations <= 4, "{} iterations", p.scp_iterations);
+    // The initial guess is already the least constant level, α_lo: one solve to confirm it.
+    assert_eq!(p.scp_iterations, 1, "{} iterations", p.scp_iterations);
 }
 
 #[test]

@@ -349,8 +349,11 @@ impl WingRockProblem {
                 }
                 alpha = new_alpha;
                 phi = new_phi;
+                // A cost change within the solver's absolute gap is no change: it decides
+                // when the optimal cost is 0 (α at α_lo throughout, e.g. a small box).
                 if step < settings.step_tol
-                    || cost_change <= settings.cost_tol * self.cost(&alpha).max(1e-12)
+                    || cost_change
+                        <= (settings.cost_tol * self.cost(&alpha)).max(settings.solver_tolerance)
                 {
                     converged = true;
                     break;
