@@ -10,7 +10,8 @@
 //! merit (cost + penalty × re-propagated violations) falls by at least a tenth of what the
 //! convex model predicted, doubling the radius when it falls by three quarters. Both shrink
 //! the radius on a rejected step and stop when the predicted improvement is below
-//! `cost_tol` (relative) or the radius below `step_tol`. The returned plan is then
+//! `cost_tol` (relative) or the radius below `step_tol`; wing rock predicts the next
+//! improvement from the priced linearisation error (its module docs). The returned plan is then
 //! certified; a failed certification tightens the violated constraint by 1.5× the measured
 //! excess and resumes.
 

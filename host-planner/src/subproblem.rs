@@ -53,6 +53,10 @@ pub struct Solution {
     pub objective: f64,
     /// Interior-point iterations.
     pub iterations: u32,
+    /// The multipliers (`≥ 0`) of the `a·x ≤ b` rows, in the order they were added
+    /// ([`Subproblem::inequalities`] numbers them): the first-order sensitivity of the
+    /// optimal objective to each row's `b`, `−∂J*/∂b`.
+    pub inequality_duals: Vec<f64>,
 }
 
 impl Subproblem {
@@ -81,6 +85,11 @@ impl Subproblem {
     /// `Σ c_j x_j = b`.
     pub fn equal(&mut self, form: Linear, b: f64) {
         self.eq.push((form, b));
+    }
+    /// The number of `a·x ≤ b` rows so far: the index the next one gets in
+    /// [`Solution::inequality_duals`] (a bound with a finite upper side adds that row first).
+    pub fn inequalities(&self) -> usize {
+        self.ineq.len()
     }
     /// `Σ c_j x_j ≤ b`.
     pub fn at_most(&mut self, form: Linear, b: f64) {
@@ -251,6 +260,14 @@ impl Subproblem {
                 x: solver.solution.x.clone(),
                 objective: solver.solution.obj_val,
                 iterations: solver.solution.iterations,
+                inequality_duals: solver
+                    .solution
+                    .z
+                    .iter()
+                    .skip(self.eq.len())
+                    .take(self.ineq.len())
+                    .copied()
+                    .collect(),
             }),
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                 Err(SolveFailure::Infeasible)
@@ -440,6 +457,28 @@ mod tests {
             assert_eq!(got, expected, "column {c}");
         }
         assert_eq!(a.colptr[4], a.colptr[5], "column 4 has no triplet");
+    }
+
+    /// The multipliers of the inequality rows are the sensitivities of the optimum to their
+    /// right-hand sides: `min x0 + 2 x1` with `x0 ≥ 1`, `x1 ≥ 3`, `x0 + x1 ≤ 10` has
+    /// multipliers `(1, 2, 0)`, in the order the rows were added.
+    #[test]
+    fn inequality_duals_are_the_sensitivities_of_the_optimum() {
+        let mut sp = Subproblem::new(2);
+        sp.add_linear(0, 1.0);
+        sp.add_linear(1, 2.0);
+        assert_eq!(sp.inequalities(), 0);
+        sp.at_most(vec![(0, -1.0)], -1.0);
+        sp.at_most(vec![(1, -1.0)], -3.0);
+        assert_eq!(sp.inequalities(), 2);
+        sp.at_most(vec![(0, 1.0), (1, 1.0)], 10.0);
+        let s = sp.solve().unwrap();
+        assert!((s.objective - 7.0).abs() < 1e-6, "{s:?}");
+        let expected = [1.0, 2.0, 0.0];
+        assert_eq!(s.inequality_duals.len(), 3);
+        for (z, e) in s.inequality_duals.iter().zip(expected) {
+            assert!((z - e).abs() < 1e-6, "{:?}", s.inequality_duals);
+        }
     }
 
     #[test]

@@ -15,7 +15,10 @@
 //! the fine grid ([`crate::certify`]). The SCP starts from the least constant bandwidth level
 //! that meets `φ̃_max` ([`WingRockProblem::solve`]); its trust region on `α` is the whole range
 //! by default, and a step whose re-propagated `Ω` overshoots is cut back to the longest
-//! fraction that does not (bisection) before the next solve.
+//! fraction that does not (bisection) before the next solve. It stops when the step or the
+//! cost change is within tolerance, or when the linearisation error left at an accepted step
+//! (re-propagated minus modelled `Ω`), priced by the multipliers of the `Ω ≤ φ̃_max` rows, is
+//! — a first-order estimate of what the next solve would change, which saves that solve.
 
 use crate::certify::{certify_tube, forcing_over, CertifiedTube};
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
@@ -187,8 +190,15 @@ impl WingRockProblem {
             .sum()
     }
 
-    /// One convex subproblem about `(alpha, phi)` with trust radius `rho` and `Ω ≤ omega_cap`.
-    fn subproblem(&self, alpha: &[f64], phi: &[f64], rho: f64, omega_cap: f64) -> Subproblem {
+    /// One convex subproblem about `(alpha, phi)` with trust radius `rho` and `Ω ≤ omega_cap`,
+    /// with the row index ([`Subproblem::inequalities`]) of each knot's `Ω_k ≤ omega_cap`.
+    fn subproblem(
+        &self,
+        alpha: &[f64],
+        phi: &[f64],
+        rho: f64,
+        omega_cap: f64,
+    ) -> (Subproblem, Vec<usize>) {
         let n1 = alpha.len();
         // Knot-major variables (α_k, Φ_k, Ω_k): less fill in the KKT factorisation than
         // three blocks.
@@ -196,10 +206,12 @@ impl WingRockProblem {
         let sc = &self.sc;
         let mut sp = Subproblem::new(3 * n1);
         let dt = sc.dt;
+        let mut cap_rows = Vec::with_capacity(n1);
         for (k, a) in alpha.iter().enumerate() {
             sp.add_square(ia(k), 2.0 * sc.weight_alpha * dt);
             sp.add_linear(ia(k), -2.0 * sc.weight_alpha * dt * sc.alpha_lo);
             sp.bounds(ia(k), sc.alpha_lo.max(a - rho), sc.alpha_hi.min(a + rho));
+            cap_rows.push(sp.inequalities());
             sp.bounds(io(k), f64::NEG_INFINITY, omega_cap);
         }
         for (k, a) in self.prefix.iter().enumerate() {
@@ -226,7 +238,7 @@ impl WingRockProblem {
                 sp.at_most(vec![(io(k + 1), -1.0), (io(k), el), (ip(j), gl)], 0.0);
             }
         }
-        sp
+        (sp, cap_rows)
     }
 
     /// The initial guess: after the fixed prefix, `α` ramps at the rate limit towards the
@@ -292,10 +304,8 @@ impl WingRockProblem {
             let mut converged = false;
             while iterations < settings.max_iterations {
                 iterations += 1;
-                let sol = match self
-                    .subproblem(&alpha, &phi, rho, cap)
-                    .solve_reusing(settings.solver_tolerance, &mut cache)
-                {
+                let (sp, cap_rows) = self.subproblem(&alpha, &phi, rho, cap);
+                let sol = match sp.solve_reusing(settings.solver_tolerance, &mut cache) {
                     Ok(s) => s,
                     Err(SolveFailure::Infeasible) if rho < sc.alpha_hi - sc.alpha_lo => {
                         rho *= 2.0;
@@ -343,17 +353,33 @@ impl WingRockProblem {
                     continue;
                 }
                 let cost_change = (self.cost(&new_alpha) - self.cost(&alpha)).abs();
-                if step >= 0.99 * rho {
+                let bound_by_trust_region = step >= 0.99 * rho;
+                if bound_by_trust_region {
                     // The trust region bound the step and the model held: widen it.
                     rho = (2.0 * rho).min(radius);
                 }
+                // What the next iteration would change, to first order: the model's Ω at the
+                // solution differs from the re-propagated one by the linearisation error, and
+                // each knot's cap multiplier prices that error in cost. When the step was
+                // free (not at the trust region) and that price is within the tolerance, the
+                // next subproblem — linearised here — would move the cost by no more.
+                let model_error_price: f64 = cap_rows
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &row)| {
+                        let mu = sol.inequality_duals.get(row).copied().unwrap_or(0.0);
+                        mu * (new_omega[k] - sol.x[3 * k + 2])
+                    })
+                    .sum();
                 alpha = new_alpha;
                 phi = new_phi;
+                let tolerance =
+                    (settings.cost_tol * self.cost(&alpha)).max(settings.solver_tolerance);
                 // A cost change within the solver's absolute gap is no change: it decides
                 // when the optimal cost is 0 (α at α_lo throughout, e.g. a small box).
                 if step < settings.step_tol
-                    || cost_change
-                        <= (settings.cost_tol * self.cost(&alpha)).max(settings.solver_tolerance)
+                    || cost_change <= tolerance
+                    || (!bound_by_trust_region && model_error_price.abs() <= tolerance)
                 {
                     converged = true;
                     break;
@@ -491,6 +517,40 @@ mod tests {
         assert!(level > sc.alpha_lo && level < sc.alpha_hi, "{level}");
         let lower: Vec<f64> = guess.iter().map(|a| a.min(level - 0.01)).collect();
         assert!(worst(&lower) > sc.omega_max);
+    }
+
+    /// The stop on the priced model error keeps its promise: one more subproblem, linearised
+    /// about the returned plan, moves the cost by no more than the tolerance (`cost_tol` of
+    /// the cost), and the plan stopped early — the step test would not have stopped it.
+    #[test]
+    fn the_priced_model_error_predicts_the_next_cost_change() {
+        let p = problem("wing-rock-dtmpc.toml");
+        let settings = ScpSettings::default();
+        let plan = p.solve(&settings);
+        assert_eq!(plan.status, PlanStatus::Solved);
+        let alpha = plan.outputs[0].alpha.clone();
+        let (phi, _) = p.propagate(&alpha);
+        let radius = settings.bandwidth_trust_region * (p.sc.alpha_hi - p.sc.alpha_lo);
+        let (sp, _) = p.subproblem(&alpha, &phi, radius, p.sc.omega_max);
+        let sol = sp.solve_to(settings.solver_tolerance).unwrap();
+        let next: Vec<f64> = (0..alpha.len())
+            .map(|k| sol.x[3 * k].clamp(p.sc.alpha_lo, p.sc.alpha_hi))
+            .collect();
+        let change = (p.cost(&next) - plan.cost).abs();
+        println!(
+            "cost {} → {} after one more solve",
+            plan.cost,
+            p.cost(&next)
+        );
+        assert!(change <= settings.cost_tol * plan.cost, "change {change}");
+        let step = next
+            .iter()
+            .zip(&alpha)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            step >= settings.step_tol,
+            "the stop was not the step test ({step})"
+        );
     }
 
     /// The line search returns the longest feasible fraction of an overshooting step: its
