@@ -10,8 +10,12 @@
 //! merit (cost + penalty × re-propagated violations) falls by at least a tenth of what the
 //! convex model predicted, doubling the radius when it falls by three quarters. Both shrink
 //! the radius on a rejected step and stop when the predicted improvement is below
-//! `cost_tol` (relative) or the radius below `step_tol`; wing rock predicts the next
-//! improvement from the priced linearisation error (its module docs). The returned plan is then
+//! `cost_tol` (relative) or the radius below `step_tol`. Both also look one iteration ahead,
+//! which saves the solve that would only confirm convergence: after a step inside the trust
+//! region, the next model (exact at the new iterate) cannot promise much more than the last
+//! model's error there — collision: the true merit minus the predicted one; wing rock: the
+//! re-propagated minus the modelled `Ω`, priced by the multipliers of `Ω ≤ φ̃_max`. Within
+//! `cost_tol` of the cost, they stop. The returned plan is then
 //! certified; a failed certification tightens the violated constraint by 1.5× the measured
 //! excess and resumes.
 

@@ -21,8 +21,11 @@
 //! and in `ū_fb` is a variable `m_i ≥ |v_i|` (both grow with it, so `m = |v|` at the optimum):
 //! the kink at `v_i = 0` — the vertical axis, the turns of a slalom — is modelled exactly,
 //! where a linearisation there let the SCP chatter on tiny steps. `w` is a variable too, so
-//! the tube rows stay short. The result is
-//! certified on the fine grid against every tightened constraint ([`CollisionProblem::certify`]).
+//! the tube rows stay short. The SCP (SCvx, [`crate::scp`]) stops when the model promises
+//! less than `cost_tol` of the merit, or — looking ahead — when a step inside the trust
+//! region left the true merit within that of what the model predicted (the next model, exact
+//! there, would promise no more). The result is certified on the fine grid against every
+//! tightened constraint ([`CollisionProblem::certify`]).
 
 // Knot arrays (r, v, a, α, Φ, Ω) are indexed together throughout.
 #![allow(clippy::needless_range_loop)]
@@ -390,6 +393,26 @@ impl CollisionProblem {
             }
         }
         (base, grad)
+    }
+
+    /// How much of the trust region a step from `from` to `to` used: the largest of
+    /// `|Δr|/2ρ`, `|Δv|/ρ` and `|Δα|/(ρα/α_hi)` over knots and axes (`α` only where free).
+    fn trust_fraction(&self, from: &Iterate, to: &Iterate, rho: f64) -> f64 {
+        let sc = &self.sc;
+        let mut used: f64 = 0.0;
+        for k in 0..from.r.len() {
+            for i in 0..3 {
+                used = used
+                    .max((to.r[k][i] - from.r[k][i]).abs() / (2.0 * rho))
+                    .max((to.v[k][i] - from.v[k][i]).abs() / rho);
+                let alpha_free = sc.alpha_fixed.is_none() && !(k == 0 && self.start.is_some());
+                if alpha_free {
+                    let ra = rho * from.alpha[k][i] / sc.alpha_hi;
+                    used = used.max((to.alpha[k][i] - from.alpha[k][i]).abs() / ra);
+                }
+            }
+        }
+        used
     }
 
     /// Net command `u + g = a + Ĉ‖v‖v`.
@@ -942,6 +965,8 @@ impl CollisionProblem {
                     merit = ca;
                     continue;
                 }
+                // Whether the step stayed inside the trust region (the model's own optimum).
+                let free = self.trust_fraction(&it, &new, rho) < 0.99;
                 if ratio > 0.75 {
                     rho = (2.0 * rho).min(settings.trust_region);
                 }
@@ -951,6 +976,17 @@ impl CollisionProblem {
                 omega = no;
                 violation = new_violation;
                 merit = actual;
+                // Look ahead: the model linearised here is exact here, so when the last one,
+                // at its own optimum inside the trust region, already matched the true merit
+                // here within the tolerance, the next would promise no more than that — stop
+                // without the solve that would show it (same test as `small` above, with the
+                // violation gone).
+                let matched =
+                    (actual - predicted).abs() <= settings.cost_tol * merit.abs().max(1.0);
+                if free && matched && violation <= 0.1 * settings.feasibility_tol {
+                    converged = true;
+                    break;
+                }
             }
             if violation > settings.feasibility_tol {
                 status = PlanStatus::Infeasible {
@@ -1410,6 +1446,29 @@ mod tests {
 
     fn problem(name: &str) -> CollisionProblem {
         CollisionProblem::new(&shipped(name).collision.unwrap()).unwrap()
+    }
+
+    /// The look-ahead stop keeps its promise: the subproblem linearised about the returned
+    /// plan — even with the largest trust region — predicts a merit gain within the cost
+    /// tolerance, so the solve it skipped would have stopped the SCP too.
+    #[test]
+    fn the_look_ahead_stop_leaves_no_more_than_the_tolerance_to_gain() {
+        let mut p = problem("collision-dtmpc.toml");
+        let settings = ScpSettings::default();
+        let (plan, solved) = p.solve(&settings);
+        assert_eq!(plan.status, PlanStatus::Solved);
+        let it = solved.unwrap();
+        let p = problem("collision-dtmpc.toml");
+        let (phi, omega) = p.propagate(&it);
+        let merit = p.cost(&it) + PENALTY * p.violation_sum(&it, &phi, &omega);
+        // The next subproblem, even with the largest trust region.
+        let sp = p
+            .subproblem(&it, &phi, &omega, settings.trust_region)
+            .unwrap();
+        let x = sp.solve_to(settings.solver_tolerance).unwrap().x;
+        let gain = merit - p.model_merit(&x);
+        println!("merit {merit}, the next model promises {gain}");
+        assert!(gain <= settings.cost_tol * merit, "gain {gain} of {merit}");
     }
 
     /// Within a vanishing trust region the convex model can gain no more than first order
