@@ -18,7 +18,8 @@
 //! fraction that does not (bisection) before the next solve. It stops when the step or the
 //! cost change is within tolerance, or when the linearisation error left at an accepted step
 //! (re-propagated minus modelled `Ω`), priced by the multipliers of the `Ω ≤ φ̃_max` rows, is
-//! — a first-order estimate of what the next solve would change, which saves that solve.
+//! within the cost tolerance: that price is a first-order estimate of what the next solve
+//! would change, so the solve is saved.
 
 use crate::certify::{certify_tube, forcing_over, CertifiedTube};
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
@@ -367,6 +368,7 @@ impl WingRockProblem {
                     .iter()
                     .enumerate()
                     .map(|(k, &row)| {
+                        // Ω_k is variable 3k + 2 (knot-major, see `subproblem`).
                         let mu = sol.inequality_duals.get(row).copied().unwrap_or(0.0);
                         mu * (new_omega[k] - sol.x[3 * k + 2])
                     })
