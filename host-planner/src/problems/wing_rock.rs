@@ -32,6 +32,20 @@ use firmware_core::model::{nominal_drift, Model, ParamBox, Uncertainty};
 use firmware_core::models::WingRock;
 use nalgebra::{Vector1, Vector4};
 
+/// The subproblem's index of `α_k`. Its variables are knot-major (`α_k, Φ_k, Ω_k` together:
+/// less fill in the KKT factorisation than three blocks).
+fn alpha_var(k: usize) -> usize {
+    3 * k
+}
+/// The subproblem's index of `Φ_k` (see [`alpha_var`]).
+fn phi_var(k: usize) -> usize {
+    3 * k + 1
+}
+/// The subproblem's index of `Ω_k` (see [`alpha_var`]).
+fn omega_var(k: usize) -> usize {
+    3 * k + 2
+}
+
 /// The problem data, validated by [`crate::scenario`].
 pub struct WingRockProblem {
     sc: WingRockScenario,
@@ -201,9 +215,7 @@ impl WingRockProblem {
         omega_cap: f64,
     ) -> (Subproblem, Vec<usize>) {
         let n1 = alpha.len();
-        // Knot-major variables (α_k, Φ_k, Ω_k): less fill in the KKT factorisation than
-        // three blocks.
-        let (ia, ip, io) = (|k: usize| 3 * k, |k: usize| 3 * k + 1, |k: usize| 3 * k + 2);
+        let (ia, ip, io) = (alpha_var, phi_var, omega_var);
         let sc = &self.sc;
         let mut sp = Subproblem::new(3 * n1);
         let dt = sc.dt;
@@ -325,7 +337,7 @@ impl WingRockProblem {
                 };
                 // The interior-point solution meets equalities to ~1e-9: pin the prefix exactly.
                 let mut new_alpha: Vec<f64> = (0..alpha.len())
-                    .map(|k| sol.x[3 * k].clamp(sc.alpha_lo, sc.alpha_hi))
+                    .map(|k| sol.x[alpha_var(k)].clamp(sc.alpha_lo, sc.alpha_hi))
                     .collect();
                 for (a, p) in new_alpha.iter_mut().zip(&self.prefix) {
                     *a = *p;
@@ -368,9 +380,8 @@ impl WingRockProblem {
                     .iter()
                     .enumerate()
                     .map(|(k, &row)| {
-                        // Ω_k is variable 3k + 2 (knot-major, see `subproblem`).
                         let mu = sol.inequality_duals.get(row).copied().unwrap_or(0.0);
-                        mu * (new_omega[k] - sol.x[3 * k + 2])
+                        mu * (new_omega[k] - sol.x[omega_var(k)])
                     })
                     .sum();
                 alpha = new_alpha;
@@ -536,7 +547,7 @@ mod tests {
         let (sp, _) = p.subproblem(&alpha, &phi, radius, p.sc.omega_max);
         let sol = sp.solve_to(settings.solver_tolerance).unwrap();
         let next: Vec<f64> = (0..alpha.len())
-            .map(|k| sol.x[3 * k].clamp(p.sc.alpha_lo, p.sc.alpha_hi))
+            .map(|k| sol.x[alpha_var(k)].clamp(p.sc.alpha_lo, p.sc.alpha_hi))
             .collect();
         let change = (p.cost(&next) - plan.cost).abs();
         println!(
