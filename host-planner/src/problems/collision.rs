@@ -395,19 +395,30 @@ impl CollisionProblem {
         (base, grad)
     }
 
-    /// How much of the trust region a step from `from` to `to` used: the largest of
-    /// `|Δr|/2ρ`, `|Δv|/ρ` and `|Δα|/(ρα/α_hi)` over knots and axes (`α` only where free).
+    /// The trust region of radius `ρ` about an iterate (SCvx): `±2ρ` m on positions, `±ρ`
+    /// m/s on velocities and `±ρα/α_hi` on a bandwidth `α` (Φ ∝ 1/α near α_lo, so the radius
+    /// is relative to α): `(position, velocity, bandwidth)` radii.
+    fn trust_radii(&self, alpha: f64, rho: f64) -> (f64, f64, f64) {
+        (2.0 * rho, rho, rho * alpha / self.sc.alpha_hi)
+    }
+
+    /// Whether `α` at knot `k` is a decision (else fixed: `alpha_fixed`, or the first knot of
+    /// a continued plan).
+    fn bandwidth_is_free(&self, k: usize) -> bool {
+        self.sc.alpha_fixed.is_none() && !(k == 0 && self.start.is_some())
+    }
+
+    /// How much of the trust region ([`Self::trust_radii`]) a step from `from` to `to` used:
+    /// the largest change over knots and axes relative to its radius (`α` only where free).
     fn trust_fraction(&self, from: &Iterate, to: &Iterate, rho: f64) -> f64 {
-        let sc = &self.sc;
         let mut used: f64 = 0.0;
         for k in 0..from.r.len() {
             for i in 0..3 {
+                let (rr, rv, ra) = self.trust_radii(from.alpha[k][i], rho);
                 used = used
-                    .max((to.r[k][i] - from.r[k][i]).abs() / (2.0 * rho))
-                    .max((to.v[k][i] - from.v[k][i]).abs() / rho);
-                let alpha_free = sc.alpha_fixed.is_none() && !(k == 0 && self.start.is_some());
-                if alpha_free {
-                    let ra = rho * from.alpha[k][i] / sc.alpha_hi;
+                    .max((to.r[k][i] - from.r[k][i]).abs() / rr)
+                    .max((to.v[k][i] - from.v[k][i]).abs() / rv);
+                if self.bandwidth_is_free(k) {
                     used = used.max((to.alpha[k][i] - from.alpha[k][i]).abs() / ra);
                 }
             }
@@ -523,24 +534,21 @@ impl CollisionProblem {
                 dt
             };
             for i in 0..3 {
+                let (rr, rv, ra) = self.trust_radii(it.alpha[k][i], rho);
                 sp.add_square(idx(k, E, i), 2.0 * sc.weight_effort * dt);
                 sp.add_square(idx(k, ALPHA, i), 2.0 * sc.weight_alpha * wk);
                 sp.add_linear(idx(k, ALPHA, i), -2.0 * sc.weight_alpha * wk * sc.alpha_lo);
                 match (sc.alpha_fixed, self.start.filter(|_| k == 0)) {
                     (Some(a), _) => sp.equal(vec![(idx(k, ALPHA, i), 1.0)], a),
                     (None, Some((a0, _))) => sp.equal(vec![(idx(k, ALPHA, i), 1.0)], a0[i]),
-                    // Φ ∝ 1/α near α_lo: the trust region on α is relative to α.
-                    (None, None) => {
-                        let ra = rho * it.alpha[k][i] / sc.alpha_hi;
-                        sp.bounds(
-                            idx(k, ALPHA, i),
-                            sc.alpha_lo.max(it.alpha[k][i] - ra),
-                            sc.alpha_hi.min(it.alpha[k][i] + ra),
-                        )
-                    }
+                    (None, None) => sp.bounds(
+                        idx(k, ALPHA, i),
+                        sc.alpha_lo.max(it.alpha[k][i] - ra),
+                        sc.alpha_hi.min(it.alpha[k][i] + ra),
+                    ),
                 }
-                sp.bounds(idx(k, R, i), it.r[k][i] - 2.0 * rho, it.r[k][i] + 2.0 * rho);
-                sp.bounds(idx(k, V, i), it.v[k][i] - rho, it.v[k][i] + rho);
+                sp.bounds(idx(k, R, i), it.r[k][i] - rr, it.r[k][i] + rr);
+                sp.bounds(idx(k, V, i), it.v[k][i] - rv, it.v[k][i] + rv);
                 // m ≥ |v| (see `drag_error`), and the forcing w = θ̃‖v‖m + D + η linearised:
                 // one variable per knot and axis keeps the tube rows below short (sparse).
                 sp.at_most(vec![(idx(k, V, i), 1.0), (idx(k, SPEED, i), -1.0)], 0.0);
