@@ -1,37 +1,53 @@
-//! A small dense linear program, without heap: `min cᵀx  s.t.  a_iᵀ x ≤ b_i (i < m)`, `x ∈ Rᴺ`.
+//! A small dense linear program over a box, without heap (SPEC §6):
 //!
-//! SMID (SPEC §6) solves `2p` of these per update with `p ≤` a handful of variables and a
-//! few dozen rows, so the solver stores only `O(N²)` numbers: rows are read on demand
-//! through [`LpRows`] (the SMID window computes them from its samples), and the only state
-//! is the current point, a working set of at most `N` active rows and its QR factors.
+//! ```text
+//! min cᵀx   s.t.   lo_l ≤ x_l ≤ hi_l      (l < N, a finite box)
+//!                  l_i ≤ g_iᵀx ≤ u_i      (i < m, two-sided rows read on demand)
+//! ```
 //!
-//! **Algorithm** — a primal active-set method (the simplex method in inequality form,
-//! started from points that need not be vertices):
-//! - the direction is the negative gradient projected onto the null space of the active
-//!   rows; a ratio test finds the first blocking row, which joins the working set;
-//! - when the projected gradient vanishes, the multipliers `μ` of `A_Wᵀμ = −c` decide:
-//!   all `μ ≥ −tol` is optimal (KKT), otherwise the row with a negative multiplier leaves;
-//! - **Bland's rule** breaks every tie by the smallest row index (the leaving row with a
-//!   negative multiplier of smallest index; among blocking rows within the tie tolerance of
-//!   the minimum ratio, the smallest index), which prevents cycling on degenerate vertices;
-//! - **phase 1** is incremental: rows are enforced one at a time; a violated row `i` is
-//!   driven to feasibility by minimising `a_iᵀx` over rows `0..i` from the current point,
-//!   stopping on its hyperplane. If that minimum stays above `b_i`, rows `0..=i` are
-//!   infeasible.
+//! SMID (SPEC §6) solves `2p` of these per update: `N = p ≤` a handful of variables, one
+//! two-sided row per slab. Rows are read through [`LpRows`] (the SMID window caches them), and
+//! the solver's whole state is a **basis** of `N` active constraints and its `N × N` inverse.
 //!
-//! **Tolerances** ([`LpSettings::for_type`]), on rows scaled to unit norm (distances in the
-//! units of `x`): a row is satisfied when `a_iᵀx − b_i ≤ feasibility_tol (1 + |b_i| + ‖x‖∞)`
-//! (`ε^{2/3}`: 3.7e-11 in f64, 2.4e-5 in f32 — about the accuracy of a vertex of moderately
-//! conditioned rows; 100 ε was too tight, as the degenerate-vertex property test showed);
-//! a multiplier is non-negative when `μ ≥ −optimality_tol` (`10⁴ ε`); a row
-//! blocks a unit direction `d` only when `a_iᵀd > pivot_tol` (`√ε`), which keeps
-//! nearly parallel rows out of the working set, and a working-set row whose component
-//! orthogonal to the others is below `pivot_tol / 2` counts as dependent and is dropped
-//! (the two thresholds must nest, or a dropped row is re-added at once — a cycle the
-//! SMID Monte Carlo found); a projected gradient is zero below
-//! `direction_tol ‖c‖` (`√ε`), and the direction is re-orthogonalised against the working set. Callers that need a *sound* bound from the optimum (SMID)
-//! must not rely on these tolerances: they get the multipliers ([`LpSolution::multipliers`])
-//! and build a dual certificate (see [`crate::smid`]).
+//! **Algorithm — the bounded dual simplex in active-set form.** A basis is `N` constraints
+//! held at equality (a variable at one of its bounds, or a row at one of its sides) with
+//! independent normals `n_k`; its point `x` solves them, and its multipliers `λ` solve
+//! `c = Σ λ_k n_k`. The basis is *dual feasible* when `λ_k ≥ 0` for every lower side and
+//! `λ_k ≤ 0` for every upper side; then `cᵀx = Σ λ_k rhs_k` is a lower bound of the optimum
+//! (weak duality), and it never decreases from one iteration to the next.
+//! - **Start.** Because the box is finite, a dual feasible basis exists for every `c`: every
+//!   variable at its lower bound when `c_l > 0`, at its upper bound when `c_l < 0` (either when
+//!   `c_l = 0`), so `λ = c`. No phase 1 is needed. A caller may instead pass the basis of an
+//!   earlier solve ([`solve`]'s `start`): it is used when it is still dual feasible (SMID keeps
+//!   each bound's last basis: the rows of a new sample only add constraints).
+//! - **Iteration.** The most violated constraint `q` (largest violation of a side; in Bland
+//!   mode the first violated one) enters. With `n_q = Σ α_k n_k` the multipliers move as
+//!   `λ_k(t) = λ_k − σ t α_k` (`σ = ±1` the side of `q`, `λ_q = σ t`); the ratio test stops at
+//!   the first basic multiplier to reach zero, which leaves. No basic multiplier limiting `t`
+//!   is a Farkas ray: the problem is infeasible ([`LpSolution::ray`]).
+//! - **Optimality** is primal feasibility: no constraint violated by more than
+//!   `feasibility_tol · (1 + |side| + Σ_l |g_l x_l|)` (the size of the evaluation's rounding;
+//!   rows should be scaled to unit norm, SMID's are). Nothing in the test depends on the size
+//!   of `c`: the ratio test is homogeneous in `λ`, so scaling `c` by any positive factor gives
+//!   the same iterates (the old solver's absolute multiplier test did not; a test pins it).
+//! - **Termination.** A pivot with `t = 0` (dual degenerate, common at the start where most
+//!   `λ_k = 0`) does not raise the bound; after `N + 1` of them in a row the solver switches
+//!   to **Bland's rule** (first violated constraint enters, ties in the ratio test leave by
+//!   smallest index) until a pivot raises the bound, which excludes cycling. A pivot budget
+//!   ([`LpSettings::max_iterations`]) ends a solve early with [`LpStatus::IterationLimit`]: the
+//!   basis is still dual feasible, so its bound is valid, only looser, and the solve can be
+//!   resumed from it.
+//! - **Numerics.** The basis inverse is recomputed from the basis normals at every iteration
+//!   (Gauss–Jordan with partial pivoting, `O(N³)` for `N ≤ 4`), so errors do not accumulate; a
+//!   pivot element below `pivot_tol · max(1, |α|∞)` is never taken, which keeps the basis regular.
+//!   The ratio test is Harris's (a stable pivot among the near-ties), and a basic multiplier
+//!   that rounding gave the wrong sign is zeroed by shifting the objective (cost shifting), so
+//!   every basis is dual feasible for the shifted objective and no pivot amplifies the error.
+//!
+//! Callers that need a *sound* bound (SMID) must not trust `cᵀx` in floating point: they
+//! take the multipliers ([`LpSolution::multipliers`]) and evaluate a dual certificate with
+//! a rigorous rounding allowance ([`crate::smid`]); any multipliers give a valid certificate,
+//! accurate ones give a tight one.
 
 use crate::Real;
 use heapless::Vec;
@@ -40,14 +56,14 @@ use nalgebra::SVector;
 /// Outcome of a solve.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LpStatus {
-    /// An optimal point was found (KKT within tolerance).
+    /// Optimal: the basis is dual feasible and its point violates no constraint beyond the
+    /// feasibility tolerance.
     Optimal,
-    /// No point satisfies all rows (within the feasibility tolerance).
+    /// No point satisfies the box and the rows: [`LpSolution::ray`] holds the Farkas ray.
     Infeasible,
-    /// The objective decreases without bound along a feasible ray.
-    Unbounded,
-    /// The iteration limit was hit first; the point returned is feasible but not optimal
-    /// (or, in phase 1, not yet feasible).
+    /// The pivot budget ran out first. The basis is dual feasible, so `objective` (and a
+    /// certificate from the multipliers) is a valid lower bound, not the optimum; passing the
+    /// basis back as `start` resumes the solve.
     IterationLimit,
 }
 
@@ -56,47 +72,96 @@ pub enum LpStatus {
 pub enum LpError {
     /// The objective has a NaN/±∞ entry.
     NonFiniteObjective,
-    /// Row `i` has a NaN/±∞ entry.
-    NonFiniteRow(usize),
-    /// Row `i` was announced by [`LpRows::count`] but not delivered by [`LpRows::row`].
-    MissingRow(usize),
-    /// The warm-start point or working set is malformed.
-    BadStart,
+    /// The box has a non-finite bound or `lo_l > hi_l`.
+    BadBox,
+    /// Row `i` has a NaN/±∞ normal entry, a NaN side or `l_i > u_i`.
+    BadRow(usize),
 }
 
-/// The rows `(a_i, b_i)` of `a_iᵀx ≤ b_i`, read on demand.
-pub trait LpRows<T: Real, const N: usize> {
-    /// Number of rows.
-    fn count(&self) -> usize;
-    /// Row `i < count()`.
-    fn row(&self, i: usize) -> Option<(SVector<T, N>, T)>;
+/// One two-sided row `lower ≤ normalᵀx ≤ upper` (a side may be infinite).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Row<T: Real, const N: usize> {
+    /// `g_i`.
+    pub normal: SVector<T, N>,
+    /// `l_i` (may be `−∞`).
+    pub lower: T,
+    /// `u_i` (may be `+∞`).
+    pub upper: T,
 }
+
+/// The rows of a problem, read on demand.
+pub trait LpRows<T: Real, const N: usize> {
+    /// Number of row slots.
+    fn count(&self) -> usize;
+    /// Row `i < count()`, or `None` when slot `i` holds no constraint (it is skipped).
+    fn row(&self, i: usize) -> Option<Row<T, N>>;
+}
+
+/// Which constraint a basis position holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Active {
+    /// Variable `l` at its lower bound.
+    Lower(usize),
+    /// Variable `l` at its upper bound.
+    Upper(usize),
+    /// Row `i` at its lower side.
+    RowLower(usize),
+    /// Row `i` at its upper side.
+    RowUpper(usize),
+}
+
+impl Active {
+    /// `+1` for a lower side (multiplier `≥ 0`), `−1` for an upper side (multiplier `≤ 0`).
+    fn sign<T: Real>(self) -> T {
+        match self {
+            Active::Lower(_) | Active::RowLower(_) => T::one(),
+            Active::Upper(_) | Active::RowUpper(_) => -T::one(),
+        }
+    }
+    /// The row index, for a row side.
+    pub fn row(self) -> Option<usize> {
+        match self {
+            Active::RowLower(i) | Active::RowUpper(i) => Some(i),
+            _ => None,
+        }
+    }
+    /// Order for Bland's rule: the box first, then the rows.
+    fn index(self) -> usize {
+        match self {
+            Active::Lower(l) | Active::Upper(l) => l,
+            Active::RowLower(i) | Active::RowUpper(i) => i.saturating_add(usize::MAX / 2),
+        }
+    }
+}
+
+/// A basis: `N` active constraints.
+pub type Basis<const N: usize> = [Active; N];
 
 /// Solver tolerances and limits (see the module docs for their meaning).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LpSettings<T: Real> {
-    /// Relative feasibility tolerance on unit-norm rows.
+    /// Relative feasibility tolerance (on rows of unit norm).
     pub feasibility_tol: T,
-    /// Multiplier tolerance.
-    pub optimality_tol: T,
-    /// Smallest `a_iᵀd` (unit `a_i`, `d`) for a row to block a direction.
+    /// Smallest pivot element `|α_k|`, relative to `max(1, |α|∞)`.
     pub pivot_tol: T,
-    /// Relative size below which a projected gradient counts as zero.
-    pub direction_tol: T,
-    /// Iteration limit (each iteration is one ratio test or one multiplier check).
+    /// Pivot budget of one call (the basis comes back with [`LpStatus::IterationLimit`]).
     pub max_iterations: usize,
 }
 
 impl<T: Real> LpSettings<T> {
-    /// The documented defaults for the float type (`ε` its machine epsilon).
+    /// The documented defaults for the float type (`ε` its machine epsilon):
+    /// `feasibility_tol = ε^{2/3}` (2.4e-5 in f32, 3.7e-11 in f64: a vertex of nearly parallel
+    /// unit rows is accurate to `ε` times its conditioning, and SMID's slivers of slabs need
+    /// that much; a tighter tolerance called thin but non-empty f32 windows infeasible),
+    /// `pivot_tol = 64 ε` (the rounding of `α` for a well-conditioned basis: a floor of `√ε`
+    /// refused genuine pivots of nearly parallel SMID slabs, whose small parameters' components
+    /// are all that tells them apart), 200 pivots.
     pub fn for_type() -> Self {
         let eps = T::default_epsilon();
         Self {
-            feasibility_tol: eps.pow_libm(T::lit(2.0 / 3.0)),
-            optimality_tol: eps * T::lit(1.0e4),
-            pivot_tol: eps.sqrt(),
-            direction_tol: eps.sqrt(),
-            max_iterations: 10_000,
+            feasibility_tol: eps * T::lit(64.0),
+            pivot_tol: eps * T::lit(64.0),
+            max_iterations: 200,
         }
     }
 }
@@ -107,42 +172,48 @@ impl<T: Real> Default for LpSettings<T> {
     }
 }
 
-/// A feasible point with its working set of active rows (a warm start for [`minimize`]).
-#[derive(Clone, Debug, PartialEq)]
-pub struct FeasiblePoint<T: Real, const N: usize> {
-    /// The point.
-    pub x: SVector<T, N>,
-    /// Indices of linearly independent rows active at `x`.
-    pub active: Vec<usize, N>,
-}
-
 /// The result of a solve.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LpSolution<T: Real, const N: usize> {
     /// Outcome.
     pub status: LpStatus,
-    /// Final point (feasible unless `status` is `Infeasible`, or `IterationLimit` in phase 1).
+    /// The basis point.
     pub x: SVector<T, N>,
-    /// `cᵀx`.
+    /// `cᵀx`: the optimum at `Optimal`, a lower bound at `IterationLimit` (in exact
+    /// arithmetic; see the module docs for sound use).
     pub objective: T,
-    /// Active rows at `x` (the working set).
-    pub active: Vec<usize, N>,
-    /// At `Optimal`: multipliers `μ_j ≥ 0` of the active rows **as given by the caller**
-    /// (not normalised), with `c + Σ μ_j a_j ≈ 0`; empty otherwise.
-    pub multipliers: Vec<T, N>,
-    /// Iterations used (phase 1 and phase 2).
+    /// The final basis (dual feasible unless `Infeasible`).
+    pub basis: Basis<N>,
+    /// Multipliers `λ_k` of the basis positions, `c ≈ Σ λ_k n_k` (sign conventions of the
+    /// module docs), exact for the objective as shifted by the solver (module docs, Numerics):
+    /// certify with the true `c`.
+    pub multipliers: SVector<T, N>,
+    /// Pivots taken.
     pub iterations: usize,
-    /// At `Infeasible`: the first row `i` found infeasible together with rows `0..i`, and
-    /// its weight `w` in the Farkas combination `w a_i + Σ μ_j a_j ≈ 0`,
-    /// `w b_i + Σ μ_j b_j < 0` (with `active`, `multipliers`): a certificate the caller can
-    /// check rigorously with [`dual_bound`] and `c = 0`. `None` otherwise.
-    pub infeasible_row: Option<(usize, T)>,
+    /// The objective after cost shifting (module docs, Numerics), for which `multipliers` is
+    /// exact: a caller refining the multipliers refines them towards this one.
+    pub shifted: SVector<T, N>,
+    /// `B⁻¹` of the final basis (row `k` of `B` is basis position `k`'s normal): for
+    /// refining multipliers in a caller's own precision ([`LpSolution::solve_transposed`]).
+    pub inverse: [[T; N]; N],
+    /// At `Infeasible`: the violated constraint that proved it and the ray's weights on the
+    /// basis positions, `Σ w_k n_k + w_q n_q = 0` with every weight on its side's sign;
+    /// `None` otherwise.
+    pub ray: Option<(Active, T, SVector<T, N>)>,
 }
 
-/// A dense problem with at most `M` rows stored inline (const-generic capacity).
+impl<T: Real, const N: usize> LpSolution<T, N> {
+    /// `B⁻ᵀ v`: the multipliers `μ` with `Σ μ_k n_k = v` over the final basis (a caller that
+    /// computes the residual of its multipliers in higher precision corrects them with this).
+    pub fn solve_transposed(&self, v: &SVector<T, N>) -> SVector<T, N> {
+        mul_t(&self.inverse, v)
+    }
+}
+
+/// A problem with at most `M` rows stored inline (const-generic capacity).
 #[derive(Clone, Debug, Default)]
 pub struct DenseLp<T: Real, const N: usize, const M: usize> {
-    rows: Vec<(SVector<T, N>, T), M>,
+    rows: Vec<Row<T, N>, M>,
 }
 
 impl<T: Real, const N: usize, const M: usize> DenseLp<T, N, M> {
@@ -150,18 +221,9 @@ impl<T: Real, const N: usize, const M: usize> DenseLp<T, N, M> {
     pub fn new() -> Self {
         Self { rows: Vec::new() }
     }
-    /// Adds `aᵀx ≤ b`; hands the row back when the capacity `M` is full.
-    pub fn push(&mut self, a: SVector<T, N>, b: T) -> Result<(), (SVector<T, N>, T)> {
-        self.rows.push((a, b))
-    }
-    /// Adds `lo ≤ x_j ≤ hi` as two rows; hands the bounds back when there is no room for both.
-    pub fn push_bounds(&mut self, j: usize, lo: T, hi: T) -> Result<(), (T, T)> {
-        if j >= N || self.rows.len() + 2 > M {
-            return Err((lo, hi));
-        }
-        let e = SVector::<T, N>::from_fn(|i, _| if i == j { T::one() } else { T::zero() });
-        self.push(-e, -lo).map_err(|_| (lo, hi))?;
-        self.push(e, hi).map_err(|_| (lo, hi))
+    /// Adds `lower ≤ normalᵀx ≤ upper`; hands the row back when the capacity `M` is full.
+    pub fn push(&mut self, row: Row<T, N>) -> Result<(), Row<T, N>> {
+        self.rows.push(row)
     }
     /// Number of rows.
     pub fn len(&self) -> usize {
@@ -171,13 +233,15 @@ impl<T: Real, const N: usize, const M: usize> DenseLp<T, N, M> {
     pub fn is_empty(&self) -> bool {
         self.rows.is_empty()
     }
-    /// Solves `min cᵀx` over the stored rows from `x = 0`.
+    /// Solves `min cᵀx` over the box `[lo, hi]` and the stored rows, from the corner basis.
     pub fn solve(
         &self,
         c: &SVector<T, N>,
+        lo: &SVector<T, N>,
+        hi: &SVector<T, N>,
         settings: &LpSettings<T>,
     ) -> Result<LpSolution<T, N>, LpError> {
-        solve(c, self, &SVector::zeros(), settings)
+        solve(c, lo, hi, self, None, settings)
     }
 }
 
@@ -185,444 +249,548 @@ impl<T: Real, const N: usize, const M: usize> LpRows<T, N> for DenseLp<T, N, M> 
     fn count(&self) -> usize {
         self.rows.len()
     }
-    fn row(&self, i: usize) -> Option<(SVector<T, N>, T)> {
+    fn row(&self, i: usize) -> Option<Row<T, N>> {
         self.rows.get(i).copied()
     }
 }
 
-/// Solves `min cᵀx` over `rows`: phase 1 from `x0`, then phase 2.
+/// The basis a solve starts from without a warm start: every variable at the bound its
+/// objective coefficient points to (`λ = c`, dual feasible); where `c_l = 0`, the bound
+/// nearer to `hint` (the lower one without a hint).
+pub fn corner_basis<T: Real, const N: usize>(
+    c: &SVector<T, N>,
+    lo: &SVector<T, N>,
+    hi: &SVector<T, N>,
+    hint: Option<&SVector<T, N>>,
+) -> Basis<N> {
+    core::array::from_fn(|l| {
+        let cl = c.get(l).copied().unwrap_or_else(T::zero);
+        let upper = if cl > T::zero() {
+            false
+        } else if cl < T::zero() {
+            true
+        } else {
+            match (hint.and_then(|h| h.get(l)), lo.get(l), hi.get(l)) {
+                (Some(&h), Some(&a), Some(&b)) => h + h > a + b,
+                _ => false,
+            }
+        };
+        if upper {
+            Active::Upper(l)
+        } else {
+            Active::Lower(l)
+        }
+    })
+}
+
+/// Normal and side value of an active constraint.
+fn constraint<T: Real, const N: usize>(
+    a: Active,
+    lo: &SVector<T, N>,
+    hi: &SVector<T, N>,
+    rows: &impl LpRows<T, N>,
+) -> Option<(SVector<T, N>, T)> {
+    let unit =
+        |l: usize| SVector::<T, N>::from_fn(|i, _| if i == l { T::one() } else { T::zero() });
+    match a {
+        Active::Lower(l) => Some((unit(l), *lo.get(l)?)),
+        Active::Upper(l) => Some((unit(l), *hi.get(l)?)),
+        Active::RowLower(i) => rows.row(i).map(|r| (r.normal, r.lower)),
+        Active::RowUpper(i) => rows.row(i).map(|r| (r.normal, r.upper)),
+    }
+}
+
+/// `B⁻¹` of the matrix whose row `k` is `normals[k]`, by Gauss–Jordan with partial pivoting;
+/// `None` when a pivot is below `tiny` (numerically singular).
+fn inverse<T: Real, const N: usize>(normals: &[SVector<T, N>; N], tiny: T) -> Option<[[T; N]; N]> {
+    let mut a: [[T; N]; N] = core::array::from_fn(|k| {
+        core::array::from_fn(|l| {
+            normals
+                .get(k)
+                .and_then(|n| n.get(l))
+                .copied()
+                .unwrap_or_else(T::zero)
+        })
+    });
+    let mut inv: [[T; N]; N] = core::array::from_fn(|k| {
+        core::array::from_fn(|l| if k == l { T::one() } else { T::zero() })
+    });
+    for col in 0..N {
+        // Partial pivoting: the largest entry of the column at or below the diagonal.
+        let mut p = col;
+        let mut best = T::zero();
+        for (r, row) in a.iter().enumerate().skip(col) {
+            let v = row.get(col).copied().unwrap_or_else(T::zero).abs();
+            if v > best {
+                best = v;
+                p = r;
+            }
+        }
+        if !(best > tiny) {
+            return None;
+        }
+        a.swap(col, p);
+        inv.swap(col, p);
+        let (Some(arow), Some(irow)) = (a.get(col).copied(), inv.get(col).copied()) else {
+            return None;
+        };
+        let piv = arow.get(col).copied().unwrap_or_else(T::one);
+        let scale = T::one() / piv;
+        let arow: [T; N] =
+            core::array::from_fn(|l| arow.get(l).copied().unwrap_or_else(T::zero) * scale);
+        let irow: [T; N] =
+            core::array::from_fn(|l| irow.get(l).copied().unwrap_or_else(T::zero) * scale);
+        for (r, (ar, ir)) in a.iter_mut().zip(inv.iter_mut()).enumerate() {
+            if r == col {
+                *ar = arow;
+                *ir = irow;
+                continue;
+            }
+            let f = ar.get(col).copied().unwrap_or_else(T::zero);
+            if f == T::zero() {
+                continue;
+            }
+            for (x, y) in ar.iter_mut().zip(arow.iter()) {
+                *x -= f * *y;
+            }
+            for (x, y) in ir.iter_mut().zip(irow.iter()) {
+                *x -= f * *y;
+            }
+        }
+    }
+    // `inv` now holds B⁻¹ with rows swapped back in place (row operations on [B | I]).
+    Some(inv)
+}
+
+/// `B⁻¹ v` for `B⁻¹` as [`inverse`] returns it.
+fn mul<T: Real, const N: usize>(inv: &[[T; N]; N], v: &SVector<T, N>) -> SVector<T, N> {
+    SVector::from_fn(|r, _| {
+        inv.get(r).map_or(T::zero(), |row| {
+            row.iter()
+                .zip(v.iter())
+                .fold(T::zero(), |s, (a, b)| s + *a * *b)
+        })
+    })
+}
+
+/// `B⁻ᵀ v`.
+fn mul_t<T: Real, const N: usize>(inv: &[[T; N]; N], v: &SVector<T, N>) -> SVector<T, N> {
+    SVector::from_fn(|k, _| {
+        inv.iter().zip(v.iter()).fold(T::zero(), |s, (row, vr)| {
+            s + row.get(k).copied().unwrap_or_else(T::zero) * *vr
+        })
+    })
+}
+
+/// A factorised basis: its point, its multipliers and its inverse.
+struct Factor<T: Real, const N: usize> {
+    inv: [[T; N]; N],
+    normals: [SVector<T, N>; N],
+    x: SVector<T, N>,
+    lambda: SVector<T, N>,
+}
+
+impl<T: Real, const N: usize> Factor<T, N> {
+    /// Cost shifting: a basic multiplier of the wrong sign (rounding on an ill-conditioned
+    /// basis) is set to zero by moving the objective, `c ← c − λ_k n_k`, so the basis is dual
+    /// feasible for the shifted objective exactly. Without it, the next pivot divides that
+    /// wrong sign by its pivot element, which on nearly parallel rows turns a rounding error
+    /// into a large one. The shifts only move the multipliers' objective: a certificate with
+    /// the true `c` charges them in its residual.
+    fn shift(&mut self, basis: &Basis<N>, c: &mut SVector<T, N>) {
+        for ((a, l), n) in basis
+            .iter()
+            .zip(self.lambda.iter_mut())
+            .zip(self.normals.iter())
+        {
+            if a.sign::<T>() * *l < T::zero() {
+                *c -= n * *l;
+                *l = T::zero();
+            }
+        }
+    }
+}
+
+fn factor<T: Real, const N: usize>(
+    basis: &Basis<N>,
+    c: &SVector<T, N>,
+    lo: &SVector<T, N>,
+    hi: &SVector<T, N>,
+    rows: &impl LpRows<T, N>,
+) -> Option<Factor<T, N>> {
+    let mut normals = [SVector::<T, N>::zeros(); N];
+    let mut rhs = SVector::<T, N>::zeros();
+    for ((a, n), r) in basis.iter().zip(normals.iter_mut()).zip(rhs.iter_mut()) {
+        let (normal, side) = constraint(*a, lo, hi, rows)?;
+        if !side.is_finite() {
+            return None;
+        }
+        *n = normal;
+        *r = side;
+    }
+    let inv = inverse(&normals, T::default_epsilon() * T::lit(16.0))?;
+    let x = mul(&inv, &rhs);
+    let lambda = mul_t(&inv, c);
+    (x.iter().all(|v| v.is_finite()) && lambda.iter().all(|v| v.is_finite())).then_some(Factor {
+        inv,
+        normals,
+        x,
+        lambda,
+    })
+}
+
+/// Solves `min cᵀx` over the box `[lo, hi]` and `rows` by the bounded dual simplex (module
+/// docs), from `start` when that basis is valid and dual feasible, else from the corner basis.
 pub fn solve<T: Real, const N: usize>(
     c: &SVector<T, N>,
+    lo: &SVector<T, N>,
+    hi: &SVector<T, N>,
     rows: &impl LpRows<T, N>,
-    x0: &SVector<T, N>,
-    settings: &LpSettings<T>,
-) -> Result<LpSolution<T, N>, LpError> {
-    let mut iterations = 0;
-    match find_feasible(rows, x0, settings, &mut iterations)? {
-        Ok(start) => {
-            let mut sol = minimize(c, rows, &start, settings)?;
-            sol.iterations += iterations;
-            Ok(sol)
-        }
-        Err(mut sol) => {
-            sol.objective = c.dot(&sol.x);
-            Ok(sol)
-        }
-    }
-}
-
-/// Phase 1: a feasible point (with its active rows) or, as `Err`, an `Infeasible` or
-/// `IterationLimit` solution. `iterations` accumulates the work done.
-pub fn find_feasible<T: Real, const N: usize>(
-    rows: &impl LpRows<T, N>,
-    x0: &SVector<T, N>,
-    settings: &LpSettings<T>,
-    iterations: &mut usize,
-) -> Result<Result<FeasiblePoint<T, N>, LpSolution<T, N>>, LpError> {
-    if !x0.iter().all(|v| v.is_finite()) {
-        return Err(LpError::BadStart);
-    }
-    let mut state = Active {
-        x: *x0,
-        w: Vec::new(),
-    };
-    let m = rows.count();
-    for i in 0..m {
-        let row = normalized(rows, i)?;
-        let Some((a, b, norm)) = row else {
-            // A zero row: `0 ≤ b` must hold.
-            let (_, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
-            if b < -settings.feasibility_tol {
-                return Ok(Err(state.into_failure(
-                    LpStatus::Infeasible,
-                    *iterations,
-                    Some((i, T::one())),
-                    Vec::new(),
-                )));
-            }
-            continue;
-        };
-        if violation(&a, b, &state.x, settings) <= T::zero() {
-            continue;
-        }
-        match state.descend(rows, &a, i, Some((a, b)), settings, iterations)? {
-            Descent::Reached => {
-                if state.w.push(i).is_err() {
-                    // Cannot happen (the projected gradient was non-zero, so |W| < N);
-                    // dropping the hint keeps the point feasible and the solver correct.
-                }
-            }
-            Descent::Optimal(mu) => {
-                // The minimum of a_iᵀx over rows 0..i. On a degenerate vertex it can sit
-                // exactly on b_i (within tolerance): then row i is satisfied and active.
-                if violation(&a, b, &state.x, settings) > T::zero() {
-                    // â_i + Σ μ_j a_j ≈ 0 with â_i = a_i/‖a_i‖: row i's weight is 1/‖a_i‖.
-                    return Ok(Err(state.into_failure(
-                        LpStatus::Infeasible,
-                        *iterations,
-                        Some((i, T::one() / norm)),
-                        mu,
-                    )));
-                }
-                // A full working set already spans Rᴺ; the row is then redundant in it.
-                let _ = state.w.push(i);
-            }
-            Descent::Unbounded | Descent::IterationLimit => {
-                return Ok(Err(state.into_failure(
-                    LpStatus::IterationLimit,
-                    *iterations,
-                    None,
-                    Vec::new(),
-                )));
-            }
-        }
-    }
-    Ok(Ok(FeasiblePoint {
-        x: state.x,
-        active: state.w,
-    }))
-}
-
-/// Phase 2: `min cᵀx` from a feasible point (e.g. from [`find_feasible`] or a previous solve).
-pub fn minimize<T: Real, const N: usize>(
-    c: &SVector<T, N>,
-    rows: &impl LpRows<T, N>,
-    start: &FeasiblePoint<T, N>,
+    start: Option<&Basis<N>>,
     settings: &LpSettings<T>,
 ) -> Result<LpSolution<T, N>, LpError> {
     if !c.iter().all(|v| v.is_finite()) {
         return Err(LpError::NonFiniteObjective);
     }
-    let m = rows.count();
-    if !start.x.iter().all(|v| v.is_finite()) || start.active.iter().any(|&j| j >= m) {
-        return Err(LpError::BadStart);
+    if !lo.iter().chain(hi.iter()).all(|v| v.is_finite())
+        || lo.iter().zip(hi.iter()).any(|(a, b)| a > b)
+    {
+        return Err(LpError::BadBox);
     }
-    let mut state = Active {
-        x: start.x,
-        w: start.active.clone(),
-    };
-    let mut iterations = 0;
-    let outcome = state.descend(rows, c, m, None, settings, &mut iterations)?;
-    let (status, multipliers) = match outcome {
-        Descent::Optimal(mu) => (LpStatus::Optimal, mu),
-        Descent::Unbounded => (LpStatus::Unbounded, Vec::new()),
-        Descent::Reached | Descent::IterationLimit => (LpStatus::IterationLimit, Vec::new()),
-    };
-    Ok(LpSolution {
-        status,
-        objective: c.dot(&state.x),
-        x: state.x,
-        active: state.w,
-        multipliers,
-        iterations,
-        infeasible_row: None,
-    })
-}
-
-/// A rigorous lower bound of `cᵀx` over every `x` that satisfies the rows **and**
-/// `|x| ≤ x_abs` (element-wise), from any weights `y_j ≥ 0` on rows `j` (weak duality):
-/// with `r = c + Σ y_j a_j`, `cᵀx = rᵀx − Σ y_j a_jᵀx ≥ −Σ y_j b_j − Σ_l |r_l| x_abs_l`.
-/// It holds whatever the accuracy of the weights (negative ones are clamped to 0). The
-/// floating-point evaluation is made safe by subtracting
-/// `2 γ_{k+N+2} (Σ y_j |b_j| + Σ_l (|r_l| + e_l) x_abs_l)`, with `e_l = γ_{k+1}(|c_l| + Σ y_j |a_jl|)`
-/// bounding the rounding of `r_l` (Higham's `γ_n`). With `c = 0`, a bound `> 0` proves the
-/// rows infeasible within the box (a Farkas certificate). `None` on a missing row or a
-/// non-finite result.
-pub fn dual_bound<T: Real, const N: usize>(
-    rows: &impl LpRows<T, N>,
-    c: &SVector<T, N>,
-    weights: impl IntoIterator<Item = (usize, T)>,
-    x_abs: &SVector<T, N>,
-) -> Option<T> {
-    let mut k = 0;
-    let mut r = *c;
-    let mut r_err = c.abs();
-    let (mut yb, mut yb_abs) = (T::zero(), T::zero());
-    for (j, y) in weights {
-        let (a, b) = rows.row(j)?;
-        let y = y.max(T::zero());
-        r += a * y;
-        r_err += a.abs() * y;
-        yb += y * b;
-        yb_abs += y * b.abs();
-        k += 1;
-    }
-    let r_bar = r.abs() + r_err * T::gamma(k + 1);
-    let residual = r_bar.dot(x_abs);
-    let allowance = T::gamma(k + N + 2) * (yb_abs + residual) * T::lit(2.0);
-    let bound = -yb - residual - allowance;
-    bound.is_finite().then_some(bound)
-}
-
-/// Row `i`, checked finite.
-fn finite_row<T: Real, const N: usize>(
-    rows: &impl LpRows<T, N>,
-    i: usize,
-) -> Result<(SVector<T, N>, T), LpError> {
-    let (a, b) = rows.row(i).ok_or(LpError::MissingRow(i))?;
-    if !(a.iter().all(|v| v.is_finite()) && b.is_finite()) {
-        return Err(LpError::NonFiniteRow(i));
-    }
-    Ok((a, b))
-}
-
-/// `(a/‖a‖, b/‖a‖, ‖a‖)`; `None` for a zero row.
-fn unit<T: Real, const N: usize>(a: SVector<T, N>, b: T) -> Option<(SVector<T, N>, T, T)> {
-    let norm = a.norm();
-    // Rows shorter than this are treated as `0 ≤ b` (representable in f32 and f64).
-    let tiny = T::lit(1.0e-30);
-    if !norm.is_finite() || norm <= tiny {
-        return None;
-    }
-    Some((a / norm, b / norm, norm))
-}
-
-/// Row `i` scaled to unit norm: `(a/‖a‖, b/‖a‖, ‖a‖)`; `None` for a zero row.
-fn normalized<T: Real, const N: usize>(
-    rows: &impl LpRows<T, N>,
-    i: usize,
-) -> Result<Option<(SVector<T, N>, T, T)>, LpError> {
-    let (a, b) = finite_row(rows, i)?;
-    Ok(unit(a, b))
-}
-
-/// Row `i` as [`normalized`] gives it, or `None` when it is zero or the direction `d` does
-/// not move towards it (`aᵀd ≤ 0`, so it cannot block a step along `d`).
-fn unit_if_ahead<T: Real, const N: usize>(
-    rows: &impl LpRows<T, N>,
-    i: usize,
-    d: &SVector<T, N>,
-) -> Result<Option<(SVector<T, N>, T)>, LpError> {
-    let (a, b) = finite_row(rows, i)?;
-    if a.dot(d) <= T::zero() {
-        return Ok(None);
-    }
-    Ok(unit(a, b).map(|(a, b, _)| (a, b)))
-}
-
-/// Violation of a unit row beyond its tolerance (`≤ 0` means satisfied).
-fn violation<T: Real, const N: usize>(
-    a: &SVector<T, N>,
-    b: T,
-    x: &SVector<T, N>,
-    s: &LpSettings<T>,
-) -> T {
-    a.dot(x) - b - s.feasibility_tol * (T::one() + b.abs() + x.amax())
-}
-
-enum Descent<T: Real, const N: usize> {
-    /// Optimal over the rows considered, with multipliers of the working set (caller units).
-    Optimal(Vec<T, N>),
-    /// A feasible descent ray without a blocking row.
-    Unbounded,
-    /// Phase 1: the target row's hyperplane was reached.
-    Reached,
-    /// Out of iterations.
-    IterationLimit,
-}
-
-/// Orthonormal basis `Q` of the working-set rows and `R` with `a_j = Σ_l R[l][j] q_l`.
-struct Basis<T: Real, const N: usize> {
-    q: Vec<SVector<T, N>, N>,
-    r: [[T; N]; N],
-}
-
-struct Active<T: Real, const N: usize> {
-    x: SVector<T, N>,
-    w: Vec<usize, N>,
-}
-
-impl<T: Real, const N: usize> Active<T, N> {
-    fn into_failure(
-        self,
-        status: LpStatus,
-        iterations: usize,
-        infeasible_row: Option<(usize, T)>,
-        multipliers: Vec<T, N>,
-    ) -> LpSolution<T, N> {
-        LpSolution {
-            status,
-            objective: T::zero(),
-            x: self.x,
-            active: self.w,
-            multipliers,
-            iterations,
-            infeasible_row,
+    let objective = *c;
+    let mut c = *c;
+    let c = &mut c;
+    let corner = corner_basis(c, lo, hi, None);
+    let mut basis = corner;
+    let mut f = None;
+    if let Some(s) = start {
+        if let Some(g) = factor(s, c, lo, hi, rows) {
+            // Dual feasible within a relative rounding allowance of the multipliers.
+            let scale = g.lambda.amax().max(c.amax());
+            let tol = T::default_epsilon() * T::lit(64.0) * scale;
+            if s.iter()
+                .zip(g.lambda.iter())
+                .all(|(a, l)| a.sign::<T>() * *l >= -tol)
+            {
+                basis = *s;
+                f = Some(g);
+            }
         }
     }
-
-    /// Modified Gram–Schmidt (twice) on the unit working-set rows. A row that is
-    /// numerically dependent on earlier ones is dropped from the working set (it is
-    /// active but redundant).
-    fn basis(
-        &mut self,
-        rows: &impl LpRows<T, N>,
-        s: &LpSettings<T>,
-    ) -> Result<Basis<T, N>, LpError> {
-        let mut basis = Basis {
-            q: Vec::new(),
-            r: [[T::zero(); N]; N],
+    let mut f = match f {
+        Some(f) => f,
+        // The corner's matrix is ±I: always regular.
+        None => factor(&corner, c, lo, hi, rows).ok_or(LpError::BadBox)?,
+    };
+    f.shift(&basis, c);
+    let m = rows.count();
+    let mut iterations = 0;
+    let mut degenerate_run = 0usize;
+    let done = |status, f: &Factor<T, N>, basis: Basis<N>, iterations, ray, shifted| LpSolution {
+        status,
+        objective: objective.dot(&f.x),
+        x: f.x,
+        basis,
+        multipliers: f.lambda,
+        iterations,
+        shifted,
+        inverse: f.inv,
+        ray,
+    };
+    loop {
+        let bland = degenerate_run > N;
+        // Pricing: the most violated constraint (Bland: the first one) not in the basis.
+        let mut entering: Option<(Active, T)> = None;
+        let mut consider = |a: Active, violation: T, scale: T| {
+            let tol = settings.feasibility_tol * scale;
+            if violation > tol {
+                let v = violation / scale;
+                let better = match entering {
+                    None => true,
+                    Some((_, best)) => !bland && v > best,
+                };
+                if better {
+                    entering = Some((a, v));
+                }
+            }
         };
-        let mut kept: Vec<usize, N> = Vec::new();
-        let dependent = s.pivot_tol * T::lit(0.5);
-        for &j in self.w.iter() {
-            let Some((a, _, _)) = normalized(rows, j)? else {
+        for l in 0..N {
+            let (x, a, b) = (f.x.get(l).copied(), lo.get(l).copied(), hi.get(l).copied());
+            let (Some(x), Some(a), Some(b)) = (x, a, b) else {
                 continue;
             };
-            let mut v = a;
-            let k = basis.q.len();
-            let mut coeffs = [T::zero(); N];
-            for _pass in 0..2 {
-                for (q, c) in basis.q.iter().zip(coeffs.iter_mut()) {
-                    let proj = q.dot(&v);
-                    v -= q * proj;
-                    *c += proj;
-                }
+            if !basis.contains(&Active::Lower(l)) {
+                consider(Active::Lower(l), a - x, T::one() + a.abs() + x.abs());
             }
-            let norm = v.norm();
-            if norm <= dependent {
-                continue;
-            }
-            if basis.q.push(v / norm).is_err() || kept.push(j).is_err() {
-                continue;
-            }
-            // Column k of R (in the order rows were kept).
-            for (l, c) in coeffs.iter().enumerate().take(k) {
-                if let Some(cell) = basis.r.get_mut(l).and_then(|r| r.get_mut(k)) {
-                    *cell = *c;
-                }
-            }
-            if let Some(cell) = basis.r.get_mut(k).and_then(|r| r.get_mut(k)) {
-                *cell = norm;
+            if !basis.contains(&Active::Upper(l)) {
+                consider(Active::Upper(l), x - b, T::one() + b.abs() + x.abs());
             }
         }
-        self.w = kept;
-        Ok(basis)
+        for i in 0..m {
+            let Some(r) = rows.row(i) else {
+                continue;
+            };
+            if !r.normal.iter().all(|v| v.is_finite())
+                || r.lower != r.lower
+                || r.upper != r.upper
+                || r.lower > r.upper
+            {
+                return Err(LpError::BadRow(i));
+            }
+            let v = r.normal.dot(&f.x);
+            let mag = r
+                .normal
+                .iter()
+                .zip(f.x.iter())
+                .fold(T::one(), |s, (g, x)| s + (*g * *x).abs());
+            if r.lower > v && !basis.contains(&Active::RowLower(i)) {
+                consider(Active::RowLower(i), r.lower - v, mag + r.lower.abs());
+            }
+            if v > r.upper && !basis.contains(&Active::RowUpper(i)) {
+                consider(Active::RowUpper(i), v - r.upper, mag + r.upper.abs());
+            }
+        }
+        let Some((q, _)) = entering else {
+            return Ok(done(LpStatus::Optimal, &f, basis, iterations, None, *c));
+        };
+        if iterations >= settings.max_iterations {
+            return Ok(done(
+                LpStatus::IterationLimit,
+                &f,
+                basis,
+                iterations,
+                None,
+                *c,
+            ));
+        }
+        let Some((n_q, _)) = constraint(q, lo, hi, rows) else {
+            return Ok(done(
+                LpStatus::IterationLimit,
+                &f,
+                basis,
+                iterations,
+                None,
+                *c,
+            ));
+        };
+        let sigma = q.sign::<T>();
+        let alpha = mul_t(&f.inv, &n_q);
+        let floor = settings.pivot_tol * alpha.amax().max(T::one());
+        // Ratio test (Harris's two passes): the largest step any basic multiplier allows when
+        // each may overshoot zero by `δ`, then, among the positions whose exact ratio is within
+        // it, the one with the largest pivot element. Taking the exact first ratio instead can
+        // force a tiny pivot on nearly parallel rows, whose inverse amplifies a rounding-size
+        // wrong sign into a large one (found on SMID windows in f32). Bland mode takes the exact
+        // first ratio, smallest index first.
+        let delta = settings.feasibility_tol * f.lambda.amax().max(c.amax());
+        let ratios = basis
+            .iter()
+            .zip(f.lambda.iter().zip(alpha.iter()))
+            .map(|(a, (l, al))| {
+                let s = a.sign::<T>();
+                let d = sigma * s * *al;
+                (d > floor).then(|| ((s * *l).max(T::zero()), d))
+            });
+        let mut bound: Option<T> = None;
+        for (num, d) in ratios.clone().flatten() {
+            let t = if bland { num / d } else { (num + delta) / d };
+            bound = Some(bound.map_or(t, |b: T| b.min(t)));
+        }
+        let mut leaving: Option<(usize, T, T)> = None;
+        if let Some(t_max) = bound {
+            for (k, r) in ratios.enumerate() {
+                let Some((num, d)) = r else {
+                    continue;
+                };
+                let t = num / d;
+                if t > t_max {
+                    continue;
+                }
+                let replace = match leaving {
+                    None => true,
+                    Some((kb, _, db)) => {
+                        if bland {
+                            basis.get(k).map(|x| x.index()) < basis.get(kb).map(|x| x.index())
+                        } else {
+                            d > db
+                        }
+                    }
+                };
+                if replace {
+                    leaving = Some((k, t, d));
+                }
+            }
+        }
+        let Some((k, t, _)) = leaving else {
+            // A Farkas ray: w_q = σ, w_k = −σ α_k (every weight on its side's sign).
+            return Ok(done(
+                LpStatus::Infeasible,
+                &f,
+                basis,
+                iterations,
+                Some((q, sigma, -alpha * sigma)),
+                *c,
+            ));
+        };
+        let mut next = basis;
+        if let Some(slot) = next.get_mut(k) {
+            *slot = q;
+        }
+        iterations += 1;
+        match factor(&next, c, lo, hi, rows) {
+            Some(g) => {
+                basis = next;
+                f = g;
+                f.shift(&basis, c);
+            }
+            // A numerically singular basis (cannot happen above the pivot floor): stop with
+            // the last dual feasible basis.
+            None => {
+                return Ok(done(
+                    LpStatus::IterationLimit,
+                    &f,
+                    basis,
+                    iterations,
+                    None,
+                    *c,
+                ))
+            }
+        }
+        degenerate_run = if t > T::zero() { 0 } else { degenerate_run + 1 };
+    }
+}
+
+/// One term of a dual certificate: a constraint `normalᵀx ≥ value` (`lower`) or
+/// `normalᵀx ≤ value` (not `lower`) and its multiplier.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DualTerm<T: Real, const N: usize> {
+    /// The constraint's normal.
+    pub normal: SVector<T, N>,
+    /// Its side value.
+    pub value: T,
+    /// `true` for `normalᵀx ≥ value`, `false` for `normalᵀx ≤ value`.
+    pub lower: bool,
+    /// Its multiplier: `≥ 0` for a lower side, `≤ 0` for an upper side (a multiplier of the
+    /// wrong sign is taken as 0).
+    pub multiplier: T,
+}
+
+/// A rigorous lower bound of `cᵀx` over every `x` in the box `[lo, hi]` that satisfies the
+/// constraints of `terms`, from **any** multipliers (weak duality):
+///
+/// ```text
+/// r = c − Σ y_k n_k,    cᵀx = rᵀx + Σ y_k n_kᵀx ≥ Σ_l min(r_l lo_l, r_l hi_l) + Σ y_k b_k
+/// ```
+///
+/// (`y_k n_kᵀx ≥ y_k b_k` on either side when `y_k` has its side's sign). It holds whatever the
+/// accuracy of the multipliers: inaccurate ones leave a larger residual `r`, which the box
+/// term charges. **Floating point.** With `k` terms, `e_l = γ_{k+1}(|c_l| + Σ|y_k||n_kl|)`
+/// bounds the rounding of `r_l` (Higham's `γ_n = nu/(1 − nu)`), `γ_k Σ|y_k b_k|` that of the
+/// sum, `u |r_l| max(|lo_l|, |hi_l|)` and `e_l max(|lo_l|, |hi_l|)` that of each box term and
+/// `γ_{N+1}` their sum, all `γ` of f64: the residual and the sums are evaluated in f64 and
+/// the bound rounded down to `T` (the magnitudes stay in `T`, inflated). The returned value
+/// subtracts twice
+/// `A = γ_{k+N+2} (Σ|y_k b_k| + Σ_l (|r_l| + |c_l| + Σ|y_k||n_kl|) max(|lo_l|, |hi_l|) + |S|)`
+/// from the computed sum `S`, which covers all of these and the rounding of the final
+/// subtraction. With `c = 0`, a bound `> 0` proves the constraints infeasible within the box
+/// (a Farkas certificate). `None` for a non-finite result.
+pub fn certified_bound<T: Real, const N: usize>(
+    c: &SVector<T, N>,
+    lo: &SVector<T, N>,
+    hi: &SVector<T, N>,
+    terms: impl IntoIterator<Item = DualTerm<T, N>>,
+) -> Option<T> {
+    // The residual and the sums in f64 whatever `T` (the data are exact in f64), the bound then
+    // rounded down to `T`: with f32 data the rounding allowance is 2⁻²⁹ of what f32 arithmetic
+    // would need, which matters when nearly parallel slabs give large multipliers (f32
+    // evaluation cost SMID up to 3 % of a parameter's width). The magnitudes the allowance is
+    // made of only need to be upper bounds: they stay in `T`, inflated by `1 + γ_{k+2}`.
+    let wide = |v: &SVector<T, N>| v.map(|x| x.to_f64());
+    let mut k = 0usize;
+    let mut r = wide(c);
+    let mut r_mag = c.abs();
+    let mut yb = 0.0f64;
+    let mut yb_abs = T::zero();
+    for term in terms {
+        let y = if term.lower {
+            term.multiplier.max(T::zero())
+        } else {
+            term.multiplier.min(T::zero())
+        };
+        if y == T::zero() || !y.is_finite() {
+            continue;
+        }
+        let y64 = y.to_f64();
+        for (rl, n) in r.iter_mut().zip(term.normal.iter()) {
+            *rl -= n.to_f64() * y64;
+        }
+        r_mag += term.normal.abs() * y.abs();
+        yb += y64 * term.value.to_f64();
+        yb_abs += (y * term.value).abs();
+        k += 1;
+    }
+    let inflate = T::one() + T::gamma(k + 2);
+    let mut boxed = 0.0f64;
+    let mut charged = 0.0f64;
+    for (((rl, a), b), m) in r.iter().zip(lo.iter()).zip(hi.iter()).zip(r_mag.iter()) {
+        let (a, b) = (a.to_f64(), b.to_f64());
+        boxed += (*rl * a).min(*rl * b);
+        charged += (rl.abs() + (*m * inflate).to_f64()) * a.abs().max(b.abs());
+    }
+    let sum = yb + boxed;
+    let allowance =
+        <f64 as Real>::gamma(k + N + 2) * ((yb_abs * inflate).to_f64() + charged + sum.abs());
+    let bound = sum - allowance * 2.0;
+    bound.is_finite().then(|| T::lit_down(bound))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2;
+
+    fn row(a: f64, b: f64, lower: f64, upper: f64) -> Row<f64, 2> {
+        Row {
+            normal: Vector2::new(a, b),
+            lower,
+            upper,
+        }
     }
 
-    /// Minimises `gᵀx` over rows `0..limit` from the current feasible point. In phase 1,
-    /// `target` is the unit row being enforced and the descent stops on its hyperplane.
-    fn descend(
-        &mut self,
-        rows: &impl LpRows<T, N>,
-        g: &SVector<T, N>,
-        limit: usize,
-        target: Option<(SVector<T, N>, T)>,
-        s: &LpSettings<T>,
-        iterations: &mut usize,
-    ) -> Result<Descent<T, N>, LpError> {
-        let g_norm = g.norm();
-        loop {
-            if *iterations >= s.max_iterations {
-                return Ok(Descent::IterationLimit);
-            }
-            *iterations += 1;
-            let basis = self.basis(rows, s)?;
-            let mut p = *g;
-            for q in basis.q.iter() {
-                p -= q * q.dot(&p);
-            }
-            let p_norm = p.norm();
-            if p_norm > s.direction_tol * g_norm {
-                // Re-orthogonalise: a short p carries relative rounding error ε‖g‖/‖p‖, and a
-                // direction not orthogonal to the working set would let a row that `basis`
-                // prunes as dependent block it again (a cycle found in f32).
-                let mut d = -p / p_norm;
-                for q in basis.q.iter() {
-                    d -= q * q.dot(&d);
-                }
-                let d_norm = d.norm();
-                if !d_norm.is_finite() || d_norm <= T::zero() {
-                    return Ok(Descent::IterationLimit);
-                }
-                let d = d / d_norm;
-                let mut best: Option<(usize, T)> = None;
-                for j in 0..limit {
-                    if self.w.contains(&j) {
-                        continue;
-                    }
-                    // Only rows the step moves towards (`aᵀd > 0`) can block it: the others
-                    // are skipped before their normalisation (a square root and N + 1
-                    // divisions), the inner loop of SMID on a target. For the rest the unit
-                    // row is formed exactly as `normalized` forms it.
-                    let Some((a, b)) = unit_if_ahead(rows, j, &d)? else {
-                        continue;
-                    };
-                    let ad = a.dot(&d);
-                    if ad <= s.pivot_tol {
-                        continue;
-                    }
-                    let t = ((b - a.dot(&self.x)) / ad).max(T::zero());
-                    let tie = s.feasibility_tol * (T::one() + b.abs()) / ad;
-                    match best {
-                        Some((_, bt)) if t >= bt - tie => {}
-                        _ => best = Some((j, t)),
-                    }
-                }
-                if let Some((a_t, b_t)) = target {
-                    let ad = a_t.dot(&d);
-                    if ad < T::zero() {
-                        let t = ((a_t.dot(&self.x) - b_t) / -ad).max(T::zero());
-                        let tie = s.feasibility_tol * (T::one() + b_t.abs()) / -ad;
-                        if best.is_none_or(|(_, bt)| t <= bt + tie) {
-                            self.x += d * t;
-                            return Ok(Descent::Reached);
-                        }
-                    }
-                }
-                match best {
-                    None => return Ok(Descent::Unbounded),
-                    Some((j, t)) => {
-                        self.x += d * t;
-                        if self.w.push(j).is_err() {
-                            return Ok(Descent::IterationLimit);
-                        }
-                    }
-                }
-            } else {
-                // Multipliers: A_Wᵀ μ = −g with A_Wᵀ = Q R  ⇒  R μ = −Qᵀ g (back substitution).
-                let k = basis.q.len();
-                let mut mu = [T::zero(); N];
-                for i in (0..k).rev() {
-                    let rhs = -basis.q.get(i).map_or(T::zero(), |q| q.dot(g));
-                    let row = basis.r.get(i).copied().unwrap_or([T::zero(); N]);
-                    let tail = row
-                        .iter()
-                        .zip(mu.iter())
-                        .skip(i + 1)
-                        .take(k.saturating_sub(i + 1))
-                        .fold(T::zero(), |acc, (r, m)| acc + *r * *m);
-                    let diag = row.get(i).copied().unwrap_or_else(T::one);
-                    if let Some(m) = mu.get_mut(i) {
-                        *m = (rhs - tail) / diag;
-                    }
-                }
-                // Bland: the leaving row is the smallest row index with a negative multiplier.
-                let leaving = self
-                    .w
-                    .iter()
-                    .zip(mu.iter())
-                    .filter(|(_, m)| **m < -s.optimality_tol * g_norm.max(T::one()))
-                    .map(|(j, _)| *j)
-                    .min();
-                match leaving {
-                    Some(j) => self.w.retain(|&i| i != j),
-                    None => {
-                        let mut out = Vec::new();
-                        for (&j, m) in self.w.iter().zip(mu.iter()) {
-                            let scale = match normalized(rows, j)? {
-                                Some((_, _, norm)) => norm,
-                                None => T::one(),
-                            };
-                            // μ for the unit row is μ/‖a‖ for the caller's row.
-                            if out.push(m.max(T::zero()) / scale).is_err() {
-                                break;
-                            }
-                        }
-                        return Ok(Descent::Optimal(out));
-                    }
-                }
-            }
-        }
+    #[test]
+    fn a_small_problem_has_its_known_optimum_and_multipliers() {
+        // min −x − y  s.t. x + y ≤ 1.5 (unit row), 0 ≤ x, y ≤ 1: optimum −1.5 on the row.
+        let s = 0.5f64.sqrt();
+        let mut lp: DenseLp<f64, 2, 4> = DenseLp::new();
+        lp.push(row(s, s, f64::NEG_INFINITY, 1.5 * s)).unwrap();
+        let c = Vector2::new(-1.0, -1.0);
+        let sol = lp
+            .solve(
+                &c,
+                &Vector2::zeros(),
+                &Vector2::repeat(1.0),
+                &LpSettings::for_type(),
+            )
+            .unwrap();
+        assert_eq!(sol.status, LpStatus::Optimal);
+        assert!((sol.objective + 1.5).abs() < 1e-12, "{sol:?}");
+        assert!(sol.basis.contains(&Active::RowUpper(0)));
+    }
+
+    #[test]
+    fn an_inverted_slab_pair_is_infeasible_with_a_ray() {
+        let mut lp: DenseLp<f64, 2, 4> = DenseLp::new();
+        lp.push(row(1.0, 0.0, 0.6, 0.7)).unwrap();
+        lp.push(row(1.0, 0.0, -0.2, 0.1)).unwrap();
+        let sol = lp
+            .solve(
+                &Vector2::new(0.0, 1.0),
+                &Vector2::repeat(-1.0),
+                &Vector2::repeat(1.0),
+                &LpSettings::for_type(),
+            )
+            .unwrap();
+        assert_eq!(sol.status, LpStatus::Infeasible);
+        assert!(sol.ray.is_some());
     }
 }

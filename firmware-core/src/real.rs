@@ -20,6 +20,10 @@ pub trait LibmMath: Sized {
     fn exp_m1_libm(self) -> Self;
     /// `x^y`.
     fn pow_libm(self, y: Self) -> Self;
+    /// The next representable value below `self` (`−∞` stays, NaN stays NaN).
+    fn next_down_libm(self) -> Self;
+    /// The next representable value above `self`.
+    fn next_up_libm(self) -> Self;
 }
 
 impl LibmMath for f32 {
@@ -31,6 +35,12 @@ impl LibmMath for f32 {
     }
     fn pow_libm(self, y: Self) -> Self {
         libm::powf(self, y)
+    }
+    fn next_down_libm(self) -> Self {
+        libm::nextafterf(self, f32::NEG_INFINITY)
+    }
+    fn next_up_libm(self) -> Self {
+        libm::nextafterf(self, f32::INFINITY)
     }
 }
 
@@ -44,6 +54,12 @@ impl LibmMath for f64 {
     fn pow_libm(self, y: Self) -> Self {
         libm::pow(self, y)
     }
+    fn next_down_libm(self) -> Self {
+        libm::nextafter(self, f64::NEG_INFINITY)
+    }
+    fn next_up_libm(self) -> Self {
+        libm::nextafter(self, f64::INFINITY)
+    }
 }
 
 /// A floating-point scalar usable by every algorithm in this crate (`f32` or `f64`).
@@ -51,6 +67,25 @@ pub trait Real: RealField + Copy + LibmMath {
     /// Converts an `f64` literal or host value into this type (rounding to nearest).
     fn lit(x: f64) -> Self {
         nalgebra::convert(x)
+    }
+    /// The largest value of this type not above `x` (directed rounding, for bounds that must
+    /// stay outward when a host `f64` value becomes the firmware's `T`).
+    fn lit_down(x: f64) -> Self {
+        let v = Self::lit(x);
+        if v.to_f64() > x {
+            v.next_down_libm()
+        } else {
+            v
+        }
+    }
+    /// The smallest value of this type not below `x`.
+    fn lit_up(x: f64) -> Self {
+        let v = Self::lit(x);
+        if v.to_f64() < x {
+            v.next_up_libm()
+        } else {
+            v
+        }
     }
     /// Converts into `f64` (exact for `f32` and `f64`).
     fn to_f64(self) -> f64 {

@@ -16,31 +16,53 @@
 //! (`2p` LPs, [`crate::lp`]), then intersects: `θ_lo ← max(new, old)`,
 //! `θ_hi ← min(new, old)` — monotone by construction.
 //!
+//! **Coordinates of the box.** The LPs are solved in `z = diag(θ̃)⁻¹ (θ − θ̂)`, where the box
+//! is `[−1, 1]ᵖ` whatever the parameters' sizes (wing rock: `a1 ≈ −33`, `a4 ≈ 0.1`), each slab
+//! a unit row `l ≤ ĝᵀz ≤ u` with `ĝ = diag(θ̃)φ/ν`, `ν = ‖diag(θ̃)φ‖`. So no large coefficient
+//! sets the tolerance of a small one. The rows are computed once per update (not at every
+//! read), only for slabs that can still cut the box.
+//!
+//! **Work bounded per call, warm started.** An update is a job: [`Smid::begin_update`] snapshots
+//! the box, [`Smid::step`] does at most a given amount of work (the row transformation in
+//! one call, then LP pivots and solves) and can be called again until it returns the report.
+//! Each bound's LP starts from that bound's basis of the previous update when it still
+//! exists (a new sample only adds rows, so the basis stays dual feasible and typically needs
+//! a pivot or none), else from the box corner (dual feasible for `±e_j`, so no phase 1). The
+//! dual simplex keeps every iterate dual feasible, so an LP stopped by the budget still gives a
+//! sound bound and resumes where it stopped. Samples that arrive while a job runs wait in a
+//! queue of [`PENDING`] samples (the window must not shift under the LPs); when that queue is
+//! full the oldest waiting sample is dropped and counted ([`Smid::samples_dropped`]).
+//!
 //! **Soundness against rounding, and the outward tolerance.** The new bounds are not the
-//! LP's optimal values. Each is a *dual certificate*: for the multipliers `μ ≥ 0` of the
-//! active rows `(a_j, b_j)` at the optimum and `r = c + Σ μ_j a_j`, weak duality gives, for
-//! every `θ` in the slabs and the previous box,
-//! `cᵀθ ≥ −Σ μ_j b_j − Σ_l |r_l| max(|θ_lo,l|, |θ_hi,l|)`, whatever the accuracy of the
-//! LP. The floating-point evaluation of that bound is rounded outward by
-//! `γ_{k+p+2} (Σ μ_j |b_j| + Σ_l (|r_l| + e_l) max|θ_l|)` with `e_l = γ_{k+1}(|c_l| + Σ μ_j|a_jl|)`
-//! the error bound of `r_l` (Higham's `γ_n = nu/(1 − nu)`). The slab itself is widened by
-//! `ρ = γ_{4(p+m)+16} (|a_i| + |F0_i| + Σ_j |B̂_ij u_j| + |φ_i|ᵀ max|θ|)`, which covers the
-//! rounding of its evaluation and of the state and measurement to the working precision.
-//! This is the whole "outward rounding": nothing is tuned.
+//! LP's optimal values. Each is a *dual certificate* ([`crate::lp::certified_bound`]): the
+//! LP's multipliers are carried back to the θ-space slabs as stored (`y_i = θ̃_j λ_i / ν_i`),
+//! and weak duality over those slabs and the previous box, evaluated with a rigorous
+//! floating-point allowance, gives the bound whatever the accuracy of the LP. The slab itself
+//! is widened by `ρ = γ_{4(p+m)+16} (|a_i| + |F0_i| + Σ_j |B̂_ij u_j| + |φ_i|ᵀ max|θ|)`, which
+//! covers the rounding of its evaluation and of the state and measurement to the working
+//! precision. This is the whole "outward rounding": nothing is tuned.
 //!
 //! An empty feasible set means the bounds `D`, `N` or the model were violated: the update
 //! reports [`SmidStatus::Inconsistent`], counts a fault and leaves the box unchanged. Faults
-//! are certified too: phase 1's infeasibility verdict (a tolerance test) counts only when
-//! its Farkas combination, checked with the same rigorous bound ([`crate::lp::dual_bound`]
-//! with `c = 0`), proves the set empty within the box; certified bounds that cross are
-//! proof as well. An unproven verdict is [`SmidStatus::SolverLimit`]: box kept, no fault.
+//! are certified too: an LP's infeasibility verdict counts only when its Farkas ray, checked
+//! with the same rigorous bound (`c = 0`), proves the set empty within the box; certified
+//! bounds that cross are proof as well. An unproven verdict is [`SmidStatus::SolverLimit`]:
+//! box kept, no fault.
 
 use crate::error::{check_finite, check_nonnegative, InputError};
-use crate::lp::{dual_bound, find_feasible, minimize, FeasiblePoint, LpRows, LpSettings, LpStatus};
+use crate::lp::{
+    self, certified_bound, corner_basis, Active, Basis, DualTerm, LpRows, LpSettings, LpStatus, Row,
+};
 use crate::model::{Model, OutputState, ParamBox, Uncertainty};
 use crate::Real;
-use heapless::Deque;
+use heapless::{Deque, Vec};
 use nalgebra::SVector;
+
+/// Samples that can wait while an update job runs (module docs).
+pub const PENDING: usize = 4;
+
+/// Pivots one bound's LP may take in one update before its (sound, looser) bound is used.
+pub const PIVOTS_PER_BOUND: usize = 64;
 
 /// `|center − φᵀθ| ≤ half_width`: one output's constraint from one sample.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -80,7 +102,7 @@ pub struct Sample<T: Real, const M: usize> {
     pub accel: SVector<T, M>,
 }
 
-/// Result of one [`Smid::update`].
+/// Result of one update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SmidStatus {
     /// All `2p` LPs solved; `shrunk` tells whether any bound moved.
@@ -90,9 +112,9 @@ pub enum SmidStatus {
     },
     /// No sample in the window can cut the box; nothing to do.
     NothingToDo,
-    /// Some LPs hit the iteration limit, or phase 1 found the window infeasible within its
-    /// tolerance without a certificate that proves it; the affected bounds were kept (still
-    /// sound) and no fault is counted.
+    /// Some LP stopped early (its pivot cap, or a numerically singular basis) and its sound
+    /// but looser bound was used, or an infeasibility verdict could not be proven (box kept,
+    /// no fault).
     SolverLimit,
     /// The slabs and the box **provably** have no common point (a verified Farkas
     /// certificate, or certified bounds that cross): `D`, `N` or the model were violated.
@@ -105,10 +127,57 @@ pub enum SmidStatus {
 pub struct SmidReport {
     /// Outcome.
     pub status: SmidStatus,
-    /// LP iterations (phase 1 and all `2p` phase-2 solves).
+    /// LP pivots over all `2p` solves.
     pub lp_iterations: usize,
     /// Slabs that could still cut the box (entered the LPs).
     pub useful_slabs: usize,
+    /// [`Smid::step`] calls the update took.
+    pub steps: usize,
+}
+
+/// One slab as a unit row in the update's box coordinates (`nu = 0`: not in the LP).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct ZRow<T: Real, const P: usize> {
+    normal: SVector<T, P>,
+    lower: T,
+    upper: T,
+    nu: T,
+}
+
+impl<T: Real, const P: usize> ZRow<T, P> {
+    fn absent() -> Self {
+        Self {
+            normal: SVector::zeros(),
+            lower: T::zero(),
+            upper: T::zero(),
+            nu: T::zero(),
+        }
+    }
+}
+
+/// An update in progress (module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Job<T: Real, const P: usize> {
+    theta: ParamBox<T, P>,
+    center: SVector<T, P>,
+    scale: SVector<T, P>,
+    zlo: SVector<T, P>,
+    zhi: SVector<T, P>,
+    transformed: bool,
+    /// Next LP: `2j` is `min θ_j`, `2j + 1` is `max θ_j`.
+    lp: usize,
+    /// Where the current LP stopped (budget), with the pivots it has taken.
+    resume: Option<(Basis<P>, usize)>,
+    hint: Option<SVector<T, P>>,
+    lo: SVector<T, P>,
+    hi: SVector<T, P>,
+    limited: bool,
+    infeasible: bool,
+    iterations: usize,
+    useful: usize,
+    steps: usize,
+    /// Sequence number of the window's first sample when the job began.
+    first_seq: u32,
 }
 
 /// Bounded-window SMID for `m` outputs and `p` parameters, window capacity `W` samples.
@@ -117,43 +186,38 @@ pub struct Smid<T: Real, const M: usize, const P: usize, const W: usize> {
     theta: ParamBox<T, P>,
     noise_bound: SVector<T, M>,
     window: Deque<[Slab<T, P>; M], W>,
+    pending: Deque<[Slab<T, P>; M], PENDING>,
+    rows: Vec<[ZRow<T, P>; M], W>,
+    job: Option<Job<T, P>>,
+    /// Each bound's last basis, rows numbered from the window's first sample at `warm_seq`.
+    warm: [[Option<Basis<P>>; 2]; P],
+    warm_seq: u32,
+    /// Sequence number of the window's first sample.
+    first_seq: u32,
     settings: LpSettings<T>,
     faults: u32,
     updates: u32,
+    dropped: u32,
 }
 
-/// The LP rows of an update: the box (`2p` rows) first, then two rows per slab
-/// (`φᵀθ ≤ c + r`, `−φᵀθ ≤ r − c`); a slab that can no longer cut the box is a zero row.
-pub struct WindowRows<'a, T: Real, const M: usize, const P: usize, const W: usize> {
-    smid: &'a Smid<T, M, P, W>,
+/// The update's rows in box coordinates (module docs), one slot per slab of the window.
+struct BoxRows<'a, T: Real, const M: usize, const P: usize, const W: usize> {
+    rows: &'a Vec<[ZRow<T, P>; M], W>,
 }
 
 impl<T: Real, const M: usize, const P: usize, const W: usize> LpRows<T, P>
-    for WindowRows<'_, T, M, P, W>
+    for BoxRows<'_, T, M, P, W>
 {
     fn count(&self) -> usize {
-        2 * P + 2 * M * self.smid.window.len()
+        self.rows.len() * M
     }
-    fn row(&self, i: usize) -> Option<(SVector<T, P>, T)> {
-        if i < 2 * P {
-            let j = i / 2;
-            let e = SVector::<T, P>::from_fn(|l, _| if l == j { T::one() } else { T::zero() });
-            return if i.is_multiple_of(2) {
-                Some((-e, -self.smid.theta.lo().get(j).copied()?))
-            } else {
-                Some((e, self.smid.theta.hi().get(j).copied()?))
-            };
-        }
-        let k = i - 2 * P;
-        let slab = self.smid.sample(k / (2 * M))?.get((k / 2) % M)?;
-        if !slab.useful {
-            return Some((SVector::zeros(), T::one()));
-        }
-        if k.is_multiple_of(2) {
-            Some((slab.regressor, slab.center + slab.half_width))
-        } else {
-            Some((-slab.regressor, slab.half_width - slab.center))
-        }
+    fn row(&self, i: usize) -> Option<Row<T, P>> {
+        let z = self.rows.get(i / M)?.get(i % M)?;
+        (z.nu > T::zero()).then_some(Row {
+            normal: z.normal,
+            lower: z.lower,
+            upper: z.upper,
+        })
     }
 }
 
@@ -165,9 +229,16 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
             theta,
             noise_bound,
             window: Deque::new(),
+            pending: Deque::new(),
+            rows: Vec::new(),
+            job: None,
+            warm: [[None; 2]; P],
+            warm_seq: 0,
+            first_seq: 0,
             settings: LpSettings::for_type(),
             faults: 0,
             updates: 0,
+            dropped: 0,
         })
     }
     /// The current box `Θ^j`.
@@ -182,25 +253,31 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
     pub fn faults(&self) -> u32 {
         self.faults
     }
-    /// Updates so far.
+    /// Updates completed so far.
     pub fn updates(&self) -> u32 {
         self.updates
     }
-    /// The `k`-th oldest sample's slabs, in O(1) (the ring buffer's two slices).
-    fn sample(&self, k: usize) -> Option<&[Slab<T, P>; M]> {
-        let (front, back) = self.window.as_slices();
-        front
-            .get(k)
-            .or_else(|| back.get(k.checked_sub(front.len())?))
+    /// `true` while an update job runs.
+    pub fn busy(&self) -> bool {
+        self.job.is_some()
     }
-    /// The LP rows an update would solve over (for diagnostics and tests).
-    pub fn lp_rows(&self) -> WindowRows<'_, T, M, P, W> {
-        WindowRows { smid: self }
+    /// Samples dropped because the queue of samples waiting for a running job was full.
+    pub fn samples_dropped(&self) -> u32 {
+        self.dropped
+    }
+    fn commit(&mut self, slabs: [Slab<T, P>; M]) {
+        if self.window.is_full() {
+            self.window.pop_front();
+            self.first_seq = self.first_seq.wrapping_add(1);
+        }
+        // Cannot fail after the pop; a failure would only drop this sample (still sound).
+        let _ = self.window.push_back(slabs);
     }
 
-    /// Adds a sample (evicting the oldest when the window is full). The slab uses the
-    /// uncertainty's `D` and `Δ_B`; its parameter box is ignored (SMID owns the box).
-    /// Rejects non-finite samples without touching the window.
+    /// Adds a sample (evicting the oldest when the window is full; while an update runs, it
+    /// waits in the pending queue). The slab uses the uncertainty's `D` and `Δ_B`; its
+    /// parameter box is ignored (SMID owns the box). Rejects non-finite samples without
+    /// touching the window.
     pub fn push(
         &mut self,
         model: &impl Model<T, M, P>,
@@ -250,17 +327,38 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
         }) {
             return Err(InputError::NonFinite("sample"));
         }
-        if self.window.is_full() {
-            self.window.pop_front();
+        if self.job.is_some() {
+            if self.pending.is_full() {
+                self.pending.pop_front();
+                self.dropped = self.dropped.saturating_add(1);
+            }
+            let _ = self.pending.push_back(slabs);
+        } else {
+            self.commit(slabs);
         }
-        // Cannot fail after the pop; a failure would only drop this sample (still sound).
-        let _ = self.window.push_back(slabs);
         Ok(())
     }
 
-    /// One SMID update over the window (2p LPs). See the module docs for soundness.
+    /// One whole update over the window (2p LPs), with no work limit. See the module docs.
     pub fn update(&mut self) -> SmidReport {
-        self.updates = self.updates.saturating_add(1);
+        if self.job.is_none() {
+            if let Some(report) = self.begin_update() {
+                return report;
+            }
+        }
+        loop {
+            if let Some(report) = self.step(usize::MAX) {
+                return report;
+            }
+        }
+    }
+
+    /// Starts an update job on the current window and box; returns the report at once when
+    /// there is nothing to do. Does nothing (and returns `None`) while a job runs.
+    pub fn begin_update(&mut self) -> Option<SmidReport> {
+        if self.job.is_some() {
+            return None;
+        }
         let theta = self.theta;
         let mut useful = 0;
         for sample in self.window.iter_mut() {
@@ -269,106 +367,280 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 useful += usize::from(slab.useful);
             }
         }
-        let mut report = SmidReport {
-            status: SmidStatus::NothingToDo,
-            lp_iterations: 0,
-            useful_slabs: useful,
-        };
         if useful == 0 {
-            return report;
+            self.updates = self.updates.saturating_add(1);
+            return Some(SmidReport {
+                status: SmidStatus::NothingToDo,
+                lp_iterations: 0,
+                useful_slabs: 0,
+                steps: 0,
+            });
         }
-        let rows = WindowRows { smid: self };
-        let mut iterations = 0;
-        let theta_abs = theta.max_abs();
-        let start = match find_feasible(&rows, &theta.estimate(), &self.settings, &mut iterations) {
-            Ok(Ok(start)) => start,
-            Ok(Err(sol)) if sol.status == LpStatus::Infeasible => {
-                report.lp_iterations = iterations;
-                // A fault only when proven: the Farkas certificate's bound of 0 over the
-                // rows and the box must be positive. Otherwise the window is merely hard.
-                let weights = sol
-                    .active
-                    .iter()
-                    .copied()
-                    .zip(sol.multipliers.iter().copied())
-                    .chain(sol.infeasible_row);
-                let proven = dual_bound(&rows, &SVector::zeros(), weights, &theta_abs)
-                    .is_some_and(|b| b > T::zero());
-                if proven {
-                    report.status = SmidStatus::Inconsistent;
-                    self.faults = self.faults.saturating_add(1);
-                } else {
-                    report.status = SmidStatus::SolverLimit;
+        let center = theta.estimate();
+        let half = theta.half_width();
+        let scale = half.map(|h| if h > T::zero() { h } else { T::one() });
+        let zlo = (theta.lo() - center).component_div(&scale);
+        let zhi = (theta.hi() - center).component_div(&scale);
+        self.job = Some(Job {
+            theta,
+            center,
+            scale,
+            zlo: zlo.zip_map(&zhi, |a, b| a.min(b)),
+            zhi: zlo.zip_map(&zhi, |a, b| a.max(b)),
+            transformed: false,
+            lp: 0,
+            resume: None,
+            hint: None,
+            lo: *theta.lo(),
+            hi: *theta.hi(),
+            limited: false,
+            infeasible: false,
+            iterations: 0,
+            useful,
+            steps: 0,
+            first_seq: self.first_seq,
+        });
+        None
+    }
+
+    /// The window's useful slabs as unit rows in the job's box coordinates.
+    fn transform(&mut self, job: &Job<T, P>) {
+        self.rows.clear();
+        let tiny = T::lit(1.0e-30);
+        for sample in self.window.iter() {
+            let mut out = [ZRow::absent(); M];
+            for (z, slab) in out.iter_mut().zip(sample.iter()) {
+                if !slab.useful {
+                    continue;
                 }
-                return report;
+                let g = slab.regressor.component_mul(&job.scale);
+                let nu = if P == 1 { g.amax() } else { g.norm() };
+                if !(nu > tiny) || !nu.is_finite() {
+                    continue;
+                }
+                let inv = T::one() / nu;
+                let normal = g * inv;
+                let shifted = slab.center - slab.regressor.dot(&job.center);
+                *z = ZRow {
+                    normal,
+                    lower: (shifted - slab.half_width) * inv,
+                    upper: (shifted + slab.half_width) * inv,
+                    nu,
+                };
             }
-            _ => {
-                report.lp_iterations = iterations;
-                report.status = SmidStatus::SolverLimit;
-                return report;
+            // Cannot fail: `rows` has the window's capacity.
+            let _ = self.rows.push(out);
+        }
+    }
+
+    /// The warm-start basis of LP `lp` for this job, renumbered to its window.
+    fn warm_basis(&self, job: &Job<T, P>) -> Option<Basis<P>> {
+        let saved = (*self.warm.get(job.lp / 2)?.get(job.lp % 2)?)?;
+        let shift = usize::try_from(job.first_seq.wrapping_sub(self.warm_seq))
+            .ok()?
+            .checked_mul(M)?;
+        let mut out = saved;
+        for a in out.iter_mut() {
+            *a = match *a {
+                Active::RowLower(i) => Active::RowLower(i.checked_sub(shift)?),
+                Active::RowUpper(i) => Active::RowUpper(i.checked_sub(shift)?),
+                other => other,
+            };
+        }
+        Some(out)
+    }
+
+    /// Continues the update job with at most `budget` units of work (one unit per LP pivot and
+    /// per LP started; the row transformation takes a call of its own). Returns the report when
+    /// the update is complete, `None` while work remains (or when no job runs).
+    pub fn step(&mut self, budget: usize) -> Option<SmidReport> {
+        let mut job = self.job?;
+        job.steps += 1;
+        if !job.transformed {
+            self.transform(&job);
+            job.transformed = true;
+            self.job = Some(job);
+            return None;
+        }
+        let mut left = budget;
+        while job.lp < 2 * P && !job.infeasible {
+            if left == 0 {
+                self.job = Some(job);
+                return None;
             }
-        };
-        let (mut lo, mut hi) = (*theta.lo(), *theta.hi());
-        let mut limited = false;
-        let mut warm: FeasiblePoint<T, P> = start;
-        for j in 0..P {
-            for sign in [T::one(), -T::one()] {
-                let c = SVector::<T, P>::from_fn(|l, _| if l == j { sign } else { T::zero() });
-                let bound = match minimize(&c, &rows, &warm, &self.settings) {
-                    Ok(sol) => {
-                        iterations += sol.iterations;
-                        let weights = sol
-                            .active
+            left -= 1;
+            let j = job.lp / 2;
+            let sign = if job.lp % 2 == 0 { T::one() } else { -T::one() };
+            let c = SVector::<T, P>::from_fn(|l, _| if l == j { sign } else { T::zero() });
+            let (start, taken) = match job.resume {
+                Some((b, n)) => (Some(b), n),
+                None => (
+                    self.warm_basis(&job)
+                        .or_else(|| Some(corner_basis(&c, &job.zlo, &job.zhi, job.hint.as_ref()))),
+                    0,
+                ),
+            };
+            let cap = PIVOTS_PER_BOUND.saturating_sub(taken);
+            // At least one pivot per call, so that any budget makes progress.
+            let settings = LpSettings {
+                max_iterations: left.max(1).min(cap),
+                ..self.settings
+            };
+            let rows = BoxRows { rows: &self.rows };
+            let solved = lp::solve(&c, &job.zlo, &job.zhi, &rows, start.as_ref(), &settings);
+            let Ok(sol) = solved else {
+                job.limited = true;
+                job.lp += 1;
+                job.resume = None;
+                continue;
+            };
+            left = left.saturating_sub(sol.iterations);
+            job.iterations += sol.iterations;
+            let taken = taken + sol.iterations;
+            if sol.status == LpStatus::IterationLimit && taken < PIVOTS_PER_BOUND && left == 0 {
+                // The budget ran out: resume this LP at the next call.
+                job.resume = Some((sol.basis, taken));
+                self.job = Some(job);
+                return None;
+            }
+            job.resume = None;
+            match sol.status {
+                LpStatus::Infeasible => {
+                    let proven = sol.ray.is_some_and(|(q, wq, w)| {
+                        let terms = sol
+                            .basis
                             .iter()
-                            .copied()
-                            .zip(sol.multipliers.iter().copied());
-                        let cert = if sol.status == LpStatus::Optimal {
-                            dual_bound(&rows, &c, weights, &theta_abs)
-                        } else {
-                            None
-                        };
-                        if sol.status == LpStatus::Optimal || sol.status == LpStatus::IterationLimit
-                        {
-                            warm = FeasiblePoint {
-                                x: sol.x,
-                                active: sol.active,
-                            };
-                        }
-                        cert
+                            .zip(w.iter())
+                            .map(|(a, y)| (*a, *y))
+                            .chain(core::iter::once((q, wq)))
+                            .filter_map(|(a, y)| self.theta_term(a, y));
+                        certified_bound(&SVector::zeros(), job.theta.lo(), job.theta.hi(), terms)
+                            .is_some_and(|b| b > T::zero())
+                    });
+                    if proven {
+                        job.infeasible = true;
+                    } else {
+                        job.limited = true;
                     }
-                    Err(_) => None,
-                };
-                match (bound, sign > T::zero()) {
-                    (Some(b), true) => {
-                        if let Some(l) = lo.get_mut(j) {
-                            *l = l.max(b);
-                        }
+                }
+                status => {
+                    if status != LpStatus::Optimal {
+                        job.limited = true;
                     }
-                    (Some(b), false) => {
-                        if let Some(h) = hi.get_mut(j) {
-                            *h = h.min(-b);
+                    let bound = self.certificate(&job, j, &c, &sol);
+                    match (bound, job.lp % 2 == 0) {
+                        (Some(b), true) => {
+                            if let Some(l) = job.lo.get_mut(j) {
+                                *l = l.max(b);
+                            }
                         }
+                        (Some(b), false) => {
+                            if let Some(h) = job.hi.get_mut(j) {
+                                *h = h.min(-b);
+                            }
+                        }
+                        (None, _) => job.limited = true,
                     }
-                    (None, _) => limited = true,
+                    if let Some(slot) = self.warm.get_mut(j).and_then(|w| w.get_mut(job.lp % 2)) {
+                        *slot = Some(sol.basis);
+                    }
+                    job.hint = Some(sol.x);
+                }
+            }
+            job.lp += 1;
+        }
+        self.warm_seq = job.first_seq;
+        Some(self.finish(&job))
+    }
+
+    /// The sound bound of `cᵀθ` (`c = ±e_j`) from the final basis of an LP of the job (module
+    /// docs): the multipliers are carried back to the θ-space slabs as stored
+    /// (`y = θ̃_j λ / ν`) and certified with the true `c` over the job's box
+    /// ([`certified_bound`]); the box bounds in the basis, and the solver's cost shifts, are
+    /// what the certificate's residual charges.
+    fn certificate(
+        &self,
+        job: &Job<T, P>,
+        j: usize,
+        c: &SVector<T, P>,
+        sol: &lp::LpSolution<T, P>,
+    ) -> Option<T> {
+        let s_j = job.scale.get(j).copied()?;
+        let terms = sol
+            .basis
+            .iter()
+            .zip(sol.multipliers.iter())
+            .filter_map(|(a, l)| self.theta_term(*a, s_j * *l));
+        certified_bound(c, job.theta.lo(), job.theta.hi(), terms)
+    }
+
+    /// A basis position's box-coordinate multiplier `λ` (times the objective's scale) as a
+    /// certificate term on its θ-space slab: `y = λ / ν`. `None` for a box bound (the
+    /// certificate's residual covers the box).
+    fn theta_term(&self, a: Active, lambda: T) -> Option<DualTerm<T, P>> {
+        let (i, lower) = match a {
+            Active::RowLower(i) => (i, true),
+            Active::RowUpper(i) => (i, false),
+            _ => return None,
+        };
+        let nu = self.rows.get(i / M)?.get(i % M)?.nu;
+        let slab = self.slab(i)?;
+        Some(DualTerm {
+            normal: slab.regressor,
+            value: if lower {
+                slab.center - slab.half_width
+            } else {
+                slab.center + slab.half_width
+            },
+            lower,
+            multiplier: lambda / nu,
+        })
+    }
+
+    /// The `k`-th oldest sample's slabs, in O(1) (the ring buffer's two slices).
+    fn sample(&self, k: usize) -> Option<&[Slab<T, P>; M]> {
+        let (front, back) = self.window.as_slices();
+        front
+            .get(k)
+            .or_else(|| back.get(k.checked_sub(front.len())?))
+    }
+
+    /// Row `i` of the update's LP as its θ-space slab (sample `i / M`, output `i % M`).
+    fn slab(&self, i: usize) -> Option<&Slab<T, P>> {
+        self.sample(i / M)?.get(i % M)
+    }
+
+    /// Ends the job: intersect, count, let the waiting samples in.
+    fn finish(&mut self, job: &Job<T, P>) -> SmidReport {
+        self.job = None;
+        self.updates = self.updates.saturating_add(1);
+        let mut report = SmidReport {
+            status: SmidStatus::SolverLimit,
+            lp_iterations: job.iterations,
+            useful_slabs: job.useful,
+            steps: job.steps,
+        };
+        if job.infeasible {
+            self.faults = self.faults.saturating_add(1);
+            report.status = SmidStatus::Inconsistent;
+        } else {
+            match ParamBox::new(job.lo, job.hi) {
+                Ok(new_box) => {
+                    let shrunk = new_box != job.theta;
+                    self.theta = new_box;
+                    if !job.limited {
+                        report.status = SmidStatus::Updated { shrunk };
+                    }
+                }
+                Err(_) => {
+                    // Certified bounds crossed: the feasible set is empty.
+                    self.faults = self.faults.saturating_add(1);
+                    report.status = SmidStatus::Inconsistent;
                 }
             }
         }
-        report.lp_iterations = iterations;
-        match ParamBox::new(lo, hi) {
-            Ok(new_box) => {
-                let shrunk = new_box != theta;
-                self.theta = new_box;
-                report.status = if limited {
-                    SmidStatus::SolverLimit
-                } else {
-                    SmidStatus::Updated { shrunk }
-                };
-            }
-            Err(_) => {
-                // Certified bounds crossed: the feasible set is empty.
-                self.faults = self.faults.saturating_add(1);
-                report.status = SmidStatus::Inconsistent;
-            }
+        while let Some(s) = self.pending.pop_front() {
+            self.commit(s);
         }
         report
     }
@@ -429,5 +701,33 @@ mod tests {
             .is_err());
         assert_eq!(smid.window_len(), 1);
         assert!(Smid::<f64, 1, 4, 8>::new(b, Vector1::new(-1.0)).is_err());
+    }
+
+    #[test]
+    fn samples_wait_while_a_job_runs_and_the_overflow_is_counted() {
+        let (_, unc, mut smid) = fresh();
+        for k in 0..3 {
+            smid.push(&WingRock, &unc, &sample(f64::from(k), -16.0 + f64::from(k)))
+                .unwrap();
+        }
+        assert!(smid.begin_update().is_none());
+        assert!(smid.busy());
+        for k in 0..(PENDING + 2) {
+            smid.push(&WingRock, &unc, &sample(0.3 * k as f64, -16.5))
+                .unwrap();
+        }
+        assert_eq!(smid.window_len(), 3, "the window does not move under a job");
+        assert_eq!(smid.samples_dropped(), 2);
+        let report = loop {
+            if let Some(r) = smid.step(1) {
+                break r;
+            }
+        };
+        assert!(
+            report.steps > 2,
+            "a budget of one unit spreads the job: {report:?}"
+        );
+        assert_eq!(smid.window_len(), 3 + PENDING);
+        assert!(!smid.busy());
     }
 }

@@ -63,3 +63,4 @@ pub fn fixed_config(cases: u32, seed: u64) -> ProptestConfig {
         ..ProptestConfig::default()
     }
 }
+pub mod legacy;

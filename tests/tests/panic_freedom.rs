@@ -2,7 +2,7 @@
 //! gets an error or a status, never a panic and never a non-finite command.
 
 use firmware_core::boundary_layer::{BoundaryLayerController, SlidingGains};
-use firmware_core::lp::{DenseLp, LpSettings};
+use firmware_core::lp::{DenseLp, LpSettings, Row};
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::models::{Drag3d, WingRock};
 use firmware_core::reference::{Reference, ReferenceBounds};
@@ -109,9 +109,10 @@ proptest! {
         }
         let mut lp: DenseLp<f64, 2, 8> = DenseLp::new();
         for k in 0..6 {
-            let _ = lp.push(SVector::<f64, 2>::new(v[k], v[k + 6]), v[k + 12]);
+            let _ = lp.push(Row { normal: SVector::<f64, 2>::new(v[k], v[k + 6]), lower: v[k + 12], upper: v[k + 18] });
         }
-        let _ = lp.solve(&SVector::<f64, 2>::new(v[30], v[31]), &LpSettings::for_type());
+        let (lo, hi) = (SVector::<f64, 2>::new(v[24], v[25]), SVector::<f64, 2>::new(v[26], v[27]));
+        let _ = lp.solve(&SVector::<f64, 2>::new(v[30], v[31]), &lo, &hi, &LpSettings::for_type());
     }
 }
 
