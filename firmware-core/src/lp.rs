@@ -27,9 +27,11 @@
 //!   is a Farkas ray: the problem is infeasible ([`LpSolution::ray`]).
 //! - **Optimality** is primal feasibility: no constraint violated by more than
 //!   `feasibility_tol · (1 + |side| + Σ_l |g_l x_l|)` (the size of the evaluation's rounding;
-//!   rows should be scaled to unit norm, SMID's are). Nothing in the test depends on the size
-//!   of `c`: the ratio test is homogeneous in `λ`, so scaling `c` by any positive factor gives
-//!   the same iterates (the old solver's absolute multiplier test did not; a test pins it).
+//!   rows should be scaled to unit norm, SMID's are), then at most `N` *polishing* pivots on
+//!   violations above `64 ε` of that scale (each only raises the dual bound; one that finds no
+//!   leaving position ends the solve there). Nothing in the test depends on the size of `c`:
+//!   the ratio test is homogeneous in `λ`, so scaling `c` by any positive factor gives the same
+//!   iterates (the old solver's absolute multiplier test did not; a test pins it).
 //! - **Termination.** A pivot with `t = 0` (dual degenerate, common at the start where most
 //!   `λ_k = 0`) does not raise the bound; after `N + 1` of them in a row the solver switches
 //!   to **Bland's rule** (first violated constraint enters, ties in the ratio test leave by
@@ -74,8 +76,6 @@ pub enum LpError {
     NonFiniteObjective,
     /// The box has a non-finite bound or `lo_l > hi_l`.
     BadBox,
-    /// Row `i` has a NaN/±∞ normal entry, a NaN side or `l_i > u_i`.
-    BadRow(usize),
 }
 
 /// One two-sided row `lower ≤ normalᵀx ≤ upper` (a side may be infinite).
@@ -89,7 +89,9 @@ pub struct Row<T: Real, const N: usize> {
     pub upper: T,
 }
 
-/// The rows of a problem, read on demand.
+/// The rows of a problem, read on demand. Rows should have unit-norm normals (the tolerances
+/// assume it) and finite normal entries; a row whose value at a basis point is not finite is
+/// never taken into the basis.
 pub trait LpRows<T: Real, const N: usize> {
     /// Number of row slots.
     fn count(&self) -> usize;
@@ -159,7 +161,7 @@ impl<T: Real> LpSettings<T> {
     pub fn for_type() -> Self {
         let eps = T::default_epsilon();
         Self {
-            feasibility_tol: eps * T::lit(64.0),
+            feasibility_tol: eps.pow_libm(T::lit(2.0 / 3.0)),
             pivot_tol: eps * T::lit(64.0),
             max_iterations: 200,
         }
@@ -221,8 +223,16 @@ impl<T: Real, const N: usize, const M: usize> DenseLp<T, N, M> {
     pub fn new() -> Self {
         Self { rows: Vec::new() }
     }
-    /// Adds `lower ≤ normalᵀx ≤ upper`; hands the row back when the capacity `M` is full.
+    /// Adds `lower ≤ normalᵀx ≤ upper`; hands the row back when the capacity `M` is full or
+    /// the row is malformed (a non-finite normal entry, a NaN side, `lower > upper`).
     pub fn push(&mut self, row: Row<T, N>) -> Result<(), Row<T, N>> {
+        let sides_ok = matches!(
+            row.lower.partial_cmp(&row.upper),
+            Some(core::cmp::Ordering::Less | core::cmp::Ordering::Equal)
+        );
+        if !row.normal.iter().all(|v| v.is_finite()) || !sides_ok {
+            return Err(row);
+        }
         self.rows.push(row)
     }
     /// Number of rows.
@@ -439,6 +449,58 @@ fn factor<T: Real, const N: usize>(
     })
 }
 
+/// The most violated constraint at `x` (Bland: the first one) beyond the tolerance
+/// `tol · (1 + |side| + Σ_l |g_l x_l|)`, with its violation. A basic constraint is met with
+/// equality, so it never qualifies. A row whose value is not finite never enters.
+fn price<T: Real, const N: usize>(
+    x: &SVector<T, N>,
+    lo: &SVector<T, N>,
+    hi: &SVector<T, N>,
+    rows: &impl LpRows<T, N>,
+    tol: T,
+    bland: bool,
+) -> Option<Active> {
+    let mut entering: Option<(Active, T)> = None;
+    let mut consider = |a: Active, violation: T, scale: T| {
+        if violation > tol * scale {
+            let better = match entering {
+                None => true,
+                Some((_, best)) => !bland && violation > best,
+            };
+            if better {
+                entering = Some((a, violation));
+            }
+        }
+    };
+    for (l, ((x, a), b)) in x.iter().zip(lo.iter()).zip(hi.iter()).enumerate() {
+        let mag = T::one() + x.abs();
+        consider(Active::Lower(l), *a - *x, mag + a.abs());
+        consider(Active::Upper(l), *x - *b, mag + b.abs());
+    }
+    for i in 0..rows.count() {
+        let Some(r) = rows.row(i) else {
+            continue;
+        };
+        let v = r.normal.dot(x);
+        let (below, above) = (r.lower - v, v - r.upper);
+        // The usual case, one comparison each: the row is satisfied.
+        if below <= T::zero() && above <= T::zero() {
+            continue;
+        }
+        if !v.is_finite() {
+            continue;
+        }
+        let mag = r
+            .normal
+            .iter()
+            .zip(x.iter())
+            .fold(T::one(), |s, (g, x)| s + (*g * *x).abs());
+        consider(Active::RowLower(i), below, mag + r.lower.abs());
+        consider(Active::RowUpper(i), above, mag + r.upper.abs());
+    }
+    entering.map(|(a, _)| a)
+}
+
 /// Solves `min cᵀx` over the box `[lo, hi]` and `rows` by the bounded dual simplex (module
 /// docs), from `start` when that basis is valid and dual feasible, else from the corner basis.
 pub fn solve<T: Real, const N: usize>(
@@ -483,9 +545,9 @@ pub fn solve<T: Real, const N: usize>(
         None => factor(&corner, c, lo, hi, rows).ok_or(LpError::BadBox)?,
     };
     f.shift(&basis, c);
-    let m = rows.count();
     let mut iterations = 0;
     let mut degenerate_run = 0usize;
+    let mut polished = 0usize;
     let done = |status, f: &Factor<T, N>, basis: Basis<N>, iterations, ray, shifted| LpSolution {
         status,
         objective: objective.dot(&f.x),
@@ -499,58 +561,25 @@ pub fn solve<T: Real, const N: usize>(
     };
     loop {
         let bland = degenerate_run > N;
-        // Pricing: the most violated constraint (Bland: the first one) not in the basis.
-        let mut entering: Option<(Active, T)> = None;
-        let mut consider = |a: Active, violation: T, scale: T| {
-            let tol = settings.feasibility_tol * scale;
-            if violation > tol {
-                let v = violation / scale;
-                let better = match entering {
-                    None => true,
-                    Some((_, best)) => !bland && v > best,
-                };
-                if better {
-                    entering = Some((a, v));
-                }
+        // Optimal at the feasibility tolerance, then up to N polishing pivots on violations
+        // above `64 ε` (the dual bound only rises; a polishing pivot that finds no leaving
+        // position or a singular basis ends the solve at the last basis, not as infeasible).
+        let mut entering = price(&f.x, lo, hi, rows, settings.feasibility_tol, bland);
+        let polishing = entering.is_none();
+        if polishing {
+            if polished >= N {
+                return Ok(done(LpStatus::Optimal, &f, basis, iterations, None, *c));
             }
-        };
-        for l in 0..N {
-            let (x, a, b) = (f.x.get(l).copied(), lo.get(l).copied(), hi.get(l).copied());
-            let (Some(x), Some(a), Some(b)) = (x, a, b) else {
-                continue;
-            };
-            if !basis.contains(&Active::Lower(l)) {
-                consider(Active::Lower(l), a - x, T::one() + a.abs() + x.abs());
-            }
-            if !basis.contains(&Active::Upper(l)) {
-                consider(Active::Upper(l), x - b, T::one() + b.abs() + x.abs());
-            }
+            entering = price(
+                &f.x,
+                lo,
+                hi,
+                rows,
+                T::default_epsilon() * T::lit(64.0),
+                bland,
+            );
         }
-        for i in 0..m {
-            let Some(r) = rows.row(i) else {
-                continue;
-            };
-            if !r.normal.iter().all(|v| v.is_finite())
-                || r.lower != r.lower
-                || r.upper != r.upper
-                || r.lower > r.upper
-            {
-                return Err(LpError::BadRow(i));
-            }
-            let v = r.normal.dot(&f.x);
-            let mag = r
-                .normal
-                .iter()
-                .zip(f.x.iter())
-                .fold(T::one(), |s, (g, x)| s + (*g * *x).abs());
-            if r.lower > v && !basis.contains(&Active::RowLower(i)) {
-                consider(Active::RowLower(i), r.lower - v, mag + r.lower.abs());
-            }
-            if v > r.upper && !basis.contains(&Active::RowUpper(i)) {
-                consider(Active::RowUpper(i), v - r.upper, mag + r.upper.abs());
-            }
-        }
-        let Some((q, _)) = entering else {
+        let Some(q) = entering else {
             return Ok(done(LpStatus::Optimal, &f, basis, iterations, None, *c));
         };
         if iterations >= settings.max_iterations {
@@ -622,6 +651,9 @@ pub fn solve<T: Real, const N: usize>(
             }
         }
         let Some((k, t, _)) = leaving else {
+            if polishing {
+                return Ok(done(LpStatus::Optimal, &f, basis, iterations, None, *c));
+            }
             // A Farkas ray: w_q = σ, w_k = −σ α_k (every weight on its side's sign).
             return Ok(done(
                 LpStatus::Infeasible,
@@ -637,11 +669,19 @@ pub fn solve<T: Real, const N: usize>(
             *slot = q;
         }
         iterations += 1;
-        match factor(&next, c, lo, hi, rows) {
+        // A fresh factorisation at every pivot, not a product-form update of the inverse: on
+        // SMID's slivers of nearly parallel slabs the updates' rounding made the solver cycle
+        // and call feasible windows infeasible, even in f64 (found by the exact-box test).
+        let updated = factor(&next, c, lo, hi, rows);
+        match updated {
             Some(g) => {
                 basis = next;
                 f = g;
                 f.shift(&basis, c);
+                polished += usize::from(polishing);
+            }
+            None if polishing => {
+                return Ok(done(LpStatus::Optimal, &f, basis, iterations, None, *c));
             }
             // A numerically singular basis (cannot happen above the pivot floor): stop with
             // the last dual feasible basis.
@@ -687,9 +727,7 @@ pub struct DualTerm<T: Real, const N: usize> {
 /// term charges. **Floating point.** With `k` terms, `e_l = γ_{k+1}(|c_l| + Σ|y_k||n_kl|)`
 /// bounds the rounding of `r_l` (Higham's `γ_n = nu/(1 − nu)`), `γ_k Σ|y_k b_k|` that of the
 /// sum, `u |r_l| max(|lo_l|, |hi_l|)` and `e_l max(|lo_l|, |hi_l|)` that of each box term and
-/// `γ_{N+1}` their sum, all `γ` of f64: the residual and the sums are evaluated in f64 and
-/// the bound rounded down to `T` (the magnitudes stay in `T`, inflated). The returned value
-/// subtracts twice
+/// `γ_{N+1}` their sum. The returned value subtracts twice
 /// `A = γ_{k+N+2} (Σ|y_k b_k| + Σ_l (|r_l| + |c_l| + Σ|y_k||n_kl|) max(|lo_l|, |hi_l|) + |S|)`
 /// from the computed sum `S`, which covers all of these and the rounding of the final
 /// subtraction. With `c = 0`, a bound `> 0` proves the constraints infeasible within the box
@@ -700,17 +738,10 @@ pub fn certified_bound<T: Real, const N: usize>(
     hi: &SVector<T, N>,
     terms: impl IntoIterator<Item = DualTerm<T, N>>,
 ) -> Option<T> {
-    // The residual and the sums in f64 whatever `T` (the data are exact in f64), the bound then
-    // rounded down to `T`: with f32 data the rounding allowance is 2⁻²⁹ of what f32 arithmetic
-    // would need, which matters when nearly parallel slabs give large multipliers (f32
-    // evaluation cost SMID up to 3 % of a parameter's width). The magnitudes the allowance is
-    // made of only need to be upper bounds: they stay in `T`, inflated by `1 + γ_{k+2}`.
-    let wide = |v: &SVector<T, N>| v.map(|x| x.to_f64());
     let mut k = 0usize;
-    let mut r = wide(c);
+    let mut r = *c;
     let mut r_mag = c.abs();
-    let mut yb = 0.0f64;
-    let mut yb_abs = T::zero();
+    let (mut yb, mut yb_abs) = (T::zero(), T::zero());
     for term in terms {
         let y = if term.lower {
             term.multiplier.max(T::zero())
@@ -720,28 +751,22 @@ pub fn certified_bound<T: Real, const N: usize>(
         if y == T::zero() || !y.is_finite() {
             continue;
         }
-        let y64 = y.to_f64();
-        for (rl, n) in r.iter_mut().zip(term.normal.iter()) {
-            *rl -= n.to_f64() * y64;
-        }
+        r -= term.normal * y;
         r_mag += term.normal.abs() * y.abs();
-        yb += y64 * term.value.to_f64();
+        yb += y * term.value;
         yb_abs += (y * term.value).abs();
         k += 1;
     }
-    let inflate = T::one() + T::gamma(k + 2);
-    let mut boxed = 0.0f64;
-    let mut charged = 0.0f64;
+    let mut boxed = T::zero();
+    let mut charged = T::zero();
     for (((rl, a), b), m) in r.iter().zip(lo.iter()).zip(hi.iter()).zip(r_mag.iter()) {
-        let (a, b) = (a.to_f64(), b.to_f64());
-        boxed += (*rl * a).min(*rl * b);
-        charged += (rl.abs() + (*m * inflate).to_f64()) * a.abs().max(b.abs());
+        boxed += (*rl * *a).min(*rl * *b);
+        charged += (rl.abs() + *m) * a.abs().max(b.abs());
     }
     let sum = yb + boxed;
-    let allowance =
-        <f64 as Real>::gamma(k + N + 2) * ((yb_abs * inflate).to_f64() + charged + sum.abs());
-    let bound = sum - allowance * 2.0;
-    bound.is_finite().then(|| T::lit_down(bound))
+    let allowance = T::gamma(k + N + 2) * (yb_abs + charged + sum.abs());
+    let bound = sum - allowance * T::lit(2.0);
+    bound.is_finite().then_some(bound)
 }
 
 #[cfg(test)]

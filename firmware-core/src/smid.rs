@@ -40,7 +40,9 @@
 //! floating-point allowance, gives the bound whatever the accuracy of the LP. The slab itself
 //! is widened by `ρ = γ_{4(p+m)+16} (|a_i| + |F0_i| + Σ_j |B̂_ij u_j| + |φ_i|ᵀ max|θ|)`, which
 //! covers the rounding of its evaluation and of the state and measurement to the working
-//! precision. This is the whole "outward rounding": nothing is tuned.
+//! precision, and by twice the rounding of its storage relative to the origin `θ₀` (the
+//! centre `c − φᵀθ₀` is formed in f64, where the products are exact, and rounded to `T`).
+//! This is the whole "outward rounding": nothing is tuned.
 //!
 //! An empty feasible set means the bounds `D`, `N` or the model were violated: the update
 //! reports [`SmidStatus::Inconsistent`], counts a fault and leaves the box unchanged. Faults
@@ -64,12 +66,13 @@ pub const PENDING: usize = 4;
 /// Pivots one bound's LP may take in one update before its (sound, looser) bound is used.
 pub const PIVOTS_PER_BOUND: usize = 64;
 
-/// `|center − φᵀθ| ≤ half_width`: one output's constraint from one sample.
+/// `|center − φᵀ(θ − θ₀)| ≤ half_width`: one output's constraint from one sample, in
+/// coordinates relative to the window's origin `θ₀` ([`Smid::origin`], the prior box's centre).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Slab<T: Real, const P: usize> {
     /// Regressor `φ_i(x_k)`.
     pub regressor: SVector<T, P>,
-    /// `a_{k,i} − F0_i(x_k) − (B̂u_k)_i`.
+    /// `a_{k,i} − F0_i(x_k) − (B̂u_k)_i − φ_i(x_k)ᵀθ₀`.
     pub center: T,
     /// `D_i + N_i + (Δ_B|B̂u_k|)_i + ρ_{k,i}`.
     pub half_width: T,
@@ -78,15 +81,15 @@ pub struct Slab<T: Real, const P: usize> {
 }
 
 impl<T: Real, const P: usize> Slab<T, P> {
-    /// Range `[min, max]` of `φᵀθ` over a box.
-    fn range(&self, b: &ParamBox<T, P>) -> (T, T) {
-        let mid = self.regressor.dot(&b.estimate());
+    /// Range `[min, max]` of `φᵀ(θ − θ₀)` over a box.
+    fn range(&self, b: &ParamBox<T, P>, origin: &SVector<T, P>) -> (T, T) {
+        let mid = self.regressor.dot(&(b.estimate() - origin));
         let rad = self.regressor.abs().dot(&b.half_width());
         (mid - rad, mid + rad)
     }
-    /// `true` when the slab contains the whole box.
-    fn contains_box(&self, b: &ParamBox<T, P>) -> bool {
-        let (lo, hi) = self.range(b);
+    /// `true` when the slab contains the whole box (a filter: an error here only costs work).
+    fn contains_box(&self, b: &ParamBox<T, P>, origin: &SVector<T, P>) -> bool {
+        let (lo, hi) = self.range(b, origin);
         lo >= self.center - self.half_width && hi <= self.center + self.half_width
     }
 }
@@ -159,6 +162,10 @@ impl<T: Real, const P: usize> ZRow<T, P> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Job<T: Real, const P: usize> {
     theta: ParamBox<T, P>,
+    /// The box relative to the origin, outward.
+    dlo: SVector<T, P>,
+    dhi: SVector<T, P>,
+    /// The box's centre relative to the origin.
     center: SVector<T, P>,
     scale: SVector<T, P>,
     zlo: SVector<T, P>,
@@ -184,6 +191,7 @@ struct Job<T: Real, const P: usize> {
 #[derive(Clone, Debug)]
 pub struct Smid<T: Real, const M: usize, const P: usize, const W: usize> {
     theta: ParamBox<T, P>,
+    origin: SVector<T, P>,
     noise_bound: SVector<T, M>,
     window: Deque<[Slab<T, P>; M], W>,
     pending: Deque<[Slab<T, P>; M], PENDING>,
@@ -227,6 +235,7 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
         check_nonnegative("noise_bound", noise_bound.iter())?;
         Ok(Self {
             theta,
+            origin: theta.estimate(),
             noise_bound,
             window: Deque::new(),
             pending: Deque::new(),
@@ -244,6 +253,10 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
     /// The current box `Θ^j`.
     pub fn theta(&self) -> &ParamBox<T, P> {
         &self.theta
+    }
+    /// The origin `θ₀` the slabs are stored relative to: the prior box's centre.
+    pub fn origin(&self) -> &SVector<T, P> {
+        &self.origin
     }
     /// Samples in the window.
     pub fn window_len(&self) -> usize {
@@ -308,17 +321,29 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 + get(&f0).abs()
                 + get(&bu_abs)
                 + regressor.abs().dot(&theta_abs);
+            // Relative to the origin: `c − φᵀθ₀` in f64 (the products of T values are exact
+            // there), rounded to T; the half width takes that rounding and the f64 sum's.
+            let raw = get(&sample.accel) - get(&f0) - get(&bu);
+            let (mut shifted, mut size) = (raw.to_f64(), raw.abs().to_f64());
+            for (p, o) in regressor.iter().zip(self.origin.iter()) {
+                let t = p.to_f64() * o.to_f64();
+                shifted -= t;
+                size += t.abs();
+            }
+            let center = T::lit(shifted);
+            let centering = (center.to_f64() - shifted).abs() + <f64 as Real>::gamma(P + 2) * size;
             let half_width = (get(&unc.disturbance) + get(&self.noise_bound))
                 * (T::one() + T::gamma(2))
                 + gain_term
-                + rho * magnitude;
+                + rho * magnitude
+                + T::lit_up(centering * 2.0);
             *slab = Slab {
                 regressor,
-                center: get(&sample.accel) - get(&f0) - get(&bu),
+                center,
                 half_width,
                 useful: true,
             };
-            slab.useful = !slab.contains_box(&self.theta);
+            slab.useful = !slab.contains_box(&self.theta, &self.origin);
         }
         if !slabs.iter().all(|s| {
             s.regressor.iter().all(|v| v.is_finite())
@@ -363,7 +388,7 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
         let mut useful = 0;
         for sample in self.window.iter_mut() {
             for slab in sample.iter_mut() {
-                slab.useful = slab.useful && !slab.contains_box(&theta);
+                slab.useful = slab.useful && !slab.contains_box(&theta, &self.origin);
                 useful += usize::from(slab.useful);
             }
         }
@@ -376,13 +401,20 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 steps: 0,
             });
         }
-        let center = theta.estimate();
+        // The box relative to the origin, rounded outward (one rounding each): the
+        // certificates' box. The LPs' box coordinates need no care (any multipliers certify).
+        let u2 = T::unit_roundoff() * T::lit(2.0);
+        let dlo = (theta.lo() - self.origin).map(|v| v - u2 * v.abs());
+        let dhi = (theta.hi() - self.origin).map(|v| v + u2 * v.abs());
+        let center = theta.estimate() - self.origin;
         let half = theta.half_width();
         let scale = half.map(|h| if h > T::zero() { h } else { T::one() });
-        let zlo = (theta.lo() - center).component_div(&scale);
-        let zhi = (theta.hi() - center).component_div(&scale);
+        let zlo = (theta.lo() - self.origin - center).component_div(&scale);
+        let zhi = (theta.hi() - self.origin - center).component_div(&scale);
         self.job = Some(Job {
             theta,
+            dlo,
+            dhi,
             center,
             scale,
             zlo: zlo.zip_map(&zhi, |a, b| a.min(b)),
@@ -514,7 +546,7 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                             .map(|(a, y)| (*a, *y))
                             .chain(core::iter::once((q, wq)))
                             .filter_map(|(a, y)| self.theta_term(a, y));
-                        certified_bound(&SVector::zeros(), job.theta.lo(), job.theta.hi(), terms)
+                        certified_bound(&SVector::zeros(), &job.dlo, &job.dhi, terms)
                             .is_some_and(|b| b > T::zero())
                     });
                     if proven {
@@ -571,7 +603,11 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
             .iter()
             .zip(sol.multipliers.iter())
             .filter_map(|(a, l)| self.theta_term(*a, s_j * *l));
-        certified_bound(c, job.theta.lo(), job.theta.hi(), terms)
+        // A bound on `cᵀ(θ − θ₀)`, then `cᵀθ = ±θ₀_j + cᵀ(θ − θ₀)` rounded down.
+        let d = certified_bound(c, &job.dlo, &job.dhi, terms)?;
+        let sum = c.get(j).copied()? * self.origin.get(j).copied()? + d;
+        let bound = sum - T::unit_roundoff() * T::lit(2.0) * sum.abs();
+        bound.is_finite().then_some(bound)
     }
 
     /// A basis position's box-coordinate multiplier `λ` (times the objective's scale) as a

@@ -334,20 +334,30 @@ fn non_finite_rows_boxes_and_objectives_are_errors() {
         SVector::<f64, 2>::repeat(1.0),
     );
     let mut lp: DenseLp<f64, 2, 8> = DenseLp::new();
-    lp.push(Row {
-        normal: SVector::<f64, 2>::new(f64::NAN, 0.0),
-        lower: 0.0,
-        upper: 1.0,
-    })
-    .unwrap();
+    let e = SVector::<f64, 2>::new(1.0, 0.0);
+    let nan = SVector::<f64, 2>::new(f64::NAN, 0.0);
     assert!(lp
-        .solve(
-            &SVector::<f64, 2>::new(1.0, 0.0),
-            &lo,
-            &hi,
-            &LpSettings::for_type()
-        )
+        .push(Row {
+            normal: nan,
+            lower: 0.0,
+            upper: 1.0
+        })
         .is_err());
+    assert!(lp
+        .push(Row {
+            normal: e,
+            lower: f64::NAN,
+            upper: 1.0
+        })
+        .is_err());
+    assert!(lp
+        .push(Row {
+            normal: e,
+            lower: 1.0,
+            upper: 0.0
+        })
+        .is_err());
+    assert!(lp.is_empty(), "malformed rows are handed back");
     let lp: DenseLp<f64, 2, 8> = DenseLp::new();
     assert!(lp
         .solve(

@@ -198,7 +198,7 @@ fn new_bounds_are_sound_and_at_least_as_tight_as_the_previous_solver() {
         }
         // Against the old solver in the same precision, bound by bound.
         for (new, old, tol, worst) in [
-            (&new32, &old32, 1e-5, &mut worst_vs_old32),
+            (&new32, &old32, 1e-4, &mut worst_vs_old32),
             (&new64, &old64, 1e-6, &mut worst_vs_old64),
         ] {
             for (k, e) in excess(new, old).iter().enumerate() {

@@ -86,6 +86,43 @@ fn measure() -> Option<()> {
     hprintln!("smid_update_wing_rock_p4_w32={}", n.saturating_sub(copy));
     let rep = w.clone().update();
     hprintln!("smid_lp_iterations_wing_rock={}", rep.lp_iterations);
+    {
+        let begin = count(4, || {
+            let mut c = w.clone();
+            let _ = black_box(c.begin_update());
+        });
+        let tr = count(4, || {
+            let mut c = w.clone();
+            let _ = c.begin_update();
+            let _ = black_box(c.step(0));
+        });
+        hprintln!("dbg_begin={}", begin.saturating_sub(copy)); hprintln!("dbg_transform={}", tr.saturating_sub(begin));
+        let terms = [firmware_core::lp::DualTerm { normal: nalgebra::Vector4::new(0.3f32, 1.2, 0.4, 0.9), value: 12.5f32, lower: true, multiplier: 3.0f32 }; 4];
+        let lo = nalgebra::Vector4::new(-35.2f32, 0.93, -6.68, 0.08);
+        let hi = nalgebra::Vector4::new(-30.2f32, 1.93, -4.28, 0.12);
+        let c = nalgebra::Vector4::new(1.0f32, 0.0, 0.0, 0.0);
+        let n = count(20, || { let _ = black_box(firmware_core::lp::certified_bound(black_box(&c), &lo, &hi, black_box(terms))); });
+        hprintln!("dbg_certificate={}", n);
+        let mut lp = firmware_core::lp::DenseLp::<f32, 4, 64>::new();
+        for k in 0..64 {
+            let t = k as f32 * 0.1;
+            let nrm = nalgebra::Vector4::new(libm::sinf(t), libm::cosf(t), 0.3 * libm::sinf(2.0 * t), 0.2);
+            let nrm = nrm / nrm.norm();
+            let _ = lp.push(firmware_core::lp::Row { normal: nrm, lower: -0.5, upper: 0.5 });
+        }
+        let z = nalgebra::Vector4::repeat(1.0f32);
+        let mut its = 0;
+        let n = count(4, || { if let Ok(s) = lp.solve(black_box(&c), &(-z), &z, &firmware_core::lp::LpSettings::for_type()) { its = s.iterations; } });
+        hprintln!("dbg_lp_solve={}", n); hprintln!("dbg_lp_iterations={}", its);
+        let zero = firmware_core::lp::LpSettings { max_iterations: 0, ..firmware_core::lp::LpSettings::for_type() };
+        let n = count(4, || { let _ = black_box(lp.solve(black_box(&c), &(-z), &z, &zero)); });
+        hprintln!("dbg_lp_pricing_pass={}", n);
+        let empty = firmware_core::lp::DenseLp::<f32, 4, 64>::new();
+        let n = count(4, || { let _ = black_box(empty.solve(black_box(&c), &(-z), &z, &zero)); });
+        hprintln!("dbg_lp_empty_pass={}", n);
+        let n = count(20, || { black_box(black_box(&lp).solve(black_box(&c), &(-z), &z, &zero)).ok(); });
+        hprintln!("dbg_lp_pricing_pass2={}", n);
+    }
     hprintln!("smid_useful_slabs_wing_rock={}", rep.useful_slabs);
     let mut wc = w.clone();
     hprintln!(
