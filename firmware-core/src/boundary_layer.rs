@@ -92,6 +92,10 @@ pub struct ControlOutput<T: Real, const M: usize> {
     pub gain: SVector<T, M>,
     /// Boundary-layer rate `Φ̇ = −αΦ + w(x*)` used in `K`.
     pub phi_rate: SVector<T, M>,
+    /// The commanded acceleration `v = B̂ u = −F̂ + ÿ_r − K ∘ sat(s/Φ)`.
+    pub v: SVector<T, M>,
+    /// `sat(s/Φ)`.
+    pub saturation: SVector<T, M>,
 }
 
 /// The boundary-layer controller of SPEC §2 (MIMO, `m` outputs, `p` parameters).
@@ -151,6 +155,8 @@ impl<T: Real, const M: usize> BoundaryLayerController<T, M> {
             s,
             gain,
             phi_rate,
+            v,
+            saturation: saturated,
         })
     }
 }

@@ -13,9 +13,10 @@
 //! | [`model`] | system class `ÿ = F0 + φᵀθ + B u + d`, parameter box Θ, uncertainty bounds | §1, (3.1) |
 //! | [`models`] | `Drag3d` (thesis 4.1) and `WingRock` (thesis 4.5) | §8 |
 //! | [`boundary_layer`] | the boundary-layer sliding controller | §2, (3.17), (3.18), (3.23) |
-//! | [`tube`] | Φ, Ω propagation (sound exponential step) and the tube monitor | §3, (3.22), (3.25) |
-//! | [`lp`] | small dense LP (active-set simplex, Bland's rule, no heap) | §6 |
-//! | [`smid`] | bounded-window set-membership identification with dual certificates | §6, Alg. 1 |
+//! | [`tube`] | Φ, Ω propagation (sound exponential step, held-command excess) and the tube monitor | §3, (3.22), (3.25) |
+//! | [`control_period`] | one control period: command, monitor, forcing, tube step (the node's and the closed loop's) | §2, §3 |
+//! | [`lp`] | small dense LP over a box (bounded dual simplex, warm starts, certificates, no heap) | §6 |
+//! | [`smid`] | bounded-window set-membership identification with dual certificates, work-bounded update jobs, the identification schedule | §6, Alg. 1 |
 //! | [`plan_buffer`] | streamed plan segments, Hermite reference, sound step bounds | §3, §7 |
 //! | [`node`] | the controller node: validate, switch, control, monitor, identify, report | §7, DESIGN "The node" |
 //! | [`presets`] | node configurations of the thesis experiments (Tables 4.3/4.4, 6.1) | §8 |
@@ -39,6 +40,7 @@
 )]
 
 pub mod boundary_layer;
+pub mod control_period;
 pub mod error;
 pub mod lp;
 pub mod model;

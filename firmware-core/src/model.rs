@@ -171,6 +171,24 @@ pub trait Model<T: Real, const M: usize, const P: usize> {
         y_abs: &SVector<T, M>,
         ydot_abs: &SVector<T, M>,
     ) -> SVector<T, M>;
+    /// A sound element-wise bound of `|d/dt φ(x(t))|` along every trajectory with `|y| ≤ y_abs`,
+    /// `|ẏ| ≤ ydot_abs` and `|ÿ| ≤ yddot_abs` (element-wise; for almost every `t`, so a
+    /// Lipschitz `φ` such as `|y| ẏ` qualifies). Used by the sampled-data term of the tube step
+    /// ([`crate::tube::hold_excess`]): how fast the model's drift can move under a held command.
+    fn regressor_rate_bound(
+        &self,
+        y_abs: &SVector<T, M>,
+        ydot_abs: &SVector<T, M>,
+        yddot_abs: &SVector<T, M>,
+    ) -> SMatrix<T, M, P>;
+    /// A sound element-wise bound of `|d/dt F0(x(t))|` over the same trajectories as
+    /// [`Model::regressor_rate_bound`].
+    fn known_part_rate_bound(
+        &self,
+        y_abs: &SVector<T, M>,
+        ydot_abs: &SVector<T, M>,
+        yddot_abs: &SVector<T, M>,
+    ) -> SVector<T, M>;
     /// Nominal input matrix `B̂(x)`.
     fn input_matrix(&self, x: &OutputState<T, M>) -> SMatrix<T, M, M>;
     /// Solves `B̂(x) u = v`; `None` when `B̂(x)` is singular.

@@ -1,40 +1,75 @@
 //! The controller node (DESIGN "The node", SPEC §7): everything the microcontroller does
-//! with the messages it receives.
-//!
-//! One control step, on every [`Measurement`]:
+//! with the frames it receives, in three calls per control period so that nothing delays a
+//! command:
 //!
 //! ```text
-//! validate (lengths, finite, plausible, time increasing) ─▶ switch to a pending plan whose
-//! start has come, after |s| ≤ Φ0 and |ỹ| ≤ Ω0 ─▶ reference and α from the plan buffer ─▶
-//! SMID sample (x_k, u_{k−1}, a_k) and, at its rate, update ─▶ u = controller(x, r, Φ, α)
-//! ─▶ tube monitor ─▶ sound tube step over the period (reference box over the step) ─▶
-//! Command (+ Telemetry, + ParameterBounds when the box has shrunk, + Fault)
+//! handle(Bus, Measurement)   validate (lengths, finite, plausible, time increasing) ─▶ switch to
+//!                            a pending plan whose start has come, after |s| ≤ Φ0, |ỹ| ≤ Ω0 ─▶
+//!                            link timeout ─▶ reference and α ─▶ u (control_period step 1)
+//!                            ─▶ Command                                  (the latency path)
+//! finish_period()            monitor, forcing bound with the held-command excess, tube step
+//!                            (control_period steps 2–4) ─▶ Telemetry (every `telemetry_every`
+//!                            periods with a plan) ─▶ SMID sample (x_k, u_{k−1}, a_k)
+//! identify()                 SMID update work within its budget ─▶ ParameterBounds when a
+//!                            width has dropped by `report_fraction`, Fault when inconsistent
 //! ```
 //!
-//! Plans arrive as segments ([`crate::plan_buffer`]) with a [`ModelUpdate`] carrying the box
-//! `Θ` and `Φ0`, `Ω0` they were computed with. Plan and model switch together at the plan's
-//! first knot, and only if the plan's box contains the box SMID has identified (then it
-//! contains the truth) and the state is inside the new tube; otherwise the plan is dropped
-//! and its `ModelUpdate` frame is Nacked with the reason. When the buffer runs out (link
-//! loss, or the plan's end) the node holds the last knot's position at rest and says so.
-//! A rejected measurement is answered with the previous command, so the actuator always
-//! has a defined, finite command. Every capacity is a const generic: `W` SMID samples,
-//! `S` plan segments.
+//! [`Endpoint::receive`] calls `finish_period` right after it has sent the Command, and
+//! [`Endpoint::idle`] calls `identify` (the firmware: after each exchange, or at a lower
+//! priority on hardware).
+//!
+//! **Channels** ([`Channel`]). The sensor bus carries Measurements in and Commands out, and
+//! nothing else: any other frame arriving on the bus is dropped and counted
+//! (`bus_frames_refused`), with no reply and no state change. The host link carries
+//! everything else; a Measurement there is Nacked (`WrongChannel`) and counted
+//! (`host_frames_refused`) without driving the controller. Only host-link frames the node
+//! takes (Hello, ModelUpdate, PlanSegment, ConfigRequest) re-arm the link timer.
+//!
+//! **Plans and honest Acks.** Plans arrive as segments ([`crate::plan_buffer`]) with a
+//! [`ModelUpdate`] carrying the box `Θ` and `Φ0`, `Ω0` they were computed with. Plan and
+//! model switch together at the plan's first knot, and only if the plan's box contains the
+//! box SMID has identified (then it contains the truth) and the state is inside the new
+//! tube; otherwise the plan is dropped and its `ModelUpdate` frame is Nacked with the reason.
+//! An Ack means the content was taken: a repeat of a held ModelUpdate or segment is Acked
+//! only when it equals what the node holds (else `ConflictingRepeat`), every segment is
+//! validated before it is compared, a segment already flown gets `AlreadyFlown` and one
+//! after the segment marked `last` `PastLastSegment` (both final). When the buffer runs out
+//! (link loss, or the plan's end) the node holds the last knot's position at rest and says
+//! so. A rejected measurement is answered with the previous command, so the actuator always
+//! has a defined, finite command. Every capacity is a const generic: `W` SMID samples, `S`
+//! plan segments.
 
-use crate::boundary_layer::{BoundaryLayerController, SlidingGains};
+use crate::boundary_layer::SlidingGains;
+use crate::control_period::{PeriodReference, Tracker};
 use crate::model::{Model, OutputState, ParamBox, Uncertainty};
 use crate::plan_buffer::{PlanBuffer, Segment, SegmentError};
 use crate::protocol::{
-    values, Ack, Command, Fault, FaultCode, FaultCounters, Frame, Hello, Measurement, Message,
-    ModelKind, ModelUpdate, Nack, NackReason, NodeMode, ParameterBounds, Telemetry,
+    values, Ack, Command, ConfigReport, Fault, FaultCode, FaultCounters, Frame, Hello, Measurement,
+    Message, ModelKind, ModelUpdate, Nack, NackReason, NodeMode, ParameterBounds, PlanSegment,
+    Telemetry,
 };
-use crate::smid::{Sample, Smid, SmidStatus};
-use crate::tube::{forcing_bound, monitor, BandwidthLimits, TubeState};
+use crate::smid::{Identifier, Sample, Schedule, Smid, SmidStatus};
+use crate::tube::{BandwidthLimits, TubeState};
 use crate::{InputError, Real};
 use nalgebra::SVector;
 
-/// Messages produced by one call of [`Node::handle`] (a Command first, when there is one).
-pub type Outbox = heapless::Vec<Message, 6>;
+/// Replies of the command phase at most: Command, the Nack of a plan refused at its switch,
+/// LinkLost, PlanExhausted, ControllerError (or Command and MeasurementRejected).
+pub const COMMAND_REPLIES: usize = 5;
+/// Replies of [`Node::finish_period`] at most: TubeExit, ControllerError, Telemetry.
+pub const FINISH_REPLIES: usize = 3;
+/// Replies of [`Node::identify`] at most: ParameterBounds or SmidInconsistent.
+pub const IDENTIFY_REPLIES: usize = 1;
+/// Replies to one host-link frame at most: the node's Hello and a ModelMismatch Nack.
+pub const HOST_REPLIES: usize = 2;
+/// The outbox of one call: the most any single call produces.
+pub const MAX_REPLIES: usize = COMMAND_REPLIES;
+const _: () = assert!(
+    MAX_REPLIES >= FINISH_REPLIES && MAX_REPLIES >= IDENTIFY_REPLIES && MAX_REPLIES >= HOST_REPLIES
+);
+
+/// Messages produced by one call (a Command first, when there is one).
+pub type Outbox = heapless::Vec<Message, MAX_REPLIES>;
 
 /// `u16::MAX`: no plan.
 pub const NO_PLAN: u16 = u16::MAX;
@@ -58,6 +93,9 @@ pub struct NodeConfig<T: Real, const M: usize, const P: usize> {
     pub smid_sample_every: u16,
     /// SMID updates every this many samples.
     pub smid_update_every: u16,
+    /// Units of SMID update work per control period ([`crate::smid::Smid::step`]: one per
+    /// LP pivot or LP started; the row transformation takes a period of its own).
+    pub smid_budget: u16,
     /// Send ParameterBounds when some parameter's width is at most `(1 − f)` times its width
     /// at the last report.
     pub report_fraction: T,
@@ -73,12 +111,29 @@ pub struct NodeConfig<T: Real, const M: usize, const P: usize> {
     pub accel_max: SVector<T, M>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 struct PlanModel<T: Real, const M: usize, const P: usize> {
     id: u16,
     seq: u16,
     unc: Uncertainty<T, M, P>,
     tube0: TubeState<T, M>,
+    /// The update as received, for the honest repeat test.
+    wire: ModelUpdate,
+}
+
+/// What the command phase leaves for [`Node::finish_period`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Pending<T: Real, const M: usize> {
+    t_us: u32,
+    x: OutputState<T, M>,
+    accel: SVector<T, M>,
+    /// The input applied when `accel` was measured.
+    u_applied: SVector<T, M>,
+    /// The period's reference and command, when a plan is flown.
+    flown: Option<(
+        PeriodReference<T, M>,
+        crate::boundary_layer::ControlOutput<T, M>,
+    )>,
 }
 
 /// The controller node: `M` outputs, `P` parameters, SMID window `W`, `S` plan segments.
@@ -86,12 +141,11 @@ struct PlanModel<T: Real, const M: usize, const P: usize> {
 pub struct Node<T: Real, Mo, const M: usize, const P: usize, const W: usize, const S: usize> {
     cfg: NodeConfig<T, M, P>,
     model: Mo,
-    controller: BoundaryLayerController<T, M>,
     plans: PlanBuffer<T, M, S>,
     active: Option<PlanModel<T, M, P>>,
-    pending: Option<PlanModel<T, M, P>>,
-    tube: Option<TubeState<T, M>>,
-    smid: Smid<T, M, P, W>,
+    pending_plan: Option<PlanModel<T, M, P>>,
+    tracker: Option<Tracker<T, M>>,
+    identifier: Identifier<T, M, P, W>,
     reported: ParamBox<T, P>,
     last_t: Option<u32>,
     last_host_t: Option<u32>,
@@ -100,7 +154,7 @@ pub struct Node<T: Real, Mo, const M: usize, const P: usize, const W: usize, con
     mode: NodeMode,
     inside: bool,
     steps: u32,
-    smid_samples: u32,
+    period: Option<Pending<T, M>>,
     faults: FaultCounters,
     last_telemetry: Option<Telemetry>,
 }
@@ -121,6 +175,10 @@ fn vector<T: Real, const N: usize>(v: &[f32]) -> Result<SVector<T, N>, NackReaso
     ))
 }
 
+fn bump(counter: &mut u32) {
+    *counter = counter.saturating_add(1);
+}
+
 impl<
         T: Real,
         Mo: Model<T, M, P>,
@@ -136,15 +194,19 @@ impl<
             return Err(InputError::NotPositive("control_period_us"));
         }
         let smid = Smid::new(cfg.prior.theta, cfg.noise_bound)?;
+        let schedule = Schedule {
+            sample_every: cfg.smid_sample_every,
+            update_every: cfg.smid_update_every,
+            budget: cfg.smid_budget,
+        };
         Ok(Self {
             cfg,
             model,
-            controller: BoundaryLayerController::new(cfg.gains),
             plans: PlanBuffer::new(),
             active: None,
-            pending: None,
-            tube: None,
-            smid,
+            pending_plan: None,
+            tracker: None,
+            identifier: Identifier::new(smid, schedule),
             reported: cfg.prior.theta,
             last_t: None,
             last_host_t: None,
@@ -153,7 +215,7 @@ impl<
             mode: NodeMode::Idle,
             inside: true,
             steps: 0,
-            smid_samples: 0,
+            period: None,
             faults: FaultCounters::default(),
             last_telemetry: None,
         })
@@ -168,21 +230,60 @@ impl<
             control_period_us: self.cfg.control_period_us,
         }
     }
+    /// The node's configuration and identification state, as a [`ConfigReport`].
+    pub fn config_report(&self) -> ConfigReport {
+        let hello = self.hello();
+        let c = &self.cfg;
+        let f = |x: T| x.to_f64() as f32;
+        let theta = self.identifier.smid().theta();
+        ConfigReport {
+            model: hello.model,
+            outputs: hello.outputs,
+            params: hello.params,
+            segment_capacity: hello.segment_capacity,
+            control_period_us: c.control_period_us,
+            link_timeout_us: c.link_timeout_us,
+            telemetry_every: c.telemetry_every,
+            smid_sample_every: c.smid_sample_every,
+            smid_update_every: c.smid_update_every,
+            smid_budget: c.smid_budget,
+            report_fraction: f(c.report_fraction),
+            alpha_lo: f(c.limits.alpha_lo),
+            alpha_hi: f(c.limits.alpha_hi),
+            alpha_rate_max: f(c.limits.rate_max),
+            lambda: wire(c.gains.lambda()),
+            eta: wire(c.gains.eta()),
+            disturbance: wire(&c.prior.disturbance),
+            noise: wire(&c.noise_bound),
+            y_max: wire(&c.y_max),
+            ydot_max: wire(&c.ydot_max),
+            accel_max: wire(&c.accel_max),
+            prior_lo: wire(c.prior.theta.lo()),
+            prior_hi: wire(c.prior.theta.hi()),
+            theta_lo: wire(theta.lo()),
+            theta_hi: wire(theta.hi()),
+            smid_updates: self.identifier.smid().updates(),
+        }
+    }
     /// The identified box.
     pub fn theta(&self) -> &ParamBox<T, P> {
-        self.smid.theta()
+        self.identifier.smid().theta()
+    }
+    /// The identification state (SMID window, box, counters).
+    pub fn identifier(&self) -> &Identifier<T, M, P, W> {
+        &self.identifier
     }
     /// The active plan's id ([`NO_PLAN`] when none).
     pub fn active_plan(&self) -> u16 {
-        self.active.map_or(NO_PLAN, |p| p.id)
+        self.active.as_ref().map_or(NO_PLAN, |p| p.id)
     }
     /// The pending plan's id ([`NO_PLAN`] when none).
     pub fn pending_plan(&self) -> u16 {
-        self.pending.map_or(NO_PLAN, |p| p.id)
+        self.pending_plan.as_ref().map_or(NO_PLAN, |p| p.id)
     }
     /// The tube now (`None` before the first plan starts).
     pub fn tube(&self) -> Option<&TubeState<T, M>> {
-        self.tube.as_ref()
+        self.tracker.as_ref().map(|t| t.tube())
     }
     /// Fault counters.
     pub fn faults(&self) -> &FaultCounters {
@@ -198,7 +299,7 @@ impl<
     }
     /// SMID updates so far.
     pub fn smid_updates(&self) -> u32 {
-        self.smid.updates()
+        self.identifier.smid().updates()
     }
     /// The latest telemetry produced.
     pub fn last_telemetry(&self) -> Option<&Telemetry> {
@@ -209,45 +310,107 @@ impl<
         self.faults.frames_rejected = n;
     }
 
-    /// Handles one received frame; replies go to `out`.
-    pub fn handle(&mut self, frame: &Frame, out: &mut Outbox) {
-        let seq = frame.seq;
-        if !matches!(frame.message, Message::Measurement(_)) {
-            self.last_host_t = self.last_t.or(Some(0));
-            self.link_lost = false;
+    /// Queues a reply; a full outbox (impossible by [`MAX_REPLIES`]) is counted, not silent.
+    fn send(&mut self, out: &mut Outbox, msg: Message) {
+        if out.push(msg).is_err() {
+            bump(&mut self.faults.messages_dropped);
         }
-        let reply = match &frame.message {
-            Message::Measurement(m) => {
-                self.step(m, out);
-                return;
+    }
+
+    /// Handles one frame received on `channel`; replies go to `out` (module docs). A
+    /// Measurement on the bus runs the command phase: the Command is `out`'s first message,
+    /// and [`Node::finish_period`] must follow once it is sent.
+    pub fn handle(&mut self, channel: Channel, frame: &Frame, out: &mut Outbox) {
+        let seq = frame.seq;
+        match (channel, &frame.message) {
+            (Channel::Bus, Message::Measurement(m)) => self.command_phase(m, out),
+            (Channel::Bus, _) => bump(&mut self.faults.bus_frames_refused),
+            (Channel::Host, Message::Measurement(_)) => {
+                bump(&mut self.faults.host_frames_refused);
+                self.send(
+                    out,
+                    Message::Nack(Nack {
+                        seq,
+                        reason: NackReason::WrongChannel,
+                    }),
+                );
             }
-            Message::Hello(_) => Message::Hello(self.hello()),
-            Message::ModelUpdate(mu) => {
+            (Channel::Host, Message::Hello(h)) => {
+                self.rearm();
+                let mine = self.hello();
+                self.send(out, Message::Hello(mine.clone()));
+                if (h.model, h.outputs, h.params) != (mine.model, mine.outputs, mine.params) {
+                    bump(&mut self.faults.host_frames_refused);
+                    self.send(
+                        out,
+                        Message::Nack(Nack {
+                            seq,
+                            reason: NackReason::ModelMismatch,
+                        }),
+                    );
+                }
+            }
+            (Channel::Host, Message::ModelUpdate(mu)) => {
+                self.rearm();
                 let r = self.model_update(seq, mu);
-                self.ack(seq, r)
+                let reply = self.ack(seq, r);
+                self.send(out, reply);
             }
-            Message::PlanSegment(ps) => {
+            (Channel::Host, Message::PlanSegment(ps)) => {
+                self.rearm();
                 let r = self.plan_segment(ps);
-                self.ack(seq, r)
+                let reply = self.ack(seq, r);
+                self.send(out, reply);
             }
-            _ => self.ack(seq, Err(NackReason::Unexpected)),
-        };
-        let _ = out.push(reply);
+            (Channel::Host, Message::ConfigRequest(_)) => {
+                self.rearm();
+                let report = self.config_report();
+                self.send(out, Message::ConfigReport(report));
+            }
+            (Channel::Host, _) => {
+                bump(&mut self.faults.host_frames_refused);
+                self.send(
+                    out,
+                    Message::Nack(Nack {
+                        seq,
+                        reason: NackReason::Unexpected,
+                    }),
+                );
+            }
+        }
+    }
+
+    fn rearm(&mut self) {
+        self.last_host_t = self.last_t.or(Some(0));
+        self.link_lost = false;
     }
 
     fn ack(&mut self, seq: u16, r: Result<(), NackReason>) -> Message {
         match r {
             Ok(()) => Message::Ack(Ack { seq }),
             Err(reason) => {
-                self.faults.plans_rejected = self.faults.plans_rejected.saturating_add(1);
+                if reason.is_transient() {
+                    bump(&mut self.faults.transient_nacks);
+                } else {
+                    bump(&mut self.faults.plans_rejected);
+                }
                 Message::Nack(Nack { seq, reason })
             }
         }
     }
 
     fn model_update(&mut self, seq: u16, mu: &ModelUpdate) -> Result<(), NackReason> {
-        if [self.active_plan(), self.pending_plan()].contains(&mu.plan) {
-            return Ok(()); // a retransmission
+        let held = [self.active.as_ref(), self.pending_plan.as_ref()]
+            .into_iter()
+            .flatten()
+            .find(|p| p.id == mu.plan);
+        if let Some(h) = held {
+            // A repeat: taken only if it is the update the node holds.
+            return if h.wire == *mu {
+                Ok(())
+            } else {
+                Err(NackReason::ConflictingRepeat)
+            };
         }
         if mu.plan == NO_PLAN {
             return Err(NackReason::InvalidValue);
@@ -258,33 +421,31 @@ impl<
         let omega0 = vector::<T, M>(&mu.omega0)?;
         let theta = ParamBox::new(lo, hi).map_err(|_| NackReason::InvalidValue)?;
         let tube0 = TubeState::new(phi0, omega0).map_err(|_| NackReason::InvalidValue)?;
-        if !self.smid.theta().is_subset_of(&theta) {
+        if !self.theta().is_subset_of(&theta) {
             return Err(NackReason::ModelExcludesIdentifiedSet);
         }
         let unc = Uncertainty {
             theta,
             ..self.cfg.prior
         };
-        if let Some(old) = self.pending.take() {
+        if let Some(old) = self.pending_plan.take() {
             self.plans.drop_plan(old.id);
         }
-        self.pending = Some(PlanModel {
+        self.pending_plan = Some(PlanModel {
             id: mu.plan,
             seq,
             unc,
             tube0,
+            wire: mu.clone(),
         });
         Ok(())
     }
 
-    fn plan_segment(&mut self, ps: &crate::protocol::PlanSegment) -> Result<(), NackReason> {
+    fn plan_segment(&mut self, ps: &PlanSegment) -> Result<(), NackReason> {
         let known =
             ps.plan != NO_PLAN && [self.active_plan(), self.pending_plan()].contains(&ps.plan);
         if !known {
             return Err(NackReason::UnknownPlan);
-        }
-        if self.plans.is_duplicate(ps.plan, ps.index) {
-            return Ok(());
         }
         let seg = Segment::from_wire(ps, &self.cfg.limits).map_err(|e| match e {
             SegmentError::WrongDimensions => NackReason::WrongDimensions,
@@ -293,6 +454,21 @@ impl<
             SegmentError::OutOfOrder => NackReason::OutOfOrder,
             SegmentError::BufferFull => NackReason::BufferFull,
         })?;
+        if let Some(held) = self.plans.find(ps.plan, ps.index) {
+            return if *held == seg {
+                Ok(())
+            } else {
+                Err(NackReason::ConflictingRepeat)
+            };
+        }
+        if let Some(last) = self.plans.last_of(ps.plan) {
+            if ps.index <= last.index {
+                return Err(NackReason::AlreadyFlown);
+            }
+            if last.last {
+                return Err(NackReason::PastLastSegment);
+            }
+        }
         let starts_plan = ps.index == 0 && ps.plan == self.pending_plan();
         if starts_plan && self.last_t.is_some_and(|t| ps.t0_us < t) {
             return Err(NackReason::Stale);
@@ -304,7 +480,7 @@ impl<
     }
 
     fn fault(&mut self, t_us: u32, code: FaultCode, out: &mut Outbox) {
-        let _ = out.push(Message::Fault(Fault { t_us, code }));
+        self.send(out, Message::Fault(Fault { t_us, code }));
     }
 
     fn measurement(&self, m: &Measurement) -> Option<(OutputState<T, M>, SVector<T, M>)> {
@@ -323,21 +499,26 @@ impl<
 
     /// Switches to the pending plan when its first knot's time has come (module docs).
     fn try_switch(&mut self, t: u32, x: &OutputState<T, M>, out: &mut Outbox) {
-        let Some(p) = self.pending else {
-            return;
-        };
-        let Some(start) = self.plans.first_of(p.id).map(|s| s.t0_us) else {
+        let Some(start) = self
+            .pending_plan
+            .as_ref()
+            .and_then(|p| self.plans.first_of(p.id))
+            .map(|s| s.t0_us)
+        else {
             return;
         };
         if t < start {
             return;
         }
+        let Some(p) = self.pending_plan.take() else {
+            return;
+        };
         let verdict = match self.plans.sample(p.id, t) {
-            _ if !self.smid.theta().is_subset_of(&p.unc.theta) => {
+            _ if !self.theta().is_subset_of(&p.unc.theta) => {
                 Err(NackReason::ModelExcludesIdentifiedSet)
             }
             Some(r) => {
-                let rep = monitor(x, &r.reference, &p.tube0, self.cfg.gains.lambda());
+                let rep = crate::tube::monitor(x, &r.reference, &p.tube0, self.cfg.gains.lambda());
                 if rep.outputs.iter().all(|o| o.in_layer && o.error_in_tube) {
                     Ok(())
                 } else {
@@ -346,85 +527,34 @@ impl<
             }
             None => Err(NackReason::TubeCheckFailed),
         };
-        self.pending = None;
         match verdict {
             Ok(()) => {
+                self.tracker = Some(Tracker::new(self.cfg.gains, p.tube0));
                 if let Some(old) = self.active.replace(p) {
                     self.plans.drop_plan(old.id);
                 }
-                self.tube = Some(p.tube0);
             }
             Err(reason) => {
                 self.plans.drop_plan(p.id);
                 let nack = self.ack(p.seq, Err(reason));
-                let _ = out.push(nack);
+                self.send(out, nack);
             }
         }
     }
 
-    fn identify(&mut self, t: u32, x: &OutputState<T, M>, accel: &SVector<T, M>, out: &mut Outbox) {
-        let every = u32::from(self.cfg.smid_sample_every);
-        if every == 0 || !self.steps.is_multiple_of(every) {
-            return;
-        }
-        let sample = Sample {
-            x: *x,
-            u: self.u_prev,
-            accel: *accel,
-        };
-        if self
-            .smid
-            .push(&self.model, &self.cfg.prior, &sample)
-            .is_err()
-        {
-            return;
-        }
-        self.smid_samples = self.smid_samples.wrapping_add(1);
-        if !self
-            .smid_samples
-            .is_multiple_of(u32::from(self.cfg.smid_update_every.max(1)))
-        {
-            return;
-        }
-        match self.smid.update().status {
-            SmidStatus::Inconsistent => {
-                self.faults.smid_inconsistent = self.faults.smid_inconsistent.saturating_add(1);
-                self.fault(t, FaultCode::SmidInconsistent, out);
-            }
-            SmidStatus::Updated { shrunk: true } => {
-                let now = self.smid.theta().width();
-                let then = self.reported.width();
-                let keep = T::one() - self.cfg.report_fraction;
-                let enough = now
-                    .iter()
-                    .zip(then.iter())
-                    .any(|(n, w)| *w > T::zero() && *n <= keep * *w);
-                if enough {
-                    self.reported = *self.smid.theta();
-                    let _ = out.push(Message::ParameterBounds(ParameterBounds {
-                        t_us: t,
-                        theta_lo: wire(self.reported.lo()),
-                        theta_hi: wire(self.reported.hi()),
-                        updates: self.smid.updates(),
-                    }));
-                }
-            }
-            _ => {}
-        }
-    }
-
-    /// One control step (module docs). The Command is always the first message in `out`.
-    fn step(&mut self, m: &Measurement, out: &mut Outbox) {
-        // The Command goes first: reserve its slot, fill it in once `u` is known (one
-        // outbox on the stack, not two).
+    /// The command phase of a period (module docs): the Command is always `out`'s first
+    /// message.
+    fn command_phase(&mut self, m: &Measurement, out: &mut Outbox) {
         let first = out.len();
-        let _ = out.push(Message::Command(Command {
-            t_us: m.t_us,
-            u: wire(&self.u_prev),
-            mode: self.mode,
-        }));
-        let u = self.control(m, out);
-        self.u_prev = u;
+        self.send(
+            out,
+            Message::Command(Command {
+                t_us: m.t_us,
+                u: wire(&self.u_prev),
+                mode: self.mode,
+            }),
+        );
+        let u = self.command(m, out);
         if let Some(slot) = out.get_mut(first) {
             *slot = Message::Command(Command {
                 t_us: m.t_us,
@@ -432,12 +562,14 @@ impl<
                 mode: self.mode,
             });
         }
+        self.u_prev = u;
     }
 
-    fn control(&mut self, m: &Measurement, out: &mut Outbox) -> SVector<T, M> {
+    fn command(&mut self, m: &Measurement, out: &mut Outbox) -> SVector<T, M> {
         let t = m.t_us;
+        self.period = None;
         let Some((x, accel)) = self.measurement(m) else {
-            self.faults.measurements_rejected = self.faults.measurements_rejected.saturating_add(1);
+            bump(&mut self.faults.measurements_rejected);
             self.fault(t, FaultCode::MeasurementRejected, out);
             return self.u_prev;
         };
@@ -448,23 +580,31 @@ impl<
             self.link_lost = true;
             self.fault(t, FaultCode::LinkLost, out);
         }
-        self.identify(t, &x, &accel, out);
         self.steps = self.steps.wrapping_add(1);
-        let (Some(plan), Some(tube)) = (self.active, self.tube) else {
+        let mut pending = Pending {
+            t_us: t,
+            x,
+            accel,
+            u_applied: self.u_prev,
+            flown: None,
+        };
+        let (Some(plan), Some(tracker)) = (self.active.as_ref(), self.tracker) else {
             self.mode = NodeMode::Idle;
+            self.period = Some(pending);
             return SVector::zeros();
         };
-        self.plans.consume(plan.id, t);
+        let (id, unc) = (plan.id, plan.unc);
+        self.plans.consume(id, t);
         let t1 = t.saturating_add(self.cfg.control_period_us);
-        let (Some(r), Some((bounds, alpha_min))) = (
-            self.plans.sample(plan.id, t),
-            self.plans.bounds_over(plan.id, t, t1),
-        ) else {
+        let (Some(r), Some((bounds, alpha_min))) =
+            (self.plans.sample(id, t), self.plans.bounds_over(id, t, t1))
+        else {
             self.fault(t, FaultCode::ControllerError, out);
+            self.period = Some(pending);
             return self.u_prev;
         };
         if r.holding {
-            self.faults.holding_periods = self.faults.holding_periods.saturating_add(1);
+            bump(&mut self.faults.holding_periods);
             if self.mode != NodeMode::Holding {
                 self.fault(t, FaultCode::PlanExhausted, out);
             }
@@ -474,60 +614,128 @@ impl<
         } else {
             NodeMode::Tracking
         };
-        let lambda = *self.cfg.gains.lambda();
-        let rep = monitor(&x, &r.reference, &tube, &lambda);
-        let inside = rep.outputs.iter().all(|o| o.in_layer && o.error_in_tube);
-        if !inside {
-            self.faults.tube_exits = self.faults.tube_exits.saturating_add(1);
-            if self.inside {
-                self.fault(t, FaultCode::TubeExit, out);
-            }
-        }
-        self.inside = inside;
-        let h = T::lit(f64::from(self.cfg.control_period_us) * 1e-6);
-        let command = self.controller.command(
-            &self.model,
-            &plan.unc,
-            &x,
-            &r.reference,
-            tube.phi(),
-            &r.alpha,
-        );
-        let forcing = forcing_bound(&self.model, &plan.unc, &self.cfg.gains, &bounds);
-        let next = tube.propagate(h, &alpha_min, &alpha_min, &forcing, &lambda);
-        let u = match (command, next) {
-            (Ok(c), Ok(next)) => {
-                self.tube = Some(next);
+        let period = PeriodReference {
+            reference: r.reference,
+            alpha: r.alpha,
+            bounds,
+            alpha_min,
+        };
+        match tracker.command(&self.model, &unc, &x, &period) {
+            Ok(c) => {
+                pending.flown = Some((period, c));
+                self.period = Some(pending);
                 c.u
             }
-            _ => {
+            Err(_) => {
                 self.fault(t, FaultCode::ControllerError, out);
+                self.period = Some(pending);
                 self.u_prev
             }
+        }
+    }
+
+    /// The rest of the period whose Command was just sent (module docs): monitor and tube
+    /// step, telemetry, the SMID sample. Does nothing when no measurement was taken.
+    pub fn finish_period(&mut self, out: &mut Outbox) {
+        let Some(p) = self.period.take() else {
+            return;
         };
-        let every = u32::from(self.cfg.telemetry_every);
-        if every > 0 && self.steps.is_multiple_of(every) {
-            let mut in_tube = 0u8;
-            for (i, o) in rep.outputs.iter().enumerate().take(8) {
-                if o.in_layer && o.error_in_tube {
-                    in_tube |= 1 << i;
+        let t = p.t_us;
+        if let (Some((period, command)), Some(plan)) = (p.flown, self.active.as_ref()) {
+            let (id, unc) = (plan.id, plan.unc);
+            let h = T::lit(f64::from(self.cfg.control_period_us) * 1e-6);
+            let tube_now = self.tracker.as_ref().map(|tr| *tr.tube());
+            let step = self
+                .tracker
+                .as_mut()
+                .map(|tr| tr.advance(&self.model, &unc, &p.x, &period, &command, h));
+            match step {
+                Some(Ok(rep)) => {
+                    if rep.excess.iter().any(|e| *e > T::zero()) {
+                        bump(&mut self.faults.held_excess_periods);
+                    }
+                    let inside = rep
+                        .monitor
+                        .outputs
+                        .iter()
+                        .all(|o| o.in_layer && o.error_in_tube);
+                    if !inside {
+                        bump(&mut self.faults.tube_exits);
+                        if self.inside {
+                            self.fault(t, FaultCode::TubeExit, out);
+                        }
+                    }
+                    self.inside = inside;
+                    let every = u32::from(self.cfg.telemetry_every);
+                    if let Some(tube) =
+                        tube_now.filter(|_| every > 0 && self.steps.is_multiple_of(every))
+                    {
+                        let mut in_tube = 0u8;
+                        for (i, o) in rep.monitor.outputs.iter().enumerate().take(8) {
+                            if o.in_layer && o.error_in_tube {
+                                in_tube |= 1 << i;
+                            }
+                        }
+                        let tel = Telemetry {
+                            t_us: t,
+                            plan: id,
+                            s: wire(&command.s),
+                            phi: wire(tube.phi()),
+                            omega: wire(tube.omega()),
+                            in_tube,
+                            buffered: u8::try_from(self.plans.len()).unwrap_or(u8::MAX),
+                            faults: self.faults,
+                        };
+                        self.last_telemetry = Some(tel.clone());
+                        self.send(out, Message::Telemetry(tel));
+                    }
+                }
+                _ => self.fault(t, FaultCode::ControllerError, out),
+            }
+        }
+        let sample = Sample {
+            x: p.x,
+            u: p.u_applied,
+            accel: p.accel,
+        };
+        let prior = self.cfg.prior;
+        let _ = self.identifier.sample(&self.model, &prior, &sample);
+        self.faults.smid_samples_dropped = self.identifier.smid().samples_dropped();
+    }
+
+    /// The period's identification work (module docs): at most the configured budget of
+    /// SMID update work; reports the box when it has shrunk enough. Returns the report of an
+    /// update that completed in this call.
+    pub fn identify(&mut self, out: &mut Outbox) -> Option<crate::smid::SmidReport> {
+        let report = self.identifier.work()?;
+        let t = self.last_t.unwrap_or(0);
+        match report.status {
+            SmidStatus::Inconsistent => {
+                bump(&mut self.faults.smid_inconsistent);
+                self.fault(t, FaultCode::SmidInconsistent, out);
+            }
+            SmidStatus::Updated { shrunk: true } | SmidStatus::SolverLimit => {
+                let now = self.theta().width();
+                let then = self.reported.width();
+                let keep = T::one() - self.cfg.report_fraction;
+                let enough = now
+                    .iter()
+                    .zip(then.iter())
+                    .any(|(n, w)| *w > T::zero() && *n <= keep * *w);
+                if enough {
+                    self.reported = *self.theta();
+                    let msg = Message::ParameterBounds(ParameterBounds {
+                        t_us: t,
+                        theta_lo: wire(self.reported.lo()),
+                        theta_hi: wire(self.reported.hi()),
+                        updates: self.smid_updates(),
+                    });
+                    self.send(out, msg);
                 }
             }
-            let s = crate::boundary_layer::sliding_variable(&x, &r.reference, &lambda);
-            let tel = Telemetry {
-                t_us: t,
-                plan: plan.id,
-                s: wire(&s),
-                phi: wire(tube.phi()),
-                omega: wire(tube.omega()),
-                in_tube,
-                buffered: u8::try_from(self.plans.len()).unwrap_or(u8::MAX),
-                faults: self.faults,
-            };
-            self.last_telemetry = Some(tel.clone());
-            let _ = out.push(Message::Telemetry(tel));
+            _ => {}
         }
-        u
+        Some(report)
     }
 }
 
@@ -588,8 +796,32 @@ impl<
     pub fn rx_stats(&self) -> (crate::protocol::RxStats, crate::protocol::RxStats) {
         (*self.host_rx.stats(), *self.bus_rx.stats())
     }
+
+    /// Encodes `out` and hands each frame to `tx` with its channel (Commands on the bus).
+    fn transmit(&mut self, out: &Outbox, tx: &mut impl FnMut(Channel, &[u8])) {
+        for msg in out {
+            let ch = if matches!(msg, Message::Command(_)) {
+                Channel::Bus
+            } else {
+                Channel::Host
+            };
+            let seq = match ch {
+                Channel::Host => &mut self.host_seq,
+                Channel::Bus => &mut self.bus_seq,
+            };
+            let mut buf = [0u8; crate::protocol::MAX_FRAME];
+            if let Ok(n) = crate::protocol::encode_frame(*seq, msg, &mut buf) {
+                *seq = seq.wrapping_add(1);
+                if let Some(bytes) = buf.get(..n) {
+                    tx(ch, bytes);
+                }
+            }
+        }
+    }
+
     /// Takes bytes from `channel`; `inspect` sees every accepted frame; replies are encoded
-    /// and handed to `tx` with the channel they go out on.
+    /// and handed to `tx` with the channel they go out on. A Measurement's Command is sent
+    /// before the rest of its period runs ([`Node::finish_period`]).
     pub fn receive(
         &mut self,
         channel: Channel,
@@ -616,25 +848,21 @@ impl<
             };
             inspect(&frame);
             let mut out = Outbox::new();
-            self.node.handle(&frame, &mut out);
-            for msg in &out {
-                let ch = if matches!(msg, Message::Command(_)) {
-                    Channel::Bus
-                } else {
-                    Channel::Host
-                };
-                let seq = match ch {
-                    Channel::Host => &mut self.host_seq,
-                    Channel::Bus => &mut self.bus_seq,
-                };
-                let mut buf = [0u8; crate::protocol::MAX_FRAME];
-                if let Ok(n) = crate::protocol::encode_frame(*seq, msg, &mut buf) {
-                    *seq = seq.wrapping_add(1);
-                    if let Some(bytes) = buf.get(..n) {
-                        tx(ch, bytes);
-                    }
-                }
-            }
+            self.node.handle(channel, &frame, &mut out);
+            self.transmit(&out, &mut tx);
+            out.clear();
+            self.node.finish_period(&mut out);
+            self.transmit(&out, &mut tx);
         }
+    }
+
+    /// The period's background work after its frames: the node's identification
+    /// ([`Node::identify`]); replies go to `tx` (on the host link). Returns the report of an
+    /// SMID update that completed.
+    pub fn idle(&mut self, mut tx: impl FnMut(Channel, &[u8])) -> Option<crate::smid::SmidReport> {
+        let mut out = Outbox::new();
+        let report = self.node.identify(&mut out);
+        self.transmit(&out, &mut tx);
+        report
     }
 }

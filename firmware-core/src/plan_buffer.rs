@@ -189,11 +189,14 @@ impl<T: Real, const M: usize> Segment<T, M> {
         let (k, tau) = self.locate(t_us);
         self.eval(k, tau).map(|(r, a, _)| (r, a))
     }
-    /// Bounds of the reference over `[a, b] ⊆` this segment, and the least `α` there.
+    /// Bounds of the reference over `[a, b] ⊆` this segment, and the least `α` there; the
+    /// acceleration's change is measured from `base` (`ÿ*` at the start of the step; `ÿ*` is
+    /// linear on each interval, so its endpoints give the change exactly).
     fn bounds_within(
         &self,
         a_us: u32,
         b_us: u32,
+        base: &SVector<T, M>,
     ) -> Option<(ReferenceBounds<T, M>, SVector<T, M>)> {
         let mut acc: Option<(ReferenceBounds<T, M>, SVector<T, M>)> = None;
         let mut t = a_us;
@@ -208,7 +211,8 @@ impl<T: Real, const M: usize> Segment<T, M> {
             let (r0, al0, jerk) = self.eval(k, tau0)?;
             let (r1, al1, _) = self.eval(k, tau1.min(T::one()))?;
             let h = T::lit(f64::from(piece_end.saturating_sub(t)) * 1e-6);
-            let b = ReferenceBounds::over_step(&r0, &r1, h, &jerk.abs()).ok()?;
+            let mut b = ReferenceBounds::over_step(&r0, &r1, h, &jerk.abs()).ok()?;
+            b.yddot_change = (r0.yddot - base).abs().sup(&(r1.yddot - base).abs());
             let amin = al0.zip_map(&al1, |p, q| p.min(q));
             acc = Some(match acc {
                 None => (b, amin),
@@ -268,6 +272,12 @@ impl<T: Real, const M: usize, const S: usize> PlanBuffer<T, M, S> {
     /// The first stored segment of `plan`.
     pub fn first_of(&self, plan: u16) -> Option<&Segment<T, M>> {
         self.segments.iter().find(|s| s.plan == plan)
+    }
+    /// Segment `index` of `plan`, when stored.
+    pub fn find(&self, plan: u16, index: u16) -> Option<&Segment<T, M>> {
+        self.segments
+            .iter()
+            .find(|s| s.plan == plan && s.index == index)
     }
     /// Whether segment `index` of `plan` is stored or was consumed (a duplicate).
     pub fn is_duplicate(&self, plan: u16, index: u16) -> bool {
@@ -346,7 +356,8 @@ impl<T: Real, const M: usize, const S: usize> PlanBuffer<T, M, S> {
         })
     }
     /// Sound bounds of `plan`'s reference over `[a, b]` and the least `α` there (including the
-    /// hold past the buffered end).
+    /// hold past the buffered end); `yddot_change` is measured from `ÿ*(a)` as
+    /// [`PlanBuffer::sample`] gives it.
     pub fn bounds_over(
         &self,
         plan: u16,
@@ -361,6 +372,7 @@ impl<T: Real, const M: usize, const S: usize> PlanBuffer<T, M, S> {
                 Some((b, a)) => (b.join(&piece.0), a.zip_map(&piece.1, |p, q| p.min(q))),
             })
         };
+        let base = self.sample(plan, a_us)?.reference.yddot;
         let mut t = a_us;
         loop {
             let seg = self
@@ -370,10 +382,12 @@ impl<T: Real, const M: usize, const S: usize> PlanBuffer<T, M, S> {
             let Some(seg) = seg else {
                 // Past the buffered end: the hold of the last knot.
                 let hold = self.sample(plan, b_us)?;
-                return join(acc, (ReferenceBounds::at(&hold.reference), hold.alpha));
+                let mut at = ReferenceBounds::at(&hold.reference);
+                at.yddot_change = (hold.reference.yddot - base).abs();
+                return join(acc, (at, hold.alpha));
             };
             let end = seg.end_us()?.min(b_us);
-            acc = join(acc, seg.bounds_within(t, end)?);
+            acc = join(acc, seg.bounds_within(t, end, &base)?);
             if end >= b_us {
                 return acc;
             }

@@ -10,6 +10,10 @@ use crate::tube::BandwidthLimits;
 use crate::{InputError, Real};
 use nalgebra::SVector;
 
+/// Units of SMID update work per control period in both presets (one LP pivot or LP start
+/// each; `harness measure-firmware` measures what the worst period then costs).
+pub const SMID_BUDGET: u16 = 12;
+
 fn v<T: Real, const N: usize>(x: f64) -> SVector<T, N> {
     SVector::repeat(T::lit(x))
 }
@@ -29,6 +33,7 @@ pub fn drag3d_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 3, 1>, InputEr
         control_period_us: 2000,
         smid_sample_every: 5,
         smid_update_every: 4,
+        smid_budget: SMID_BUDGET,
         report_fraction: T::lit(0.3),
         telemetry_every: 25,
         link_timeout_us: 2_000_000,
@@ -55,6 +60,7 @@ pub fn wing_rock_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 1, 4>, Inpu
         control_period_us: 1000,
         smid_sample_every: 10,
         smid_update_every: 4,
+        smid_budget: SMID_BUDGET,
         report_fraction: T::lit(0.3),
         telemetry_every: 50,
         link_timeout_us: 2_000_000,

@@ -21,7 +21,9 @@ use heapless::Vec;
 use serde::{Deserialize, Serialize};
 
 /// Protocol version carried in every frame; a frame with another version is rejected.
-pub const PROTOCOL_VERSION: u8 = 1;
+/// Version 2: strict channels, honest repeats, the configuration query, the longer
+/// [`FaultCounters`].
+pub const PROTOCOL_VERSION: u8 = 2;
 /// Largest number of outputs a message carries.
 pub const MAX_OUTPUTS: usize = 3;
 /// Largest number of parameters a message carries.
@@ -157,7 +159,7 @@ pub struct Command {
     pub mode: NodeMode,
 }
 
-/// Fault counters of the node (monotone).
+/// Fault counters of the node (monotone, saturating).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FaultCounters {
     /// Measurements rejected (non-finite, implausible, time not increasing, wrong length).
@@ -166,12 +168,27 @@ pub struct FaultCounters {
     pub tube_exits: u32,
     /// SMID updates that proved the window inconsistent with `D`, `N` (box kept).
     pub smid_inconsistent: u32,
-    /// Plan segments and model updates rejected (each answered by a [`Nack`]).
+    /// Final refusals of a ModelUpdate or PlanSegment, and plans dropped at their switch
+    /// (each answered by a [`Nack`] whose reason is not transient).
     pub plans_rejected: u32,
-    /// Frames the node's receiver dropped (all causes).
+    /// Transient Nacks (`UnknownPlan`, `OutOfOrder`, `BufferFull`: resend later).
+    pub transient_nacks: u32,
+    /// Frames the node's two receivers dropped (all causes of [`RxStats`]).
     pub frames_rejected: u32,
+    /// Frames on the bus that are not a Measurement (dropped, no reply, no state change).
+    pub bus_frames_refused: u32,
+    /// Host-link frames refused: a Measurement, a message the node never takes, a Hello for
+    /// another model (each Nacked, no state change).
+    pub host_frames_refused: u32,
     /// Control periods spent holding the last reference.
     pub holding_periods: u32,
+    /// SMID samples dropped because the queue waiting for a running update was full.
+    pub smid_samples_dropped: u32,
+    /// Control periods whose tube step needed the held-command excess (an aggressive plan:
+    /// the tube grew to stay sound).
+    pub held_excess_periods: u32,
+    /// Replies dropped because the outbox was full (zero by construction; counted if not).
+    pub messages_dropped: u32,
 }
 
 /// Periodic state report (node → host).
@@ -238,6 +255,27 @@ pub enum NackReason {
     ModelExcludesIdentifiedSet,
     /// The message is one the node does not accept (e.g. a Command).
     Unexpected,
+    /// A Measurement on the host link (measurements belong to the bus).
+    WrongChannel,
+    /// A repeat of a ModelUpdate or PlanSegment the node holds, with different content.
+    ConflictingRepeat,
+    /// A segment of the plan in flight that was already flown (the node cannot compare it).
+    AlreadyFlown,
+    /// A segment after the one marked `last`.
+    PastLastSegment,
+    /// A Hello announcing another model, or other output or parameter counts.
+    ModelMismatch,
+}
+
+impl NackReason {
+    /// `true` for the reasons that invite a resend later (`UnknownPlan`, `OutOfOrder`,
+    /// `BufferFull`); every other reason is final.
+    pub fn is_transient(self) -> bool {
+        matches!(
+            self,
+            NackReason::UnknownPlan | NackReason::OutOfOrder | NackReason::BufferFull
+        )
+    }
 }
 
 /// Negative acknowledgement of the frame with sequence number `seq`.
@@ -275,6 +313,67 @@ pub struct Fault {
     pub code: FaultCode,
 }
 
+/// The host asks for the node's configuration (answered by a [`ConfigReport`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ConfigRequest;
+
+/// The node's configuration and identification state, as it runs (node → host).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ConfigReport {
+    /// Model structure.
+    pub model: ModelKind,
+    /// Outputs `m`.
+    pub outputs: u8,
+    /// Parameters `p`.
+    pub params: u8,
+    /// Plan segments the node can buffer.
+    pub segment_capacity: u8,
+    /// Control period (µs).
+    pub control_period_us: u32,
+    /// LinkLost after this long without a host frame (µs).
+    pub link_timeout_us: u32,
+    /// Telemetry every this many control periods (0: never).
+    pub telemetry_every: u16,
+    /// SMID samples every this many control periods (0: no SMID).
+    pub smid_sample_every: u16,
+    /// SMID updates every this many samples.
+    pub smid_update_every: u16,
+    /// Units of SMID update work per control period.
+    pub smid_budget: u16,
+    /// ParameterBounds when a width has dropped to `1 − f` of its last reported value.
+    pub report_fraction: f32,
+    /// `α_lo`.
+    pub alpha_lo: f32,
+    /// `α_hi`.
+    pub alpha_hi: f32,
+    /// `v_max` of `α`.
+    pub alpha_rate_max: f32,
+    /// `λ`.
+    pub lambda: Outputs,
+    /// `η`.
+    pub eta: Outputs,
+    /// Disturbance bound `D`.
+    pub disturbance: Outputs,
+    /// Accelerometer noise bound `N`.
+    pub noise: Outputs,
+    /// Plausibility limit of `|y|`.
+    pub y_max: Outputs,
+    /// Plausibility limit of `|ẏ|`.
+    pub ydot_max: Outputs,
+    /// Plausibility limit of `|a|`.
+    pub accel_max: Outputs,
+    /// The prior box `Θ⁰`.
+    pub prior_lo: Params,
+    /// See `prior_lo`.
+    pub prior_hi: Params,
+    /// The identified box now.
+    pub theta_lo: Params,
+    /// See `theta_lo`.
+    pub theta_hi: Params,
+    /// SMID updates so far.
+    pub smid_updates: u32,
+}
+
 /// Every message on the wire; the postcard tag is the variant's position (0 = Hello).
 // No heap to box the large variant in: a Message is a fixed-size value (about 300 bytes).
 #[allow(clippy::large_enum_variant)]
@@ -300,10 +399,14 @@ pub enum Message {
     Nack(Nack),
     /// 9: fault report.
     Fault(Fault),
+    /// 10: configuration query.
+    ConfigRequest(ConfigRequest),
+    /// 11: configuration report.
+    ConfigReport(ConfigReport),
 }
 
 /// Number of message tags (`0..MESSAGE_TAGS`).
-pub const MESSAGE_TAGS: u8 = 10;
+pub const MESSAGE_TAGS: u8 = 12;
 
 /// A decoded frame.
 #[derive(Clone, Debug, PartialEq)]

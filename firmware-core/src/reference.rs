@@ -43,8 +43,10 @@ impl<T: Real, const M: usize> Reference<T, M> {
     }
 }
 
-/// Element-wise magnitude bounds of a reference over an interval:
-/// `|y*(t)| ≤ y_abs`, `|ẏ*(t)| ≤ ydot_abs`, `|ÿ*(t)| ≤ yddot_abs` for every `t` in it.
+/// Element-wise magnitude bounds of a reference over an interval `[t_a, t_b]`:
+/// `|y*(t)| ≤ y_abs`, `|ẏ*(t)| ≤ ydot_abs`, `|ÿ*(t)| ≤ yddot_abs` and
+/// `|ÿ*(t) − ÿ*(t_a)| ≤ yddot_change` for every `t` in it (the last is how far the reference
+/// acceleration drifts from its value at the start of a held control period, SPEC §3).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReferenceBounds<T: Real, const M: usize> {
     /// Bound of `|y*|`.
@@ -53,6 +55,8 @@ pub struct ReferenceBounds<T: Real, const M: usize> {
     pub ydot_abs: SVector<T, M>,
     /// Bound of `|ÿ*|`.
     pub yddot_abs: SVector<T, M>,
+    /// Bound of `|ÿ*(t) − ÿ*(t_a)|`.
+    pub yddot_change: SVector<T, M>,
 }
 
 impl<T: Real, const M: usize> ReferenceBounds<T, M> {
@@ -63,7 +67,7 @@ impl<T: Real, const M: usize> ReferenceBounds<T, M> {
     ///
     /// ```text
     /// |ÿ*| ≤ max(|ÿ*_k|, |ÿ*_k+1|) + J h/2,   |ẏ*| ≤ max(|ẏ*_k|, |ẏ*_k+1|) + (h/2) sup|ÿ*|,
-    /// |y*| ≤ max(|y*_k|, |y*_k+1|) + (h/2) sup|ẏ*|.
+    /// |y*| ≤ max(|y*_k|, |y*_k+1|) + (h/2) sup|ẏ*|,   |ÿ*(t) − ÿ*_k| ≤ J h.
     /// ```
     pub fn over_step(
         start: &Reference<T, M>,
@@ -84,15 +88,18 @@ impl<T: Real, const M: usize> ReferenceBounds<T, M> {
             y_abs,
             ydot_abs,
             yddot_abs,
+            yddot_change: jerk_abs * h,
         })
     }
-    /// The element-wise larger of two boxes: a bound over the union of their intervals.
+    /// The element-wise larger of two boxes: a bound over the union of their intervals (the
+    /// changes must be measured from the same start).
     pub fn join(&self, other: &Self) -> Self {
         let max = |a: &SVector<T, M>, b: &SVector<T, M>| a.zip_map(b, |p, q| p.max(q));
         Self {
             y_abs: max(&self.y_abs, &other.y_abs),
             ydot_abs: max(&self.ydot_abs, &other.ydot_abs),
             yddot_abs: max(&self.yddot_abs, &other.yddot_abs),
+            yddot_change: max(&self.yddot_change, &other.yddot_change),
         }
     }
     /// The degenerate bound of a single instant (used when `h = 0`).
@@ -101,6 +108,7 @@ impl<T: Real, const M: usize> ReferenceBounds<T, M> {
             y_abs: sample.y.abs(),
             ydot_abs: sample.ydot.abs(),
             yddot_abs: sample.yddot.abs(),
+            yddot_change: SVector::zeros(),
         }
     }
 }

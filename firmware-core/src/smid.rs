@@ -682,6 +682,89 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
     }
 }
 
+/// When an [`Identifier`] samples and updates (all counts in control periods or samples).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Schedule {
+    /// A sample every this many control periods (0: no identification).
+    pub sample_every: u16,
+    /// An update job begins every this many samples.
+    pub update_every: u16,
+    /// Units of update work per control period ([`Smid::step`]; at least 1).
+    pub budget: u16,
+}
+
+/// SMID on a control loop's schedule: the node's identification, and the harness closed
+/// loop's, so both run the same composition. Once per period, after the command:
+/// [`Identifier::sample`] then [`Identifier::work`].
+#[derive(Clone, Debug)]
+pub struct Identifier<T: Real, const M: usize, const P: usize, const W: usize> {
+    smid: Smid<T, M, P, W>,
+    schedule: Schedule,
+    periods: u32,
+    samples: u32,
+    due: bool,
+}
+
+impl<T: Real, const M: usize, const P: usize, const W: usize> Identifier<T, M, P, W> {
+    /// Identification from `smid` on `schedule`.
+    pub fn new(smid: Smid<T, M, P, W>, schedule: Schedule) -> Self {
+        Self {
+            smid,
+            schedule,
+            periods: 0,
+            samples: 0,
+            due: false,
+        }
+    }
+    /// The SMID state (box, window, counters).
+    pub fn smid(&self) -> &Smid<T, M, P, W> {
+        &self.smid
+    }
+    /// The schedule.
+    pub fn schedule(&self) -> &Schedule {
+        &self.schedule
+    }
+    /// This period's sample `(x_k, u_{k−1}, a_k)`, taken when the schedule says so (the input
+    /// is the one applied when `a_k` was measured: under zero-order hold, the previous
+    /// command). A non-finite sample is refused with the error and changes nothing.
+    pub fn sample(
+        &mut self,
+        model: &impl Model<T, M, P>,
+        unc: &Uncertainty<T, M, P>,
+        sample: &Sample<T, M>,
+    ) -> Result<(), InputError> {
+        let every = u32::from(self.schedule.sample_every);
+        let period = self.periods;
+        self.periods = self.periods.wrapping_add(1);
+        if every == 0 || !period.is_multiple_of(every) {
+            return Ok(());
+        }
+        self.smid.push(model, unc, sample)?;
+        self.samples = self.samples.wrapping_add(1);
+        if self
+            .samples
+            .is_multiple_of(u32::from(self.schedule.update_every.max(1)))
+        {
+            self.due = true;
+        }
+        Ok(())
+    }
+    /// This period's update work: begins a due update (when none runs) and continues a running
+    /// one by the schedule's budget; the report when an update completes.
+    pub fn work(&mut self) -> Option<SmidReport> {
+        if !self.smid.busy() && self.due {
+            self.due = false;
+            if let Some(report) = self.smid.begin_update() {
+                return Some(report);
+            }
+        }
+        if !self.smid.busy() {
+            return None;
+        }
+        self.smid.step(usize::from(self.schedule.budget.max(1)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

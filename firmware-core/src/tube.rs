@@ -21,8 +21,14 @@
 //! (the `Φ` bound moves monotonically from `Φ_k` towards `w̄/α_min`, so its maximum over
 //! `[0, τ]` is at an end). Each result is rounded up by `(1 + 8u)` (`u` the unit
 //! round-off) so that floating-point evaluation never lands below the exact bound.
+//!
+//! **Held command (sampled data, SPEC §3).** The theorem is continuous-time; the controller
+//! holds `u_k` over the period. [`hold_excess`] bounds how far that lets `ṡ` drift and returns
+//! the excess `E ≥ 0` that the forcing bound must carry, `w̄ + E`, so that the step is sound
+//! for *any* accepted plan: a gentle plan gets `E = 0` (the margin `η` absorbs the drift), an
+//! aggressive one a growing tube instead of a broken one. Its derivation is on the function.
 
-use crate::boundary_layer::{sliding_variable, SlidingGains};
+use crate::boundary_layer::{sliding_variable, ControlOutput, SlidingGains};
 use crate::error::{check_finite, check_nonnegative, check_positive, InputError};
 use crate::model::{Model, OutputState, Uncertainty};
 use crate::reference::{Reference, ReferenceBounds};
@@ -134,6 +140,140 @@ pub fn forcing_bound<T: Real, const M: usize, const P: usize>(
     let f_hat_abs = model.known_part_magnitude_bound(&bounds.y_abs, &bounds.ydot_abs)
         + phi_abs * unc.theta.estimate().abs();
     df + unc.input_gain * (f_hat_abs + bounds.yddot_abs) + unc.disturbance + gains.eta()
+}
+
+/// One held control period as [`hold_excess`] sees it: the state and reference at `t_k`, the
+/// controller's evaluation there, the reference's bounds over `[t_k, t_k + h]` (with the
+/// acceleration's change from `ÿ*(t_k)`), the least bandwidth on the step and `h`.
+#[derive(Clone, Copy, Debug)]
+pub struct HeldStep<'a, T: Real, const M: usize> {
+    /// `x_k` (measured).
+    pub x: &'a OutputState<T, M>,
+    /// `(y*, ẏ*, ÿ*)` at `t_k`.
+    pub reference: &'a Reference<T, M>,
+    /// The controller at `x_k`: `s_k`, `K_k`, `sat(s_k/Φ_k)`, `v_k = B̂u_k`.
+    pub command: &'a ControlOutput<T, M>,
+    /// The reference over the step.
+    pub bounds: &'a ReferenceBounds<T, M>,
+    /// `α_min` over the step.
+    pub alpha_min: &'a SVector<T, M>,
+    /// `h > 0`.
+    pub h: T,
+}
+
+/// Fixed-point rounds of [`hold_excess`]'s drift bound before it must verify.
+const DRIFT_ROUNDS: usize = 6;
+
+/// The sampled-data excess `E ≥ 0` of one step (SPEC §3, "η covers the drift only while the
+/// drift is small"): with `w̄ + E` as the forcing, the exponential step stays sound although
+/// the command is held over `[t_k, t_k + h]`.
+///
+/// **Derivation** (per output, element-wise; SPEC's notation). With `u ≡ u_k`,
+/// `v_k = B̂u_k = −F̂(x_k) + ÿ*_k − λ ė_k − K_k σ_k`, `σ_k = sat(s_k/Φ_k)` and
+/// `B = (I + B̃)B̂`:
+///
+/// ```text
+/// ṡ(t) = F̃(x_k) + B̃ v_k − K_k σ_k + d(t) + δ(t),
+/// δ(t) = [F(x(t)) − F(x_k)] − [ÿ*(t) − ÿ*(t_k)] + λ [ė(t) − ė_k]
+/// ```
+///
+/// (`F̃ = F − F̂`, `|F̃(x_k)| ≤ Δ_F(x_k)`, `|B̃ v_k| ≤ Δ_B |v_k|`). Bounds over the step:
+/// `V = sup|ÿ*(t) − ÿ*_k|` (the plan's, exact for its piecewise-linear `ÿ*`);
+/// `S0 = Δ_F(x_k) + Δ_B|v_k| + K_k|σ_k| + D`, so `|ṡ| ≤ S0 + δ̄`; `ë = ṡ − λė` and
+/// `|ė(t)| ≤ |ė_k| + h Ë` give `Ë = (S0 + δ̄ + λ|ė_k|) / (1 − λh)`; then
+/// `|ÿ| ≤ Ÿ = sup|ÿ*| + Ë`, `|ẏ| ≤ Ẏ = |ẏ_k| + hŸ`, `|y| ≤ Y = |y_k| + hẎ`, and the model's rate
+/// bounds give `Ḟ = |dF0/dt| + |dφ/dt| max|θ|` over that box, so
+///
+/// ```text
+/// δ̄ = h Ḟ + V + λ h Ë.
+/// ```
+///
+/// `δ̄` appears on both sides; it is found by iteration from `δ̄ = V` and accepted only when
+/// the bound it implies is no larger (a super-solution: by continuity the true drift cannot
+/// cross it first), else the step is refused (`OutOfRange("control_period")`: `h` too long
+/// for these dynamics). **The excess.** The state can reach the upper boundary during the step
+/// only if `s_k + h S̄ ≥ Φ_min` (`S̄ = S0 + δ̄`, `Φ_min = min(Φ_k, Φ⁰_{k+1})`, the no-excess
+/// end). At a first touch `s(t') = Φ(t') ≤ min(s_k + hS̄, Φ⁰_max + hE)` (the excess adds at
+/// most `Eτ` to `Φ`), and `ṡ(t') ≤ A = Δ_F(x_k) + Δ_B|v_k| − K_kσ_k + D + δ̄` must not exceed
+/// `Φ̇ = −α_min Φ(t') + w̄ + E`. The least such `E` is
+///
+/// ```text
+/// E↑ = min( [A + α_min (s_k + hS̄) − w̄]⁺ ,  [A + α_min Φ⁰_max − w̄]⁺ / (1 − α_min h) ),
+/// ```
+///
+/// the lower boundary likewise with `σ_k, s_k` negated, and `E = max(E↑, E↓)`. On the boundary
+/// (`σ_k = 1`) `A ≤ Φ̇_k − η + δ̄`, so `E ≈ (δ̄ − η)⁺`: SPEC's "add the excess `(δ̄_k − η)⁺`".
+/// `Ω` needs nothing more: `|ỹ| ≤ Ω` follows from `|s| ≤ Φ` as before. Rejects `h ≤ 0`,
+/// `λh ≥ 1` and non-finite input.
+pub fn hold_excess<T: Real, const M: usize, const P: usize>(
+    model: &impl Model<T, M, P>,
+    unc: &Uncertainty<T, M, P>,
+    gains: &SlidingGains<T, M>,
+    tube: &TubeState<T, M>,
+    step: &HeldStep<'_, T, M>,
+    forcing: &SVector<T, M>,
+) -> Result<SVector<T, M>, InputError> {
+    let h = step.h;
+    check_positive("step", core::iter::once(&h))?;
+    let lambda = gains.lambda();
+    if lambda.iter().any(|l| *l * h >= T::one()) {
+        return Err(InputError::OutOfRange("control_period"));
+    }
+    let (x, r, cmd) = (step.x, step.reference, step.command);
+    let df = crate::model::model_error_bound(model, x, &unc.theta);
+    let gain_term = unc.input_gain * cmd.v.abs();
+    let s0 = df + gain_term + cmd.gain.component_mul(&cmd.saturation.abs()) + unc.disturbance;
+    let edot = (x.ydot - r.ydot).abs();
+    let theta_abs = unc.theta.max_abs();
+    let one = SVector::<T, M>::repeat(T::one());
+    let lh = lambda * h;
+    let drift = |d: &SVector<T, M>| {
+        let e_acc = (s0 + d + lambda.component_mul(&edot)).component_div(&(one - lh));
+        let ydd = step.bounds.yddot_abs + e_acc;
+        let yd = x.ydot.abs() + ydd * h;
+        let y = x.y.abs() + yd * h;
+        let f_rate = model.known_part_rate_bound(&y, &yd, &ydd)
+            + model.regressor_rate_bound(&y, &yd, &ydd) * theta_abs;
+        f_rate * h + step.bounds.yddot_change + lambda.component_mul(&e_acc) * h
+    };
+    // Iterate from the reference's own drift, then accept a super-solution.
+    let mut d = step.bounds.yddot_change;
+    for _ in 0..DRIFT_ROUNDS {
+        d = drift(&d) * T::lit(1.125);
+    }
+    let check = drift(&d);
+    if !check.iter().chain(d.iter()).all(|v| v.is_finite())
+        || check.iter().zip(d.iter()).any(|(c, g)| c > g)
+    {
+        return Err(InputError::OutOfRange("control_period"));
+    }
+    // The no-excess end of the Φ step, for the reach test and Φ⁰_max.
+    let phi_end = tube.propagate(h, step.alpha_min, step.alpha_min, forcing, lambda)?;
+    let phi_min = tube.phi().inf(phi_end.phi());
+    let phi_max = tube.phi().sup(phi_end.phi());
+    let s_bar = s0 + d;
+    let base = df + gain_term + unc.disturbance + d - forcing;
+    let ks = cmd.gain.component_mul(&cmd.saturation);
+    let mut excess = SVector::<T, M>::zeros();
+    for i in 0..M {
+        let g = |v: &SVector<T, M>| v.get(i).copied().unwrap_or_else(T::zero);
+        let (a, s, reach) = (g(step.alpha_min), g(&cmd.s), g(&s_bar) * h);
+        let side = |sign: T| {
+            let s_side = sign * s;
+            if s_side + reach < g(&phi_min) {
+                return T::zero();
+            }
+            let a_side = g(&base) - sign * g(&ks);
+            let near = (a_side + a * (s_side + reach)).max(T::zero());
+            let far = (a_side + a * g(&phi_max)).max(T::zero()) / (T::one() - a * h).max(T::zero());
+            near.min(far)
+        };
+        if let Some(e) = excess.get_mut(i) {
+            *e = side(T::one()).max(side(-T::one()));
+        }
+    }
+    check_finite("hold_excess", excess.iter())?;
+    Ok(excess)
 }
 
 impl<T: Real, const M: usize> TubeState<T, M> {

@@ -199,7 +199,11 @@ pub fn drag_node_on_straight_plan<T: Real>(
         .chain((0..segments).map(|i| Message::PlanSegment(straight_segment(i))));
     for (seq, message) in (0u16..).zip(frames) {
         out.clear();
-        node.handle(&Frame { seq, message }, &mut out);
+        node.handle(
+            crate::node::Channel::Host,
+            &Frame { seq, message },
+            &mut out,
+        );
     }
     Ok(node)
 }

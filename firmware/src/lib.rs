@@ -4,12 +4,18 @@
 //! - [`serve`]: the processor-in-the-loop loop. Per control period the harness sends one
 //!   *exchange* on UART0: `host_len:u16-LE host_bytes bus_len:u16-LE bus_bytes` — the
 //!   bytes the host link and the sensor bus would carry (frames of `docs/wire-format.md`).
-//!   The node takes the host bytes, then the bus bytes, exactly as the harness's
-//!   in-process link does, and answers each frame it sends with a channel tag (`0x01` host
-//!   link, `0x02` bus) followed by the frame, then `0xFF` (end of exchange). On hardware the
-//!   two channels would be two peripherals; the envelope only multiplexes them onto QEMU's
-//!   one socket deterministically, so a run is lock-step in the plant's time.
-//! - `0xFFFF` as the host length queries the stack high-water mark (painted at boot).
+//!   The node takes the host bytes, then the bus bytes, then does the period's background
+//!   work (identification), exactly as the harness's in-process link does, and answers each
+//!   frame it sends with a channel tag (`0x01` host link, `0x02` bus) followed by the frame,
+//!   then a timing record `0x04 work:u32 command:u32 identify:u32 flags:u8` (all LE, SysTick
+//!   ticks of the core clock: `work` all processing of the exchange, UART waits excluded;
+//!   `command` from the last byte of a bus Measurement frame to its Command frame encoded;
+//!   `identify` the background work; `flags` bit 0 an SMID update completed, bit 1 one is
+//!   still running), then `0xFF` (end of exchange). On hardware the two channels would be
+//!   two peripherals; the envelope only multiplexes them onto QEMU's one socket
+//!   deterministically, so a run is lock-step in the plant's time.
+//! - `0xFFFF` as the host length queries the stack high-water mark (painted at boot):
+//!   answered `0x03 stack:u32-LE 0xFF`.
 //! - The panic handler executes `udf` (a fault). No panic is reachable: the release ELF
 //!   contains no `core::panicking` code (checked by `harness measure-firmware`).
 //!
@@ -122,9 +128,29 @@ pub fn stack_of(f: impl FnOnce()) -> u32 {
     sp.saturating_sub(lowest_touched())
 }
 
+/// SysTick's current value (counts down; 24 bits).
+fn ticks() -> u32 {
+    cortex_m::peripheral::SYST::get_current()
+}
+
+/// Ticks from `since` to now (SysTick counts down and wraps at 2²⁴).
+fn elapsed(since: u32) -> u32 {
+    since.wrapping_sub(ticks()) & 0x00FF_FFFF
+}
+
+/// Starts SysTick from the core clock, free running (no interrupt): the node's own clock for
+/// the timing record of every exchange (cycles on hardware, instructions / 40 under QEMU with
+/// `-icount shift=0`).
+pub fn start_cycle_counter(syst: &mut cortex_m::peripheral::SYST) {
+    syst.set_clock_source(cortex_m::peripheral::syst::SystClkSource::Core);
+    syst.set_reload(0x00FF_FFFF);
+    syst.clear_current();
+    syst.enable_counter();
+}
+
 /// Serves exchanges forever (module docs). An exchange whose host length is `0xFFFF`
 /// is a query instead: the node answers `0x03`, its stack high-water mark as `u32-LE`, and
-/// `0xFF`.
+/// `0xFF`. Every other exchange ends with the timing record `0x04`, then `0xFF` (module docs).
 pub fn serve<
     T: Real,
     Mo: Model<T, M, P>,
@@ -137,34 +163,57 @@ pub fn serve<
     endpoint: &mut Endpoint<T, Mo, M, P, W, S, N>,
     uart: &Uart,
 ) -> ! {
+    let send = |out: Channel, bytes: &[u8]| {
+        uart.write(match out {
+            Channel::Host => 0x01,
+            Channel::Bus => 0x02,
+        });
+        for &x in bytes {
+            uart.write(x);
+        }
+    };
     loop {
-        for ch in [Channel::Host, Channel::Bus] {
-            let n = uart.read_u16();
-            if n == 0xFFFF && ch == Channel::Host {
-                uart.write(0x03);
-                for b in stack_high_water().to_le_bytes() {
-                    uart.write(b);
-                }
-                break;
+        let host = uart.read_u16();
+        if host == 0xFFFF {
+            uart.write(0x03);
+            for b in stack_high_water().to_le_bytes() {
+                uart.write(b);
             }
+            uart.write(0xFF);
+            continue;
+        }
+        let (mut work, mut command) = (0u32, 0u32);
+        for (ch, n) in [(Channel::Host, Some(host)), (Channel::Bus, None)] {
+            let n = n.unwrap_or_else(|| uart.read_u16());
             for _ in 0..n {
                 let b = uart.read();
+                let start = ticks();
                 endpoint.receive(
                     ch,
                     &[b],
                     |_| {},
                     |out, bytes| {
-                        uart.write(match out {
-                            Channel::Host => 0x01,
-                            Channel::Bus => 0x02,
-                        });
-                        for &x in bytes {
-                            uart.write(x);
+                        if out == Channel::Bus {
+                            command = command.max(elapsed(start));
                         }
+                        send(out, bytes);
                     },
                 );
+                work = work.saturating_add(elapsed(start));
             }
         }
+        let start = ticks();
+        let report = endpoint.idle(send);
+        let identify = elapsed(start);
+        work = work.saturating_add(identify);
+        let busy = endpoint.node().identifier().smid().busy();
+        uart.write(0x04);
+        for v in [work, command, identify] {
+            for b in v.to_le_bytes() {
+                uart.write(b);
+            }
+        }
+        uart.write(u8::from(report.is_some()) | (u8::from(busy) << 1));
         uart.write(0xFF);
     }
 }

@@ -6,7 +6,7 @@
 //! Run: `cargo bench -p harness --bench node`.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use firmware_core::node::Outbox;
+use firmware_core::node::{Channel, Outbox};
 use firmware_core::protocol::*;
 use firmware_core::workloads::{drag_node_on_straight_plan, frame_workloads, straight_measurement};
 
@@ -19,7 +19,14 @@ fn benches(c: &mut Criterion) {
                 for k in 0..1000u32 {
                     let m = straight_measurement(k * 2000);
                     let mut out = Outbox::new();
-                    n.handle(black_box(&Frame { seq: 0, message: m }), &mut out);
+                    n.handle(
+                        Channel::Bus,
+                        black_box(&Frame { seq: 0, message: m }),
+                        &mut out,
+                    );
+                    black_box(&out);
+                    out.clear();
+                    n.finish_period(&mut out);
                     black_box(out);
                 }
             },

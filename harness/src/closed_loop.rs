@@ -1,13 +1,16 @@
 //! The closed-loop runner: plant (f64, RK4 with sub-steps) ↔ firmware-core in `T`
-//! (`f32` or `f64`), at a fixed control rate with zero-order hold.
+//! (`f32` or `f64`), at a fixed control rate with zero-order hold. The firmware side is the
+//! node's own composition — [`Tracker`] for the control period and [`Identifier`] for SMID —
+//! with the reference given by a [`Trajectory`] instead of streamed plan segments.
 //!
 //! Each control period `[t_k, t_k + h]`:
 //! 1. the sensor reads the acceleration at `t_k` (state `x_k`, the input held since
 //!    `t_{k−1}`, the disturbance at `t_k`), with bounded noise;
-//! 2. SMID gets the sample `(x_k, u_{k−1}, a_k)` and, at its own rate, updates the box; with
-//!    `adapt_controller` the controller and tube use the new box from then on;
-//! 3. the controller computes `u_k` with the current `Φ_k`, `α_k`;
-//! 4. the tube takes the sound step of SPEC §3 with `w̄` bounded over the whole period;
+//! 2. the tracker computes `u_k` with the current `Φ_k`, `α_k` ([`Tracker::command`]);
+//! 3. the tracker monitors and takes the sound tube step of SPEC §3 with `w̄` bounded over the
+//!    whole period plus the held-command excess ([`Tracker::advance`]);
+//! 4. SMID gets the sample `(x_k, u_{k−1}, a_k)` on its schedule and does its period's update
+//!    work; with `adapt_controller` the controller and tube use a new box from the next period;
 //! 5. the plant integrates `substeps` RK4 steps with `u_k` held; after **every** sub-step
 //!    the monitor checks `|s| ≤ Φ(τ)`, `|ỹ| ≤ Ω(τ)`, `|dỹ/dt| ≤ Φ + λΩ` against the sound
 //!    tube evaluated at that sub-step — the fine grid. No tolerance is applied.
@@ -16,11 +19,12 @@ use crate::disturbance::Disturbance;
 use crate::plant::{rk4_step, Plant};
 use crate::reference::{BandwidthProfile, Trajectory};
 use crate::sensor::AccelSensor;
-use firmware_core::boundary_layer::{sliding_variable, BoundaryLayerController, SlidingGains};
+use firmware_core::boundary_layer::{sliding_variable, SlidingGains};
+use firmware_core::control_period::{PeriodReference, Tracker};
 use firmware_core::model::{Model, OutputState, ParamBox, Uncertainty};
 use firmware_core::reference::{Reference, ReferenceBounds};
-use firmware_core::smid::{Sample, Smid, SmidStatus};
-use firmware_core::tube::{forcing_bound, monitor, BandwidthLimits, TubeState};
+use firmware_core::smid::{Identifier, Sample, Schedule, Smid, SmidStatus};
+use firmware_core::tube::{monitor, BandwidthLimits, TubeState};
 use firmware_core::Real;
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
@@ -41,6 +45,8 @@ pub struct LoopConfig {
     pub smid_sample_every: usize,
     /// SMID updates every this many samples.
     pub smid_update_every: usize,
+    /// Units of SMID update work per control period (the node's `smid_budget`).
+    pub smid_budget: usize,
     /// Feed SMID's box to the controller and tube as it shrinks.
     pub adapt_controller: bool,
     /// Keep a log row every this many control periods (`0`: no log).
@@ -129,8 +135,10 @@ pub struct RunSummary {
     pub smid_updates: u32,
     /// SMID inconsistent updates (faults).
     pub smid_faults: u32,
-    /// SMID updates where some LP hit its iteration limit (bounds kept; still sound).
+    /// SMID updates where some LP stopped early (its sound, looser bound was used).
     pub smid_solver_limits: usize,
+    /// Periods whose tube step needed the held-command excess.
+    pub held_excess_periods: usize,
     /// Largest number of LP iterations in one SMID update.
     pub smid_max_lp_iterations: usize,
     /// Updates after which the true θ was outside the box (must be 0).
@@ -207,6 +215,7 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
         smid_updates: 0,
         smid_faults: 0,
         smid_solver_limits: 0,
+        held_excess_periods: 0,
         smid_max_lp_iterations: 0,
         smid_truth_excluded: 0,
         smid_box_grew: 0,
@@ -235,14 +244,20 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
     let gains_t = SlidingGains::new(cast(&lambda), cast(sc.gains.eta()));
     let tube_t = TubeState::new(cast(&sc.tube0.0), cast(&sc.tube0.1));
     let smid_t = Smid::<T, M, P, SMID_WINDOW>::new(theta_t, cast(sc.sensor.bound()));
-    let (mut unc_t, gains_t, mut tube, mut smid) = match (unc_t, gains_t, tube_t, smid_t) {
+    let (mut unc_t, gains_t, tube0, smid) = match (unc_t, gains_t, tube_t, smid_t) {
         (Ok(a), Ok(b), Ok(c), Ok(d)) => (a, b, c, d),
         _ => {
             fail(&mut summary, "invalid scenario parameters".into());
             return summary;
         }
     };
-    let ctrl = BoundaryLayerController::new(gains_t);
+    let schedule = Schedule {
+        sample_every: u16::try_from(cfg.smid_sample_every).unwrap_or(u16::MAX),
+        update_every: u16::try_from(cfg.smid_update_every).unwrap_or(u16::MAX),
+        budget: u16::try_from(cfg.smid_budget.max(1)).unwrap_or(u16::MAX),
+    };
+    let mut identifier = Identifier::new(smid, schedule);
+    let mut tracker = Tracker::new(gains_t, tube0);
     let l = sc.alpha_limits;
     let Ok(limits_t) =
         BandwidthLimits::new(T::lit(l.alpha_lo), T::lit(l.alpha_hi), T::lit(l.rate_max))
@@ -256,7 +271,6 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
     let mut x = sc.x0;
     let mut u_prev = SVector::<f64, M>::zeros();
     let mut err_sq = 0.0;
-    let mut smid_samples = 0usize;
     let check =
         |summary: &mut RunSummary, t: f64, x: &OutputState<f64, M>, tube: &TubeState<T, M>| {
             let r = sc.reference.sample(t);
@@ -278,7 +292,7 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
                 summary.first_violation_t.get_or_insert(t);
             }
         };
-    check(&mut summary, 0.0, &x, &tube);
+    check(&mut summary, 0.0, &x, tracker.tube());
 
     for k in 0..steps {
         let t = k as f64 * h;
@@ -292,43 +306,31 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
 
         let x_t = OutputState::new(cast(&x.y), cast(&x.ydot));
         let r_t = cast_ref::<T, M>(&r);
-        // SMID: sample and, at its rate, update.
-        if cfg.smid_sample_every > 0 && k % cfg.smid_sample_every == 0 {
-            let sample = Sample {
-                x: x_t,
-                u: cast(&u_prev),
-                accel: cast(&accel),
-            };
-            if smid.push(&sc.model, &unc_t, &sample).is_ok() {
-                smid_samples += 1;
-                if smid_samples.is_multiple_of(cfg.smid_update_every.max(1)) {
-                    let before = *smid.theta();
-                    let rep = smid.update();
-                    summary.smid_max_lp_iterations =
-                        summary.smid_max_lp_iterations.max(rep.lp_iterations);
-                    summary.smid_solver_limits +=
-                        usize::from(rep.status == SmidStatus::SolverLimit);
-                    let after = *smid.theta();
-                    let after64 = ParamBox::new(uncast(after.lo()), uncast(after.hi()));
-                    if !after64.as_ref().is_ok_and(|b| b.contains(&sc.true_theta)) {
-                        summary.smid_truth_excluded += 1;
-                    }
-                    if !after.is_subset_of(&before) {
-                        summary.smid_box_grew += 1;
-                    }
-                    if matches!(rep.status, SmidStatus::Updated { shrunk: true })
-                        && cfg.adapt_controller
-                    {
-                        unc_t.theta = after;
-                    }
-                }
-            }
-        }
-        if let Err(e) = limits_t.check_step(&cast(&alpha), &cast(&alpha_next), T::lit(h)) {
+        let (alpha_t, alpha_next_t): (SVector<T, M>, SVector<T, M>) =
+            (cast(&alpha), cast(&alpha_next));
+        if let Err(e) = limits_t.check_step(&alpha_t, &alpha_next_t, T::lit(h)) {
             fail(&mut summary, format!("bandwidth at t = {t}: {e}"));
             break;
         }
-        let out = match ctrl.command(&sc.model, &unc_t, &x_t, &r_t, tube.phi(), &cast(&alpha)) {
+        let bounds = match ReferenceBounds::over_step(
+            &r_t,
+            &cast_ref::<T, M>(&r_next),
+            T::lit(h),
+            &jerk_t,
+        ) {
+            Ok(b) => b,
+            Err(e) => {
+                fail(&mut summary, format!("reference at t = {t}: {e}"));
+                break;
+            }
+        };
+        let period = PeriodReference {
+            reference: r_t,
+            alpha: alpha_t,
+            bounds,
+            alpha_min: alpha_t.zip_map(&alpha_next_t, |a, b| a.min(b)),
+        };
+        let out = match tracker.command(&sc.model, &unc_t, &x_t, &period) {
             Ok(o) => o,
             Err(e) => {
                 fail(&mut summary, format!("controller at t = {t}: {e}"));
@@ -336,19 +338,38 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
             }
         };
         let u: SVector<f64, M> = uncast(&out.u);
-        let next = ReferenceBounds::over_step(&r_t, &cast_ref::<T, M>(&r_next), T::lit(h), &jerk_t)
-            .map(|b| forcing_bound(&sc.model, &unc_t, &gains_t, &b))
-            .and_then(|w| {
-                tube.propagate(T::lit(h), &cast(&alpha), &cast(&alpha_next), &w, &lambda_t)
-                    .map(|n| (w, n))
-            });
-        let (w_bar, tube_next) = match next {
-            Ok(v) => v,
+        let tube = *tracker.tube();
+        let step = match tracker.advance(&sc.model, &unc_t, &x_t, &period, &out, T::lit(h)) {
+            Ok(s) => s,
             Err(e) => {
                 fail(&mut summary, format!("tube at t = {t}: {e}"));
                 break;
             }
         };
+        summary.held_excess_periods += usize::from(step.excess.iter().any(|e| *e > T::zero()));
+        // SMID: the period's sample (the input applied when it was measured) and work.
+        let before = *identifier.smid().theta();
+        let sample = Sample {
+            x: x_t,
+            u: cast(&u_prev),
+            accel: cast(&accel),
+        };
+        let _ = identifier.sample(&sc.model, &unc_t, &sample);
+        if let Some(rep) = identifier.work() {
+            summary.smid_max_lp_iterations = summary.smid_max_lp_iterations.max(rep.lp_iterations);
+            summary.smid_solver_limits += usize::from(rep.status == SmidStatus::SolverLimit);
+            let after = *identifier.smid().theta();
+            let after64 = ParamBox::new(uncast(after.lo()), uncast(after.hi()));
+            if !after64.as_ref().is_ok_and(|b| b.contains(&sc.true_theta)) {
+                summary.smid_truth_excluded += 1;
+            }
+            if !after.is_subset_of(&before) {
+                summary.smid_box_grew += 1;
+            }
+            if cfg.adapt_controller && after != before {
+                unc_t.theta = after;
+            }
+        }
         if cfg.log_every > 0 && k % cfg.log_every == 0 {
             log(LogRow {
                 t,
@@ -362,8 +383,8 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
                 d: d_now,
                 accel_true,
                 accel_measured: accel,
-                theta_lo: uncast(smid.theta().lo()),
-                theta_hi: uncast(smid.theta().hi()),
+                theta_lo: uncast(identifier.smid().theta().lo()),
+                theta_hi: uncast(identifier.smid().theta().hi()),
             });
         }
         summary.effort += u.norm_squared() * h;
@@ -380,13 +401,13 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
             });
             let tau = (j + 1) as f64 * hs;
             let fine = if j + 1 == substeps {
-                Ok(tube_next)
+                Ok(step.next)
             } else {
                 tube.propagate(
                     T::lit(tau),
-                    &cast(&alpha),
-                    &cast(&alpha_next),
-                    &w_bar,
+                    &period.alpha_min,
+                    &period.alpha_min,
+                    &step.forcing,
                     &lambda_t,
                 )
             };
@@ -395,9 +416,9 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
                 Err(e) => fail(&mut summary, format!("fine tube at t = {}: {e}", t + tau)),
             }
         }
-        tube = tube_next;
         u_prev = u;
     }
+    let smid = identifier.smid();
     summary.smid_updates = smid.updates();
     summary.smid_faults = smid.faults();
     summary.theta_lo = smid.theta().lo().iter().map(|v| v.to_f64()).collect();

@@ -283,6 +283,9 @@ pub struct HilSummary {
     /// Every box the node reported, in order of arrival.
     #[serde(skip)]
     pub bounds_history: Vec<BoundsReport>,
+    /// The node's timing record of every exchange, when its link carries one (QEMU).
+    #[serde(skip)]
+    pub timings: Vec<crate::link::ExchangeTiming>,
 }
 
 struct Sent {
@@ -741,6 +744,9 @@ pub fn run<const M: usize>(
         r.host.bus_seq = r.host.bus_seq.wrapping_add(1);
         r.host.bus_frames += 1;
         let replies = link.exchange(&down, &bus)?;
+        if let Some(t) = replies.timing {
+            r.summary.timings.push(t);
+        }
         for f in &replies.accepted_by_node {
             if HostEnd::check(&r.host.sent_down, f) {
                 r.summary.accepted_corrupt_frames += 1;

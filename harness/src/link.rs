@@ -19,6 +19,23 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+/// The node's own timing of one exchange (the firmware image's timing record, in SysTick
+/// ticks of its core clock; see `firmware/src/lib.rs`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct ExchangeTiming {
+    /// All processing of the exchange (UART waits excluded).
+    pub work_ticks: u32,
+    /// From the last byte of the bus Measurement frame to its Command frame encoded (0 when
+    /// the exchange had no measurement).
+    pub command_ticks: u32,
+    /// The background work (identification).
+    pub identify_ticks: u32,
+    /// An SMID update completed in this exchange.
+    pub update_completed: bool,
+    /// An SMID update is still running after it.
+    pub update_running: bool,
+}
+
 /// What the node sent back during one [`NodeLink::exchange`].
 #[derive(Clone, Debug, Default)]
 pub struct Replies {
@@ -29,6 +46,8 @@ pub struct Replies {
     /// Frames the node accepted on the host link, when the link can see them (in-process
     /// only; the bus is not faulted, so its frames are not collected).
     pub accepted_by_node: Vec<Frame>,
+    /// The node's timing record, when the link carries one (the firmware image).
+    pub timing: Option<ExchangeTiming>,
 }
 
 /// A node reachable over two byte streams.
@@ -64,6 +83,8 @@ impl<
         const N: usize,
     > NodeLink for InProcessLink<T, Mo, M, P, W, S, N>
 {
+    /// The host bytes, then the bus bytes, then the node's background work of the period
+    /// ([`Endpoint::idle`]), exactly as the firmware image serves an exchange.
     fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String> {
         let mut r = Replies::default();
         for (ch, bytes) in [(Channel::Host, host), (Channel::Bus, bus)] {
@@ -71,6 +92,7 @@ impl<
                 host: h,
                 bus: b,
                 accepted_by_node: a,
+                ..
             } = &mut r;
             self.endpoint.receive(
                 ch,
@@ -86,6 +108,13 @@ impl<
                 },
             );
         }
+        let Replies {
+            host: h, bus: b, ..
+        } = &mut r;
+        self.endpoint.idle(|out, bytes| match out {
+            Channel::Host => h.extend_from_slice(bytes),
+            Channel::Bus => b.extend_from_slice(bytes),
+        });
         Ok(r)
     }
     fn node_static_bytes(&self) -> Option<usize> {

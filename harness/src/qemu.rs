@@ -208,6 +208,25 @@ impl NodeLink for QemuLink {
                 0xFF => return Ok(r),
                 0x01 => true,
                 0x02 => false,
+                0x04 => {
+                    let mut word = || -> Result<u32, String> {
+                        let mut b = [0u8; 4];
+                        for x in &mut b {
+                            *x = self.read_byte()?;
+                        }
+                        Ok(u32::from_le_bytes(b))
+                    };
+                    let (work_ticks, command_ticks, identify_ticks) = (word()?, word()?, word()?);
+                    let flags = self.read_byte()?;
+                    r.timing = Some(crate::link::ExchangeTiming {
+                        work_ticks,
+                        command_ticks,
+                        identify_ticks,
+                        update_completed: flags & 1 != 0,
+                        update_running: flags & 2 != 0,
+                    });
+                    continue;
+                }
                 other => return Err(format!("bad envelope tag {other:#04x} from the node")),
             };
             let mut frame = Vec::new();

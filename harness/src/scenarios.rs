@@ -61,6 +61,7 @@ pub fn wing_rock_timing(duration: f64) -> LoopConfig {
         duration,
         smid_sample_every: 10,
         smid_update_every: 4,
+        smid_budget: usize::from(firmware_core::presets::SMID_BUDGET),
         adapt_controller: true,
         log_every: 10,
     }
@@ -74,6 +75,7 @@ pub fn drag_timing(duration: f64) -> LoopConfig {
         duration,
         smid_sample_every: 5,
         smid_update_every: 4,
+        smid_budget: usize::from(firmware_core::presets::SMID_BUDGET),
         adapt_controller: true,
         log_every: 5,
     }

@@ -3,7 +3,7 @@
 //! answered with the previous command, and an exhausted buffer is held.
 
 use firmware_core::models::Drag3d;
-use firmware_core::node::{Node, NodeConfig, Outbox};
+use firmware_core::node::{Channel, Node, NodeConfig, Outbox};
 use firmware_core::protocol::*;
 use nalgebra::Vector3;
 
@@ -53,33 +53,49 @@ fn model_update(plan: u16, lo: f32, hi: f32) -> ModelUpdate {
     }
 }
 
-fn send(n: &mut DragNode, seq: u16, m: Message) -> Outbox {
+/// Everything the node sends back for one frame on `channel`, as the endpoint runs it: the
+/// frame's replies, then the rest of the period, then the identification work.
+fn on(n: &mut DragNode, channel: Channel, seq: u16, m: Message) -> Vec<Message> {
+    let mut all = Vec::new();
     let mut out = Outbox::new();
-    n.handle(&Frame { seq, message: m }, &mut out);
-    out
+    n.handle(channel, &Frame { seq, message: m }, &mut out);
+    all.extend(out.iter().cloned());
+    out.clear();
+    n.finish_period(&mut out);
+    all.extend(out.iter().cloned());
+    out.clear();
+    n.identify(&mut out);
+    all.extend(out.iter().cloned());
+    all
 }
 
-fn measure(n: &mut DragNode, t: f64, y: [f32; 3], ydot: [f32; 3]) -> Outbox {
-    send(
-        n,
-        0,
-        Message::Measurement(Measurement {
-            t_us: (t * 1e6).round() as u32,
-            y: values(y),
-            ydot: values(ydot),
-            accel: values([0.0, 0.0, 0.0]),
-        }),
-    )
+/// A host-link frame.
+fn send(n: &mut DragNode, seq: u16, m: Message) -> Vec<Message> {
+    on(n, Channel::Host, seq, m)
 }
 
-fn command(out: &Outbox) -> &Command {
+fn measurement(t: f64, y: [f32; 3], ydot: [f32; 3]) -> Message {
+    Message::Measurement(Measurement {
+        t_us: (t * 1e6).round() as u32,
+        y: values(y),
+        ydot: values(ydot),
+        accel: values([0.0, 0.0, 0.0]),
+    })
+}
+
+/// A measurement on the bus.
+fn measure(n: &mut DragNode, t: f64, y: [f32; 3], ydot: [f32; 3]) -> Vec<Message> {
+    on(n, Channel::Bus, 0, measurement(t, y, ydot))
+}
+
+fn command(out: &[Message]) -> &Command {
     match out.first() {
         Some(Message::Command(c)) => c,
         other => panic!("no command first: {other:?}"),
     }
 }
 
-fn has(out: &Outbox, pred: impl Fn(&Message) -> bool) -> bool {
+fn has(out: &[Message], pred: impl Fn(&Message) -> bool) -> bool {
     out.iter().any(pred)
 }
 
@@ -162,7 +178,7 @@ fn a_plan_whose_box_excludes_the_identified_set_is_refused() {
 #[test]
 fn segments_are_acked_once_and_refused_with_a_reason() {
     let mut n = node();
-    let nack = |out: &Outbox| match &out[0] {
+    let nack = |out: &[Message]| match &out[0] {
         Message::Nack(k) => Some(k.reason),
         _ => None,
     };
@@ -241,8 +257,9 @@ fn bad_measurements_get_the_previous_command_and_a_fault() {
         measure(&mut n, 0.002, [f32::NAN, 0.0, 1.0], [0.0, 1.0, 0.0]),
         measure(&mut n, 0.004, [0.0, 0.0, 1e6], [0.0, 1.0, 0.0]),
         measure(&mut n, 0.0, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]),
-        send(
+        on(
             &mut n,
+            Channel::Bus,
             0,
             Message::Measurement(Measurement {
                 t_us: 8000,

@@ -119,7 +119,7 @@ proptest! {
 mod node_inputs {
     use super::wild;
     use firmware_core::models::Drag3d;
-    use firmware_core::node::{Node, NodeConfig, Outbox};
+    use firmware_core::node::{Channel, Node, NodeConfig, Outbox};
     use firmware_core::protocol::*;
     use nalgebra::Vector3;
     use proptest::prelude::*;
@@ -201,18 +201,32 @@ mod node_inputs {
             for (seq, (kind, a, b, v)) in script.iter().enumerate() {
                 let msg = message(*kind, *a, *b, v);
                 let is_measurement = matches!(msg, Message::Measurement(_));
+                // Measurements on the bus (and, one in seven, on the host link, where they
+                // must be refused); everything else on the host link, one in five on the bus.
+                let channel = match (is_measurement, seq % 7 == 3, seq % 5 == 2) {
+                    (true, false, _) | (false, _, true) => Channel::Bus,
+                    _ => Channel::Host,
+                };
+                let before = n.faults().tube_exits;
                 let mut out = Outbox::new();
-                n.handle(&Frame { seq: seq as u16, message: msg }, &mut out);
-                if is_measurement {
+                n.handle(channel, &Frame { seq: seq as u16, message: msg }, &mut out);
+                if is_measurement && channel == Channel::Bus {
                     match out.first() {
                         Some(Message::Command(c)) => prop_assert!(c.u.iter().all(|u| u.is_finite())),
                         other => prop_assert!(false, "no command: {:?}", other),
                     }
+                } else {
+                    prop_assert!(!out.iter().any(|m| matches!(m, Message::Command(_))), "a command without a bus measurement");
                 }
-                for m in &out {
+                let mut rest = Outbox::new();
+                n.finish_period(&mut rest);
+                n.identify(&mut rest);
+                prop_assert!(n.faults().tube_exits >= before);
+                for m in out.iter().chain(rest.iter()) {
                     let mut buf = [0u8; MAX_FRAME];
                     prop_assert!(encode_frame(0, m, &mut buf).is_ok());
                 }
+                prop_assert_eq!(n.faults().messages_dropped, 0);
             }
         }
     }

@@ -29,7 +29,7 @@ fn golden() -> Vec<(u16, Message, &'static str)> {
         (
             0,
             Message::Ack(Ack { seq: 0x1234 }),
-            "02 01 01 08 07 b4 24 ee eb 7b c3 00",
+            "02 02 01 08 07 b4 24 40 99 ef 45 00",
         ),
         (
             1,
@@ -40,7 +40,7 @@ fn golden() -> Vec<(u16, Message, &'static str)> {
                 segment_capacity: 8,
                 control_period_us: 1000,
             }),
-            "03 01 01 01 0b 01 01 04 08 e8 07 b6 c7 bd 64 00",
+            "03 02 01 01 0b 01 01 04 08 e8 07 b5 7c 8a 8f 00",
         ),
         (
             300,
@@ -50,7 +50,7 @@ fn golden() -> Vec<(u16, Message, &'static str)> {
                 ydot: values([-0.5]),
                 accel: values([0.0]),
             }),
-            "08 01 2c 01 03 d0 0f 01 01 04 80 3f 01 01 01 03 bf 01 01 01 01 05 68 ce 91 0f 00",
+            "08 02 2c 01 03 d0 0f 01 01 04 80 3f 01 01 01 03 bf 01 01 01 01 05 8b 4c 8f 74 00",
         ),
         (
             7,
@@ -58,7 +58,12 @@ fn golden() -> Vec<(u16, Message, &'static str)> {
                 seq: 5,
                 reason: NackReason::TubeCheckFailed,
             }),
-            "03 01 07 08 08 05 07 48 9e be 25 00",
+            "03 02 07 08 08 05 07 e6 ec 2a a3 00",
+        ),
+        (
+            9,
+            Message::ConfigRequest(ConfigRequest),
+            "03 02 09 06 0a 06 c5 49 64 00",
         ),
     ]
 }
@@ -90,22 +95,22 @@ fn each_rejection_cause_is_counted() {
     // CRC: flip a payload bit inside the COBS body (not a code byte: byte 4 is the tag's 0x07).
     let mut bad_crc = good.clone();
     bad_crc[4] ^= 0x40;
-    // Version 2 with a correct CRC.
-    let mut raw = vec![2u8, 9, 0, 7, 1];
+    // Version 1 (the previous protocol) with a correct CRC.
+    let mut raw = vec![1u8, 9, 0, 7, 1];
     raw.extend_from_slice(&crc32(&raw).to_le_bytes());
     let mut version = vec![0u8; 16];
     let n = cobs::encode(&raw, &mut version);
     version.truncate(n);
     version.push(0);
     // Unknown tag 42 with a correct CRC.
-    let mut raw = vec![1u8, 9, 0, 42, 1];
+    let mut raw = vec![PROTOCOL_VERSION, 9, 0, 42, 1];
     raw.extend_from_slice(&crc32(&raw).to_le_bytes());
     let mut tag = vec![0u8; 16];
     let n = cobs::encode(&raw, &mut tag);
     tag.truncate(n);
     tag.push(0);
     // Malformed: Ack tag with a missing field, correct CRC.
-    let mut raw = vec![1u8, 9, 0, 7];
+    let mut raw = vec![PROTOCOL_VERSION, 9, 0, 7];
     raw.extend_from_slice(&crc32(&raw).to_le_bytes());
     let mut malformed = vec![0u8; 16];
     let n = cobs::encode(&raw, &mut malformed);

@@ -55,6 +55,26 @@ impl<T: Real> Model<T, OUTPUTS, PARAMS> for Drag3d<T> {
     ) -> SVector<T, 3> {
         self.gravity.abs()
     }
+    /// `d/dt (‖ṙ‖ ṙ_i) = (ṙ·r̈/‖ṙ‖) ṙ_i + ‖ṙ‖ r̈_i`, so `|·| ≤ ‖r̈‖ |ṙ_i| + ‖ṙ‖ |r̈_i|`
+    /// (Cauchy–Schwarz), non-decreasing in every magnitude.
+    fn regressor_rate_bound(
+        &self,
+        _y_abs: &SVector<T, 3>,
+        ydot_abs: &SVector<T, 3>,
+        yddot_abs: &SVector<T, 3>,
+    ) -> SMatrix<T, 3, 1> {
+        let (v, a) = (ydot_abs.abs(), yddot_abs.abs());
+        v * a.norm() + a * v.norm()
+    }
+    /// Gravity is constant.
+    fn known_part_rate_bound(
+        &self,
+        _y_abs: &SVector<T, 3>,
+        _ydot_abs: &SVector<T, 3>,
+        _yddot_abs: &SVector<T, 3>,
+    ) -> SVector<T, 3> {
+        SVector::zeros()
+    }
     fn input_matrix(&self, _x: &OutputState<T, 3>) -> SMatrix<T, 3, 3> {
         SMatrix::identity()
     }

@@ -42,6 +42,24 @@ impl<T: Real> Model<T, OUTPUTS, PARAMS> for WingRock {
     ) -> SVector<T, 1> {
         SVector::zeros()
     }
+    /// `d/dt [φ, φ̇, |φ|φ̇, |φ̇|φ̇] = [φ̇, φ̈, sgn(φ) φ̇² + |φ| φ̈, 2|φ̇| φ̈]` (almost everywhere).
+    fn regressor_rate_bound(
+        &self,
+        y_abs: &SVector<T, 1>,
+        ydot_abs: &SVector<T, 1>,
+        yddot_abs: &SVector<T, 1>,
+    ) -> SMatrix<T, 1, 4> {
+        let (p, r, a) = (y_abs.x.abs(), ydot_abs.x.abs(), yddot_abs.x.abs());
+        SMatrix::<T, 1, 4>::new(r, a, r * r + p * a, T::lit(2.0) * r * a)
+    }
+    fn known_part_rate_bound(
+        &self,
+        _y_abs: &SVector<T, 1>,
+        _ydot_abs: &SVector<T, 1>,
+        _yddot_abs: &SVector<T, 1>,
+    ) -> SVector<T, 1> {
+        SVector::zeros()
+    }
     fn input_matrix(&self, _x: &OutputState<T, 1>) -> SMatrix<T, 1, 1> {
         SMatrix::identity()
     }

@@ -4,7 +4,7 @@
 #![no_main]
 
 use cortex_m_rt::entry;
-use dtmpc_firmware::{noise_bound, paint_stack, serve, Uart, UART0};
+use dtmpc_firmware::{noise_bound, paint_stack, serve, start_cycle_counter, Uart, UART0};
 use firmware_core::models::WingRock;
 use firmware_core::node::{Endpoint, Node};
 use firmware_core::protocol::MAX_FRAME;
@@ -14,6 +14,9 @@ type Ep = Endpoint<f32, WingRock, 1, 4, 32, 8, MAX_FRAME>;
 #[entry]
 fn main() -> ! {
     paint_stack();
+    if let Some(mut cp) = cortex_m::Peripherals::take() {
+        start_cycle_counter(&mut cp.SYST);
+    }
     // SAFETY: UART0 is used by nothing else.
     let uart = unsafe { Uart::new(UART0) };
     let node = firmware_core::presets::wing_rock_adtmpc::<f32>(noise_bound())
