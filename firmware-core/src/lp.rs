@@ -97,6 +97,15 @@ pub trait LpRows<T: Real, const N: usize> {
     fn count(&self) -> usize;
     /// Row `i < count()`, or `None` when slot `i` holds no constraint (it is skipped).
     fn row(&self, i: usize) -> Option<Row<T, N>>;
+    /// Every row with its index, in index order (the pricing pass: an implementation may
+    /// walk its storage directly instead of locating each index).
+    fn for_each_row(&self, mut f: impl FnMut(usize, &Row<T, N>)) {
+        for i in 0..self.count() {
+            if let Some(r) = self.row(i) {
+                f(i, &r);
+            }
+        }
+    }
 }
 
 /// Which constraint a basis position holds.
@@ -339,8 +348,11 @@ fn inverse<T: Real, const N: usize>(normals: &[SVector<T, N>; N], tiny: T) -> Op
         if !(best > tiny) {
             return None;
         }
-        a.swap(col, p);
-        inv.swap(col, p);
+        // Row exchange through `get` (`slice::swap` would link a bounds-check panic).
+        if p != col {
+            swap_rows(&mut a, col, p)?;
+            swap_rows(&mut inv, col, p)?;
+        }
         let (Some(arow), Some(irow)) = (a.get(col).copied(), inv.get(col).copied()) else {
             return None;
         };
@@ -370,6 +382,14 @@ fn inverse<T: Real, const N: usize>(normals: &[SVector<T, N>; N], tiny: T) -> Op
     }
     // `inv` now holds B⁻¹ with rows swapped back in place (row operations on [B | I]).
     Some(inv)
+}
+
+/// Exchanges rows `i` and `j` of a square array.
+fn swap_rows<T: Copy, const N: usize>(m: &mut [[T; N]; N], i: usize, j: usize) -> Option<()> {
+    let (ri, rj) = (*m.get(i)?, *m.get(j)?);
+    *m.get_mut(i)? = rj;
+    *m.get_mut(j)? = ri;
+    Some(())
 }
 
 /// `B⁻¹ v` for `B⁻¹` as [`inverse`] returns it.
@@ -477,18 +497,15 @@ fn price<T: Real, const N: usize>(
         consider(Active::Lower(l), *a - *x, mag + a.abs());
         consider(Active::Upper(l), *x - *b, mag + b.abs());
     }
-    for i in 0..rows.count() {
-        let Some(r) = rows.row(i) else {
-            continue;
-        };
+    rows.for_each_row(|i, r| {
         let v = r.normal.dot(x);
         let (below, above) = (r.lower - v, v - r.upper);
         // The usual case, one comparison each: the row is satisfied.
         if below <= T::zero() && above <= T::zero() {
-            continue;
+            return;
         }
         if !v.is_finite() {
-            continue;
+            return;
         }
         let mag = r
             .normal
@@ -497,7 +514,7 @@ fn price<T: Real, const N: usize>(
             .fold(T::one(), |s, (g, x)| s + (*g * *x).abs());
         consider(Active::RowLower(i), below, mag + r.lower.abs());
         consider(Active::RowUpper(i), above, mag + r.upper.abs());
-    }
+    });
     entering.map(|(a, _)| a)
 }
 

@@ -231,6 +231,9 @@ impl<
         }
     }
     /// The node's configuration and identification state, as a [`ConfigReport`].
+    // Not inlined: its locals (messages of a few hundred bytes) then share the stack with
+    // the other phases' instead of adding to one frame (the drag image's stack, measured).
+    #[inline(never)]
     pub fn config_report(&self) -> ConfigReport {
         let hello = self.hello();
         let c = &self.cfg;
@@ -320,6 +323,9 @@ impl<
     /// Handles one frame received on `channel`; replies go to `out` (module docs). A
     /// Measurement on the bus runs the command phase: the Command is `out`'s first message,
     /// and [`Node::finish_period`] must follow once it is sent.
+    // Not inlined: its locals (messages of a few hundred bytes) then share the stack with
+    // the other phases' instead of adding to one frame (the drag image's stack, measured).
+    #[inline(never)]
     pub fn handle(&mut self, channel: Channel, frame: &Frame, out: &mut Outbox) {
         let seq = frame.seq;
         match (channel, &frame.message) {
@@ -544,6 +550,9 @@ impl<
 
     /// The command phase of a period (module docs): the Command is always `out`'s first
     /// message.
+    // Not inlined: its locals (messages of a few hundred bytes) then share the stack with
+    // the other phases' instead of adding to one frame (the drag image's stack, measured).
+    #[inline(never)]
     fn command_phase(&mut self, m: &Measurement, out: &mut Outbox) {
         let first = out.len();
         self.send(
@@ -595,10 +604,7 @@ impl<
         };
         let (id, unc) = (plan.id, plan.unc);
         self.plans.consume(id, t);
-        let t1 = t.saturating_add(self.cfg.control_period_us);
-        let (Some(r), Some((bounds, alpha_min))) =
-            (self.plans.sample(id, t), self.plans.bounds_over(id, t, t1))
-        else {
+        let Some(r) = self.plans.sample(id, t) else {
             self.fault(t, FaultCode::ControllerError, out);
             self.period = Some(pending);
             return self.u_prev;
@@ -614,11 +620,12 @@ impl<
         } else {
             NodeMode::Tracking
         };
+        // The step's bounds are the tube step's, after the Command: here the point values.
         let period = PeriodReference {
             reference: r.reference,
             alpha: r.alpha,
-            bounds,
-            alpha_min,
+            bounds: crate::reference::ReferenceBounds::at(&r.reference),
+            alpha_min: r.alpha,
         };
         match tracker.command(&self.model, &unc, &x, &period) {
             Ok(c) => {
@@ -636,19 +643,29 @@ impl<
 
     /// The rest of the period whose Command was just sent (module docs): monitor and tube
     /// step, telemetry, the SMID sample. Does nothing when no measurement was taken.
+    // Not inlined: its locals (messages of a few hundred bytes) then share the stack with
+    // the other phases' instead of adding to one frame (the drag image's stack, measured).
+    #[inline(never)]
     pub fn finish_period(&mut self, out: &mut Outbox) {
         let Some(p) = self.period.take() else {
             return;
         };
         let t = p.t_us;
-        if let (Some((period, command)), Some(plan)) = (p.flown, self.active.as_ref()) {
+        if let (Some((mut period, command)), Some(plan)) = (p.flown, self.active.as_ref()) {
             let (id, unc) = (plan.id, plan.unc);
             let h = T::lit(f64::from(self.cfg.control_period_us) * 1e-6);
+            let t1 = t.saturating_add(self.cfg.control_period_us);
             let tube_now = self.tracker.as_ref().map(|tr| *tr.tube());
-            let step = self
-                .tracker
-                .as_mut()
-                .map(|tr| tr.advance(&self.model, &unc, &p.x, &period, &command, h));
+            let step = match self.plans.bounds_over(id, t, t1) {
+                Some((bounds, alpha_min)) => {
+                    period.bounds = bounds;
+                    period.alpha_min = alpha_min;
+                    self.tracker
+                        .as_mut()
+                        .map(|tr| tr.advance(&self.model, &unc, &p.x, &period, &command, h))
+                }
+                None => None,
+            };
             match step {
                 Some(Ok(rep)) => {
                     if rep.excess.iter().any(|e| *e > T::zero()) {
@@ -706,6 +723,9 @@ impl<
     /// The period's identification work (module docs): at most the configured budget of
     /// SMID update work; reports the box when it has shrunk enough. Returns the report of an
     /// update that completed in this call.
+    // Not inlined: its locals (messages of a few hundred bytes) then share the stack with
+    // the other phases' instead of adding to one frame (the drag image's stack, measured).
+    #[inline(never)]
     pub fn identify(&mut self, out: &mut Outbox) -> Option<crate::smid::SmidReport> {
         let report = self.identifier.work()?;
         let t = self.last_t.unwrap_or(0);
@@ -766,6 +786,8 @@ pub struct Endpoint<
     bus_rx: crate::protocol::FrameReceiver<N>,
     host_seq: u16,
     bus_seq: u16,
+    /// A plan segment was handled since the last [`Endpoint::idle`].
+    streamed: bool,
 }
 
 impl<
@@ -786,6 +808,7 @@ impl<
             bus_rx: crate::protocol::FrameReceiver::new(),
             host_seq: 0,
             bus_seq: 0,
+            streamed: false,
         }
     }
     /// The node.
@@ -798,6 +821,9 @@ impl<
     }
 
     /// Encodes `out` and hands each frame to `tx` with its channel (Commands on the bus).
+    // Not inlined: its locals (messages of a few hundred bytes) then share the stack with
+    // the other phases' instead of adding to one frame (the drag image's stack, measured).
+    #[inline(never)]
     fn transmit(&mut self, out: &Outbox, tx: &mut impl FnMut(Channel, &[u8])) {
         for msg in out {
             let ch = if matches!(msg, Message::Command(_)) {
@@ -822,6 +848,7 @@ impl<
     /// Takes bytes from `channel`; `inspect` sees every accepted frame; replies are encoded
     /// and handed to `tx` with the channel they go out on. A Measurement's Command is sent
     /// before the rest of its period runs ([`Node::finish_period`]).
+    #[inline(never)]
     pub fn receive(
         &mut self,
         channel: Channel,
@@ -847,6 +874,7 @@ impl<
                 continue;
             };
             inspect(&frame);
+            self.streamed |= matches!(frame.message, Message::PlanSegment(_));
             let mut out = Outbox::new();
             self.node.handle(channel, &frame, &mut out);
             self.transmit(&out, &mut tx);
@@ -858,8 +886,14 @@ impl<
 
     /// The period's background work after its frames: the node's identification
     /// ([`Node::identify`]); replies go to `tx` (on the host link). Returns the report of an
-    /// SMID update that completed.
+    /// SMID update that completed. A period that handled a plan segment (its decode is the
+    /// node's largest piece of host work) leaves the identification to the next one, so the
+    /// two never add up in one period.
+    #[inline(never)]
     pub fn idle(&mut self, mut tx: impl FnMut(Channel, &[u8])) -> Option<crate::smid::SmidReport> {
+        if core::mem::take(&mut self.streamed) {
+            return None;
+        }
         let mut out = Outbox::new();
         let report = self.node.identify(&mut out);
         self.transmit(&out, &mut tx);

@@ -301,6 +301,17 @@ impl<T: Real, const M: usize, const S: usize> PlanBuffer<T, M, S> {
     }
     /// Drops every segment of `plan`.
     pub fn drop_plan(&mut self, plan: u16) {
+        // A plan's segments are contiguous at an end (the flown plan's first, then the
+        // pending one's): pop them there without copying the rest; rebuild only otherwise.
+        while self.segments.front().is_some_and(|s| s.plan == plan) {
+            self.segments.pop_front();
+        }
+        while self.segments.back().is_some_and(|s| s.plan == plan) {
+            self.segments.pop_back();
+        }
+        if !self.segments.iter().any(|s| s.plan == plan) {
+            return;
+        }
         let mut kept = Deque::<Segment<T, M>, S>::new();
         while let Some(s) = self.segments.pop_front() {
             if s.plan != plan {

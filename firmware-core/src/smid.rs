@@ -227,6 +227,24 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> LpRows<T, P>
             upper: z.upper,
         })
     }
+    fn for_each_row(&self, mut f: impl FnMut(usize, &Row<T, P>)) {
+        let mut i = 0;
+        for sample in self.rows.iter() {
+            for z in sample.iter() {
+                if z.nu > T::zero() {
+                    f(
+                        i,
+                        &Row {
+                            normal: z.normal,
+                            lower: z.lower,
+                            upper: z.upper,
+                        },
+                    );
+                }
+                i += 1;
+            }
+        }
+    }
 }
 
 impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
@@ -379,20 +397,15 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
     }
 
     /// Starts an update job on the current window and box; returns the report at once when
-    /// there is nothing to do. Does nothing (and returns `None`) while a job runs.
+    /// the window is empty (a job without a slab that can cut the box ends as
+    /// [`SmidStatus::NothingToDo`] at its first step). Does nothing (and returns `None`)
+    /// while a job runs.
     pub fn begin_update(&mut self) -> Option<SmidReport> {
         if self.job.is_some() {
             return None;
         }
         let theta = self.theta;
-        let mut useful = 0;
-        for sample in self.window.iter_mut() {
-            for slab in sample.iter_mut() {
-                slab.useful = slab.useful && !slab.contains_box(&theta, &self.origin);
-                useful += usize::from(slab.useful);
-            }
-        }
-        if useful == 0 {
+        if self.window.is_empty() {
             self.updates = self.updates.saturating_add(1);
             return Some(SmidReport {
                 status: SmidStatus::NothingToDo,
@@ -428,23 +441,28 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
             limited: false,
             infeasible: false,
             iterations: 0,
-            useful,
+            useful: 0,
             steps: 0,
             first_seq: self.first_seq,
         });
         None
     }
 
-    /// The window's useful slabs as unit rows in the job's box coordinates.
-    fn transform(&mut self, job: &Job<T, P>) {
+    /// The window's useful slabs as unit rows in the job's box coordinates (a slab that
+    /// contains the whole box can never cut it again and is marked so); returns how many.
+    fn transform(&mut self, job: &Job<T, P>) -> usize {
         self.rows.clear();
         let tiny = T::lit(1.0e-30);
-        for sample in self.window.iter() {
+        let mut useful = 0;
+        let (theta, origin) = (job.theta, self.origin);
+        for sample in self.window.iter_mut() {
             let mut out = [ZRow::absent(); M];
-            for (z, slab) in out.iter_mut().zip(sample.iter()) {
+            for (z, slab) in out.iter_mut().zip(sample.iter_mut()) {
+                slab.useful = slab.useful && !slab.contains_box(&theta, &origin);
                 if !slab.useful {
                     continue;
                 }
+                useful += 1;
                 let g = slab.regressor.component_mul(&job.scale);
                 let nu = if P == 1 { g.amax() } else { g.norm() };
                 if !(nu > tiny) || !nu.is_finite() {
@@ -463,6 +481,7 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
             // Cannot fail: `rows` has the window's capacity.
             let _ = self.rows.push(out);
         }
+        useful
     }
 
     /// The warm-start basis of LP `lp` for this job, renumbered to its window.
@@ -489,8 +508,11 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
         let mut job = self.job?;
         job.steps += 1;
         if !job.transformed {
-            self.transform(&job);
+            job.useful = self.transform(&job);
             job.transformed = true;
+            if job.useful == 0 {
+                return Some(self.finish(&job));
+            }
             self.job = Some(job);
             return None;
         }
@@ -656,7 +678,9 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
             useful_slabs: job.useful,
             steps: job.steps,
         };
-        if job.infeasible {
+        if job.useful == 0 {
+            report.status = SmidStatus::NothingToDo;
+        } else if job.infeasible {
             self.faults = self.faults.saturating_add(1);
             report.status = SmidStatus::Inconsistent;
         } else {

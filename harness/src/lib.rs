@@ -17,6 +17,7 @@
 //! | [`hil`] | host-in-the-loop ADTMPC: plant ↔ node through frames only, re-planning on bounds |
 //! | [`qemu`] | the node as Cortex-M4F firmware under QEMU: build, start, lock-step link, timeouts |
 //! | [`elf`] | flash, static RAM and panic symbols of a firmware ELF |
+//! | [`firmware_timing`] | the node images' command latency, worst period and SMID updates over a mission under QEMU |
 //! | [`experiments`] | the thesis's experiments: Table 4.2, Fig. 4-2 traces, the identification runs of Table 6.2, sharded scenario campaigns |
 //! | [`plots`] | figures (SVG + PNG): top views of planar plans with their tubes, time-series charts |
 //! | [`missions`] | the ADTMPC collision and wing-rock missions, the fixed-plan mission, node configurations |
@@ -30,6 +31,7 @@ pub mod csvlog;
 pub mod disturbance;
 pub mod elf;
 pub mod experiments;
+pub mod firmware_timing;
 pub mod hil;
 pub mod link;
 pub mod mission_run;

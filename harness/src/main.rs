@@ -725,22 +725,30 @@ fn hil_command(
     }
 }
 
-/// Targets of the firmware issue: (key, limit, what).
-const FIRMWARE_TARGETS: [(&str, u64, &str); 3] = [
+/// Kernel targets (firmware issue): (key, limit).
+const KERNEL_TARGETS: [(&str, u64); 2] = [
+    ("control_step_wing_rock", 2_000),
+    ("control_step_drag3d", 2_000),
+];
+
+/// Per node image: the mission it flies for its session, and its targets (instructions
+/// under QEMU): command latency, worst control period, worst SMID update.
+const IMAGES: [(&str, &str, u64, u64, u64); 2] = [
+    // Wing rock at 1 kHz: half of a period at 168 MHz is 84,000 cycles.
     (
-        "control_step_wing_rock",
-        2_000,
-        "control step (wing rock) ≤ 2,000 instructions",
+        "node_wing_rock",
+        "scenarios/wing-rock-dtmpc.toml",
+        10_000,
+        84_000,
+        100_000,
     ),
+    // Collision at 500 Hz: half of a period at 168 MHz is 168,000 cycles.
     (
-        "control_step_drag3d",
-        2_000,
-        "control step (drag) ≤ 2,000 instructions",
-    ),
-    (
-        "smid_update_wing_rock_p4_w32",
-        200_000,
-        "SMID update (p = 4, W = 32) ≤ 200,000 instructions",
+        "node_drag3d",
+        "scenarios/adtmpc-min-time.toml",
+        10_000,
+        168_000,
+        10_000,
     ),
 ];
 
@@ -754,33 +762,68 @@ fn measure_firmware(json: bool) -> Result<bool, String> {
     println!("firmware measurements under QEMU mps2-an386 (Cortex-M4F), -icount shift=0:");
     println!("instruction counts (not cycles), release build: opt-level 3, fat LTO, codegen-units 1, f32");
     let mut ok = true;
+    let verdict = |v: u64, limit: u64, ok: &mut bool| {
+        if v <= limit {
+            format!("  (target ≤ {limit}: met)")
+        } else {
+            *ok = false;
+            format!("  (target ≤ {limit}: MISSED)")
+        }
+    };
+    println!("kernels (synthetic workloads, firmware/src/bin/measure.rs):");
     for (k, v) in &counts {
         if k.starts_with("stack") {
             continue;
         }
-        let target = FIRMWARE_TARGETS.iter().find(|(n, _, _)| n == k);
-        let verdict = match target {
-            Some((_, limit, _)) if v <= limit => format!("  (target ≤ {limit}: met)"),
-            Some((_, limit, _)) => {
-                ok = false;
-                format!("  (target ≤ {limit}: MISSED)")
-            }
-            None => String::new(),
-        };
-        println!("  {k:<34} {v:>10}{verdict}");
+        let target = KERNEL_TARGETS.iter().find(|(n, _)| n == k);
+        let note = target.map_or(String::new(), |(_, limit)| verdict(*v, *limit, &mut ok));
+        println!("  {k:<34} {v:>10}{note}");
     }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut images = serde_json::Map::new();
-    for bin in ["node_drag3d", "node_wing_rock"] {
+    for (bin, scenario, latency_max, period_max, smid_max) in IMAGES {
         let e = build_image(bin, 0.0)?;
         let fp = harness::elf::footprint(&e)?;
-        // The node's own peak stack over a short scripted session.
-        let stack = node_session_stack(&e, bin)?;
+        let session = harness::firmware_timing::mission_session(bin, &root.join(scenario))?;
+        let stack = session.stack_high_water;
         let total = fp.static_ram as u64 + u64::from(stack);
         let ram_ok = total <= 16 * 1024;
         let flash_ok = fp.flash <= 64 * 1024;
         ok &= ram_ok && flash_ok && fp.panic_symbols.is_empty();
         println!(
-            "  image {bin:<15} flash {:>6} B (≤ 65536: {}), static RAM {:>5} B + peak stack {:>5} B = {:>5} B (≤ 16384: {}), panic symbols: {}",
+            "image {bin}: mission {} ({} periods, {} re-plans, {} SMID updates)",
+            session.scenario, session.periods, session.replans, session.smid_updates
+        );
+        let spread =
+            |name: &str, s: &harness::firmware_timing::Spread, limit: u64, ok: &mut bool| {
+                println!(
+                    "  {name:<34} median {:>7}, p99 {:>7}, max {:>7}{}",
+                    s.median,
+                    s.p99,
+                    s.max,
+                    verdict(s.max, limit, ok)
+                );
+            };
+        spread(
+            "command latency",
+            &session.command_latency,
+            latency_max,
+            &mut ok,
+        );
+        spread(
+            "control period (all work)",
+            &session.period,
+            period_max,
+            &mut ok,
+        );
+        spread(
+            "SMID update (all its periods)",
+            &session.smid_update,
+            smid_max,
+            &mut ok,
+        );
+        println!(
+            "  flash {:>6} B (≤ 65536: {}), static RAM {:>5} B + peak stack {:>5} B = {:>5} B (≤ 16384: {}), panic symbols: {}",
             fp.flash,
             if flash_ok { "met" } else { "MISSED" },
             fp.static_ram,
@@ -792,11 +835,17 @@ fn measure_firmware(json: bool) -> Result<bool, String> {
         images.insert(bin.into(), serde_json::json!({
             "flash": fp.flash, "static_ram": fp.static_ram, "peak_stack": stack,
             "static_ram_plus_stack": total, "panic_symbols": fp.panic_symbols, "sections": fp.sections,
+            "session": session,
+            "command_latency_max_instructions": session.command_latency.max,
+            "period_max_instructions": session.period.max,
+            "smid_update_instructions": session.smid_update,
+            "targets": {"command_latency_max": latency_max, "period_max": period_max, "smid_update_max": smid_max},
         }));
     }
     if let (Some(s), Some(sz)) = (get("stack_peak"), get("stack_size")) {
         println!("  measurement image peak stack {s} B (all kernels, node and buffers on its stack; region {sz} B)");
     }
+    println!("clock assumption: 168 MHz and one cycle per instruction; an FPU divide or square root is 14 cycles, so a part needs headroom over these counts");
     if json {
         let counts: serde_json::Map<String, serde_json::Value> = counts
             .iter()
@@ -808,87 +857,6 @@ fn measure_firmware(json: bool) -> Result<bool, String> {
         );
     }
     Ok(ok)
-}
-
-/// Boots a node image, feeds it a short session (a plan, 500 control periods with SMID
-/// updates and telemetry) and reads its stack high-water mark.
-fn node_session_stack(elf: &std::path::Path, bin: &str) -> Result<u32, String> {
-    use firmware_core::protocol::*;
-    use harness::link::NodeLink;
-    let mut q = harness::qemu::QemuLink::start(elf, &[], std::time::Duration::from_secs(10))?;
-    let m = if bin == "node_drag3d" { 3 } else { 1 };
-    let p = if bin == "node_drag3d" { 1 } else { 4 };
-    let enc = |seq: u16, msg: &Message| {
-        let mut b = [0u8; MAX_FRAME];
-        encode_frame(seq, msg, &mut b)
-            .map(|n| b[..n].to_vec())
-            .unwrap_or_default()
-    };
-    let prior = if p == 1 {
-        (vec![0.0f32], vec![0.5f32])
-    } else {
-        (
-            vec![-35.2, 0.93, -6.68, 0.08],
-            vec![-30.2, 1.93, -4.28, 0.12],
-        )
-    };
-    let mu = Message::ModelUpdate(ModelUpdate {
-        plan: 1,
-        theta_lo: values(prior.0.iter().copied()),
-        theta_hi: values(prior.1.iter().copied()),
-        phi0: values(std::iter::repeat_n(0.3, m)),
-        omega0: values(std::iter::repeat_n(0.1, m)),
-    });
-    let knot = |k: usize| Knot {
-        y: values((0..m).map(|i| {
-            if i == 1 || m == 1 {
-                0.1 * k as f32
-            } else {
-                0.0
-            }
-        })),
-        ydot: values((0..m).map(|i| if i == 1 || m == 1 { 0.2 } else { 0.0 })),
-        alpha: values(std::iter::repeat_n(if p == 1 { 2.0 } else { 6.0 }, m)),
-    };
-    let seg = Message::PlanSegment(PlanSegment {
-        plan: 1,
-        index: 0,
-        last: true,
-        t0_us: 0,
-        dt_us: 500_000,
-        knots: (0..KNOTS_PER_SEGMENT).map(knot).collect(),
-    });
-    let mut host = enc(0, &mu);
-    host.extend(enc(1, &seg));
-    q.exchange(&host, &[])?;
-    let period = if p == 1 { 2000 } else { 1000 };
-    for k in 0..500u32 {
-        let t = k * period;
-        let ts = f64::from(t) * 1e-6;
-        let y = (0..m).map(|i| {
-            if i == 1 || m == 1 {
-                (0.2 * ts) as f32
-            } else {
-                0.0
-            }
-        });
-        let v = (0..m).map(|i| if i == 1 || m == 1 { 0.2 } else { 0.0 });
-        let a = (0..m).map(|i| {
-            if i == 2 && m == 3 {
-                9.8 * 0.0
-            } else {
-                0.01 * (k % 7) as f32
-            }
-        });
-        let meas = Message::Measurement(Measurement {
-            t_us: t,
-            y: values(y),
-            ydot: values(v),
-            accel: values(a),
-        });
-        q.exchange(&[], &enc(k as u16, &meas))?;
-    }
-    q.stack_high_water()
 }
 
 /// Regenerates `id` (or `all`) into `out`; `Ok(false)` when a guarantee failed.

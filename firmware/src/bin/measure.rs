@@ -1,6 +1,7 @@
-//! On-target measurements under QEMU with `-icount shift=0` (one instruction per ns of
-//! virtual time): SysTick runs from the 25 MHz system clock, so one tick is 40
-//! instructions. Each kernel is run `REPS` times between two SysTick reads and the count is
+//! On-target kernel measurements under QEMU with `-icount shift=0` (one instruction per ns
+//! of virtual time): SysTick runs from the 25 MHz system clock, so one tick is 40
+//! instructions. (The node images time their own exchanges; `harness measure-firmware` runs
+//! them through whole missions for the latency, period and identification figures.) Each kernel is run `REPS` times between two SysTick reads and the count is
 //! divided by `REPS`; the count includes the loop overhead (a few instructions). Peak stack
 //! is measured by painting: the stack region (below `.data`/`.bss` with flip-link) is filled
 //! with a pattern before the kernels run, and the lowest overwritten word is found after.
@@ -15,7 +16,7 @@ use cortex_m_semihosting::{debug, hprintln};
 use dtmpc_firmware::{paint_stack, stack_high_water, stack_of, stack_top};
 use firmware_core::boundary_layer::BoundaryLayerController;
 use firmware_core::models::WingRock;
-use firmware_core::node::Outbox;
+use firmware_core::node::{Channel, Outbox};
 use firmware_core::plan_buffer::{PlanBuffer, Segment};
 use firmware_core::protocol::*;
 use firmware_core::workloads::{
@@ -86,43 +87,6 @@ fn measure() -> Option<()> {
     hprintln!("smid_update_wing_rock_p4_w32={}", n.saturating_sub(copy));
     let rep = w.clone().update();
     hprintln!("smid_lp_iterations_wing_rock={}", rep.lp_iterations);
-    {
-        let begin = count(4, || {
-            let mut c = w.clone();
-            let _ = black_box(c.begin_update());
-        });
-        let tr = count(4, || {
-            let mut c = w.clone();
-            let _ = c.begin_update();
-            let _ = black_box(c.step(0));
-        });
-        hprintln!("dbg_begin={}", begin.saturating_sub(copy)); hprintln!("dbg_transform={}", tr.saturating_sub(begin));
-        let terms = [firmware_core::lp::DualTerm { normal: nalgebra::Vector4::new(0.3f32, 1.2, 0.4, 0.9), value: 12.5f32, lower: true, multiplier: 3.0f32 }; 4];
-        let lo = nalgebra::Vector4::new(-35.2f32, 0.93, -6.68, 0.08);
-        let hi = nalgebra::Vector4::new(-30.2f32, 1.93, -4.28, 0.12);
-        let c = nalgebra::Vector4::new(1.0f32, 0.0, 0.0, 0.0);
-        let n = count(20, || { let _ = black_box(firmware_core::lp::certified_bound(black_box(&c), &lo, &hi, black_box(terms))); });
-        hprintln!("dbg_certificate={}", n);
-        let mut lp = firmware_core::lp::DenseLp::<f32, 4, 64>::new();
-        for k in 0..64 {
-            let t = k as f32 * 0.1;
-            let nrm = nalgebra::Vector4::new(libm::sinf(t), libm::cosf(t), 0.3 * libm::sinf(2.0 * t), 0.2);
-            let nrm = nrm / nrm.norm();
-            let _ = lp.push(firmware_core::lp::Row { normal: nrm, lower: -0.5, upper: 0.5 });
-        }
-        let z = nalgebra::Vector4::repeat(1.0f32);
-        let mut its = 0;
-        let n = count(4, || { if let Ok(s) = lp.solve(black_box(&c), &(-z), &z, &firmware_core::lp::LpSettings::for_type()) { its = s.iterations; } });
-        hprintln!("dbg_lp_solve={}", n); hprintln!("dbg_lp_iterations={}", its);
-        let zero = firmware_core::lp::LpSettings { max_iterations: 0, ..firmware_core::lp::LpSettings::for_type() };
-        let n = count(4, || { let _ = black_box(lp.solve(black_box(&c), &(-z), &z, &zero)); });
-        hprintln!("dbg_lp_pricing_pass={}", n);
-        let empty = firmware_core::lp::DenseLp::<f32, 4, 64>::new();
-        let n = count(4, || { let _ = black_box(empty.solve(black_box(&c), &(-z), &z, &zero)); });
-        hprintln!("dbg_lp_empty_pass={}", n);
-        let n = count(20, || { black_box(black_box(&lp).solve(black_box(&c), &(-z), &z, &zero)).ok(); });
-        hprintln!("dbg_lp_pricing_pass2={}", n);
-    }
     hprintln!("smid_useful_slabs_wing_rock={}", rep.useful_slabs);
     let mut wc = w.clone();
     hprintln!(
@@ -153,6 +117,24 @@ fn measure() -> Option<()> {
                 let _ = black_box(r);
             });
         });
+        let crc = count(20, || {
+            black_box(crc32(black_box(&frame[..frame.len().min(30)])));
+        });
+        hprintln!("dbg_crc32_30_bytes={}", crc);
+        let mut copy = [0u8; MAX_FRAME];
+        let cp = count(20, || {
+            copy[..len - 1].copy_from_slice(black_box(&frame[..len - 1]));
+        });
+        let dec2 = count(20, || {
+            copy[..len - 1].copy_from_slice(black_box(&frame[..len - 1]));
+            let _ = black_box(decode_frame(&mut copy[..len - 1]));
+        });
+        hprintln!("dbg_decode_frame_{}={}", name, dec2.saturating_sub(cp));
+        let cob = count(20, || {
+            copy[..len - 1].copy_from_slice(black_box(&frame[..len - 1]));
+            let _ = black_box(cobs_decode_in_place(&mut copy[..len - 1]));
+        });
+        hprintln!("dbg_cobs_{}={}", name, cob.saturating_sub(cp));
         hprintln!("frame_encode_{}={}", name, enc);
         hprintln!("frame_decode_{}={}", name, dec);
     }
@@ -180,12 +162,16 @@ fn measure() -> Option<()> {
         k += 1;
         let mut out = Outbox::new();
         node.handle(
+            Channel::Bus,
             &Frame {
                 seq: 0,
                 message: straight_measurement(k * 2000),
             },
             &mut out,
         );
+        black_box(&out);
+        out.clear();
+        node.finish_period(&mut out);
         black_box(out);
     });
     hprintln!("node_step_drag3d={}", n);
@@ -194,12 +180,14 @@ fn measure() -> Option<()> {
         stack_of(|| {
             let mut out = Outbox::new();
             node.handle(
+                Channel::Bus,
                 &Frame {
                     seq: 0,
                     message: straight_measurement(900_000),
                 },
                 &mut out,
             );
+            node.finish_period(&mut out);
             black_box(out);
         })
     );
