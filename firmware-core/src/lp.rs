@@ -345,7 +345,7 @@ fn inverse<T: Real, const N: usize>(normals: &[SVector<T, N>; N], tiny: T) -> Op
                 p = r;
             }
         }
-        if !(best > tiny) {
+        if best.partial_cmp(&tiny) != Some(core::cmp::Ordering::Greater) {
             return None;
         }
         // Row exchange through `get` (`slice::swap` would link a bounds-check panic).

@@ -483,11 +483,24 @@ mod tests {
         ] {
             let (bounds, amin) = buf.bounds_over(3, a_us, b_us).unwrap();
             assert_eq!(amin[0], 2.0);
+            let base = buf.sample(3, a_us).unwrap().reference.yddot[0];
+            let mut change = 0.0f64;
             for t in (a_us..=b_us).step_by(1000) {
                 let r = buf.sample(3, t).unwrap().reference;
                 assert!(r.y[0].abs() <= bounds.y_abs[0], "{t}");
                 assert!(r.ydot[0].abs() <= bounds.ydot_abs[0], "{t}");
                 assert!(r.yddot[0].abs() <= bounds.yddot_abs[0] + 1e-9, "{t}");
+                change = change.max((r.yddot[0] - base).abs());
+            }
+            // The acceleration's change from the step's start: bounded, and exactly (ÿ* is
+            // linear between knots) when the step does not run past the plan's end.
+            assert!(change <= bounds.yddot_change[0] + 1e-9, "{a_us}: {change}");
+            if b_us <= 2_000_000 {
+                assert!(
+                    bounds.yddot_change[0] - change < 1e-9,
+                    "{a_us}: {} vs {change}",
+                    bounds.yddot_change[0]
+                );
             }
         }
         // Past the end the node holds the last knot at rest.

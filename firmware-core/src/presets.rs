@@ -18,6 +18,18 @@ fn v<T: Real, const N: usize>(x: f64) -> SVector<T, N> {
     SVector::repeat(T::lit(x))
 }
 
+/// The box `[lo, hi]` of f64 values as a box of `T`, rounded outward (so that it holds every
+/// value of the f64 box, a truth at a corner included).
+pub fn outward_box<T: Real, const P: usize>(
+    lo: [f64; P],
+    hi: [f64; P],
+) -> Result<ParamBox<T, P>, InputError> {
+    ParamBox::new(
+        SVector::from_fn(|j, _| T::lit_down(lo.get(j).copied().unwrap_or(f64::NAN))),
+        SVector::from_fn(|j, _| T::lit_up(hi.get(j).copied().unwrap_or(f64::NAN))),
+    )
+}
+
 /// ADTMPC collision avoidance, Table 6.1 (with Table 4.1's `λ`, `η`, `α` range): `λ = 2`,
 /// `η = 0.1`, `D = 0.5`, prior `C_d ∈ [0, 0.5]`, `α ∈ [0.5, 4]` with `v_max = 5`,
 /// accelerometer noise bound `noise`; 500 Hz control, SMID sampling at 100 Hz and updating
@@ -27,7 +39,7 @@ pub fn drag3d_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 3, 1>, InputEr
     Ok(NodeConfig {
         kind: ModelKind::Drag3d,
         gains: SlidingGains::new(v(2.0), v(0.1))?,
-        prior: Uncertainty::new(ParamBox::new(v(0.0), v(0.5))?, v(0.5))?,
+        prior: Uncertainty::new(outward_box([0.0], [0.5])?, v(0.5))?,
         noise_bound: v(noise),
         limits: BandwidthLimits::new(T::lit(0.5), T::lit(4.0), T::lit(5.0))?,
         control_period_us: 2000,
@@ -44,17 +56,19 @@ pub fn drag3d_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 3, 1>, InputEr
 }
 
 /// ADTMPC wing rock, Tables 4.3 and 4.4: `λ = 2`, `η = 5.7°/s²`, `D = 1 rad/s²`, prior
-/// `a = [−32.7 ± 2.5, 1.43 ± 0.5, −5.48 ± 1.2, 0.1 ± 0.02]` (the corners, each rounded to
-/// the nearest `T`), `α ∈ [4, 10]` with
+/// `a = [−32.7 ± 2.5, 1.43 ± 0.5, −5.48 ± 1.2, 0.1 ± 0.02]` (the corners rounded outward to
+/// `T`), `α ∈ [4, 10]` with
 /// `v_max = 5`, noise bound `noise`; 1 kHz control, SMID sampling at 100 Hz and updating at
 /// 25 Hz, bounds reported when a width has dropped by 30 %, telemetry at 20 Hz.
 pub fn wing_rock_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 1, 4>, InputError> {
-    let lo = SVector::<T, 4>::new(T::lit(-35.2), T::lit(0.93), T::lit(-6.68), T::lit(0.08));
-    let hi = SVector::<T, 4>::new(T::lit(-30.2), T::lit(1.93), T::lit(-4.28), T::lit(0.12));
+    let prior = outward_box(
+        [-32.7 - 2.5, 1.43 - 0.5, -5.48 - 1.2, 0.1 - 0.02],
+        [-32.7 + 2.5, 1.43 + 0.5, -5.48 + 1.2, 0.1 + 0.02],
+    )?;
     Ok(NodeConfig {
         kind: ModelKind::WingRock,
         gains: SlidingGains::new(v(2.0), v(5.7f64.to_radians()))?,
-        prior: Uncertainty::new(ParamBox::new(lo, hi)?, v(1.0))?,
+        prior: Uncertainty::new(prior, v(1.0))?,
         noise_bound: v(noise),
         limits: BandwidthLimits::new(T::lit(4.0), T::lit(10.0), T::lit(5.0))?,
         control_period_us: 1000,
@@ -68,4 +82,35 @@ pub fn wing_rock_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 1, 4>, Inpu
         ydot_max: v(50.0),
         accel_max: v(2000.0),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_prior_box_holds_its_f64_table_values() {
+        let wr = wing_rock_adtmpc::<f32>(0.0).unwrap().prior.theta;
+        let center = [-32.7, 1.43, -5.48, 0.1];
+        let half = [2.5, 0.5, 1.2, 0.02];
+        for j in 0..4 {
+            assert!(
+                f64::from(wr.lo()[j]) <= center[j] - half[j],
+                "a{} lo",
+                j + 1
+            );
+            assert!(
+                f64::from(wr.hi()[j]) >= center[j] + half[j],
+                "a{} hi",
+                j + 1
+            );
+        }
+        let dr = drag3d_adtmpc::<f32>(0.0).unwrap().prior.theta;
+        assert!(f64::from(dr.lo()[0]) <= 0.0 && f64::from(dr.hi()[0]) >= 0.5);
+        // Outward, and by at most one ulp.
+        let b = outward_box::<f32, 1>([0.93], [0.93]).unwrap();
+        let (lo, hi) = (b.lo()[0], b.hi()[0]);
+        assert!(f64::from(lo) <= 0.93 && f64::from(lo.next_up()) > 0.93);
+        assert!(f64::from(hi) >= 0.93 && f64::from(hi.next_down()) < 0.93);
+    }
 }

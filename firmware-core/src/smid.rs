@@ -465,7 +465,7 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 useful += 1;
                 let g = slab.regressor.component_mul(&job.scale);
                 let nu = if P == 1 { g.amax() } else { g.norm() };
-                if !(nu > tiny) || !nu.is_finite() {
+                if nu <= tiny || !nu.is_finite() {
                     continue;
                 }
                 let inv = T::one() / nu;

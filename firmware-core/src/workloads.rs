@@ -14,7 +14,7 @@ use crate::protocol::{
 use crate::reference::Reference;
 use crate::smid::{Sample, Smid};
 use crate::{InputError, Real};
-use nalgebra::{SVector, Vector1, Vector3, Vector4};
+use nalgebra::{SVector, Vector1, Vector3};
 
 /// SMID window of the workloads.
 pub const WINDOW: usize = 32;
@@ -36,12 +36,9 @@ pub struct ControlCase<T: Real, const M: usize, const P: usize> {
     pub alpha: SVector<T, M>,
 }
 
-/// Table 4.3's wing-rock box.
+/// Table 4.3's wing-rock box (rounded outward to `T`, as the preset's).
 pub fn wing_rock_box<T: Real>() -> Result<ParamBox<T, 4>, InputError> {
-    ParamBox::from_center(
-        Vector4::new(-32.7, 1.43, -5.48, 0.1).map(T::lit),
-        Vector4::new(2.5, 0.5, 1.2, 0.02).map(T::lit),
-    )
+    Ok(crate::presets::wing_rock_adtmpc::<T>(0.0)?.prior.theta)
 }
 
 /// A wing-rock controller evaluation near the reference.

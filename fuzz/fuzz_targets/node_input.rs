@@ -1,7 +1,9 @@
 //! Fuzz target: arbitrary bytes into the node's frame receivers and, wrapped as frames with
-//! a valid CRC, arbitrary postcard payloads into the node itself. Asserts the panic-freedom
-//! contract, that every command is finite, and that the receiver never accepts a frame
-//! whose CRC does not match.
+//! a valid CRC, arbitrary postcard payloads into the node itself, on either channel (so every
+//! message also arrives on the wrong one), with the node's background work after each chunk.
+//! Asserts the panic-freedom contract, that every command is finite, that the bus carries
+//! only Commands out and the host link never one, that no reply is dropped, and that the
+//! receiver never accepts a frame whose CRC does not match.
 //!
 //! Input: a sequence of chunks `[tag, len, bytes…]`. `tag & 1` picks the channel (host or
 //! bus); `tag & 2` wraps the bytes as one valid frame (version, sequence number, the bytes
@@ -60,19 +62,18 @@ fuzz_target!(|data: &[u8]| {
         } else {
             bytes.extend_from_slice(chunk);
         }
-        ep.receive(
-            ch,
-            &bytes,
-            |_| {},
-            |_, out| {
-                // Every reply decodes, and every command is finite.
-                let mut copy = out[..out.len() - 1].to_vec();
-                let f = firmware_core::protocol::decode_frame(&mut copy)
-                    .expect("node sent a bad frame");
-                if let Message::Command(c) = f.message {
-                    assert!(c.u.iter().all(|v| v.is_finite()));
-                }
-            },
-        );
+        let check = |channel: Channel, out: &[u8]| {
+            // Every reply decodes, every command is finite and on the bus, nothing else is.
+            let mut copy = out[..out.len() - 1].to_vec();
+            let f = firmware_core::protocol::decode_frame(&mut copy).expect("node sent a bad frame");
+            let is_command = matches!(f.message, Message::Command(_));
+            assert_eq!(is_command, channel == Channel::Bus, "{:?} on {:?}", f.message, channel);
+            if let Message::Command(c) = f.message {
+                assert!(c.u.iter().all(|v| v.is_finite()));
+            }
+        };
+        ep.receive(ch, &bytes, |_| {}, check);
+        ep.idle(check);
+        assert_eq!(ep.node().faults().messages_dropped, 0);
     }
 });

@@ -312,3 +312,309 @@ fn an_exhausted_buffer_is_tracked_to_its_end_then_held() {
     // Held exactly at the last knot: never outside the tube.
     assert!(n.faults().tube_exits == 0, "{:?}", n.faults());
 }
+
+fn nack_reason(out: &[Message]) -> Option<NackReason> {
+    out.iter().find_map(|m| match m {
+        Message::Nack(k) => Some(k.reason),
+        _ => None,
+    })
+}
+
+fn hello_from_host() -> Message {
+    Message::Hello(Hello {
+        model: ModelKind::Drag3d,
+        outputs: 3,
+        params: 1,
+        segment_capacity: 0,
+        control_period_us: 2000,
+    })
+}
+
+#[test]
+fn only_host_link_frames_re_arm_the_link_timer() {
+    let mut n = node();
+    send(&mut n, 1, hello_from_host());
+    measure(&mut n, 0.0, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]);
+    // A device keeps sending Hello on the bus: refused, counted, and the host is still dead.
+    let mut lost_at = None;
+    for k in 1..=700u32 {
+        let t = f64::from(k) * 0.002;
+        assert!(
+            on(&mut n, Channel::Bus, k as u16, hello_from_host()).is_empty(),
+            "no reply on the bus"
+        );
+        let out = measure(&mut n, t, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]);
+        if has(
+            &out,
+            |m| matches!(m, Message::Fault(f) if f.code == FaultCode::LinkLost),
+        ) {
+            lost_at.get_or_insert(t);
+        }
+    }
+    let lost_at = lost_at.expect("LinkLost while only the bus talks");
+    assert!((lost_at - 1.002).abs() < 0.003, "lost at {lost_at}");
+    assert_eq!(n.faults().bus_frames_refused, 700);
+    // A host frame re-arms it: LinkLost again only after another full timeout.
+    send(&mut n, 2, hello_from_host());
+    let mut again = 0;
+    for k in 701..=1300u32 {
+        let out = measure(
+            &mut n,
+            f64::from(k) * 0.002,
+            [0.0, 0.0, 1.0],
+            [0.0, 1.0, 0.0],
+        );
+        again += usize::from(has(
+            &out,
+            |m| matches!(m, Message::Fault(f) if f.code == FaultCode::LinkLost),
+        ));
+    }
+    assert_eq!(again, 1);
+}
+
+#[test]
+fn plans_on_the_bus_and_measurements_on_the_host_link_change_nothing() {
+    let mut n = node();
+    // A bus device cannot give the node a plan.
+    assert!(on(
+        &mut n,
+        Channel::Bus,
+        1,
+        Message::ModelUpdate(model_update(1, 0.0, 0.5))
+    )
+    .is_empty());
+    assert!(on(
+        &mut n,
+        Channel::Bus,
+        2,
+        Message::PlanSegment(segment(1, 0, 0.0, false))
+    )
+    .is_empty());
+    assert_eq!(n.pending_plan(), firmware_core::node::NO_PLAN);
+    assert_eq!(n.buffered(), 0);
+    assert_eq!(n.faults().bus_frames_refused, 2);
+    // A measurement on the host link is Nacked and does not drive the controller.
+    let out = on(
+        &mut n,
+        Channel::Host,
+        3,
+        measurement(0.5, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]),
+    );
+    assert_eq!(nack_reason(&out), Some(NackReason::WrongChannel));
+    assert!(!has(&out, |m| matches!(m, Message::Command(_))));
+    assert_eq!(n.faults().host_frames_refused, 1);
+    // ... nor move its clock: the bus may still deliver an earlier time.
+    let out = measure(&mut n, 0.1, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]);
+    assert!(!has(
+        &out,
+        |m| matches!(m, Message::Fault(f) if f.code == FaultCode::MeasurementRejected)
+    ));
+    assert_eq!(n.faults().measurements_rejected, 0);
+}
+
+#[test]
+fn a_repeat_is_acked_only_when_it_equals_what_the_node_holds() {
+    let mut n = node();
+    let mu = model_update(1, 0.0, 0.5);
+    assert_eq!(
+        send(&mut n, 1, Message::ModelUpdate(mu.clone()))[0],
+        Message::Ack(Ack { seq: 1 })
+    );
+    assert_eq!(
+        send(&mut n, 2, Message::ModelUpdate(mu.clone()))[0],
+        Message::Ack(Ack { seq: 2 })
+    );
+    let mut nan = mu.clone();
+    nan.phi0 = values([f32::NAN, 0.3, 0.3]);
+    assert_eq!(
+        nack_reason(&send(&mut n, 3, Message::ModelUpdate(nan))),
+        Some(NackReason::ConflictingRepeat)
+    );
+    let mut wider = mu.clone();
+    wider.theta_hi = values([0.6]);
+    assert_eq!(
+        nack_reason(&send(&mut n, 4, Message::ModelUpdate(wider))),
+        Some(NackReason::ConflictingRepeat)
+    );
+    // Segments: an equal repeat is Acked, one with NaN knots is refused for its values, one
+    // with other valid knots as conflicting.
+    for seq in [5, 6] {
+        assert_eq!(
+            send(&mut n, seq, Message::PlanSegment(segment(1, 0, 0.0, false)))[0],
+            Message::Ack(Ack { seq })
+        );
+    }
+    let mut bad = segment(1, 0, 0.0, false);
+    bad.knots[2].y = values([f32::NAN, 1.0, 1.0]);
+    assert_eq!(
+        nack_reason(&send(&mut n, 7, Message::PlanSegment(bad))),
+        Some(NackReason::InvalidValue)
+    );
+    let mut other = segment(1, 0, 0.0, false);
+    other.knots[2].y = values([0.1, 1.0, 1.0]);
+    assert_eq!(
+        nack_reason(&send(&mut n, 8, Message::PlanSegment(other))),
+        Some(NackReason::ConflictingRepeat)
+    );
+    assert_eq!(n.buffered(), 1);
+    assert_eq!(n.faults().plans_rejected, 4, "final refusals only");
+}
+
+#[test]
+fn flown_and_past_the_end_segments_are_final_refusals_and_transient_nacks_are_counted_apart() {
+    let mut n = node();
+    send(&mut n, 1, Message::ModelUpdate(model_update(1, 0.0, 0.5)));
+    // Transient: out of order, unknown plan.
+    assert_eq!(
+        nack_reason(&send(
+            &mut n,
+            2,
+            Message::PlanSegment(segment(1, 1, 0.0, false))
+        )),
+        Some(NackReason::OutOfOrder)
+    );
+    assert_eq!(
+        nack_reason(&send(
+            &mut n,
+            3,
+            Message::PlanSegment(segment(7, 0, 0.0, false))
+        )),
+        Some(NackReason::UnknownPlan)
+    );
+    assert_eq!(n.faults().transient_nacks, 2);
+    assert_eq!(n.faults().plans_rejected, 0);
+    for (seq, i) in [(4, 0), (5, 1)] {
+        send(
+            &mut n,
+            seq,
+            Message::PlanSegment(segment(1, i, 0.0, i == 1)),
+        );
+    }
+    // After the segment marked last: final.
+    assert_eq!(
+        nack_reason(&send(
+            &mut n,
+            6,
+            Message::PlanSegment(segment(1, 2, 0.0, false))
+        )),
+        Some(NackReason::PastLastSegment)
+    );
+    // Fly past segment 0: it is consumed, and its repeat can no longer be compared.
+    for k in 0..=1800u32 {
+        let t = f64::from(k) * 0.002;
+        measure(&mut n, t, [0.0, t as f32, 1.0], [0.0, 1.0, 0.0]);
+    }
+    assert_eq!(n.buffered(), 1);
+    assert_eq!(
+        nack_reason(&send(
+            &mut n,
+            7,
+            Message::PlanSegment(segment(1, 0, 0.0, false))
+        )),
+        Some(NackReason::AlreadyFlown)
+    );
+    assert_eq!(n.faults().plans_rejected, 2);
+    assert_eq!(n.faults().transient_nacks, 2);
+    for r in [
+        NackReason::BufferFull,
+        NackReason::OutOfOrder,
+        NackReason::UnknownPlan,
+    ] {
+        assert!(r.is_transient());
+    }
+    for r in [
+        NackReason::AlreadyFlown,
+        NackReason::PastLastSegment,
+        NackReason::ConflictingRepeat,
+        NackReason::WrongChannel,
+    ] {
+        assert!(!r.is_transient());
+    }
+}
+
+#[test]
+fn the_busiest_command_phase_fits_the_outbox() {
+    // One measurement that refuses a pending plan at its switch, finds the link lost, runs
+    // out of plan and starts holding: every one of its replies is kept.
+    let mut n = node();
+    // Plan 1 from 0.5 s to 4 s; the host falls silent at 3 s after sending plan 2 (from 4 s).
+    send(&mut n, 1, Message::ModelUpdate(model_update(1, 0.0, 0.5)));
+    send(&mut n, 2, Message::PlanSegment(segment(1, 0, 0.5, true)));
+    for k in 0..2000u32 {
+        let t = f64::from(k) * 0.002;
+        if k == 1500 {
+            send(&mut n, 3, Message::ModelUpdate(model_update(2, 0.0, 0.5)));
+            send(&mut n, 4, Message::PlanSegment(segment(2, 0, 4.0, true)));
+        }
+        let y = t.min(4.0) as f32;
+        measure(&mut n, t, [0.0, y, 1.0], [0.0, 1.0, 0.0]);
+    }
+    let mut out = Outbox::new();
+    let m = measurement(4.002, [2.0, 3.5, 1.0], [0.0, 0.0, 0.0]);
+    n.handle(Channel::Bus, &Frame { seq: 9, message: m }, &mut out);
+    assert!(matches!(out[0], Message::Command(_)));
+    assert!(
+        has(
+            &out,
+            |m| matches!(m, Message::Nack(k) if k.reason == NackReason::TubeCheckFailed)
+        ),
+        "{out:?}"
+    );
+    assert!(
+        has(
+            &out,
+            |m| matches!(m, Message::Fault(f) if f.code == FaultCode::LinkLost)
+        ),
+        "{out:?}"
+    );
+    assert!(
+        has(
+            &out,
+            |m| matches!(m, Message::Fault(f) if f.code == FaultCode::PlanExhausted)
+        ),
+        "{out:?}"
+    );
+    assert!(out.len() <= firmware_core::node::COMMAND_REPLIES);
+    out.clear();
+    n.finish_period(&mut out);
+    assert!(out.len() <= firmware_core::node::FINISH_REPLIES);
+    assert_eq!(n.faults().messages_dropped, 0);
+}
+
+#[test]
+fn the_host_can_read_the_configuration_and_the_identified_box() {
+    let mut n = node();
+    let out = send(&mut n, 1, Message::ConfigRequest(ConfigRequest));
+    let Some(Message::ConfigReport(c)) = out.first() else {
+        panic!("no report: {out:?}");
+    };
+    let cfg = firmware_core::presets::drag3d_adtmpc::<f32>(0.0).unwrap();
+    assert_eq!(
+        (c.model, c.outputs, c.params, c.segment_capacity),
+        (ModelKind::Drag3d, 3, 1, 4)
+    );
+    assert_eq!(c.control_period_us, cfg.control_period_us);
+    assert_eq!(c.link_timeout_us, 1_000_000);
+    assert_eq!((c.alpha_lo, c.alpha_hi, c.alpha_rate_max), (0.5, 4.0, 5.0));
+    assert_eq!(c.y_max.as_slice(), cfg.y_max.as_slice());
+    assert_eq!(c.accel_max.as_slice(), cfg.accel_max.as_slice());
+    assert_eq!(
+        (c.prior_lo.as_slice(), c.prior_hi.as_slice()),
+        (&[0.0][..], &[0.5][..])
+    );
+    assert_eq!(
+        (c.theta_lo.as_slice(), c.theta_hi.as_slice()),
+        (&[0.0][..], &[0.5][..])
+    );
+    assert_eq!(c.smid_budget, firmware_core::presets::SMID_BUDGET);
+    // A Hello for another model is refused as such (and answered with the node's own).
+    let mut wrong = hello_from_host();
+    if let Message::Hello(h) = &mut wrong {
+        h.model = ModelKind::WingRock;
+        h.outputs = 1;
+    }
+    let out = send(&mut n, 2, wrong);
+    assert!(matches!(&out[0], Message::Hello(h) if h.model == ModelKind::Drag3d));
+    assert_eq!(nack_reason(&out), Some(NackReason::ModelMismatch));
+    assert!(nack_reason(&send(&mut n, 3, hello_from_host())).is_none());
+}

@@ -273,3 +273,102 @@ proptest! {
         prop_assert_eq!(&enc[..body.len()], &body[..]);
     }
 }
+
+/// A frame around raw message bytes (version, seq, message, CRC, COBS, delimiter).
+fn raw_frame(seq: u16, message: &[u8]) -> Vec<u8> {
+    let mut raw = vec![PROTOCOL_VERSION];
+    raw.extend_from_slice(&seq.to_le_bytes());
+    raw.extend_from_slice(message);
+    raw.extend_from_slice(&crc32(&raw).to_le_bytes());
+    let mut enc = vec![0u8; raw.len() + raw.len() / 254 + 2];
+    let n = cobs::encode(&raw, &mut enc);
+    enc.truncate(n);
+    enc.push(0);
+    enc
+}
+
+/// docs/wire-format.md, "Varints": a padded (non-canonical) varint is accepted up to the
+/// type's longest encoding (3 bytes for `u16`, 5 for `u32`); a value beyond the type, or a
+/// longer encoding, makes the frame `malformed`.
+#[test]
+fn varints_padded_are_accepted_overlong_or_overflowing_are_malformed() {
+    let ack = |seq| Some(Message::Ack(Ack { seq }));
+    for (msg, want) in [
+        (vec![7u8, 0x05], ack(5)),
+        (vec![7, 0x85, 0x00], ack(5)),
+        (vec![7, 0x85, 0x80, 0x00], ack(5)),
+        (vec![7, 0xff, 0xff, 0x03], ack(u16::MAX)),
+        (vec![7, 0xff, 0xff, 0x07], None),
+        (vec![7, 0x85, 0x80, 0x80, 0x00], None),
+    ] {
+        let (frames, stats) = decode_all(&raw_frame(1, &msg));
+        assert_eq!(
+            frames.first().map(|f| f.message.clone()),
+            want,
+            "{msg:02x?}"
+        );
+        assert_eq!(stats.malformed, u32::from(want.is_none()), "{msg:02x?}");
+    }
+    // u32 (a Fault's time): five bytes at most.
+    let fault = |bytes: &[u8]| {
+        let mut m = vec![9u8];
+        m.extend_from_slice(bytes);
+        m.push(0); // FaultCode 0
+        decode_all(&raw_frame(1, &m)).0.len()
+    };
+    assert_eq!(fault(&[0x80, 0x80, 0x80, 0x80, 0x00]), 1);
+    assert_eq!(fault(&[0x80, 0x80, 0x80, 0x80, 0x80, 0x00]), 0);
+    assert_eq!(fault(&[0xff, 0xff, 0xff, 0xff, 0x0f]), 1);
+    assert_eq!(fault(&[0xff, 0xff, 0xff, 0xff, 0x1f]), 0);
+}
+
+/// docs/wire-format.md: the largest encoded frame, delimiter included, is `MAX_FRAME` bytes,
+/// and a full PlanSegment is the largest message.
+#[test]
+fn the_largest_frame_is_max_frame_bytes() {
+    assert_eq!(MAX_FRAME, 394);
+    let knot = Knot {
+        y: values([f32::MAX; 3]),
+        ydot: values([f32::MAX; 3]),
+        alpha: values([f32::MAX; 3]),
+    };
+    let seg = Message::PlanSegment(PlanSegment {
+        plan: u16::MAX,
+        index: u16::MAX,
+        last: true,
+        t0_us: u32::MAX,
+        dt_us: u32::MAX,
+        knots: (0..KNOTS_PER_SEGMENT).map(|_| knot.clone()).collect(),
+    });
+    let f = encode(u16::MAX, &seg);
+    assert!(f.len() <= MAX_FRAME, "{}", f.len());
+    let report = Message::ConfigReport(ConfigReport {
+        model: ModelKind::Drag3d,
+        outputs: 3,
+        params: 4,
+        segment_capacity: 255,
+        control_period_us: u32::MAX,
+        link_timeout_us: u32::MAX,
+        telemetry_every: u16::MAX,
+        smid_sample_every: u16::MAX,
+        smid_update_every: u16::MAX,
+        smid_budget: u16::MAX,
+        report_fraction: 1.0,
+        alpha_lo: 1.0,
+        alpha_hi: 1.0,
+        alpha_rate_max: 1.0,
+        lambda: values([1.0; 3]),
+        eta: values([1.0; 3]),
+        disturbance: values([1.0; 3]),
+        noise: values([1.0; 3]),
+        y_max: values([1.0; 3]),
+        ydot_max: values([1.0; 3]),
+        accel_max: values([1.0; 3]),
+        prior_lo: values([1.0; 4]),
+        prior_hi: values([1.0; 4]),
+        theta_lo: values([1.0; 4]),
+        theta_hi: values([1.0; 4]),
+        smid_updates: u32::MAX,
+    });
+    assert!(encode(u16::MAX, &report).len() < f.len());
+}
