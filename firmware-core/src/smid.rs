@@ -40,8 +40,9 @@
 //! floating-point allowance, gives the bound whatever the accuracy of the LP. The slab itself
 //! is widened by `ρ = γ_{4(p+m)+16} (|a_i| + |F0_i| + Σ_j |B̂_ij u_j| + |φ_i|ᵀ max|θ|)`, which
 //! covers the rounding of its evaluation and of the state and measurement to the working
-//! precision, and by twice the rounding of its storage relative to the origin `θ₀` (the
-//! centre `c − φᵀθ₀` is formed in f64, where the products are exact, and rounded to `T`).
+//! precision, and by the rounding of its storage relative to the origin `θ₀` (the centre
+//! `c − φᵀθ₀` is formed in f64, where the products are exact, and rounded to `T`; the
+//! difference, plus the f64 sum's `γ_{p+2}` allowance, is added to the half width rounded up).
 //! This is the whole "outward rounding": nothing is tuned.
 //!
 //! An empty feasible set means the bounds `D`, `N` or the model were violated: the update
@@ -340,7 +341,8 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 + get(&bu_abs)
                 + regressor.abs().dot(&theta_abs);
             // Relative to the origin: `c − φᵀθ₀` in f64 (the products of T values are exact
-            // there), rounded to T; the half width takes that rounding and the f64 sum's.
+            // there), rounded to T; the half width takes that rounding (exact in f64) and the
+            // f64 sum's, rounded up.
             let raw = get(&sample.accel) - get(&f0) - get(&bu);
             let (mut shifted, mut size) = (raw.to_f64(), raw.abs().to_f64());
             for (p, o) in regressor.iter().zip(self.origin.iter()) {
@@ -354,7 +356,7 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                 * (T::one() + T::gamma(2))
                 + gain_term
                 + rho * magnitude
-                + T::lit_up(centering * 2.0);
+                + T::lit_up(centering);
             *slab = Slab {
                 regressor,
                 center,

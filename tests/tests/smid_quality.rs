@@ -183,7 +183,9 @@ fn excess(b: &ParamBox<f64, 4>, reference: &ParamBox<f64, 4>) -> [f64; 8] {
 #[test]
 fn new_bounds_are_sound_and_at_least_as_tight_as_the_previous_solver() {
     let mut rng = ChaCha8Rng::seed_from_u64(0x5a1d);
-    let (mut worse, mut better, mut compared) = (0, 0, 0);
+    // (tighter, looser) counts per precision: f32, f64.
+    let mut counts = [(0usize, 0usize); 2];
+    let mut compared = 0;
     let (mut worst_new, mut worst_old) = (0.0f64, 0.0f64);
     let (mut worst_vs_old32, mut worst_vs_old64) = (0.0f64, 0.0f64);
     let (mut width_new32, mut width_old32) = (0.0f64, 0.0f64);
@@ -197,16 +199,16 @@ fn new_bounds_are_sound_and_at_least_as_tight_as_the_previous_solver() {
             assert!(b.contains(&w.truth), "truth {:?} excluded: {b:?}", w.truth);
         }
         // Against the old solver in the same precision, bound by bound.
-        for (new, old, tol, worst) in [
-            (&new32, &old32, 1e-4, &mut worst_vs_old32),
-            (&new64, &old64, 1e-6, &mut worst_vs_old64),
+        for (new, old, tol, worst, count) in [
+            (&new32, &old32, 1e-4, &mut worst_vs_old32, 0),
+            (&new64, &old64, 1e-6, &mut worst_vs_old64, 1),
         ] {
             for (k, e) in excess(new, old).iter().enumerate() {
                 compared += 1;
                 assert!(*e <= tol, "bound {k}: the new solver is looser by {e} of the width\n new {new:?}\n old {old:?}");
                 *worst = worst.max(*e);
-                worse += usize::from(*e > 1e-6);
-                better += usize::from(*e < -1e-6);
+                counts[count].0 += usize::from(*e < -1e-6);
+                counts[count].1 += usize::from(*e > 1e-6);
             }
         }
         width_new32 += (0..4)
@@ -224,9 +226,9 @@ fn new_bounds_are_sound_and_at_least_as_tight_as_the_previous_solver() {
             .fold(worst_old, |m, e| m.max(*e));
     }
     println!(
-        "{compared} bounds: new tighter in {better}, looser in {worse} (at most {worst_vs_old32:.2e} of the prior width in f32, {worst_vs_old64:.2e} in f64); \
+        "{compared} bounds: new tighter / looser by more than 1e-6 of the width in {:?} (f32) and {:?} (f64), looser by at most {worst_vs_old32:.2e} (f32), {worst_vs_old64:.2e} (f64); \
          mean f32 width {:.4} (previous solver {:.4}); f32 looser than f64 by at most {worst_new:.2e} (previous solver {worst_old:.2e})",
-        width_new32 / 600.0, width_old32 / 600.0
+        counts[0], counts[1], width_new32 / 600.0, width_old32 / 600.0
     );
     // In aggregate at least as tight as before, and never much looser than f64.
     assert!(width_new32 <= width_old32, "{width_new32} > {width_old32}");
