@@ -460,16 +460,17 @@ fn f32v<const N: usize>(v: [f64; N]) -> SVector<f32, N> {
 }
 
 /// The node configuration of a collision mission: [`firmware_core::presets::drag3d_adtmpc`]
-/// with the scenario's `λ`, `η`, `D`, prior box and bandwidth limits.
+/// with the scenario's `λ`, `η`, `D`, prior box (rounded outward to `f32`) and bandwidth
+/// limits.
 pub fn collision_node_config(
     sc: &CollisionScenario,
     noise: f64,
 ) -> Result<firmware_core::node::NodeConfig<f32, 3, 1>, String> {
     use firmware_core::boundary_layer::SlidingGains;
-    use firmware_core::model::{ParamBox, Uncertainty};
+    use firmware_core::model::Uncertainty;
     use firmware_core::tube::BandwidthLimits;
     let e = |e: firmware_core::InputError| e.to_string();
-    let theta = ParamBox::new(f32v([sc.cd_lo]), f32v([sc.cd_hi])).map_err(e)?;
+    let theta = firmware_core::presets::outward_box([sc.cd_lo], [sc.cd_hi]).map_err(e)?;
     Ok(firmware_core::node::NodeConfig {
         gains: SlidingGains::new(f32v([sc.lambda; 3]), f32v([sc.eta; 3])).map_err(e)?,
         prior: Uncertainty::new(theta, f32v([sc.disturbance_bound; 3])).map_err(e)?,
@@ -484,18 +485,17 @@ pub fn collision_node_config(
 }
 
 /// The node configuration of a wing-rock mission: [`firmware_core::presets::wing_rock_adtmpc`]
-/// with the scenario's box (each corner rounded to the nearest `f32`, as in the preset; the
-/// plans are sent with the box rounded outward, which contains it), `λ`, `η`, `D` and
-/// bandwidth limits.
+/// with the scenario's box (rounded outward to `f32`, as in the preset and in the plans'
+/// model updates), `λ`, `η`, `D` and bandwidth limits.
 pub fn wing_rock_node_config(
     sc: &WingRockScenario,
     noise: f64,
 ) -> Result<firmware_core::node::NodeConfig<f32, 1, 4>, String> {
     use firmware_core::boundary_layer::SlidingGains;
-    use firmware_core::model::{ParamBox, Uncertainty};
+    use firmware_core::model::Uncertainty;
     use firmware_core::tube::BandwidthLimits;
     let e = |e: firmware_core::InputError| e.to_string();
-    let theta = ParamBox::new(f32v(sc.theta_lo), f32v(sc.theta_hi)).map_err(e)?;
+    let theta = firmware_core::presets::outward_box(sc.theta_lo, sc.theta_hi).map_err(e)?;
     Ok(firmware_core::node::NodeConfig {
         gains: SlidingGains::new(f32v([sc.lambda]), f32v([sc.eta])).map_err(e)?,
         prior: Uncertainty::new(theta, f32v([sc.disturbance_bound])).map_err(e)?,

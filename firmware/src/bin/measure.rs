@@ -120,7 +120,7 @@ fn measure() -> Option<()> {
         let crc = count(20, || {
             black_box(crc32(black_box(&frame[..frame.len().min(30)])));
         });
-        hprintln!("dbg_crc32_30_bytes={}", crc);
+        hprintln!("crc32_30_bytes={}", crc);
         let mut copy = [0u8; MAX_FRAME];
         let cp = count(20, || {
             copy[..len - 1].copy_from_slice(black_box(&frame[..len - 1]));
@@ -129,12 +129,12 @@ fn measure() -> Option<()> {
             copy[..len - 1].copy_from_slice(black_box(&frame[..len - 1]));
             let _ = black_box(decode_frame(&mut copy[..len - 1]));
         });
-        hprintln!("dbg_decode_frame_{}={}", name, dec2.saturating_sub(cp));
+        hprintln!("frame_decode_body_{}={}", name, dec2.saturating_sub(cp));
         let cob = count(20, || {
             copy[..len - 1].copy_from_slice(black_box(&frame[..len - 1]));
             let _ = black_box(cobs_decode_in_place(&mut copy[..len - 1]));
         });
-        hprintln!("dbg_cobs_{}={}", name, cob.saturating_sub(cp));
+        hprintln!("cobs_decode_{}={}", name, cob.saturating_sub(cp));
         hprintln!("frame_encode_{}={}", name, enc);
         hprintln!("frame_decode_{}={}", name, dec);
     }
