@@ -65,9 +65,16 @@ fuzz_target!(|data: &[u8]| {
         let check = |channel: Channel, out: &[u8]| {
             // Every reply decodes, every command is finite and on the bus, nothing else is.
             let mut copy = out[..out.len() - 1].to_vec();
-            let f = firmware_core::protocol::decode_frame(&mut copy).expect("node sent a bad frame");
+            let f =
+                firmware_core::protocol::decode_frame(&mut copy).expect("node sent a bad frame");
             let is_command = matches!(f.message, Message::Command(_));
-            assert_eq!(is_command, channel == Channel::Bus, "{:?} on {:?}", f.message, channel);
+            assert_eq!(
+                is_command,
+                channel == Channel::Bus,
+                "{:?} on {:?}",
+                f.message,
+                channel
+            );
             if let Message::Command(c) = f.message {
                 assert!(c.u.iter().all(|v| v.is_finite()));
             }
