@@ -142,13 +142,59 @@ impl QemuLink {
         })
     }
 
-    /// Writes raw bytes and waits for the end of an exchange (for tests of the timeouts).
+    /// Writes raw bytes and reads the node's answer to an exchange (for tests of the
+    /// timeouts).
     pub fn exchange_raw(&mut self, bytes: &[u8]) -> Result<(), String> {
         self.stream
             .write_all(bytes)
             .map_err(|e| format!("cannot write to QEMU: {e}"))?;
-        while self.read_byte()? != 0xFF {}
-        Ok(())
+        self.read_answer().map(|_| ())
+    }
+
+    /// The node's answer to an exchange: tagged frames, the timing record, `0xFF`
+    /// (the envelope of `firmware/src/lib.rs`).
+    fn read_answer(&mut self) -> Result<Replies, String> {
+        let mut r = Replies::default();
+        loop {
+            let to_host = match self.read_byte()? {
+                0xFF => return Ok(r),
+                0x01 => true,
+                0x02 => false,
+                0x04 => {
+                    let mut word = || -> Result<u32, String> {
+                        let mut b = [0u8; 4];
+                        for x in &mut b {
+                            *x = self.read_byte()?;
+                        }
+                        Ok(u32::from_le_bytes(b))
+                    };
+                    let (work_ticks, command_ticks, identify_ticks) = (word()?, word()?, word()?);
+                    let flags = self.read_byte()?;
+                    r.timing = Some(crate::link::ExchangeTiming {
+                        work_ticks,
+                        command_ticks,
+                        identify_ticks,
+                        update_completed: flags & 1 != 0,
+                        update_running: flags & 2 != 0,
+                    });
+                    continue;
+                }
+                other => return Err(format!("bad envelope tag {other:#04x} from the node")),
+            };
+            let mut frame = Vec::new();
+            loop {
+                let b = self.read_byte()?;
+                frame.push(b);
+                if b == 0 {
+                    break;
+                }
+            }
+            if to_host {
+                r.host.extend_from_slice(&frame);
+            } else {
+                r.bus.extend_from_slice(&frame);
+            }
+        }
     }
 
     /// Kills QEMU (for tests of a dying node).
@@ -195,54 +241,18 @@ impl NodeLink for QemuLink {
     fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String> {
         let mut msg = Vec::with_capacity(host.len() + bus.len() + 4);
         for part in [host, bus] {
-            let n = u16::try_from(part.len()).map_err(|_| "exchange too large".to_string())?;
+            // 0xFFFF as the host length is the stack query.
+            let n = u16::try_from(part.len())
+                .ok()
+                .filter(|n| *n < u16::MAX)
+                .ok_or_else(|| "exchange too large".to_string())?;
             msg.extend_from_slice(&n.to_le_bytes());
             msg.extend_from_slice(part);
         }
         self.stream
             .write_all(&msg)
             .map_err(|e| format!("cannot write to QEMU: {e}"))?;
-        let mut r = Replies::default();
-        loop {
-            let to_host = match self.read_byte()? {
-                0xFF => return Ok(r),
-                0x01 => true,
-                0x02 => false,
-                0x04 => {
-                    let mut word = || -> Result<u32, String> {
-                        let mut b = [0u8; 4];
-                        for x in &mut b {
-                            *x = self.read_byte()?;
-                        }
-                        Ok(u32::from_le_bytes(b))
-                    };
-                    let (work_ticks, command_ticks, identify_ticks) = (word()?, word()?, word()?);
-                    let flags = self.read_byte()?;
-                    r.timing = Some(crate::link::ExchangeTiming {
-                        work_ticks,
-                        command_ticks,
-                        identify_ticks,
-                        update_completed: flags & 1 != 0,
-                        update_running: flags & 2 != 0,
-                    });
-                    continue;
-                }
-                other => return Err(format!("bad envelope tag {other:#04x} from the node")),
-            };
-            let mut frame = Vec::new();
-            loop {
-                let b = self.read_byte()?;
-                frame.push(b);
-                if b == 0 {
-                    break;
-                }
-            }
-            if to_host {
-                r.host.extend_from_slice(&frame);
-            } else {
-                r.bus.extend_from_slice(&frame);
-            }
-        }
+        self.read_answer()
     }
     fn node_static_bytes(&self) -> Option<usize> {
         self.static_bytes
