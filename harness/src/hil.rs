@@ -277,6 +277,9 @@ pub struct HilSummary {
     pub node_static_bytes: Option<usize>,
     /// The plan the node reported flying last.
     pub final_plan: Option<u16>,
+    /// The node's counters in its last telemetry (refused frames, transient and final
+    /// Nacks, periods that needed the held-command excess, dropped samples, …).
+    pub node_counters: Option<firmware_core::protocol::FaultCounters>,
     /// Every control period, when recorded.
     #[serde(skip)]
     pub trace: Vec<TraceRow>,
@@ -809,6 +812,7 @@ pub fn run<const M: usize>(
             .as_ref()
             .map_or(0, |t| u64::from(t.faults.frames_rejected));
     summary.final_plan = last_telemetry.as_ref().map(|t| t.plan);
+    summary.node_counters = last_telemetry.as_ref().map(|t| t.faults);
     if let Some(p0) = summary.plans.first() {
         if summary.final_theta_lo.is_empty() {
             summary.final_theta_lo = p0.theta_lo.iter().map(|v| f64::from(*v)).collect();
