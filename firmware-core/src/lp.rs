@@ -599,17 +599,12 @@ pub fn solve<T: Real, const N: usize>(
         let Some(q) = entering else {
             return Ok(done(LpStatus::Optimal, &f, basis, iterations, None, *c));
         };
-        if iterations >= settings.max_iterations {
-            return Ok(done(
-                LpStatus::IterationLimit,
-                &f,
-                basis,
-                iterations,
-                None,
-                *c,
-            ));
-        }
-        let Some((n_q, _)) = constraint(q, lo, hi, rows) else {
+        let entering_row = if iterations < settings.max_iterations {
+            constraint(q, lo, hi, rows)
+        } else {
+            None
+        };
+        let Some((n_q, _)) = entering_row else {
             return Ok(done(
                 LpStatus::IterationLimit,
                 &f,
@@ -730,6 +725,18 @@ pub struct DualTerm<T: Real, const N: usize> {
     /// Its multiplier: `≥ 0` for a lower side, `≤ 0` for an upper side (a multiplier of the
     /// wrong sign is taken as 0).
     pub multiplier: T,
+}
+
+impl<T: Real, const N: usize> DualTerm<T, N> {
+    /// The term of `row`'s lower side (`lower`) or upper side with `multiplier`.
+    pub fn of_row(row: &Row<T, N>, lower: bool, multiplier: T) -> Self {
+        Self {
+            normal: row.normal,
+            value: if lower { row.lower } else { row.upper },
+            lower,
+            multiplier,
+        }
+    }
 }
 
 /// A rigorous lower bound of `cᵀx` over every `x` in the box `[lo, hi]` that satisfies the

@@ -104,6 +104,16 @@ fn cube<const D: usize>() -> (SVector<f64, D>, SVector<f64, D>) {
     (SVector::repeat(-BOX), SVector::repeat(BOX))
 }
 
+/// A basis position's row side as a certificate term (`None` for a box bound).
+fn term<const D: usize, const C: usize>(
+    lp: &DenseLp<f64, D, C>,
+    a: &Active,
+    y: f64,
+) -> Option<DualTerm<f64, D>> {
+    let r = lp.row(a.row()?)?;
+    Some(DualTerm::of_row(&r, matches!(a, Active::RowLower(_)), y))
+}
+
 /// The certificate of a solution's multipliers (rows only; the box is the residual's).
 fn certificate<const D: usize>(
     lp: &DenseLp<f64, D, CAP>,
@@ -112,16 +122,10 @@ fn certificate<const D: usize>(
     multipliers: &SVector<f64, D>,
 ) -> f64 {
     let (lo, hi) = cube::<D>();
-    let terms = basis.iter().zip(multipliers.iter()).filter_map(|(a, y)| {
-        let r = lp.row(a.row()?)?;
-        let lower = matches!(a, Active::RowLower(_));
-        Some(DualTerm {
-            normal: r.normal,
-            value: if lower { r.lower } else { r.upper },
-            lower,
-            multiplier: *y,
-        })
-    });
+    let terms = basis
+        .iter()
+        .zip(multipliers.iter())
+        .filter_map(|(a, y)| term(&lp, a, *y));
     certified_bound(c, &lo, &hi, terms).unwrap()
 }
 
@@ -152,11 +156,7 @@ proptest! {
                 basis.push(q);
                 let mut weights: Vec<f64> = w.iter().copied().collect();
                 weights.push(wq);
-                let terms = basis.iter().zip(&weights).filter_map(|(a, y)| {
-                    let r = lp.row(a.row()?)?;
-                    let lower = matches!(a, Active::RowLower(_));
-                    Some(DualTerm { normal: r.normal, value: if lower { r.lower } else { r.upper }, lower, multiplier: *y })
-                });
+                let terms = basis.iter().zip(&weights).filter_map(|(a, y)| term(&lp, a, *y));
                 let proof = certified_bound(&SVector::zeros(), &lo, &hi, terms).unwrap();
                 prop_assert!(proof > 0.0, "unproven infeasibility: {}", proof);
             }
@@ -216,7 +216,7 @@ proptest! {
         let Some(best) = brute_force(&rows, &c) else { return Ok(()) };
         let terms = rows.iter().zip(&weights).map(|(r, y)| {
             let lower = *y >= 0.0;
-            DualTerm { normal: r.normal, value: if lower { r.lower } else { r.upper }, lower, multiplier: *y }
+            DualTerm::of_row(r, lower, *y)
         });
         let b = certified_bound(&c, &lo, &hi, terms).unwrap();
         prop_assert!(b <= best, "certified {} above the minimum {}", b, best);
@@ -282,16 +282,7 @@ fn infeasible_problem_is_reported() {
         .iter()
         .chain([&q])
         .zip(w.iter().chain([&wq]))
-        .filter_map(|(a, y)| {
-            let r = lp.row(a.row()?)?;
-            let lower = matches!(a, Active::RowLower(_));
-            Some(DualTerm {
-                normal: r.normal,
-                value: if lower { r.lower } else { r.upper },
-                lower,
-                multiplier: *y,
-            })
-        });
+        .filter_map(|(a, y)| term(&lp, a, *y));
     let proof = certified_bound(&SVector::zeros(), &lo, &hi, terms).unwrap();
     assert!(
         proof > 0.0,
