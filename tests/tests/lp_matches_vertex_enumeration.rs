@@ -125,7 +125,7 @@ fn certificate<const D: usize>(
     let terms = basis
         .iter()
         .zip(multipliers.iter())
-        .filter_map(|(a, y)| term(&lp, a, *y));
+        .filter_map(|(a, y)| term(lp, a, *y));
     certified_bound(c, &lo, &hi, terms).unwrap()
 }
 
