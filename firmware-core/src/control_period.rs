@@ -90,8 +90,10 @@ impl<T: Real, const M: usize> Tracker<T, M> {
             &period.alpha,
         )
     }
-    /// Steps 2–4 over a period of `h` seconds after `command` was applied at `x` (module docs).
-    /// The tube moves to `t_k + h` only when every step succeeded.
+    /// Steps 2–4 over a period of `h` seconds after `command` was computed at `x` and
+    /// `u_applied` held by the plant (module docs; the same as `command.u` unless the command
+    /// was rounded on its way). The tube moves to `t_k + h` only when every step succeeded.
+    #[allow(clippy::too_many_arguments)]
     pub fn advance<const P: usize>(
         &mut self,
         model: &impl Model<T, M, P>,
@@ -99,16 +101,19 @@ impl<T: Real, const M: usize> Tracker<T, M> {
         x: &OutputState<T, M>,
         period: &PeriodReference<T, M>,
         command: &ControlOutput<T, M>,
+        u_applied: &SVector<T, M>,
         h: T,
     ) -> Result<PeriodReport<T, M>, InputError> {
         let gains = *self.controller.gains();
         let lambda = *gains.lambda();
         let report = monitor(x, &period.reference, &self.tube, &lambda);
         let w_bar = forcing_bound(model, unc, &gains, &period.bounds);
+        let applied_offset = (model.input_matrix(x) * (u_applied - command.u)).abs();
         let held = HeldStep {
             x,
             reference: &period.reference,
             command,
+            applied_offset: &applied_offset,
             bounds: &period.bounds,
             alpha_min: &period.alpha_min,
             h,

@@ -754,7 +754,8 @@ impl<T: Real, const N: usize> DualTerm<T, N> {
 /// `γ_{N+1}` their sum. The returned value subtracts twice
 /// `A = γ_{k+N+2} (Σ|y_k b_k| + Σ_l (|r_l| + |c_l| + Σ|y_k||n_kl|) max(|lo_l|, |hi_l|) + |S|)`
 /// from the computed sum `S`, which covers all of these and the rounding of the final
-/// subtraction. With `c = 0`, a bound `> 0` proves the constraints infeasible within the box
+/// subtraction, plus `(4(k + N) + 8)` times the smallest normal number for results that
+/// underflow. With `c = 0`, a bound `> 0` proves the constraints infeasible within the box
 /// (a Farkas certificate). `None` for a non-finite result.
 pub fn certified_bound<T: Real, const N: usize>(
     c: &SVector<T, N>,
@@ -788,7 +789,11 @@ pub fn certified_bound<T: Real, const N: usize>(
         charged += (rl.abs() + *m) * a.abs().max(b.abs());
     }
     let sum = yb + boxed;
-    let allowance = T::gamma(k + N + 2) * (yb_abs + charged + sum.abs());
+    // The relative allowance, and an absolute one for underflow: every operation may lose up
+    // to the smallest normal number when its result is subnormal.
+    let tiny = T::smallest_normal();
+    let ops = T::lit((4 * (k + N) + 8) as f64);
+    let allowance = T::gamma(k + N + 2) * (yb_abs + charged + sum.abs()) + tiny * ops;
     let bound = sum - allowance * T::lit(2.0);
     bound.is_finite().then_some(bound)
 }

@@ -23,7 +23,13 @@
 //! (`bus_frames_refused`), with no reply and no state change. The host link carries
 //! everything else; a Measurement there is Nacked (`WrongChannel`) and counted
 //! (`host_frames_refused`) without driving the controller. Only host-link frames the node
-//! takes (Hello, ModelUpdate, PlanSegment, ConfigRequest) re-arm the link timer.
+//! takes (a Hello for its own model, ModelUpdate, PlanSegment, ConfigRequest) re-arm the
+//! link timer.
+//!
+//! **The tube's certificate.** A period of the flown plan that goes without its sound tube
+//! step (a rejected measurement, a refused controller or tube step) leaves the node holding a
+//! tube that is no bound: it says so once (`Fault TubeUncertified`), counts such periods and
+//! claims no output inside in its Telemetry until the next plan starts.
 //!
 //! **Plans and honest Acks.** Plans arrive as segments ([`crate::plan_buffer`]) with a
 //! [`ModelUpdate`] carrying the box `Θ` and `Φ0`, `Ω0` they were computed with. Plan and
@@ -54,10 +60,12 @@ use crate::{InputError, Real};
 use nalgebra::SVector;
 
 /// Replies of the command phase at most: Command, the Nack of a plan refused at its switch,
-/// LinkLost, PlanExhausted, ControllerError (or Command and MeasurementRejected).
+/// LinkLost, PlanExhausted, ControllerError (or Command, MeasurementRejected and
+/// TubeUncertified).
 pub const COMMAND_REPLIES: usize = 5;
-/// Replies of [`Node::finish_period`] at most: TubeExit, ControllerError, Telemetry.
-pub const FINISH_REPLIES: usize = 3;
+/// Replies of [`Node::finish_period`] at most: TubeExit, ControllerError, TubeUncertified,
+/// Telemetry.
+pub const FINISH_REPLIES: usize = 4;
 /// Replies of [`Node::identify`] at most: ParameterBounds or SmidInconsistent.
 pub const IDENTIFY_REPLIES: usize = 1;
 /// Replies to one host-link frame at most: the node's Hello and a ModelMismatch Nack.
@@ -134,6 +142,8 @@ struct Pending<T: Real, const M: usize> {
         PeriodReference<T, M>,
         crate::boundary_layer::ControlOutput<T, M>,
     )>,
+    /// The command as sent (rounded to the wire's f32): what the plant holds.
+    u_sent: SVector<T, M>,
 }
 
 /// The controller node: `M` outputs, `P` parameters, SMID window `W`, `S` plan segments.
@@ -155,6 +165,8 @@ pub struct Node<T: Real, Mo, const M: usize, const P: usize, const W: usize, con
     inside: bool,
     steps: u32,
     period: Option<Pending<T, M>>,
+    /// The tube is a certified bound (module docs: lost after a period without its step).
+    certified: bool,
     faults: FaultCounters,
     last_telemetry: Option<Telemetry>,
 }
@@ -216,6 +228,7 @@ impl<
             inside: true,
             steps: 0,
             period: None,
+            certified: true,
             faults: FaultCounters::default(),
             last_telemetry: None,
         })
@@ -342,10 +355,12 @@ impl<
                 );
             }
             (Channel::Host, Message::Hello(h)) => {
-                self.rearm();
                 let mine = self.hello();
                 self.send(out, Message::Hello(mine.clone()));
-                if (h.model, h.outputs, h.params) != (mine.model, mine.outputs, mine.params) {
+                if (h.model, h.outputs, h.params) == (mine.model, mine.outputs, mine.params) {
+                    self.rearm();
+                } else {
+                    // A host for another model is not this node's host: no re-arm.
                     bump(&mut self.faults.host_frames_refused);
                     self.send(
                         out,
@@ -536,6 +551,7 @@ impl<
         match verdict {
             Ok(()) => {
                 self.tracker = Some(Tracker::new(self.cfg.gains, p.tube0));
+                self.certified = true;
                 if let Some(old) = self.active.replace(p) {
                     self.plans.drop_plan(old.id);
                 }
@@ -563,7 +579,11 @@ impl<
                 mode: self.mode,
             }),
         );
-        let u = self.command(m, out);
+        // The plant holds the command as the wire carries it (f32): that is the input SMID
+        // and the tube step must assume (the same value for an f32 node).
+        let u = self
+            .command(m, out)
+            .map(|v| T::lit(f64::from(v.to_f64() as f32)));
         if let Some(slot) = out.get_mut(first) {
             *slot = Message::Command(Command {
                 t_us: m.t_us,
@@ -571,7 +591,21 @@ impl<
                 mode: self.mode,
             });
         }
+        if let Some(p) = self.period.as_mut() {
+            p.u_sent = u;
+        }
         self.u_prev = u;
+    }
+
+    /// The tube's certificate is lost: a period of the flown plan went without its sound step
+    /// (a rejected measurement, a refused controller or tube step), so the tube held from then
+    /// on is no bound. Telemetry claims no output inside until the next plan starts (its
+    /// switch checks the state against a fresh tube).
+    fn lose_certificate(&mut self, t: u32, out: &mut Outbox) {
+        if self.certified {
+            self.certified = false;
+            self.fault(t, FaultCode::TubeUncertified, out);
+        }
     }
 
     fn command(&mut self, m: &Measurement, out: &mut Outbox) -> SVector<T, M> {
@@ -580,6 +614,10 @@ impl<
         let Some((x, accel)) = self.measurement(m) else {
             bump(&mut self.faults.measurements_rejected);
             self.fault(t, FaultCode::MeasurementRejected, out);
+            if self.tracker.is_some() {
+                bump(&mut self.faults.uncertified_periods);
+                self.lose_certificate(t, out);
+            }
             return self.u_prev;
         };
         self.last_t = Some(t);
@@ -596,6 +634,7 @@ impl<
             accel,
             u_applied: self.u_prev,
             flown: None,
+            u_sent: self.u_prev,
         };
         let (Some(plan), Some(tracker)) = (self.active.as_ref(), self.tracker) else {
             self.mode = NodeMode::Idle;
@@ -660,9 +699,9 @@ impl<
                 Some((bounds, alpha_min)) => {
                     period.bounds = bounds;
                     period.alpha_min = alpha_min;
-                    self.tracker
-                        .as_mut()
-                        .map(|tr| tr.advance(&self.model, &unc, &p.x, &period, &command, h))
+                    self.tracker.as_mut().map(|tr| {
+                        tr.advance(&self.model, &unc, &p.x, &period, &command, &p.u_sent, h)
+                    })
                 }
                 None => None,
             };
@@ -671,12 +710,16 @@ impl<
                     if rep.excess.iter().any(|e| *e > T::zero()) {
                         bump(&mut self.faults.held_excess_periods);
                     }
+                    let certified = self.certified;
+                    if !certified {
+                        bump(&mut self.faults.uncertified_periods);
+                    }
                     let inside = rep
                         .monitor
                         .outputs
                         .iter()
                         .all(|o| o.in_layer && o.error_in_tube);
-                    if !inside {
+                    if certified && !inside {
                         bump(&mut self.faults.tube_exits);
                         if self.inside {
                             self.fault(t, FaultCode::TubeExit, out);
@@ -689,7 +732,7 @@ impl<
                     {
                         let mut in_tube = 0u8;
                         for (i, o) in rep.monitor.outputs.iter().enumerate().take(8) {
-                            if o.in_layer && o.error_in_tube {
+                            if certified && o.in_layer && o.error_in_tube {
                                 in_tube |= 1 << i;
                             }
                         }
@@ -707,8 +750,16 @@ impl<
                         self.send(out, Message::Telemetry(tel));
                     }
                 }
-                _ => self.fault(t, FaultCode::ControllerError, out),
+                _ => {
+                    self.fault(t, FaultCode::ControllerError, out);
+                    bump(&mut self.faults.uncertified_periods);
+                    self.lose_certificate(t, out);
+                }
             }
+        } else if p.flown.is_none() && self.tracker.is_some() && self.active.is_some() {
+            // The controller refused its input: the period was flown on the previous command.
+            bump(&mut self.faults.uncertified_periods);
+            self.lose_certificate(t, out);
         }
         let sample = Sample {
             x: p.x,
@@ -874,7 +925,8 @@ impl<
                 continue;
             };
             inspect(&frame);
-            self.streamed |= matches!(frame.message, Message::PlanSegment(_));
+            self.streamed |=
+                channel == Channel::Host && matches!(frame.message, Message::PlanSegment(_));
             let mut out = Outbox::new();
             self.node.handle(channel, &frame, &mut out);
             self.transmit(&out, &mut tx);

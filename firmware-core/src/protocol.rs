@@ -189,6 +189,10 @@ pub struct FaultCounters {
     pub held_excess_periods: u32,
     /// Replies dropped because the outbox was full (zero by construction; counted if not).
     pub messages_dropped: u32,
+    /// Control periods of a flown plan without a certified tube: the period that lost the
+    /// certificate (a rejected measurement, a refused controller or tube step) and every one
+    /// after it until the next plan starts.
+    pub uncertified_periods: u32,
 }
 
 /// Periodic state report (node → host).
@@ -302,6 +306,9 @@ pub enum FaultCode {
     PlanExhausted,
     /// The controller or tube step refused its input (the previous command is repeated).
     ControllerError,
+    /// A period of the flown plan went without its sound tube step: the tube is no longer a
+    /// certified bound until the next plan starts (sent once per loss).
+    TubeUncertified,
 }
 
 /// An asynchronous fault report (node → host).

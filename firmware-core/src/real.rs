@@ -24,6 +24,8 @@ pub trait LibmMath: Sized {
     fn next_down_libm(self) -> Self;
     /// The next representable value above `self`.
     fn next_up_libm(self) -> Self;
+    /// The smallest positive normal number (`f32::MIN_POSITIVE`, `f64::MIN_POSITIVE`).
+    fn smallest_normal() -> Self;
 }
 
 impl LibmMath for f32 {
@@ -42,6 +44,9 @@ impl LibmMath for f32 {
     fn next_up_libm(self) -> Self {
         libm::nextafterf(self, f32::INFINITY)
     }
+    fn smallest_normal() -> Self {
+        f32::MIN_POSITIVE
+    }
 }
 
 impl LibmMath for f64 {
@@ -59,6 +64,9 @@ impl LibmMath for f64 {
     }
     fn next_up_libm(self) -> Self {
         libm::nextafter(self, f64::INFINITY)
+    }
+    fn smallest_normal() -> Self {
+        f64::MIN_POSITIVE
     }
 }
 

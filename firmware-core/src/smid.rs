@@ -198,9 +198,9 @@ pub struct Smid<T: Real, const M: usize, const P: usize, const W: usize> {
     pending: Deque<[Slab<T, P>; M], PENDING>,
     rows: Vec<[ZRow<T, P>; M], W>,
     job: Option<Job<T, P>>,
-    /// Each bound's last basis, rows numbered from the window's first sample at `warm_seq`.
-    warm: [[Option<Basis<P>>; 2]; P],
-    warm_seq: u32,
+    /// Each bound's last basis, with the sequence number of the window's first sample its
+    /// rows are numbered from.
+    warm: [[Option<(Basis<P>, u32)>; 2]; P],
     /// Sequence number of the window's first sample.
     first_seq: u32,
     settings: LpSettings<T>,
@@ -261,7 +261,6 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
             rows: Vec::new(),
             job: None,
             warm: [[None; 2]; P],
-            warm_seq: 0,
             first_seq: 0,
             settings: LpSettings::for_type(),
             faults: 0,
@@ -488,8 +487,8 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
 
     /// The warm-start basis of LP `lp` for this job, renumbered to its window.
     fn warm_basis(&self, job: &Job<T, P>) -> Option<Basis<P>> {
-        let saved = (*self.warm.get(job.lp / 2)?.get(job.lp % 2)?)?;
-        let shift = usize::try_from(job.first_seq.wrapping_sub(self.warm_seq))
+        let (saved, seq) = (*self.warm.get(job.lp / 2)?.get(job.lp % 2)?)?;
+        let shift = usize::try_from(job.first_seq.wrapping_sub(seq))
             .ok()?
             .checked_mul(M)?;
         let mut out = saved;
@@ -598,14 +597,13 @@ impl<T: Real, const M: usize, const P: usize, const W: usize> Smid<T, M, P, W> {
                         (None, _) => job.limited = true,
                     }
                     if let Some(slot) = self.warm.get_mut(j).and_then(|w| w.get_mut(job.lp % 2)) {
-                        *slot = Some(sol.basis);
+                        *slot = Some((sol.basis, job.first_seq));
                     }
                     job.hint = Some(sol.x);
                 }
             }
             job.lp += 1;
         }
-        self.warm_seq = job.first_seq;
         Some(self.finish(&job))
     }
 

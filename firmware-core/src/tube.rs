@@ -153,6 +153,9 @@ pub struct HeldStep<'a, T: Real, const M: usize> {
     pub reference: &'a Reference<T, M>,
     /// The controller at `x_k`: `s_k`, `K_k`, `sat(s_k/Φ_k)`, `v_k = B̂u_k`.
     pub command: &'a ControlOutput<T, M>,
+    /// `|B̂(x_k)(u_applied − u_k)|`: how far the command the plant holds is from the
+    /// controller's (its rounding to the wire's f32; zero when they are the same).
+    pub applied_offset: &'a SVector<T, M>,
     /// The reference over the step.
     pub bounds: &'a ReferenceBounds<T, M>,
     /// `α_min` over the step.
@@ -203,6 +206,8 @@ const DRIFT_ROUNDS: usize = 6;
 ///
 /// the lower boundary likewise with `σ_k, s_k` negated, and `E = max(E↑, E↓)`. On the boundary
 /// (`σ_k = 1`) `A ≤ Φ̇_k − η + δ̄`, so `E ≈ (δ̄ − η)⁺`: SPEC's "add the excess `(δ̄_k − η)⁺`".
+/// A command the plant holds that differs from the controller's by `Δ = B̂(u_applied − u_k)`
+/// (the wire's f32 rounding of an f64 node) adds `|Δ| + Δ_B|Δ|` to `S0` and `A`.
 /// `Ω` needs nothing more: `|ỹ| ≤ Ω` follows from `|s| ≤ Φ` as before. Rejects `h ≤ 0`,
 /// `λh ≥ 1` and non-finite input.
 pub fn hold_excess<T: Real, const M: usize, const P: usize>(
@@ -221,7 +226,8 @@ pub fn hold_excess<T: Real, const M: usize, const P: usize>(
     }
     let (x, r, cmd) = (step.x, step.reference, step.command);
     let df = crate::model::model_error_bound(model, x, &unc.theta);
-    let gain_term = unc.input_gain * cmd.v.abs();
+    let offset = step.applied_offset;
+    let gain_term = unc.input_gain * (cmd.v.abs() + offset) + offset;
     let s0 = df + gain_term + cmd.gain.component_mul(&cmd.saturation.abs()) + unc.disturbance;
     let edot = (x.ydot - r.ydot).abs();
     let theta_abs = unc.theta.max_abs();

@@ -339,7 +339,8 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
         };
         let u: SVector<f64, M> = uncast(&out.u);
         let tube = *tracker.tube();
-        let step = match tracker.advance(&sc.model, &unc_t, &x_t, &period, &out, T::lit(h)) {
+        let step = match tracker.advance(&sc.model, &unc_t, &x_t, &period, &out, &out.u, T::lit(h))
+        {
             Ok(s) => s,
             Err(e) => {
                 fail(&mut summary, format!("tube at t = {t}: {e}"));

@@ -618,3 +618,113 @@ fn the_host_can_read_the_configuration_and_the_identified_box() {
     assert_eq!(nack_reason(&out), Some(NackReason::ModelMismatch));
     assert!(nack_reason(&send(&mut n, 3, hello_from_host())).is_none());
 }
+
+#[test]
+fn a_period_without_its_tube_step_loses_the_certificate_until_the_next_plan() {
+    let mut n = node();
+    send(&mut n, 1, Message::ModelUpdate(model_update(1, 0.0, 0.5)));
+    send(&mut n, 2, Message::PlanSegment(segment(1, 0, 0.0, false)));
+    send(&mut n, 3, Message::PlanSegment(segment(1, 1, 0.0, false)));
+    let on_plan = |n: &mut DragNode, t: f64| measure(n, t, [0.0, t as f32, 1.0], [0.0, 1.0, 0.0]);
+    let in_tube = |out: &[Message]| {
+        out.iter().find_map(|m| match m {
+            Message::Telemetry(tel) => Some(tel.in_tube),
+            _ => None,
+        })
+    };
+    assert_eq!(in_tube(&on_plan(&mut n, 0.0)), Some(0b111));
+    assert_eq!(in_tube(&on_plan(&mut n, 0.002)), Some(0b111));
+    // A rejected measurement: the period is flown on the previous command without a step.
+    let out = measure(&mut n, 0.004, [f32::NAN, 0.0, 1.0], [0.0, 1.0, 0.0]);
+    assert!(has(
+        &out,
+        |m| matches!(m, Message::Fault(f) if f.code == FaultCode::TubeUncertified)
+    ));
+    let mut faults = 0;
+    for k in 3..20u32 {
+        let out = on_plan(&mut n, f64::from(k) * 0.002);
+        assert_eq!(
+            in_tube(&out),
+            Some(0),
+            "no output is claimed inside an uncertified tube"
+        );
+        faults += out
+            .iter()
+            .filter(|m| matches!(m, Message::Fault(f) if f.code == FaultCode::TubeUncertified))
+            .count();
+    }
+    assert_eq!(faults, 0, "reported once per loss");
+    assert_eq!(n.faults().uncertified_periods, 18);
+    assert_eq!(n.faults().tube_exits, 0);
+    // The next plan restores it: its switch checks the state against a fresh tube.
+    send(&mut n, 4, Message::ModelUpdate(model_update(2, 0.0, 0.5)));
+    send(&mut n, 5, Message::PlanSegment(segment(2, 0, 0.05, false)));
+    for k in 20..25u32 {
+        on_plan(&mut n, f64::from(k) * 0.002);
+    }
+    assert_eq!(in_tube(&on_plan(&mut n, 0.05)), Some(0b111));
+    assert_eq!(n.active_plan(), 2);
+}
+
+#[test]
+fn a_hello_for_another_model_does_not_keep_the_link_alive() {
+    let mut n = node();
+    send(&mut n, 1, hello_from_host());
+    let mut wrong = hello_from_host();
+    if let Message::Hello(h) = &mut wrong {
+        h.params = 4;
+    }
+    let mut lost = false;
+    for k in 0..600u32 {
+        let t = f64::from(k) * 0.002;
+        if k % 50 == 0 {
+            send(&mut n, k as u16, wrong.clone());
+        }
+        let out = measure(&mut n, t, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]);
+        lost |= has(
+            &out,
+            |m| matches!(m, Message::Fault(f) if f.code == FaultCode::LinkLost),
+        );
+    }
+    assert!(lost, "a mismatching host re-armed the link timer");
+}
+
+#[test]
+fn plan_segments_on_the_bus_do_not_hold_back_identification() {
+    use firmware_core::node::Endpoint;
+    let cfg = NodeConfig {
+        noise_bound: Vector3::repeat(0.0),
+        smid_sample_every: 1,
+        smid_update_every: 1,
+        link_timeout_us: u32::MAX,
+        ..firmware_core::presets::drag3d_adtmpc(0.0).unwrap()
+    };
+    let node: DragNode = Node::new(cfg, Drag3d::new(Vector3::new(0.0, 0.0, -9.8))).unwrap();
+    let mut ep: Endpoint<f32, Drag3d<f32>, 3, 1, 16, 4, MAX_FRAME> = Endpoint::new(node);
+    let frame = |seq: u16, m: &Message| {
+        let mut b = [0u8; MAX_FRAME];
+        let n = encode_frame(seq, m, &mut b).unwrap();
+        b[..n].to_vec()
+    };
+    let seg = Message::PlanSegment(segment(1, 0, 0.0, false));
+    for k in 0..40u16 {
+        let t = f64::from(k) * 0.002;
+        let v = 0.5 + 0.01 * f64::from(k);
+        let m = Message::Measurement(Measurement {
+            t_us: (t * 1e6) as u32,
+            y: values([0.0, 0.0, 1.0]),
+            ydot: values([v as f32, 0.0, 0.0]),
+            accel: values([(-0.15 * v * v + 0.5) as f32, 0.0, -9.8]),
+        });
+        let mut bus = frame(2 * k, &seg);
+        bus.extend(frame(2 * k + 1, &m));
+        ep.receive(Channel::Bus, &bus, |_| {}, |_, _| {});
+        ep.idle(|_, _| {});
+    }
+    assert_eq!(ep.node().faults().bus_frames_refused, 40);
+    assert!(
+        ep.node().smid_updates() >= 5,
+        "{} updates",
+        ep.node().smid_updates()
+    );
+}
