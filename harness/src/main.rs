@@ -760,7 +760,7 @@ fn measure_firmware(json: bool) -> Result<bool, String> {
     let counts = run_measurement(&elf, timeout)?;
     let get = |k: &str| counts.iter().find(|(n, _)| n == k).map(|(_, v)| *v);
     println!("firmware measurements under QEMU mps2-an386 (Cortex-M4F), -icount shift=0:");
-    println!("instruction counts (not cycles), release build: opt-level 3, fat LTO, codegen-units 1, f32");
+    println!("instruction counts (not cycles), release build: opt-level 2, fat LTO, codegen-units 1, f32");
     let mut ok = true;
     let verdict = |v: u64, limit: u64, ok: &mut bool| {
         if v <= limit {
@@ -853,7 +853,7 @@ fn measure_firmware(json: bool) -> Result<bool, String> {
             .collect();
         println!(
             "{}",
-            serde_json::json!({"unit": "instructions under QEMU -icount shift=0", "profile": "opt-level 3, lto fat, codegen-units 1", "counts": counts, "images": images, "targets_met": ok})
+            serde_json::json!({"unit": "instructions under QEMU -icount shift=0", "profile": "opt-level 2, lto fat, codegen-units 1", "counts": counts, "images": images, "targets_met": ok})
         );
     }
     Ok(ok)
