@@ -49,12 +49,16 @@ pub fn write_log<const M: usize, const P: usize>(
 }
 
 /// Writes a plan to `path`: header `t`, then per output `i`
-/// `y{i},ydot{i},yddot{i},u{i},alpha{i},Phi{i},Omega{i}`.
+/// `y{i},ydot{i},yddot{i},u{i},alpha{i},Phi{i},Omega{i},Phimax{i},Omegamax{i}` — the last
+/// two the largest certified values from this grid point to the next (the certificate's
+/// interval maxima; on the last row, the last point's values).
 pub fn write_plan(path: &Path, plan: &host_planner::plan::Plan) -> Result<(), csv::Error> {
     let mut w = csv::Writer::from_path(path)?;
     let mut header = vec!["t".to_string()];
     for i in 0..plan.outputs.len() {
-        for name in ["y", "ydot", "yddot", "u", "alpha", "Phi", "Omega"] {
+        for name in [
+            "y", "ydot", "yddot", "u", "alpha", "Phi", "Omega", "Phimax", "Omegamax",
+        ] {
             header.push(format!("{name}{i}"));
         }
     }
@@ -71,6 +75,8 @@ pub fn write_plan(path: &Path, plan: &host_planner::plan::Plan) -> Result<(), cs
                 at(&o.alpha),
                 at(&o.phi),
                 at(&o.omega),
+                at(&o.phi_max),
+                at(&o.omega_max),
             ]);
         }
         w.write_record(rec.iter().map(|v| format!("{v:.9e}")))?;

@@ -1,15 +1,16 @@
 //! Planner benchmarks (no timing assertions anywhere; numbers go in the issue notes): one
 //! full solve — SCP from the initial guess, certification included — of the shipped
 //! collision-avoidance scenario (Problem 6: 40 intervals = 41 knots, 34 + 5 variables per
-//! knot), of the wing-rock scenarios (Problems 7/10: 241 knots), and the minimum-time search
-//! of `adtmpc-min-time.toml` (Problem 9: a bisection over horizons, one SCP solve each — what
-//! bounds the host-in-the-loop collision runs). Each benchmark prints the SCP iterations of
-//! its solve once.
+//! knot), of the wing-rock scenarios (Problems 7/10: 241 knots), the minimum-time plans of
+//! `adtmpc-min-time.toml` and its shrunk box (Problem 9: one SCP run with the horizon a
+//! decision), and a warm ADTMPC re-plan (from knot 4 of the first, with the box [0.1, 0.2]) —
+//! what bounds the host-in-the-loop collision runs. Each benchmark prints the SCP iterations
+//! of its solve once.
 //!
 //! Run: `cargo bench -p host-planner --bench planner`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use host_planner::problems::collision::{minimum_time, CollisionProblem};
+use host_planner::problems::collision::{adaptive_replan, minimum_time, CollisionProblem};
 use host_planner::problems::wing_rock::WingRockProblem;
 use host_planner::scenario::Scenario;
 use host_planner::scp::ScpSettings;
@@ -62,20 +63,32 @@ fn wing_rock(c: &mut Criterion) {
 }
 
 fn minimum_time_search(c: &mut Criterion) {
-    let sc = load("adtmpc-min-time.toml").collision.unwrap();
     let settings = ScpSettings::default();
-    let m = minimum_time(&sc, &settings).unwrap_or_else(|e| panic!("{e}"));
-    println!(
-        "adtmpc-min-time: t_min {:?} s, {} horizons, {} SCP iterations in all",
-        m.t_min_feasible,
-        m.attempts.len(),
-        m.attempts.iter().map(|a| a.scp_iterations).sum::<usize>()
-    );
     let mut g = c.benchmark_group("planner");
     g.sample_size(10);
-    g.bench_function("adtmpc_minimum_time_search", |b| {
-        b.iter(|| minimum_time(&sc, &settings))
-    });
+    let mut first = None;
+    for name in ["adtmpc-min-time", "adtmpc-min-time-shrunk"] {
+        let sc = load(&format!("{name}.toml")).collision.unwrap();
+        let m = minimum_time(&sc, &settings).unwrap_or_else(|e| panic!("{e}"));
+        println!(
+            "{name}: t_f {:?} s, {} SCP iterations, {:?}",
+            m.t_min_feasible, m.plan.scp_iterations, m.plan.status
+        );
+        g.bench_function(format!("{}_minimum_time", name.replace('-', "_")), |b| {
+            b.iter(|| minimum_time(&sc, &settings))
+        });
+        first.get_or_insert(m);
+    }
+    if let Some(flown) = first {
+        let re = adaptive_replan(&flown, 4, 0.1, 0.2, &settings).unwrap_or_else(|e| panic!("{e}"));
+        println!(
+            "warm re-plan from knot 4 with [0.1, 0.2]: t_f {:?} s, {} SCP iterations",
+            re.t_min_feasible, re.plan.scp_iterations
+        );
+        g.bench_function("adtmpc_warm_replan", |b| {
+            b.iter(|| adaptive_replan(&flown, 4, 0.1, 0.2, &settings))
+        });
+    }
     g.finish();
 }
 

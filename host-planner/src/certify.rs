@@ -29,6 +29,18 @@ pub struct CertifiedTube<const M: usize> {
     pub fine_dt: f64,
 }
 
+impl<const M: usize> CertifiedTube<M> {
+    /// The largest certified `(Φ, Ω)` from knot `k` to the next (`phi_max[k]`,
+    /// `omega_max[k]`), or the values at the last knot for `k = N`: the row of `plan.csv`
+    /// at knot `k` (`Phimax`, `Omegamax`). `None` past the last knot.
+    pub fn row_maxima(&self, k: usize) -> Option<(SVector<f64, M>, SVector<f64, M>)> {
+        match (self.phi_max.get(k), self.omega_max.get(k)) {
+            (Some(p), Some(o)) => Some((*p, *o)),
+            _ => Some((*self.phi.get(k)?, *self.omega.get(k)?)),
+        }
+    }
+}
+
 /// Sound forcing bound `w̄` over `[t0, t1]` for the reference (SPEC §3).
 pub fn forcing_over<const M: usize, const P: usize>(
     model: &impl Model<f64, M, P>,

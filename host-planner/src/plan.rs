@@ -56,6 +56,12 @@ pub struct OutputPlan {
     pub phi: Vec<f64>,
     /// Certified tracking-error bound `Ω` at the grid points.
     pub omega: Vec<f64>,
+    /// Largest certified `Φ` on the fine grid from each grid point to the next (the last
+    /// entry is `Φ` at the last point). Between knots the certified tube can rise above
+    /// both neighbouring knot values; these are what the certificate checks.
+    pub phi_max: Vec<f64>,
+    /// Largest certified `Ω` from each grid point to the next (last entry: the last `Ω`).
+    pub omega_max: Vec<f64>,
 }
 
 /// The model a plan was computed with (SPEC §7: plan and model switch together).
@@ -132,11 +138,12 @@ impl Plan {
             sum / n as f64
         }
     }
-    /// Largest certified `Ω` over all outputs.
+    /// Largest certified `Ω` over all outputs and the whole horizon, between knots included
+    /// (the interval maxima; the knot values for a plan without them).
     pub fn max_omega(&self) -> f64 {
         self.outputs
             .iter()
-            .flat_map(|o| o.omega.iter())
+            .flat_map(|o| o.omega.iter().chain(&o.omega_max))
             .fold(0.0, |a, b| a.max(*b))
     }
 }

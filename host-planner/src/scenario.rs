@@ -177,8 +177,7 @@ pub struct CollisionScenario {
     /// Obstacles.
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
-    /// Minimum-time search (thesis Problem 9): `t_final` is the relaxed horizon to start
-    /// from; the horizon is bisected down towards `t_min`.
+    /// Minimum time (thesis Problem 9): the horizon is a decision in `[t_min, t_final]`.
     pub minimum_time: Option<MinimumTime>,
     /// Receding horizon (thesis Fig. 4-3): obstacles are revealed within a sensing range.
     pub receding_horizon: Option<RecedingHorizon>,
@@ -193,14 +192,16 @@ pub struct RecedingHorizon {
     pub sensing_range: f64,
 }
 
-/// Minimum-time search settings (thesis Problem 9, §6.2.4: "solved for a relaxed final time
-/// t_f which was then iteratively reduced until a solution no longer existed").
+/// Minimum-time settings (thesis Problem 9). The thesis searched downwards (§6.2.4: "solved
+/// for a relaxed final time t_f which was then iteratively reduced until a solution no longer
+/// existed"); here the horizon is a decision of one SCP run in `[t_min, t_final]` (SPEC §5,
+/// [`crate::problems::collision::minimum_time`]).
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct MinimumTime {
-    /// Lower end of the search (s).
+    /// Least horizon considered (s).
     pub t_min: f64,
-    /// Stop when the bracket `[infeasible, feasible]` is narrower than this (s).
+    /// The SCP stops when its convex model promises a horizon shorter by less than this (s).
     pub tolerance: f64,
 }
 

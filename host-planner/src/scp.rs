@@ -5,7 +5,7 @@
 //! subproblem ([`crate::subproblem`]) inside a trust region and re-propagates the tube
 //! exactly from the new decision. The wing-rock problem accepts a step only if the
 //! re-propagated iterate meets `Ω ≤ φ̃_max` within `feasibility_tol`, else the longest
-//! fraction of it that does (bisection); the collision problem
+//! fraction of it that does (a bisection on the step); the collision problem
 //! (SCvx) keeps every subproblem feasible with L1-penalised slacks and accepts a step when the
 //! merit (cost + penalty × re-propagated violations) falls by at least a tenth of what the
 //! convex model predicted, doubling the radius when it falls by three quarters. Both shrink

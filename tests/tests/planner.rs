@@ -357,39 +357,54 @@ mod collision {
         }
     }
 
-    /// Minimum time at a CI-sized bisection tolerance (1 s; the shipped files use 0.25 s).
+    /// Minimum time in one SCP run (the horizon a decision, SPEC §5), as the files ship.
     fn min_time(file: &str) -> host_planner::problems::collision::MinimumTimePlan {
         use host_planner::problems::collision::minimum_time;
-        let mut sc = named(file);
-        if let Some(m) = sc.minimum_time.as_mut() {
-            m.tolerance = 1.0;
-        }
-        let m = minimum_time(&sc, &ScpSettings::default()).unwrap();
+        let m = minimum_time(&named(file), &ScpSettings::default()).unwrap();
         println!(
-            "{file}: t_f in ({:?}, {:?}], attempts {:?}",
-            m.t_max_infeasible,
-            m.t_min_feasible,
-            m.attempts
-                .iter()
-                .map(|a| (a.t_final, a.feasible))
-                .collect::<Vec<_>>()
+            "{file}: t_f {:?}, {} SCP iterations, {:?}",
+            m.t_min_feasible, m.plan.scp_iterations, m.plan.status
         );
         m
     }
 
-    /// Thesis Fig. 6-2: the tighter box that SMID returns gives a shorter minimum time —
-    /// the shrunk box's shortest certified horizon lies below a horizon that the initial
-    /// box could not certify.
+    /// Thesis Fig. 6-2: the tighter box that SMID returns gives a shorter minimum time; and
+    /// the free-horizon SCP beats the bisection it replaced (23.125 s and 19.22 s at a 0.25 s
+    /// bracket, 8 horizons each) in far fewer SCP iterations than the bisection's 77.
     #[test]
     fn a_tighter_parameter_box_gives_a_shorter_minimum_time() {
         let wide = min_time("adtmpc-min-time.toml");
         let tight = min_time("adtmpc-min-time-shrunk.toml");
         assert!(wide.plan.certificate.certified && tight.plan.certificate.certified);
-        let (t_tight, t_wide_fails) = (
-            tight.t_min_feasible.unwrap(),
-            wide.t_max_infeasible.unwrap(),
+        let (t_wide, t_tight) = (wide.t_min_feasible.unwrap(), tight.t_min_feasible.unwrap());
+        assert!(t_tight < t_wide - 1.0, "{t_tight} vs {t_wide}");
+        assert!(t_wide <= 23.125 && t_tight <= 19.22, "{t_wide}, {t_tight}");
+        assert!(wide.plan.scp_iterations <= 15 && tight.plan.scp_iterations <= 15);
+    }
+
+    /// A re-plan starts from the plan in flight (SPEC §5, §7): from a knot of the minimum-time
+    /// plan with a tighter box, the warm-started search is certified, continues the flown
+    /// reference at that knot and arrives no later than the flown plan.
+    #[test]
+    fn a_warm_re_plan_continues_the_flown_plan_and_arrives_no_later() {
+        use host_planner::problems::collision::adaptive_replan;
+        let flown = min_time("adtmpc-min-time.toml");
+        let k = 4;
+        let re = adaptive_replan(&flown, k, 0.1, 0.2, &ScpSettings::default()).unwrap();
+        assert!(re.plan.certificate.certified, "{:?}", re.plan.status);
+        let (a, b) = (
+            flown.iterate.as_ref().unwrap(),
+            re.iterate.as_ref().unwrap(),
         );
-        assert!(t_tight < t_wide_fails, "{t_tight} vs {t_wide_fails}");
+        assert!((b.r[0] - a.r[k]).norm() < 1e-9 && (b.v[0] - a.v[k]).norm() < 1e-9);
+        assert!((b.a[0] - a.a[k]).norm() < 1e-6, "C² at the switch");
+        let arrival = flown.plan.t[k] + re.plan.t.last().unwrap();
+        let before = flown.plan.t.last().unwrap();
+        println!(
+            "re-plan from knot {k}: arrival {arrival:.3} s (flown {before:.3} s), {} SCP iterations",
+            re.plan.scp_iterations
+        );
+        assert!(arrival <= before + 1e-9, "{arrival} vs {before}");
     }
 
     /// Thesis Fig. 4-4: with α fixed and the state-dependent bound the minimum-time plan
@@ -432,8 +447,9 @@ mod collision {
             PlanStatus::CertificationFailed { constraint, .. } => assert!(!constraint.is_empty()),
             other => panic!("expected no plan, got {other:?}"),
         }
-        // The state-dependent problem at the same relaxed horizon is certified.
-        assert!(m.attempts[0].feasible && m.attempts[0].t_final == constant.attempts[0].t_final);
+        // The state-dependent problem over the same horizon range is certified.
+        let sc_c = constant.problem.scenario();
+        assert!(m.attempts[0].feasible && sc.t_final == sc_c.t_final);
     }
 
     /// Thesis Fig. 4-3: obstacles revealed on the way cause re-plans from the reference

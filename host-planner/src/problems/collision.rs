@@ -45,8 +45,9 @@ type V3 = Vector3<f64>;
 
 /// Variables per knot before the obstacle slacks: Φ, Ω, α, w, m, v, r, a, e, b (3 each; w the
 /// linearised forcing, m ≥ |v| componentwise), then s_e, s_b, and the slacks σ_v (velocity),
-/// σ_u (actuator); then one σ per obstacle.
-const KNOT_BASE: usize = 34;
+/// σ_u (actuator); then one σ per obstacle; then the velocity bump β ≥ the spline's rise
+/// above its chord (3).
+const KNOT_BASE: usize = 37;
 
 /// Offsets in a knot's block: boundary layer, tube, bandwidth, forcing `w`, speed magnitudes
 /// `m ≥ |v|`, velocity, position, acceleration, net command, feedback terms, `s_e ≥ ‖e‖`,
@@ -67,6 +68,10 @@ const B: usize = 27;
 const S_E: usize = 30;
 const S_B: usize = 31;
 const SLACKS: usize = 32;
+/// After the obstacle slacks (an offset from `SLACKS + 2 + obstacles`): the velocity bump
+/// `β` (3). Placed last: in the middle of the block it doubled Clarabel's time per
+/// interior-point iteration (AMD breaks ties by the order).
+const BUMP: usize = 0;
 
 /// Penalty weight on constraint slacks and on re-propagated violations (the merit).
 const PENALTY: f64 = 100.0;
@@ -86,9 +91,33 @@ pub struct Iterate {
     pub a: Vec<V3>,
     /// Bandwidths.
     pub alpha: Vec<V3>,
+    /// The knot spacing `Δt = t_f/N` (s): a decision of the minimum-time problem.
+    pub dt: f64,
 }
 
 impl Iterate {
+    /// The knot times `kΔt`.
+    pub fn times(&self) -> Vec<f64> {
+        (0..self.r.len()).map(|k| k as f64 * self.dt).collect()
+    }
+
+    /// The horizon `t_f = NΔt`.
+    pub fn t_final(&self) -> f64 {
+        (self.r.len().saturating_sub(1)) as f64 * self.dt
+    }
+
+    /// The knots from `k` on, as an iterate of their own (clock restarted at knot `k`): the
+    /// warm start of a re-plan from knot `k` of a flown plan.
+    pub fn from_knot(&self, k: usize) -> Iterate {
+        Iterate {
+            r: self.r[k..].to_vec(),
+            v: self.v[k..].to_vec(),
+            a: self.a[k..].to_vec(),
+            alpha: self.alpha[k..].to_vec(),
+            dt: self.dt,
+        }
+    }
+
     /// `self + τ (other − self)`: on the segment between two iterates. The dynamics and
     /// boundary rows of the subproblem are linear, so a point between two of their
     /// solutions satisfies them too.
@@ -101,27 +130,104 @@ impl Iterate {
             v: mix(&self.v, &other.v),
             a: mix(&self.a, &other.a),
             alpha: mix(&self.alpha, &other.alpha),
+            dt: self.dt + (other.dt - self.dt) * tau,
         }
     }
 }
 
+/// The state of an SCP run between descents: the iterate, the trust-region radius, whether
+/// the iterate meets the subproblem's linear rows, and the iterations spent.
+struct Descent {
+    it: Iterate,
+    rho: f64,
+    on_rows: bool,
+    iterations: usize,
+}
+
+/// Free final time (thesis Problem 9 in one SCP run, SPEC §5): the knot spacing `Δt` is a
+/// decision in `[dt_lo, dt_hi]` with its own trust region, and the cost is the horizon
+/// `NΔt` plus [`EFFORT_REGULARISATION`] × the scenario's cost.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct FreeTime {
+    /// Least knot spacing (`t_min/N`).
+    dt_lo: f64,
+    /// Largest knot spacing (`t_final/N`).
+    dt_hi: f64,
+    /// The SCP stops when the convex model promises less than this gain in horizon (s).
+    tolerance: f64,
+}
+
+/// Weight of the scenario's own cost (effort, bandwidth) beside the horizon in the free-time
+/// phase: small, so the horizon decides, yet non-zero, so the effort-free directions are not
+/// left to the solver. The plan at the horizon found is then optimised for the scenario's
+/// cost alone (the fixed-time polish).
+const EFFORT_REGULARISATION: f64 = 1e-2;
+
+/// Trust-region radius on the knot spacing at the largest radius `ρ = 3`: a step may change
+/// the horizon by `TIME_TRUST_REGION × ρ/3` of itself (15 %).
+const TIME_TRUST_REGION: f64 = 0.15;
+
 /// The problem built from a validated scenario.
 pub struct CollisionProblem {
     sc: CollisionScenario,
-    t: Vec<f64>,
-    dt: f64,
     unc: Uncertainty<f64, 3, 1>,
     gains: SlidingGains<f64, 3>,
     model: Drag3d<f64>,
     c_hat: f64,
     c_tilde: f64,
-    /// Extra clearance added to every obstacle radius after a failed certification.
-    clearance: f64,
-    /// Reductions of `ṙ_max` and `u_max` after failed certifications.
-    speed_margin: f64,
-    actuator_margin: f64,
+    /// Per knot: extra clearance added to every obstacle radius, and reductions of `ṙ_max`
+    /// and `u_max`, after failed certifications of the intervals meeting at the knot.
+    tightening: Tightening,
     /// Bandwidth and acceleration fixed at the first knot (a re-plan continues the last plan).
     start: Option<(V3, V3)>,
+    /// Free final time (minimum time), or the scenario's fixed horizon.
+    free_time: Option<FreeTime>,
+}
+
+/// Local tightening after failed certifications (issue 14): per knot, what the plan-grid
+/// rows of that knot subtract from their limits. A certificate that fails on the interval
+/// `[t_k, t_{k+1}]` tightens knots `k` and `k + 1` only, by 1.5× that interval's excess.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct Tightening {
+    /// Added to every obstacle radius.
+    clearance: Vec<f64>,
+    /// Subtracted from `ṙ_max`.
+    speed: Vec<f64>,
+    /// Subtracted from `u_max`.
+    actuator: Vec<f64>,
+}
+
+impl Tightening {
+    fn zero(n1: usize) -> Self {
+        Self {
+            clearance: vec![0.0; n1],
+            speed: vec![0.0; n1],
+            actuator: vec![0.0; n1],
+        }
+    }
+
+    /// Tightens the knots of every interval whose certificate failed, by 1.5× its excess
+    /// plus 1 mm (or 1 mm/s, 1 mm/s²). Returns whether anything was tightened.
+    fn tighten(&mut self, intervals: &[Margins]) -> bool {
+        let mut any = false;
+        for (k, m) in intervals.iter().enumerate() {
+            for (limit, margin) in [
+                (&mut self.clearance, m.obstacle),
+                (&mut self.speed, m.velocity),
+                (&mut self.actuator, m.actuator),
+            ] {
+                if margin < 0.0 {
+                    for l in [k, k + 1] {
+                        if let Some(x) = limit.get_mut(l) {
+                            *x = x.max(0.0) + 1.5 * -margin + 1e-3;
+                        }
+                    }
+                    any = true;
+                }
+            }
+        }
+        any
+    }
 }
 
 /// Worst margins of the certified plan (negative = violated).
@@ -135,6 +241,48 @@ pub struct Margins {
     pub actuator: f64,
     /// `min` distance of `α` to its range and of `|α̇|` to `v_max`.
     pub bandwidth: f64,
+}
+
+impl Margins {
+    fn unbounded() -> Self {
+        Self {
+            obstacle: f64::INFINITY,
+            velocity: f64::INFINITY,
+            actuator: f64::INFINITY,
+            bandwidth: f64::INFINITY,
+        }
+    }
+
+    /// The componentwise least of two.
+    fn min(self, o: Self) -> Self {
+        Self {
+            obstacle: self.obstacle.min(o.obstacle),
+            velocity: self.velocity.min(o.velocity),
+            actuator: self.actuator.min(o.actuator),
+            bandwidth: self.bandwidth.min(o.bandwidth),
+        }
+    }
+
+    /// Whether every margin holds (`≥ 0`).
+    pub fn hold(&self) -> bool {
+        self.obstacle >= 0.0
+            && self.velocity >= 0.0
+            && self.actuator >= 0.0
+            && self.bandwidth >= 0.0
+    }
+}
+
+/// A certified iterate ([`CollisionProblem::certify`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Certified {
+    /// The worst margins over the plan.
+    pub margins: Margins,
+    /// The worst margins over each knot interval `[t_k, t_{k+1}]`.
+    pub intervals: Vec<Margins>,
+    /// The sound tube on the fine grid.
+    pub tube: crate::certify::CertifiedTube<3>,
+    /// Fine-grid points checked.
+    pub points: usize,
 }
 
 /// Bandwidth and speed near obstacles versus in open space along a plan (thesis Figs. 4-1,
@@ -192,21 +340,16 @@ impl CollisionProblem {
             Uncertainty::new(theta, V3::repeat(sc.disturbance_bound)).map_err(|e| e.to_string())?;
         let gains = SlidingGains::new(V3::repeat(sc.lambda), V3::repeat(sc.eta))
             .map_err(|e| e.to_string())?;
-        let dt = sc.t_final / sc.intervals as f64;
-        let t = (0..=sc.intervals).map(|k| k as f64 * dt).collect();
         Ok(Self {
             sc: sc.clone(),
-            t,
-            dt,
             unc,
             gains,
             model: Drag3d::new(V3::from(sc.gravity)),
             c_hat: 0.5 * (sc.cd_lo + sc.cd_hi),
             c_tilde: 0.5 * (sc.cd_hi - sc.cd_lo),
-            clearance: 0.0,
-            speed_margin: 0.0,
-            actuator_margin: 0.0,
+            tightening: Tightening::zero(sc.intervals + 1),
             start: None,
+            free_time: None,
         })
     }
 
@@ -214,6 +357,18 @@ impl CollisionProblem {
     /// from a flown plan's knot keeps `α` within its rate limit and the reference `C²`.
     pub fn continue_from(&mut self, alpha: V3, acceleration: V3) {
         self.start = Some((alpha, acceleration));
+    }
+
+    /// Frees the horizon: the SCP then minimises `t_f ∈ [t_lo, t_hi]` (thesis Problem 9,
+    /// SPEC §5) with the knot spacing as a decision, and stops when the model promises less
+    /// than `tolerance` seconds.
+    pub fn free_final_time(&mut self, t_lo: f64, t_hi: f64, tolerance: f64) {
+        let n = self.sc.intervals as f64;
+        self.free_time = Some(FreeTime {
+            dt_lo: t_lo / n,
+            dt_hi: t_hi / n,
+            tolerance,
+        });
     }
 
     /// The scenario.
@@ -224,20 +379,26 @@ impl CollisionProblem {
     /// Cubic-Hermite straight line from `(r0, v0)` to `(rf, vf)` (linear acceleration, so
     /// it is exactly a spline of this problem) at constant bandwidth.
     pub fn straight_line(&self, alpha: f64) -> Iterate {
+        self.straight_line_over(self.sc.t_final, alpha)
+    }
+
+    /// [`Self::straight_line`] over the horizon `tf` (the scenario's number of intervals).
+    pub fn straight_line_over(&self, tf: f64, alpha: f64) -> Iterate {
         let (r0, rf, v0, vf) = (
             V3::from(self.sc.r0),
             V3::from(self.sc.rf),
             V3::from(self.sc.v0),
             V3::from(self.sc.vf),
         );
-        let tf = self.sc.t_final;
+        let n = self.sc.intervals;
         let mut it = Iterate {
             r: vec![],
             v: vec![],
             a: vec![],
             alpha: vec![],
+            dt: tf / n as f64,
         };
-        for &t in &self.t {
+        for t in (0..=n).map(|k| k as f64 * tf / n as f64) {
             let s = t / tf;
             let (h00, h10, h01, h11) = (
                 2.0 * s.powi(3) - 3.0 * s * s + 1.0,
@@ -267,7 +428,7 @@ impl CollisionProblem {
         }
         // A continued plan ramps from its fixed first bandwidth at the rate limit.
         if let (Some((a0, _)), None) = (self.start, self.sc.alpha_fixed) {
-            let step = self.sc.alpha_rate_max * self.dt;
+            let step = self.sc.alpha_rate_max * it.dt;
             for (k, a) in it.alpha.iter_mut().enumerate() {
                 *a = a.zip_map(&a0, |c, s| {
                     let reach = step * k as f64;
@@ -280,19 +441,48 @@ impl CollisionProblem {
 
     /// The straight line at the constant bandwidth (of 16 spread over `[α_lo, α_hi]`, or
     /// `alpha_fixed`) whose merit — cost plus penalised violations of the propagated tube —
-    /// is least: the SCP then starts near the right bandwidth level.
+    /// is least: the SCP then starts near the right bandwidth level. With a free horizon, the
+    /// shortest such line (of 16 horizons spread over `[t_min, t_final]`) that meets the
+    /// speed and actuator rows with its tube — the obstacles are left to the SCP — or the
+    /// longest if none does. (Measured on `adtmpc-min-time`: from the line at 30 s the SCP
+    /// ends in a local optimum at 23.72 s; from lines at 17–25 s at 23.06 s; this rule picks
+    /// 20 s.)
     pub fn initial_guess(&self) -> Iterate {
         let (lo, hi) = (self.sc.alpha_lo, self.sc.alpha_hi);
-        let merit = |it: &Iterate| {
-            let (phi, omega) = self.propagate(it);
-            self.cost(it) + PENALTY * self.violation_sum(it, &phi, &omega)
+        let best_line = |tf: f64| {
+            (0..16)
+                .map(|j| self.straight_line_over(tf, lo + (hi - lo) * j as f64 / 15.0))
+                .map(|it| {
+                    let (phi, omega) = self.propagate(&it);
+                    let merit = self.cost(&it) + PENALTY * self.violation_sum(&it, &phi, &omega);
+                    let limits: f64 = (0..it.r.len())
+                        .map(|k| {
+                            let [speed, actuator, _] = self.node_violations(&it, &phi, &omega, k);
+                            speed + actuator
+                        })
+                        .sum();
+                    (merit, limits, it)
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0))
         };
-        (0..16)
-            .map(|j| self.straight_line(lo + (hi - lo) * j as f64 / 15.0))
-            .map(|it| (merit(&it), it))
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-            .map(|(_, it)| it)
-            .unwrap_or_else(|| self.straight_line(hi))
+        let Some(ft) = self.free_time else {
+            return best_line(self.sc.t_final)
+                .map(|(_, _, it)| it)
+                .unwrap_or_else(|| self.straight_line(hi));
+        };
+        let n = self.sc.intervals as f64;
+        let horizons = (0..16).map(|j| n * (ft.dt_lo + (ft.dt_hi - ft.dt_lo) * j as f64 / 15.0));
+        let mut longest = None;
+        for tf in horizons {
+            let Some((_, limits, it)) = best_line(tf) else {
+                continue;
+            };
+            if limits <= 0.0 {
+                return it;
+            }
+            longest = Some(it);
+        }
+        longest.unwrap_or_else(|| self.straight_line(hi))
     }
 
     /// The model-error part of the forcing on an axis, `θ̃‖v‖m` with `m = |v_i|` of that axis, and
@@ -328,38 +518,59 @@ impl CollisionProblem {
     fn propagate(&self, it: &Iterate) -> (Vec<V3>, Vec<V3>) {
         let (mut phi, mut omega) = (vec![V3::from(self.sc.phi0)], vec![V3::from(self.sc.omega0)]);
         let lam = self.sc.lambda;
-        let (el, gl) = ((-lam * self.dt).exp(), -(-lam * self.dt).exp_m1() / lam);
-        for k in 0..self.t.len() - 1 {
+        let dt = it.dt;
+        let (el, gl) = ((-lam * dt).exp(), -(-lam * dt).exp_m1() / lam);
+        for k in 0..it.r.len() - 1 {
             let w = self
                 .forcing(&it.v[k])
                 .zip_map(&self.forcing(&it.v[k + 1]), f64::max);
             let a = it.alpha[k].zip_map(&it.alpha[k + 1], f64::min);
-            let p = V3::from_fn(|i, _| exponential_step(phi[k][i], a[i], w[i], self.dt).0);
+            let p = V3::from_fn(|i, _| exponential_step(phi[k][i], a[i], w[i], dt).0);
             omega.push(omega[k] * el + phi[k].zip_map(&p, f64::max) * gl);
             phi.push(p);
         }
         (phi, omega)
     }
 
-    /// Sound bound `ū_fb` of the feedback part of the command over the tube (SPEC §4): per
-    /// axis `2Ĉ(‖v*‖ + ‖e_v‖)‖e_v‖ + λ e_v,i + max(0, θ̃[(‖v*‖+‖e_v‖)(|v*_i|+e_v,i) − ‖v*‖|v*_i|]) + α_iΦ_i`
-    /// with `e_v = Φ + λΩ`, combined by the Euclidean norm.
+    /// Sound bound `ū_fb ≥ ‖u − u*‖` of the feedback part of the command over the tube (SPEC
+    /// §4), at a reference velocity `v* = v` with bandwidth `α` and tube `Φ`, `Ω`.
+    ///
+    /// Derivation. For drag (`B = I`, `F̂(x) = −Ĉ‖v‖v + g`) the controller's command
+    /// ([`firmware_core::boundary_layer::BoundaryLayerController::command`]) differs from the
+    /// feedforward `u* = ÿ* − F̂(x*)` by
+    /// `u − u* = −(F̂(x) − F̂(x*)) − λ ė − K ∘ sat(s/Φ)`, with
+    /// `K = max(0, Δ_F(x) + D + η − Φ̇) = max(0, Δ_F(x) − Δ_F(x*) + αΦ)` because
+    /// `Φ̇ = −αΦ + Δ_F(x*) + D + η`. Inside the tube `|s_i| ≤ Φ_i`, `|ỹ_i| ≤ Ω_i`, so the
+    /// velocity error `δ = v − v*` has `|δ_i| ≤ e_i` with `e = Φ + λΩ` (`ė = s − λỹ`).
+    /// Every component of `‖v‖v − ‖v*‖v*` splits as `‖v‖δ_i + (‖v‖ − ‖v*‖)v*_i`, and
+    /// `‖v‖ ≤ ‖v*‖ + ‖e‖`, `|‖v‖ − ‖v*‖| ≤ ‖δ‖ ≤ ‖e‖`, so per axis
+    ///
+    /// ```text
+    /// |‖v‖v_i − ‖v*‖v*_i| ≤ β_i := (‖v*‖ + ‖e‖) e_i + ‖e‖ |v*_i|,
+    /// ```
+    ///
+    /// and likewise `‖v‖|v_i| − ‖v*‖|v*_i| ≤ β_i` (the same split with `|v_i| − |v*_i| ≤ |δ_i|`).
+    /// Hence `|u_i − u*_i| ≤ b_i := (Ĉ + θ̃) β_i + λ e_i + α_i Φ_i` (the drift, the
+    /// extra gain `Δ_F(x) − Δ_F(x*) = θ̃(‖v‖|v_i| − ‖v*‖|v*_i|)`, the error feedback and the
+    /// nominal gain), and `ū_fb = ‖b‖`. The drift enters once per axis, through its own
+    /// component: `‖β‖ ≤ (‖v*‖ + ‖e‖)‖e‖ + ‖e‖‖v*‖ ≤ 2(‖v*‖ + ‖e‖)‖e‖`, so this is never looser
+    /// than the whole-vector Lipschitz bound `2Ĉ(‖v*‖ + ‖e‖)‖e‖` added once by the triangle
+    /// inequality — and tighter than adding that bound to every axis, which counted it up to
+    /// `√3` times (issue 14: 11.63 → 9.19 at collision-dtmpc's binding point).
     pub fn feedback_bound(&self, v: &V3, phi: &V3, omega: &V3, alpha: &V3) -> f64 {
         self.feedback_terms(v, &v.abs(), phi, omega, alpha).norm()
     }
 
-    /// The per-axis terms of [`Self::feedback_bound`], with `m = |v|` given separately (the
-    /// subproblem's speed magnitudes). With `e_v ≥ 0` the bracket of the extra gain is
-    /// `‖e_v‖m_i + (‖v‖ + ‖e_v‖)e_v,i ≥ 0`, so no `max(0, ·)` is needed and the terms are smooth
-    /// in `(v, m, Φ, Ω, α)` wherever `v ≠ 0`.
+    /// The per-axis terms `b_i` of [`Self::feedback_bound`], with `m = |v*|` given separately
+    /// (the subproblem's speed magnitudes). `β_i = (‖v‖ + ‖e‖)e_i + ‖e‖m_i ≥ 0` for `e ≥ 0`, so
+    /// the terms are smooth in `(v, m, Φ, Ω, α)` wherever `v ≠ 0` and `e ≠ 0`.
     fn feedback_terms(&self, v: &V3, m: &V3, phi: &V3, omega: &V3, alpha: &V3) -> V3 {
         let lam = self.sc.lambda;
         let ev = phi + omega * lam;
         let (nv, ne) = (v.norm(), ev.norm());
         V3::from_fn(|i, _| {
-            let drift = 2.0 * self.c_hat * (nv + ne) * ne;
-            let k_extra = (self.c_tilde * (ne * m[i] + (nv + ne) * ev[i])).max(0.0);
-            drift + lam * ev[i] + k_extra + alpha[i] * phi[i]
+            let beta = (nv + ne) * ev[i] + ne * m[i];
+            (self.c_hat + self.c_tilde) * beta + lam * ev[i] + alpha[i] * phi[i]
         })
     }
 
@@ -423,7 +634,27 @@ impl CollisionProblem {
                 }
             }
         }
+        if self.free_time.is_some() {
+            used = used.max((to.dt - from.dt).abs() / Self::time_radius(from.dt, rho));
+        }
         used
+    }
+
+    /// Variables per knot in the subproblem: [`KNOT_BASE`], one slack per obstacle, and the
+    /// knot spacing when the horizon is free.
+    fn knot_width(&self) -> usize {
+        KNOT_BASE + self.sc.obstacles.len() + usize::from(self.free_time.is_some())
+    }
+
+    /// The column of knot `k`'s copy of the knot spacing `T` (free horizon), after its bump.
+    fn time_column(&self, k: usize) -> usize {
+        self.knot_width() * k + SLACKS + 2 + self.sc.obstacles.len() + BUMP + 3
+    }
+
+    /// The trust-region radius on the knot spacing `Δt` (free horizon):
+    /// [`TIME_TRUST_REGION`] `× ρ/3 × Δt`.
+    fn time_radius(dt: f64, rho: f64) -> f64 {
+        TIME_TRUST_REGION * rho / 3.0 * dt
     }
 
     /// Net command `u + g = a + Ĉ‖v‖v`.
@@ -431,12 +662,22 @@ impl CollisionProblem {
         a + v * (self.c_hat * v.norm())
     }
 
+    /// The cost: the scenario's ([`Self::scenario_cost`]), or with a free final time the
+    /// horizon plus [`EFFORT_REGULARISATION`] × the scenario's.
     fn cost(&self, it: &Iterate) -> f64 {
+        match self.free_time {
+            Some(_) => it.t_final() + EFFORT_REGULARISATION * self.scenario_cost(it),
+            None => self.scenario_cost(it),
+        }
+    }
+
+    /// `Σ_k Δt (Q‖e_k‖² + R‖α_k − α_lo‖²) + R_f‖α_N − α_lo‖²`.
+    pub fn scenario_cost(&self, it: &Iterate) -> f64 {
         let sc = &self.sc;
         let lo = V3::repeat(sc.alpha_lo);
         let mut c = 0.0;
         for k in 0..it.r.len() {
-            c += self.dt
+            c += it.dt
                 * (sc.weight_effort * self.net_command(&it.a[k], &it.v[k]).norm_squared()
                     + sc.weight_alpha * (it.alpha[k] - lo).norm_squared());
         }
@@ -452,14 +693,14 @@ impl CollisionProblem {
             .into_iter()
             .flatten()
             .filter(|&j| j + 1 < n1)
-            .map(|j| (it.a[j + 1][i] - it.a[j][i]).abs() * self.dt / 8.0)
+            .map(|j| (it.a[j + 1][i] - it.a[j][i]).abs() * it.dt / 8.0)
             .fold(0.0, f64::max)
     }
 
     /// Chord sag near obstacle `o` at knot `k`: a chord of length `L` in a circle of radius
     /// `R` dips into it by about `L²/8R`; `L = ‖Hṙ‖Δt` at the iterate.
     fn chord_sag(&self, it: &Iterate, k: usize, o: &Obstacle) -> f64 {
-        (V3::from(o.shape).component_mul(&it.v[k]).norm() * self.dt).powi(2) / (8.0 * o.radius)
+        (V3::from(o.shape).component_mul(&it.v[k]).norm() * it.dt).powi(2) / (8.0 * o.radius)
     }
 
     /// The knots whose tube is paired with knot `k`'s velocity: certification pairs every
@@ -471,12 +712,26 @@ impl CollisionProblem {
             .filter(move |&l| l < n1)
     }
 
+    /// `ū_fb` at knot `k` as the plan-grid rows bound it: per axis the largest feedback term
+    /// of the knot's velocity paired with the tube and bandwidth of the knot and of each
+    /// neighbour, then the norm. The certificate pairs every point of an interval with that
+    /// interval's largest `Φ`, `Ω` and `α`, not with the values at the nearest knot; pairing
+    /// the knot with its neighbours as the speed rows do brings the plan grid close to that,
+    /// and the local tightening covers what remains.
+    fn paired_feedback(&self, k: usize, it: &Iterate, phi: &[V3], omega: &[V3]) -> f64 {
+        let v = &it.v[k];
+        Self::neighbours(k, phi.len())
+            .map(|l| self.feedback_terms(v, &v.abs(), &phi[l], &omega[l], &it.alpha[l]))
+            .fold(V3::zeros(), |a, b| a.sup(&b))
+            .norm()
+    }
+
     /// Violations of knot `k`'s tightened constraints by a (re-propagated) iterate, exactly
     /// as the subproblem states them: `[speed, actuator, Σ obstacles]` (positive parts).
     fn node_violations(&self, it: &Iterate, phi: &[V3], omega: &[V3], k: usize) -> [f64; 3] {
         let sc = &self.sc;
         let n1 = it.r.len();
-        let vmax = sc.speed_max - self.speed_margin;
+        let vmax = sc.speed_max - self.tightening.speed[k];
         let mut speed: f64 = 0.0;
         for i in 0..3 {
             let v = it.v[k][i].abs() + self.speed_bump(it, k, i);
@@ -484,15 +739,15 @@ impl CollisionProblem {
                 speed = speed.max(v + phi[l][i] + sc.lambda * omega[l][i] - vmax);
             }
         }
-        let fb = self.feedback_bound(&it.v[k], &phi[k], &omega[k], &it.alpha[k]);
+        let fb = self.paired_feedback(k, it, phi, omega);
         let actuator = (self.net_command(&it.a[k], &it.v[k]).norm() + fb
-            - (sc.u_max - self.actuator_margin))
+            - (sc.u_max - self.tightening.actuator[k]))
             .max(0.0);
         let obstacle = sc
             .obstacles
             .iter()
             .map(|o| {
-                (self.clearance
+                (self.tightening.clearance[k]
                     + self.chord_sag(it, k, o)
                     + V3::from(o.shape).component_mul(&omega[k]).norm()
                     - o.surface_distance(it.r[k].into()))
@@ -502,10 +757,111 @@ impl CollisionProblem {
         [speed, actuator, obstacle]
     }
 
-    /// Sum over knots of [`Self::node_violations`] (the merit's penalty).
+    /// Sum over knots of [`Self::node_violations`], plus the dynamics defect (the merit's
+    /// penalty).
     fn violation_sum(&self, it: &Iterate, phi: &[V3], omega: &[V3]) -> f64 {
         (0..it.r.len())
             .map(|k| self.node_violations(it, phi, omega, k).iter().sum::<f64>())
+            .sum::<f64>()
+            + Self::dynamics_defect(it)
+    }
+
+    /// With a free horizon, the spline through an iterate's positions at its own knot
+    /// spacing: velocities and accelerations re-derived from the exact dynamics rows and the
+    /// boundary data (`r_0`, `v_0`, `r_N`, `v_N`; with a fixed first acceleration `a_0` the
+    /// position of knot 1 is re-derived too), per axis a `2N × 2N` linear solve. The
+    /// subproblem linearises the dynamics in `Δt`, so a step that shortens the horizon by a
+    /// fraction `δ` keeps velocities a fraction `δ²` too slow for its path; summed along the
+    /// path that defect is metres for a 15 % step (0.56 m on `adtmpc-min-time`), and the
+    /// merit rejected every such step. Re-derived, the same path flies at the velocities its
+    /// spacing needs, the defect is zero, and what remains of the linearisation error shows
+    /// where it matters (the speed rows). Unchanged at a fixed horizon, or if the solve fails.
+    fn retimed(&self, it: Iterate) -> Iterate {
+        if self.free_time.is_none() || Self::dynamics_defect(&it) <= 1e-12 {
+            return it;
+        }
+        let n = it.r.len() - 1;
+        let t = it.dt;
+        let fixed_a0 = self.start.is_some();
+        let mut out = it.clone();
+        for i in 0..3 {
+            // Unknowns: v_1..v_{N-1} (N−1), a_0..a_N (N+1), or with a_0 fixed a_1..a_N and r_1.
+            let nv = n - 1;
+            let col_v = |k: usize| k - 1;
+            let col_a = |k: usize| if fixed_a0 { nv + k - 1 } else { nv + k };
+            let col_r1 = nv + n;
+            let mut m = nalgebra::DMatrix::<f64>::zeros(2 * n, 2 * n);
+            let mut b = nalgebra::DVector::<f64>::zeros(2 * n);
+            for k in 0..n {
+                let (e1, e2) = (2 * k, 2 * k + 1);
+                // r_{k+1} − r_k − T v_k − T²(2a_k + a_{k+1})/6 = 0
+                let mut rhs1 = 0.0;
+                for (kk, sign) in [(k + 1, 1.0), (k, -1.0)] {
+                    if fixed_a0 && kk == 1 {
+                        m[(e1, col_r1)] += sign;
+                    } else {
+                        rhs1 -= sign * it.r[kk][i];
+                    }
+                }
+                // v_{k+1} − v_k − T(a_k + a_{k+1})/2 = 0
+                let mut rhs2 = 0.0;
+                for (kk, cv1, cv2) in [(k, -t, -1.0), (k + 1, 0.0, 1.0)] {
+                    if kk == 0 || kk == n {
+                        let v = if kk == 0 { it.v[0][i] } else { it.v[n][i] };
+                        rhs1 -= cv1 * v;
+                        rhs2 -= cv2 * v;
+                    } else {
+                        m[(e1, col_v(kk))] += cv1;
+                        m[(e2, col_v(kk))] += cv2;
+                    }
+                }
+                for (kk, ca1, ca2) in [(k, -t * t / 3.0, -t / 2.0), (k + 1, -t * t / 6.0, -t / 2.0)]
+                {
+                    if fixed_a0 && kk == 0 {
+                        rhs1 -= ca1 * it.a[0][i];
+                        rhs2 -= ca2 * it.a[0][i];
+                    } else {
+                        m[(e1, col_a(kk))] += ca1;
+                        m[(e2, col_a(kk))] += ca2;
+                    }
+                }
+                b[e1] = rhs1;
+                b[e2] = rhs2;
+            }
+            let Some(x) = m.lu().solve(&b) else {
+                return it;
+            };
+            if x.iter().any(|v| !v.is_finite()) {
+                return it;
+            }
+            for k in 1..n {
+                out.v[k][i] = x[col_v(k)];
+            }
+            for k in usize::from(fixed_a0)..=n {
+                out.a[k][i] = x[col_a(k)];
+            }
+            if fixed_a0 {
+                out.r[1][i] = x[col_r1];
+            }
+        }
+        out
+    }
+
+    /// `Σ |r_{k+1} − r_k − Δt v_k − Δt²(2a_k + a_{k+1})/6| + |v_{k+1} − v_k − Δt(a_k + a_{k+1})/2|`
+    /// (componentwise): zero for a subproblem solution at a fixed horizon (the rows are
+    /// linear); with a free horizon the rows are linearised in `Δt`, and what the step leaves
+    /// of them is a violation like any other (SCvx's virtual control, priced by the merit).
+    fn dynamics_defect(it: &Iterate) -> f64 {
+        let dt = it.dt;
+        (0..it.r.len() - 1)
+            .map(|k| {
+                let dr = it.r[k + 1]
+                    - it.r[k]
+                    - it.v[k] * dt
+                    - (it.a[k] * 2.0 + it.a[k + 1]) * (dt * dt / 6.0);
+                let dv = it.v[k + 1] - it.v[k] - (it.a[k] + it.a[k + 1]) * (dt / 2.0);
+                dr.abs().sum() + dv.abs().sum()
+            })
             .sum()
     }
 
@@ -516,15 +872,28 @@ impl CollisionProblem {
         omega: &[V3],
         rho: f64,
     ) -> Result<Subproblem, PlanStatus> {
-        let w_knot = KNOT_BASE + self.sc.obstacles.len();
+        let w_knot = self.knot_width();
         let (sigma_v, sigma_u, sigma_o) = (SLACKS, SLACKS + 1, SLACKS + 2);
+        let bump = SLACKS + 2 + self.sc.obstacles.len() + BUMP;
         let idx = |k: usize, off: usize, i: usize| w_knot * k + off + i;
         // The forcing at every knot, once: the tube rows of both intervals meeting at a knot use it.
         let forcing: Vec<V3> = it.v.iter().map(|v| self.forcing(v)).collect();
         let sc = &self.sc;
         let n1 = it.r.len();
-        let dt = self.dt;
+        let dt = it.dt;
+        // With a free horizon the knot spacing T is a variable of every knot, T_{k+1} = T_k:
+        // one shared column would be dense (every dynamics and tube row) and fill Clarabel's
+        // factorisation; the chain keeps it banded.
+        let time = self.time_column(0);
         let mut sp = Subproblem::new(w_knot * n1);
+        // The scenario's cost, scaled down beside the horizon when that is free.
+        let mut weight = 1.0;
+        if let Some(ft) = self.free_time {
+            weight = EFFORT_REGULARISATION;
+            sp.add_linear(time, (n1 - 1) as f64);
+            let radius = Self::time_radius(dt, rho);
+            sp.bounds(time, ft.dt_lo.max(dt - radius), ft.dt_hi.min(dt + radius));
+        }
         let lam = sc.lambda;
         let (el, gl) = ((-lam * dt).exp(), -(-lam * dt).exp_m1() / lam);
         for k in 0..n1 {
@@ -535,9 +904,12 @@ impl CollisionProblem {
             };
             for i in 0..3 {
                 let (rr, rv, ra) = self.trust_radii(it.alpha[k][i], rho);
-                sp.add_square(idx(k, E, i), 2.0 * sc.weight_effort * dt);
-                sp.add_square(idx(k, ALPHA, i), 2.0 * sc.weight_alpha * wk);
-                sp.add_linear(idx(k, ALPHA, i), -2.0 * sc.weight_alpha * wk * sc.alpha_lo);
+                sp.add_square(idx(k, E, i), 2.0 * weight * sc.weight_effort * dt);
+                sp.add_square(idx(k, ALPHA, i), 2.0 * weight * sc.weight_alpha * wk);
+                sp.add_linear(
+                    idx(k, ALPHA, i),
+                    -2.0 * weight * sc.weight_alpha * wk * sc.alpha_lo,
+                );
                 match (sc.alpha_fixed, self.start.filter(|_| k == 0)) {
                     (Some(a), _) => sp.equal(vec![(idx(k, ALPHA, i), 1.0)], a),
                     (None, Some((a0, _))) => sp.equal(vec![(idx(k, ALPHA, i), 1.0)], a0[i]),
@@ -562,13 +934,30 @@ impl CollisionProblem {
                 }
                 sp.equal(form, rhs);
                 // Corollary 2: |v| + Φ + λΩ ≤ ṙ_max, tightened by the velocity bump between
-                // knots and paired with the neighbours' tube (see `node_violations`).
-                let vmax = sc.speed_max - self.speed_margin - self.speed_bump(it, k, i);
+                // knots, β ≥ |a_{j+1} − a_j|Δt/8 over both intervals meeting at the knot (a
+                // variable, so the SCP can trade smoothness for speed), and paired with the
+                // neighbours' tube (see `node_violations`).
+                for j in [k.checked_sub(1), Some(k)].into_iter().flatten() {
+                    if j + 1 < n1 {
+                        for sign in [1.0, -1.0] {
+                            sp.at_most(
+                                vec![
+                                    (idx(j + 1, A, i), sign * dt / 8.0),
+                                    (idx(j, A, i), -sign * dt / 8.0),
+                                    (idx(k, bump, i), -1.0),
+                                ],
+                                0.0,
+                            );
+                        }
+                    }
+                }
+                let vmax = sc.speed_max - self.tightening.speed[k];
                 for l in Self::neighbours(k, n1) {
                     for sign in [1.0, -1.0] {
                         sp.at_most(
                             vec![
                                 (idx(k, V, i), sign),
+                                (idx(k, bump, i), 1.0),
                                 (idx(l, PHI, i), 1.0),
                                 (idx(l, OMEGA, i), lam),
                                 (idx(k, sigma_v, 0), -1.0),
@@ -590,43 +979,47 @@ impl CollisionProblem {
                 }
                 sp.equal(form, self.c_hat * (drag[i] - (jac.row(i) * vb).x));
             }
-            // ‖e‖ + ū_fb ≤ u_max with ū_fb = ‖b‖, b ≥ the linearised feedback terms.
-            let (t0, grad) =
-                self.feedback_linearisation(&it.v[k], &phi[k], &omega[k], &it.alpha[k]);
-            let xbar = [
-                it.v[k][0],
-                it.v[k][1],
-                it.v[k][2],
-                it.v[k][0].abs(),
-                it.v[k][1].abs(),
-                it.v[k][2].abs(),
-                phi[k][0],
-                phi[k][1],
-                phi[k][2],
-                omega[k][0],
-                omega[k][1],
-                omega[k][2],
-                it.alpha[k][0],
-                it.alpha[k][1],
-                it.alpha[k][2],
-            ];
-            let cols = |j: usize| match j {
-                0..=2 => idx(k, V, j),
-                3..=5 => idx(k, SPEED, j - 3),
-                6..=8 => idx(k, PHI, j - 6),
-                9..=11 => idx(k, OMEGA, j - 9),
-                _ => idx(k, ALPHA, j - 12),
-            };
-            for i in 0..3 {
-                let mut form: Linear = vec![(idx(k, B, i), -1.0)];
-                let mut rhs = -t0[i];
-                // Every coefficient, zeros included: the pattern must not depend on the
-                // iterate (the solver is reused across iterations).
-                for j in 0..15 {
-                    form.push((cols(j), grad[i][j]));
-                    rhs += grad[i][j] * xbar[j];
+            // ‖e‖ + ū_fb ≤ u_max with ū_fb = ‖b‖, b ≥ the feedback terms linearised at the
+            // knot's velocity paired with the tube and bandwidth of the knot and of each
+            // neighbour (see `paired_feedback_terms`).
+            for l in Self::neighbours(k, n1) {
+                let (t0, grad) =
+                    self.feedback_linearisation(&it.v[k], &phi[l], &omega[l], &it.alpha[l]);
+                let xbar = [
+                    it.v[k][0],
+                    it.v[k][1],
+                    it.v[k][2],
+                    it.v[k][0].abs(),
+                    it.v[k][1].abs(),
+                    it.v[k][2].abs(),
+                    phi[l][0],
+                    phi[l][1],
+                    phi[l][2],
+                    omega[l][0],
+                    omega[l][1],
+                    omega[l][2],
+                    it.alpha[l][0],
+                    it.alpha[l][1],
+                    it.alpha[l][2],
+                ];
+                let cols = |j: usize| match j {
+                    0..=2 => idx(k, V, j),
+                    3..=5 => idx(k, SPEED, j - 3),
+                    6..=8 => idx(l, PHI, j - 6),
+                    9..=11 => idx(l, OMEGA, j - 9),
+                    _ => idx(l, ALPHA, j - 12),
+                };
+                for i in 0..3 {
+                    let mut form: Linear = vec![(idx(k, B, i), -1.0)];
+                    let mut rhs = -t0[i];
+                    // Every coefficient, zeros included: the pattern must not depend on the
+                    // iterate (the solver is reused across iterations).
+                    for j in 0..15 {
+                        form.push((cols(j), grad[i][j]));
+                        rhs += grad[i][j] * xbar[j];
+                    }
+                    sp.at_most(form, rhs);
                 }
-                sp.at_most(form, rhs);
             }
             sp.second_order_cone(vec![
                 (vec![(idx(k, S_E, 0), 1.0)], 0.0),
@@ -646,7 +1039,7 @@ impl CollisionProblem {
                     (idx(k, S_B, 0), 1.0),
                     (idx(k, sigma_u, 0), -1.0),
                 ],
-                sc.u_max - self.actuator_margin,
+                sc.u_max - self.tightening.actuator[k],
             );
             // Slacks (virtual constraint relaxation, SCvx): non-negative, L1-penalised.
             for j in 0..2 + sc.obstacles.len() {
@@ -674,7 +1067,10 @@ impl CollisionProblem {
                 // Tightened by the chord sag between knots (see `chord_sag`).
                 let mut entries = vec![(
                     t_form,
-                    -nh.dot(&c) - o.radius - self.clearance - self.chord_sag(it, k, o),
+                    -nh.dot(&c)
+                        - o.radius
+                        - self.tightening.clearance[k]
+                        - self.chord_sag(it, k, o),
                 )];
                 for j in 0..3 {
                     if h[j] != 0.0 {
@@ -697,9 +1093,28 @@ impl CollisionProblem {
             sp.equal(vec![(idx(0, PHI, i), 1.0)], sc.phi0[i]);
             sp.equal(vec![(idx(0, OMEGA, i), 1.0)], sc.omega0[i]);
         }
+        // A row `Σ c_j x_j ≤ b` (or `= b`) whose data depend on the knot spacing: with a free
+        // horizon it gains `∂/∂Δt` at the iterate, `g (T − Δt̄)`, so `(T, g)` and `b += g Δt̄`.
+        let with_time = |k: usize, mut form: Linear, rhs: f64, g: f64| -> (Linear, f64) {
+            if self.free_time.is_some() {
+                form.push((self.time_column(k), g));
+                (form, rhs + g * dt)
+            } else {
+                (form, rhs)
+            }
+        };
         for k in 0..n1 - 1 {
-            for i in 0..3 {
+            if self.free_time.is_some() {
                 sp.equal(
+                    vec![(self.time_column(k + 1), 1.0), (self.time_column(k), -1.0)],
+                    0.0,
+                );
+            }
+            for i in 0..3 {
+                // Dynamics; with a free horizon, linearised in Δt about the iterate.
+                let (ak, ak1) = (it.a[k][i], it.a[k + 1][i]);
+                let (form, rhs) = with_time(
+                    k,
                     vec![
                         (idx(k + 1, R, i), 1.0),
                         (idx(k, R, i), -1.0),
@@ -708,8 +1123,11 @@ impl CollisionProblem {
                         (idx(k + 1, A, i), -dt * dt / 6.0),
                     ],
                     0.0,
+                    -(it.v[k][i] + dt * (2.0 * ak + ak1) / 3.0),
                 );
-                sp.equal(
+                sp.equal(form, rhs);
+                let (form, rhs) = with_time(
+                    k,
                     vec![
                         (idx(k + 1, V, i), 1.0),
                         (idx(k, V, i), -1.0),
@@ -717,53 +1135,68 @@ impl CollisionProblem {
                         (idx(k + 1, A, i), -dt / 2.0),
                     ],
                     0.0,
+                    -(ak + ak1) / 2.0,
                 );
+                sp.equal(form, rhs);
                 if sc.alpha_fixed.is_none() {
                     let dv = sc.alpha_rate_max * dt;
-                    sp.at_most(
-                        vec![(idx(k + 1, ALPHA, i), 1.0), (idx(k, ALPHA, i), -1.0)],
-                        dv,
-                    );
-                    sp.at_most(
-                        vec![(idx(k + 1, ALPHA, i), -1.0), (idx(k, ALPHA, i), 1.0)],
-                        dv,
-                    );
+                    for sign in [1.0, -1.0] {
+                        let (form, rhs) = with_time(
+                            k,
+                            vec![(idx(k + 1, ALPHA, i), sign), (idx(k, ALPHA, i), -sign)],
+                            dv,
+                            -sc.alpha_rate_max,
+                        );
+                        sp.at_most(form, rhs);
+                    }
                 }
                 // Tube: Φ_{k+1} ≥ f(Φ_k, α_j, w_l) linearised (exact in w), j, l ∈ {k, k+1}.
                 for ka in [k, k + 1] {
                     for kw in [k, k + 1] {
                         let wbar = forcing[kw][i];
-                        let (f, fx, fa) = exponential_step(phi[k][i], it.alpha[ka][i], wbar, dt);
-                        let fw = -(-it.alpha[ka][i] * dt).exp_m1() / it.alpha[ka][i];
-                        sp.at_most(
+                        let abar = it.alpha[ka][i];
+                        let (f, fx, fa) = exponential_step(phi[k][i], abar, wbar, dt);
+                        let fw = -(-abar * dt).exp_m1() / abar;
+                        // ∂f/∂Δt = e^{−αΔt}(w − αΦ).
+                        let ft = (-abar * dt).exp() * (wbar - abar * phi[k][i]);
+                        let (form, rhs) = with_time(
+                            k,
                             vec![
                                 (idx(k + 1, PHI, i), -1.0),
                                 (idx(k, PHI, i), fx),
                                 (idx(ka, ALPHA, i), fa),
                                 (idx(kw, FORCING, i), fw),
                             ],
-                            -f + fx * phi[k][i] + fa * it.alpha[ka][i] + fw * wbar,
+                            -f + fx * phi[k][i] + fa * abar + fw * wbar,
+                            ft,
                         );
+                        sp.at_most(form, rhs);
                     }
                 }
                 for j in [k, k + 1] {
-                    sp.at_most(
+                    // ∂/∂Δt of e^{−λΔt}Ω_k + (1 − e^{−λΔt})/λ Φ_j = e^{−λΔt}(Φ_j − λΩ_k).
+                    let (form, rhs) = with_time(
+                        k,
                         vec![
                             (idx(k + 1, OMEGA, i), -1.0),
                             (idx(k, OMEGA, i), el),
                             (idx(j, PHI, i), gl),
                         ],
                         0.0,
+                        el * (phi[j][i] - lam * omega[k][i]),
                     );
+                    sp.at_most(form, rhs);
                 }
             }
         }
         Ok(sp)
     }
 
-    fn read(&self, x: &[f64]) -> Iterate {
-        let n1 = self.t.len();
-        let w = KNOT_BASE + self.sc.obstacles.len();
+    /// The iterate of a subproblem solution linearised about `lin` (its knot spacing, unless
+    /// the horizon is free).
+    fn read(&self, x: &[f64], lin: &Iterate) -> Iterate {
+        let n1 = lin.r.len();
+        let w = self.knot_width();
         let get =
             |k: usize, off: usize| V3::new(x[w * k + off], x[w * k + off + 1], x[w * k + off + 2]);
         let sc = &self.sc;
@@ -774,13 +1207,17 @@ impl CollisionProblem {
             alpha: (0..n1)
                 .map(|k| get(k, ALPHA).map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi)))
                 .collect(),
+            dt: match self.free_time {
+                Some(ft) => x[self.time_column(0)].clamp(ft.dt_lo, ft.dt_hi),
+                None => lin.dt,
+            },
         }
     }
 
     /// The sum of a subproblem solution's slacks: the violation the convex model keeps.
     fn model_violation(&self, x: &[f64]) -> f64 {
-        let w = KNOT_BASE + self.sc.obstacles.len();
-        (0..self.t.len())
+        let w = self.knot_width();
+        (0..self.sc.intervals + 1)
             .flat_map(|k| (0..2 + self.sc.obstacles.len()).map(move |j| w * k + SLACKS + j))
             .map(|i| x[i].max(0.0))
             .sum()
@@ -788,63 +1225,62 @@ impl CollisionProblem {
 
     /// The convex model's merit at a subproblem solution: effort with the linearised net
     /// command `e`, the bandwidth cost, and the penalised slacks.
-    fn model_merit(&self, x: &[f64]) -> f64 {
+    /// (The scenario's cost at the linearisation point's spacing `lin.dt`, as the subproblem
+    /// states it; with a free horizon, `N T` plus the regularised scenario cost.)
+    fn model_merit(&self, x: &[f64], lin: &Iterate) -> f64 {
         let sc = &self.sc;
-        let w = KNOT_BASE + sc.obstacles.len();
-        let n1 = self.t.len();
+        let w = self.knot_width();
+        let n1 = lin.r.len();
         let lo = V3::repeat(sc.alpha_lo);
         let mut m = 0.0;
         for k in 0..n1 {
             let at = |off: usize| V3::new(x[w * k + off], x[w * k + off + 1], x[w * k + off + 2]);
             let alpha = at(ALPHA).map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi));
-            m += self.dt
+            m += lin.dt
                 * (sc.weight_effort * at(E).norm_squared()
                     + sc.weight_alpha * (alpha - lo).norm_squared());
             if k + 1 == n1 {
                 m += sc.weight_alpha_final * (alpha - lo).norm_squared();
             }
         }
-        m + PENALTY * self.model_violation(x)
+        let cost = match self.free_time {
+            Some(_) => (n1 - 1) as f64 * x[self.time_column(0)] + EFFORT_REGULARISATION * m,
+            None => m,
+        };
+        cost + PENALTY * self.model_violation(x)
     }
 
     /// The spline through an iterate's knots.
     pub fn spline(&self, it: &Iterate) -> Result<CubicSpline<3>, String> {
-        CubicSpline::new(self.t.clone(), it.r.clone(), it.v.clone(), it.a.clone())
+        CubicSpline::new(it.times(), it.r.clone(), it.v.clone(), it.a.clone())
     }
 
-    /// Certifies an iterate on the fine grid: sound tube, then every tightened constraint
-    /// at every fine point against the worst `Φ`, `Ω` of its knot interval.
-    pub fn certify(
-        &self,
-        it: &Iterate,
-    ) -> Option<(Margins, crate::certify::CertifiedTube<3>, usize)> {
+    /// Certifies an iterate on the fine grid: sound tube, then every constraint (untightened)
+    /// at every fine point against the worst `Φ`, `Ω` and `α` of its knot interval.
+    pub fn certify(&self, it: &Iterate) -> Option<Certified> {
         let sc = &self.sc;
         let spline = self.spline(it).ok()?;
+        let (t, dt) = (it.times(), it.dt);
         let tube = certify_tube(
             &self.model,
             &self.unc,
             &self.gains,
             &spline,
-            &self.t,
+            &t,
             &it.alpha,
             V3::from(sc.phi0),
             V3::from(sc.omega0),
             sc.certify_dt,
         )?;
-        let mut m = Margins {
-            obstacle: f64::INFINITY,
-            velocity: f64::INFINITY,
-            actuator: f64::INFINITY,
-            bandwidth: f64::INFINITY,
-        };
+        let mut intervals = Vec::with_capacity(t.len() - 1);
         let mut points = 0;
-        for k in 0..self.t.len() - 1 {
+        for k in 0..t.len() - 1 {
+            let mut m = Margins::unbounded();
             let (pm, om) = (tube.phi_max[k], tube.omega_max[k]);
             let amax = it.alpha[k].zip_map(&it.alpha[k + 1], f64::max);
-            let steps = (self.dt / sc.certify_dt).ceil() as usize;
+            let steps = (dt / sc.certify_dt).ceil() as usize;
             for j in 0..=steps {
-                let t = self.t[k] + self.dt * j as f64 / steps as f64;
-                let r = spline.sample(t);
+                let r = spline.sample(t[k] + dt * j as f64 / steps as f64);
                 points += 1;
                 for o in &sc.obstacles {
                     m.obstacle = m.obstacle.min(
@@ -863,155 +1299,96 @@ impl CollisionProblem {
                 );
             }
             for i in 0..3 {
-                let rate = (it.alpha[k + 1][i] - it.alpha[k][i]).abs() / self.dt;
+                let rate = (it.alpha[k + 1][i] - it.alpha[k][i]).abs() / dt;
                 m.bandwidth = m
                     .bandwidth
                     .min(sc.alpha_rate_max * (1.0 + 1e-9) - rate)
                     .min(it.alpha[k][i] - sc.alpha_lo)
                     .min(sc.alpha_hi - it.alpha[k][i]);
             }
+            intervals.push(m);
         }
-        Some((m, tube, points))
+        Some(Certified {
+            margins: intervals
+                .iter()
+                .fold(Margins::unbounded(), |a, b| a.min(*b)),
+            intervals,
+            tube,
+            points,
+        })
     }
 
     /// Solves by SCP from the straight line, certifies, tightens and resumes on failure.
     pub fn solve(&mut self, settings: &ScpSettings) -> (Plan, Option<Iterate>) {
+        let it = self.initial_guess();
+        self.solve_from(it, settings)
+    }
+
+    /// Solves by SCP from `it` (a straight line, or a warm start such as the rest of a
+    /// flown plan, [`Iterate::from_knot`]), certifies, tightens where the certificate failed
+    /// and resumes. With a free horizon ([`Self::free_final_time`]) each round first
+    /// descends with the knot spacing free, then polishes at the horizon found with it fixed
+    /// (the dynamics exact again, the scenario's own cost), and certifies that.
+    pub fn solve_from(&mut self, it: Iterate, settings: &ScpSettings) -> (Plan, Option<Iterate>) {
         let start = std::time::Instant::now();
-        let mut it = self.initial_guess();
-        let mut iterations = 0;
+        let mut st = Descent {
+            // Whether `it` meets the subproblem's linear rows (dynamics, boundary, fixed first
+            // knot): the straight line of a continued plan does not fix its first
+            // acceleration, so a line search from it would not either. After a full step it
+            // does.
+            on_rows: self.start.is_none() && Self::dynamics_defect(&it) <= 1e-9,
+            it,
+            // The trust region carries over between certification rounds: the tightened
+            // problem is close to the last one.
+            rho: settings.trust_region,
+            iterations: 0,
+        };
         let mut status = PlanStatus::IterationLimit;
-        let mut certified: Option<(Margins, crate::certify::CertifiedTube<3>, usize)> = None;
-        // The trust region carries over between certification rounds: the tightened problem
-        // is close to the last one.
-        let mut rho = settings.trust_region;
-        // One Clarabel solver for the whole run: updated in place while the pattern holds.
-        let mut cache = SolverCache::default();
-        // Whether `it` meets the subproblem's linear rows (dynamics, boundary, fixed first
-        // knot): the straight line of a continued plan does not fix its first acceleration, so
-        // a line search from it would not either. After a full step it does.
-        let mut on_rows = self.start.is_none();
-        'rounds: for _round in 0..=settings.certification_rounds {
-            let (mut phi, mut omega) = self.propagate(&it);
-            let mut converged = false;
-            // SCvx: slacks keep every subproblem feasible; a step is taken when the merit
-            // (cost + penalty × re-propagated violations) falls by a fair share of what the
-            // convex model predicted.
-            let mut violation = self.violation_sum(&it, &phi, &omega);
-            let mut merit = self.cost(&it) + PENALTY * violation;
-            let budget = iterations + settings.max_iterations;
-            while iterations < budget {
-                iterations += 1;
-                let sp = match self.subproblem(&it, &phi, &omega, rho) {
-                    Ok(sp) => sp,
+        let mut certified: Option<Certified> = None;
+        // One Clarabel solver per pattern (free and fixed horizon) for the whole run, updated
+        // in place.
+        let mut caches = [SolverCache::default(), SolverCache::default()];
+        // (The polish keeps the free pattern, with the spacing pinned: one cache would do,
+        // but the bounds differ, and two keep each solver's warm data.)
+        let free = self.free_time;
+        for _round in 0..=settings.certification_rounds {
+            let mut converged = match self.descend(&mut st, settings, &mut caches[0], false) {
+                Ok(c) => c,
+                Err(s) => {
+                    status = s;
+                    break;
+                }
+            };
+            if let Some(ft) = free {
+                // The polish at the horizon found: the knot spacing fixed, so the dynamics
+                // rows are exact again and the first step (always taken) lands on them; the
+                // cost keeps its scale, so the penalty still outweighs the effort (at the
+                // least horizon there is no room to trade violation for effort).
+                self.free_time = Some(FreeTime {
+                    dt_lo: st.it.dt,
+                    dt_hi: st.it.dt,
+                    ..ft
+                });
+                let polished = self.descend(&mut st, settings, &mut caches[1], true);
+                self.free_time = free;
+                converged = match polished {
+                    Ok(c) => c,
                     Err(s) => {
                         status = s;
-                        break 'rounds;
+                        break;
                     }
                 };
-                let sol = match sp.solve_reusing(settings.solver_tolerance, &mut cache) {
-                    Ok(s) => s,
-                    Err(SolveFailure::Infeasible) => {
-                        status = PlanStatus::Infeasible {
-                            binding: self.binding_guess(&it, &phi, &omega),
-                        };
-                        break 'rounds;
-                    }
-                    Err(e) => {
-                        status = PlanStatus::SolverError {
-                            message: format!("{e:?}"),
-                        };
-                        break 'rounds;
-                    }
-                };
-                let predicted = self.model_merit(&sol.x);
-                let new = self.read(&sol.x);
-                let (np, no) = self.propagate(&new);
-                let new_violation = self.violation_sum(&new, &np, &no);
-                let actual = self.cost(&new) + PENALTY * new_violation;
-                let expected = merit - predicted;
-                // Stop when the model promises little — unless the iterate still violates a
-                // constraint the model can still reduce (the penalty part of a small merit
-                // gain may be a real violation). A model that keeps most of the violation
-                // itself has reached a stationary point of the penalised problem: stop there
-                // too (an infeasible horizon ends instead of creeping to the iteration limit).
-                let small = expected <= settings.cost_tol * merit.abs().max(1.0);
-                let violating = violation > 0.1 * settings.feasibility_tol;
-                let stuck = self.model_violation(&sol.x) >= 0.5 * violation;
-                if expected <= 1e-9 * merit.abs().max(1.0) || (small && (!violating || stuck)) {
-                    converged = true;
-                    break;
-                }
-                let ratio = (merit - actual) / expected;
-                if ratio < 0.1 {
-                    rho *= 0.5;
-                    // Before another solve, a line search on the step: the true merit at
-                    // fractions of it costs a propagation each, not a solve. Accept the
-                    // first that gains a tenth of its share of the predicted decrease.
-                    let taus: &[f64] = if on_rows {
-                        &[0.75, 0.5, 0.25, 0.125]
-                    } else {
-                        &[]
-                    };
-                    let searched = taus.iter().find_map(|&tau| {
-                        let cand = it.towards(&new, tau);
-                        let (cp, co) = self.propagate(&cand);
-                        let cv = self.violation_sum(&cand, &cp, &co);
-                        let ca = self.cost(&cand) + PENALTY * cv;
-                        ((merit - ca) >= 0.1 * tau * expected).then_some((cand, cp, co, cv, ca))
-                    });
-                    let Some((cand, cp, co, cv, ca)) = searched else {
-                        if rho < settings.step_tol {
-                            converged = true;
-                            break;
-                        }
-                        continue;
-                    };
-                    it = cand;
-                    phi = cp;
-                    omega = co;
-                    violation = cv;
-                    merit = ca;
-                    continue;
-                }
-                // Whether the step stayed inside the trust region (the model's own optimum).
-                let free = self.trust_fraction(&it, &new, rho) < 0.99;
-                if ratio > 0.75 {
-                    rho = (2.0 * rho).min(settings.trust_region);
-                }
-                on_rows = true;
-                it = new;
-                phi = np;
-                omega = no;
-                violation = new_violation;
-                merit = actual;
-                // Look ahead: the model linearised here is exact here, so when the last one,
-                // at its own optimum inside the trust region, already matched the true merit
-                // here within the tolerance, the next would promise no more than that — stop
-                // without the solve that would show it (same test as `small` above, with the
-                // violation gone).
-                let matched =
-                    (actual - predicted).abs() <= settings.cost_tol * merit.abs().max(1.0);
-                if free && matched && violation <= 0.1 * settings.feasibility_tol {
-                    converged = true;
-                    break;
-                }
             }
-            if violation > settings.feasibility_tol {
-                status = PlanStatus::Infeasible {
-                    binding: self.binding_guess(&it, &phi, &omega),
-                };
-                break 'rounds;
-            }
-            let Some((m, tube, points)) = self.certify(&it) else {
+            let Some(cert) = self.certify(&st.it) else {
                 status = PlanStatus::SolverError {
                     message: "certification propagation failed".into(),
                 };
                 break;
             };
-            let ok =
-                m.obstacle >= 0.0 && m.velocity >= 0.0 && m.actuator >= 0.0 && m.bandwidth >= 0.0;
-            certified = Some((m, tube, points));
-            if ok {
+            let m = cert.margins;
+            let failed = cert.intervals.clone();
+            certified = Some(cert);
+            if m.hold() {
                 status = if converged {
                     PlanStatus::Solved
                 } else {
@@ -1032,23 +1409,148 @@ impl CollisionProblem {
                 constraint: worst.0.into(),
                 by: -worst.1,
             };
-            // Tighten what failed by 1.5× its excess and resume from this iterate.
-            if m.obstacle < 0.0 {
-                self.clearance += 1.5 * -m.obstacle + 1e-3;
-            }
-            if m.velocity < 0.0 {
-                self.speed_margin += 1.5 * -m.velocity + 1e-3;
-            }
-            if m.actuator < 0.0 {
-                self.actuator_margin += 1.5 * -m.actuator + 1e-3;
-            }
-            if m.bandwidth < 0.0 {
+            // Tighten what failed, where it failed, by 1.5× its excess and resume from this
+            // iterate. A bandwidth failure is the plan's own bounds: nothing to tighten.
+            if m.bandwidth < 0.0 || !self.tightening.tighten(&failed) {
                 break;
             }
         }
         let elapsed = start.elapsed().as_secs_f64() * 1e3;
-        let plan = self.plan(&it, certified.as_ref(), status, iterations, elapsed);
-        (plan, Some(it))
+        let plan = self.plan(&st.it, certified.as_ref(), status, st.iterations, elapsed);
+        (plan, Some(st.it))
+    }
+
+    /// One SCP descent (SCvx, [`crate::scp`]) from `st.it` until the model promises less than
+    /// the tolerance, the trust region collapses or the round's iteration budget
+    /// (`max_iterations`) is spent. `Ok(converged)`, or the status of a failed subproblem or
+    /// of an iterate left violating its constraints. With `project` the first step is taken
+    /// whatever it gains: it lands the iterate on the subproblem's linear rows (the polish
+    /// after a free-horizon descent, whose iterate has a dynamics defect).
+    fn descend(
+        &self,
+        st: &mut Descent,
+        settings: &ScpSettings,
+        cache: &mut SolverCache,
+        mut project: bool,
+    ) -> Result<bool, PlanStatus> {
+        let (mut phi, mut omega) = self.propagate(&st.it);
+        let mut converged = false;
+        // SCvx: slacks keep every subproblem feasible; a step is taken when the merit
+        // (cost + penalty × re-propagated violations) falls by a fair share of what the
+        // convex model predicted.
+        let mut violation = self.violation_sum(&st.it, &phi, &omega);
+        let mut merit = self.cost(&st.it) + PENALTY * violation;
+        // The stop tolerance on the merit: relative to the cost at a fixed horizon, the
+        // scenario's horizon tolerance (s) with a free one.
+        let tolerance = |merit: f64| match self.free_time {
+            Some(ft) => ft.tolerance,
+            None => settings.cost_tol * merit.abs().max(1.0),
+        };
+        let budget = st.iterations + settings.max_iterations;
+        while st.iterations < budget {
+            st.iterations += 1;
+            let it = &st.it;
+            let sp = self.subproblem(it, &phi, &omega, st.rho)?;
+            let sol = match sp.solve_reusing(settings.solver_tolerance, cache) {
+                Ok(s) => s,
+                Err(SolveFailure::Infeasible) => {
+                    return Err(PlanStatus::Infeasible {
+                        binding: self.binding_guess(it, &phi, &omega),
+                    })
+                }
+                Err(e) => {
+                    return Err(PlanStatus::SolverError {
+                        message: format!("{e:?}"),
+                    })
+                }
+            };
+            let predicted = self.model_merit(&sol.x, it);
+            let new = self.retimed(self.read(&sol.x, it));
+            let (np, no) = self.propagate(&new);
+            let new_violation = self.violation_sum(&new, &np, &no);
+            let actual = self.cost(&new) + PENALTY * new_violation;
+            let expected = merit - predicted;
+            if std::mem::take(&mut project) {
+                st.on_rows = true;
+                st.it = new;
+                phi = np;
+                omega = no;
+                violation = new_violation;
+                merit = actual;
+                continue;
+            }
+            // Stop when the model promises little — unless the iterate still violates a
+            // constraint the model can still reduce (the penalty part of a small merit gain
+            // may be a real violation). A model that keeps most of the violation itself has
+            // reached a stationary point of the penalised problem: stop there too (an
+            // infeasible horizon ends instead of creeping to the iteration limit).
+            let small = expected <= tolerance(merit);
+            let violating = violation > 0.1 * settings.feasibility_tol;
+            let stuck = self.model_violation(&sol.x) >= 0.5 * violation;
+            if expected <= 1e-9 * merit.abs().max(1.0) || (small && (!violating || stuck)) {
+                converged = true;
+                break;
+            }
+            let ratio = (merit - actual) / expected;
+            if ratio < 0.1 {
+                st.rho *= 0.5;
+                // Before another solve, a line search on the step: the true merit at
+                // fractions of it costs a propagation each, not a solve. Accept the first
+                // that gains a tenth of its share of the predicted decrease.
+                let taus: &[f64] = if st.on_rows {
+                    &[0.75, 0.5, 0.25, 0.125]
+                } else {
+                    &[]
+                };
+                let searched = taus.iter().find_map(|&tau| {
+                    let cand = self.retimed(st.it.towards(&new, tau));
+                    let (cp, co) = self.propagate(&cand);
+                    let cv = self.violation_sum(&cand, &cp, &co);
+                    let ca = self.cost(&cand) + PENALTY * cv;
+                    ((merit - ca) >= 0.1 * tau * expected).then_some((cand, cp, co, cv, ca))
+                });
+                let Some((cand, cp, co, cv, ca)) = searched else {
+                    if st.rho < settings.step_tol {
+                        converged = true;
+                        break;
+                    }
+                    continue;
+                };
+                st.it = cand;
+                phi = cp;
+                omega = co;
+                violation = cv;
+                merit = ca;
+                continue;
+            }
+            // Whether the step stayed inside the trust region (the model's own optimum).
+            let inside = self.trust_fraction(&st.it, &new, st.rho) < 0.99;
+            if ratio > 0.75 {
+                st.rho = (2.0 * st.rho).min(settings.trust_region);
+            }
+            st.on_rows = true;
+            st.it = new;
+            phi = np;
+            omega = no;
+            violation = new_violation;
+            merit = actual;
+            // Look ahead: the model linearised here is exact here, so when the last one, at
+            // its own optimum inside the trust region, already matched the true merit here
+            // within the tolerance, the next would promise no more than that — stop without
+            // the solve that would show it (same test as `small` above, with the violation
+            // gone).
+            let matched = (actual - predicted).abs() <= tolerance(merit);
+            if inside && matched && violation <= 0.1 * settings.feasibility_tol {
+                converged = true;
+                break;
+            }
+        }
+        if violation > settings.feasibility_tol {
+            return Err(PlanStatus::Infeasible {
+                binding: self.binding_guess(&st.it, &phi, &omega),
+            });
+        }
+        Ok(converged)
     }
 
     /// The constraint kind with the largest total violation at an iterate.
@@ -1077,7 +1579,7 @@ impl CollisionProblem {
     fn plan(
         &self,
         it: &Iterate,
-        cert: Option<&(Margins, crate::certify::CertifiedTube<3>, usize)>,
+        cert: Option<&Certified>,
         status: PlanStatus,
         scp_iterations: usize,
         solve_ms: f64,
@@ -1089,7 +1591,8 @@ impl CollisionProblem {
             OutputPlan::default(),
         ];
         let g = V3::from(sc.gravity);
-        for k in 0..self.t.len() {
+        let t = it.times();
+        for k in 0..t.len() {
             let u = self.net_command(&it.a[k], &it.v[k]) - g;
             for (i, o) in outputs.iter_mut().enumerate() {
                 o.y.push(it.r[k][i]);
@@ -1097,19 +1600,29 @@ impl CollisionProblem {
                 o.yddot.push(it.a[k][i]);
                 o.u.push(u[i]);
                 o.alpha.push(it.alpha[k][i]);
-                o.v.push(if k + 1 < self.t.len() {
-                    (it.alpha[k + 1][i] - it.alpha[k][i]) / self.dt
+                o.v.push(if k + 1 < t.len() {
+                    (it.alpha[k + 1][i] - it.alpha[k][i]) / it.dt
                 } else {
                     0.0
                 });
-                if let Some((_, tube, _)) = cert {
+                if let Some(Certified { tube, .. }) = cert {
                     o.phi.push(tube.phi[k][i]);
                     o.omega.push(tube.omega[k][i]);
+                    if let Some((pm, om)) = tube.row_maxima(k) {
+                        o.phi_max.push(pm[i]);
+                        o.omega_max.push(om[i]);
+                    }
                 }
             }
         }
         let mut certificate = Certificate::default();
-        if let Some((m, tube, points)) = cert {
+        if let Some(Certified {
+            margins: m,
+            tube,
+            points,
+            ..
+        }) = cert
+        {
             certificate.fine_dt = tube.fine_dt;
             certificate.points = *points;
             if !sc.obstacles.is_empty() {
@@ -1121,7 +1634,7 @@ impl CollisionProblem {
             certificate.certified = certificate.margins.iter().all(|(_, v)| *v >= 0.0);
         }
         Plan {
-            t: self.t.clone(),
+            t,
             outputs,
             model: PlanModel {
                 theta_hat: vec![self.c_hat],
@@ -1135,7 +1648,7 @@ impl CollisionProblem {
             status,
             scp_iterations,
             solve_ms,
-            cost: self.cost(it),
+            cost: self.scenario_cost(it),
             certificate,
         }
     }
@@ -1172,82 +1685,64 @@ pub struct MinimumTimePlan {
     pub attempts: Vec<HorizonAttempt>,
 }
 
-/// Minimum-time collision avoidance (thesis Problem 9): solves at the relaxed horizon
-/// `t_final`, then bisects `[t_min, t_final]` — a horizon with a certified plan becomes the
-/// upper end, one without the lower — until the bracket is narrower than `tolerance`.
-/// Each horizon keeps the scenario's number of intervals. Errors are the scenario's
-/// (no `minimum_time` table, or a problem that cannot be built).
+/// Minimum-time collision avoidance (thesis Problem 9, SPEC §5) in one SCP run: the horizon
+/// is a decision in `[t_min, t_final]` ([`CollisionProblem::free_final_time`]) with its own
+/// trust region, each round polished at the horizon found and certified there; a failed
+/// certificate tightens the intervals that failed and the horizon stays free, so it can
+/// grow to make room. The SCP stops when the model promises less than `tolerance` seconds.
+/// Each horizon keeps the scenario's number of intervals. Errors are the scenario's (no
+/// `minimum_time` table, or a problem that cannot be built).
 pub fn minimum_time(
     sc: &CollisionScenario,
     settings: &ScpSettings,
 ) -> Result<MinimumTimePlan, String> {
-    minimum_time_from(sc, None, settings)
+    minimum_time_from(sc, None, None, settings)
 }
 
 /// [`minimum_time`] for a plan that continues another: with `start = (α, a)` the bandwidth
-/// and acceleration at the first knot are fixed ([`CollisionProblem::continue_from`]).
+/// and acceleration at the first knot are fixed ([`CollisionProblem::continue_from`]); with
+/// `warm` the SCP starts there (the rest of the flown plan, on the same number of
+/// intervals) instead of from the straight line.
 pub fn minimum_time_from(
     sc: &CollisionScenario,
     start: Option<(V3, V3)>,
+    warm: Option<Iterate>,
     settings: &ScpSettings,
 ) -> Result<MinimumTimePlan, String> {
     let mt = sc
         .minimum_time
         .ok_or_else(|| "the scenario has no [collision.minimum_time] table".to_string())?;
-    let attempt = |tf: f64| -> Result<(CollisionProblem, Plan, Option<Iterate>), String> {
-        let mut s = sc.clone();
-        s.t_final = tf;
-        s.minimum_time = None;
-        let mut p = CollisionProblem::new(&s)?;
-        if let Some((alpha, accel)) = start {
-            p.continue_from(alpha, accel);
-        }
-        let (plan, it) = p.solve(settings);
-        Ok((p, plan, it))
-    };
-    let feasible = |p: &Plan| p.status.is_usable() && p.certificate.certified;
-    let mut attempts = Vec::new();
-    let mut record = |tf: f64, p: &Plan| {
-        attempts.push(HorizonAttempt {
-            t_final: tf,
-            status: p.status.clone(),
-            feasible: feasible(p),
-            scp_iterations: p.scp_iterations,
-            solve_ms: p.solve_ms,
-        })
-    };
-    let (mut hi, mut lo) = (sc.t_final, mt.t_min);
-    let mut best = attempt(hi)?;
-    record(hi, &best.1);
-    if !feasible(&best.1) {
-        return Ok(MinimumTimePlan {
-            problem: best.0,
-            plan: best.1,
-            iterate: best.2,
-            t_min_feasible: None,
-            t_max_infeasible: Some(hi),
-            attempts,
-        });
+    let mut problem = CollisionProblem::new(sc)?;
+    if let Some((alpha, accel)) = start {
+        problem.continue_from(alpha, accel);
     }
-    let mut lo_infeasible = None;
-    while hi - lo > mt.tolerance {
-        let mid = 0.5 * (lo + hi);
-        let trial = attempt(mid)?;
-        record(mid, &trial.1);
-        if feasible(&trial.1) {
-            hi = mid;
-            best = trial;
-        } else {
-            lo = mid;
-            lo_infeasible = Some(mid);
+    if let Some(w) = &warm {
+        if w.r.len() != sc.intervals + 1 {
+            return Err(format!(
+                "the warm start has {} knots, the problem {}",
+                w.r.len(),
+                sc.intervals + 1
+            ));
         }
     }
+    problem.free_final_time(mt.t_min, sc.t_final, mt.tolerance);
+    let first = warm.unwrap_or_else(|| problem.initial_guess());
+    let (plan, iterate) = problem.solve_from(first, settings);
+    let feasible = plan.status.is_usable() && plan.certificate.certified;
+    let t_final = plan.t.last().copied().unwrap_or(sc.t_final);
+    let attempts = vec![HorizonAttempt {
+        t_final,
+        status: plan.status.clone(),
+        feasible,
+        scp_iterations: plan.scp_iterations,
+        solve_ms: plan.solve_ms,
+    }];
     Ok(MinimumTimePlan {
-        problem: best.0,
-        plan: best.1,
-        iterate: best.2,
-        t_min_feasible: Some(hi),
-        t_max_infeasible: lo_infeasible,
+        problem,
+        plan,
+        iterate,
+        t_min_feasible: feasible.then_some(t_final),
+        t_max_infeasible: (!feasible).then_some(t_final),
         attempts,
     })
 }
@@ -1303,7 +1798,12 @@ pub fn adaptive_replan(
         t_min: share * remaining,
         tolerance,
     });
-    minimum_time_from(&s, Some((it.alpha[k], it.a[k])), settings)
+    minimum_time_from(
+        &s,
+        Some((it.alpha[k], it.a[k])),
+        Some(it.from_knot(k)),
+        settings,
+    )
 }
 
 /// One plan of a receding-horizon run, flown from its start until `switch_knot`.
@@ -1425,6 +1925,8 @@ pub fn stitch(segments: &[Segment]) -> Option<Plan> {
                 (&mut o.v, &p.v),
                 (&mut o.phi, &p.phi),
                 (&mut o.omega, &p.omega),
+                (&mut o.phi_max, &p.phi_max),
+                (&mut o.omega_max, &p.omega_max),
             ] {
                 dst.extend(src.iter().take(end));
             }
@@ -1456,6 +1958,151 @@ mod tests {
         CollisionProblem::new(&shipped(name).collision.unwrap()).unwrap()
     }
 
+    /// `ū_fb` bounds the controller's feedback: at sampled references (speeds 0–2.5 m/s,
+    /// axis-aligned and oblique, bandwidths and tubes over the scenario ranges) and states
+    /// inside the tube (`|ỹ| ≤ Ω`, `|s| ≤ Φ`, corners and interior), the boundary-layer
+    /// controller's command stays within `ū_fb` of the feedforward; and the per-axis bound is
+    /// never looser than the whole-vector drift bound added once (SPEC §4).
+    #[test]
+    fn the_feedback_bound_holds_for_commands_inside_the_tube() {
+        use firmware_core::boundary_layer::BoundaryLayerController;
+        use firmware_core::model::OutputState;
+        use firmware_core::reference::Reference;
+        let p = problem("collision-dtmpc.toml");
+        let ctrl = BoundaryLayerController::new(p.gains);
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut worst, mut checked) = (0.0f64, 0usize);
+        for case in 0..400 {
+            let mut v = V3::from_fn(|_, _| 2.0 * uniform() - 1.0);
+            if case % 4 == 0 {
+                v = V3::new(0.0, v.y, 0.0);
+            }
+            if case % 7 == 0 {
+                v = V3::zeros();
+            }
+            let v = v * (2.5 * uniform() / v.norm().max(1.0));
+            let a = V3::from_fn(|_, _| 4.0 * uniform() - 2.0);
+            let phi = V3::from_fn(|_, _| 0.02 + 0.5 * uniform());
+            let omega = V3::from_fn(|_, _| 0.01 + 0.3 * uniform());
+            let alpha = V3::from_fn(|_, _| 0.5 + 3.5 * uniform());
+            let y = V3::new(0.0, 5.0, 1.0);
+            let r = Reference::new(y, v, a);
+            let u_ff = p.net_command(&a, &v) - V3::from(p.sc.gravity);
+            let bound = p.feedback_bound(&v, &phi, &omega, &alpha);
+            let lam = p.sc.lambda;
+            let ev = phi + omega * lam;
+            let (nv, ne) = (v.norm(), ev.norm());
+            let rest = V3::from_fn(|i, _| {
+                p.c_tilde * ((nv + ne) * ev[i] + ne * v[i].abs()) + lam * ev[i] + alpha[i] * phi[i]
+            });
+            assert!(
+                bound <= 2.0 * p.c_hat * (nv + ne) * ne + rest.norm() + 1e-12,
+                "looser than the whole-vector bound"
+            );
+            for j in 0..40 {
+                // Tube coordinates: corners for the first 8 samples, then the interior.
+                let pick = |b: usize, w: f64, u: f64| {
+                    if j < 8 {
+                        if (j >> b) & 1 == 1 {
+                            w
+                        } else {
+                            -w
+                        }
+                    } else {
+                        w * (2.0 * u - 1.0)
+                    }
+                };
+                let e = V3::from_fn(|i, _| pick(i, omega[i], uniform()));
+                let s = V3::from_fn(|i, _| pick((i + 1) % 3, phi[i], uniform()));
+                // s = ė + λ e  ⇒  ė = s − λ e.
+                let x = OutputState::new(y + e, v + s - e * lam);
+                let out = ctrl
+                    .command(&p.model, &p.unc, &x, &r, &phi, &alpha)
+                    .unwrap();
+                let dev = (out.u - u_ff).norm();
+                assert!(
+                    dev <= bound * (1.0 + 1e-12),
+                    "case {case}: feedback {dev} above the bound {bound}"
+                );
+                worst = worst.max(dev / bound);
+                checked += 1;
+            }
+        }
+        println!("{checked} commands, largest feedback / ū_fb = {worst:.3}");
+    }
+
+    /// A failed interval tightens its own two knots only, by 1.5× its excess plus 1 mm, and
+    /// a second failure there adds to the first.
+    #[test]
+    fn a_failed_certificate_tightens_only_the_knots_of_its_interval() {
+        let ok = Margins {
+            obstacle: 0.1,
+            velocity: 0.1,
+            actuator: 0.1,
+            bandwidth: 0.1,
+        };
+        let mut intervals = vec![ok; 10];
+        intervals[6].actuator = -0.02;
+        intervals[9].velocity = -0.01;
+        let mut t = Tightening::zero(11);
+        assert!(t.tighten(&intervals));
+        for k in 0..11 {
+            let a = if k == 6 || k == 7 { 0.031 } else { 0.0 };
+            let v = if k >= 9 { 0.016 } else { 0.0 };
+            assert!(
+                (t.actuator[k] - a).abs() < 1e-12,
+                "knot {k}: {}",
+                t.actuator[k]
+            );
+            assert!((t.speed[k] - v).abs() < 1e-12, "knot {k}: {}", t.speed[k]);
+            assert_eq!(t.clearance[k], 0.0);
+        }
+        assert!(t.tighten(&intervals));
+        assert!((t.actuator[7] - 0.062).abs() < 1e-12);
+        assert!(!t.tighten(&vec![ok; 10]));
+    }
+
+    /// The plan exports the certificate's interval maxima: each at least both neighbouring
+    /// knot values, the last row the last knot's, and `max_omega` is their largest.
+    #[test]
+    fn the_plan_exports_the_certified_interval_maxima() {
+        let mut p = problem("collision-dtmpc.toml");
+        let (plan, _) = p.solve(&ScpSettings::default());
+        assert!(plan.certificate.certified);
+        let mut rises = 0;
+        for o in &plan.outputs {
+            let n = o.phi.len();
+            assert_eq!((o.phi_max.len(), o.omega_max.len()), (n, n));
+            for k in 0..n - 1 {
+                assert!(o.phi_max[k] >= o.phi[k].max(o.phi[k + 1]));
+                assert!(o.omega_max[k] >= o.omega[k].max(o.omega[k + 1]));
+                rises += usize::from(o.omega_max[k] > o.omega[k].max(o.omega[k + 1]));
+            }
+            assert_eq!(
+                (o.phi_max[n - 1], o.omega_max[n - 1]),
+                (o.phi[n - 1], o.omega[n - 1])
+            );
+        }
+        let knot_max = plan
+            .outputs
+            .iter()
+            .flat_map(|o| o.omega.iter())
+            .fold(0.0, |a: f64, b| a.max(*b));
+        let interval_max = plan
+            .outputs
+            .iter()
+            .flat_map(|o| o.omega_max.iter())
+            .fold(0.0, |a: f64, b| a.max(*b));
+        assert_eq!(plan.max_omega(), interval_max.max(knot_max));
+        println!("Ω rises between knots above both knot values on {rises} intervals; max {interval_max} vs knots {knot_max}");
+    }
+
     /// The look-ahead stop keeps its promise: the subproblem linearised about the returned
     /// plan — even with the largest trust region — predicts a merit gain within the cost
     /// tolerance, so the solve it skipped would have stopped the SCP too.
@@ -1474,7 +2121,7 @@ mod tests {
             .subproblem(&it, &phi, &omega, settings.trust_region)
             .unwrap();
         let x = sp.solve_to(settings.solver_tolerance).unwrap().x;
-        let gain = merit - p.model_merit(&x);
+        let gain = merit - p.model_merit(&x, &it);
         println!("merit {merit}, the next model promises {gain}");
         assert!(gain <= settings.cost_tol * merit, "gain {gain} of {merit}");
     }
@@ -1497,7 +2144,7 @@ mod tests {
             let truth = p.cost(&it) + PENALTY * p.violation_sum(&it, &phi, &omega);
             let sp = p.subproblem(&it, &phi, &omega, 1e-7).unwrap();
             let x = sp.solve_to(1e-9).unwrap().x;
-            let model = p.model_merit(&x);
+            let model = p.model_merit(&x, &it);
             assert!(
                 (model - truth).abs() <= 1e-3 * truth,
                 "{name}: model {model} against true merit {truth}"

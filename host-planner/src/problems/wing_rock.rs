@@ -480,6 +480,10 @@ impl WingRockProblem {
             if let Some(tb) = tube {
                 out.phi.push(tb.phi[k].x);
                 out.omega.push(tb.omega[k].x);
+                if let Some((pm, om)) = tb.row_maxima(k) {
+                    out.phi_max.push(pm.x);
+                    out.omega_max.push(om.x);
+                }
             }
         }
         Plan {
