@@ -186,7 +186,8 @@ pub struct CollisionProblem {
 
 /// Local tightening after failed certifications (issue 14): per knot, what the plan-grid
 /// rows of that knot subtract from their limits. A certificate that fails on the interval
-/// `[t_k, t_{k+1}]` tightens knots `k` and `k + 1` only, by 1.5× that interval's excess.
+/// `[t_k, t_{k+1}]` tightens knots `k` and `k + 1` only, by 1.5× that interval's excess (a
+/// knot between two failed intervals by the larger excess).
 #[derive(Clone, Debug, Default, PartialEq)]
 struct Tightening {
     /// Added to every obstacle radius.
@@ -210,18 +211,24 @@ impl Tightening {
     /// plus 1 mm (or 1 mm/s, 1 mm/s²). Returns whether anything was tightened.
     fn tighten(&mut self, intervals: &[Margins]) -> bool {
         let mut any = false;
-        for (k, m) in intervals.iter().enumerate() {
-            for (limit, margin) in [
-                (&mut self.clearance, m.obstacle),
-                (&mut self.speed, m.velocity),
-                (&mut self.actuator, m.actuator),
-            ] {
-                if margin < 0.0 {
-                    for l in [k, k + 1] {
-                        if let Some(x) = limit.get_mut(l) {
-                            *x = x.max(0.0) + 1.5 * -margin + 1e-3;
-                        }
-                    }
+        for (limit, margin) in [
+            (
+                &mut self.clearance,
+                (|m: &Margins| m.obstacle) as fn(&Margins) -> f64,
+            ),
+            (&mut self.speed, |m: &Margins| m.velocity),
+            (&mut self.actuator, |m: &Margins| m.actuator),
+        ] {
+            // A knot shared by two failed intervals takes the larger excess, once.
+            for (l, x) in limit.iter_mut().enumerate() {
+                let excess = [l.checked_sub(1), Some(l)]
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|k| intervals.get(k))
+                    .map(|m| -margin(m))
+                    .fold(0.0, f64::max);
+                if excess > 0.0 {
+                    *x += 1.5 * excess + 1e-3;
                     any = true;
                 }
             }
@@ -777,10 +784,23 @@ impl CollisionProblem {
     /// spacing needs, the defect is zero, and what remains of the linearisation error shows
     /// where it matters (the speed rows). Unchanged at a fixed horizon, or if the solve fails.
     fn retimed(&self, it: Iterate) -> Iterate {
-        if self.free_time.is_none() || Self::dynamics_defect(&it) <= 1e-12 {
+        if self.free_time.is_none() {
+            return it;
+        }
+        self.consistent(it)
+    }
+
+    /// The spline through an iterate's positions at its spacing ([`Self::retimed`]'s
+    /// solve, at any horizon): the iterate itself when it is consistent already (defect
+    /// ≤ 1e-12) or when the solve fails.
+    fn consistent(&self, it: Iterate) -> Iterate {
+        if Self::dynamics_defect(&it) <= 1e-12 {
             return it;
         }
         let n = it.r.len() - 1;
+        if n < 2 && self.start.is_some() {
+            return it;
+        }
         let t = it.dt;
         let fixed_a0 = self.start.is_some();
         let mut out = it.clone();
@@ -891,8 +911,13 @@ impl CollisionProblem {
         if let Some(ft) = self.free_time {
             weight = EFFORT_REGULARISATION;
             sp.add_linear(time, (n1 - 1) as f64);
-            let radius = Self::time_radius(dt, rho);
-            sp.bounds(time, ft.dt_lo.max(dt - radius), ft.dt_hi.min(dt + radius));
+            if ft.dt_lo == ft.dt_hi {
+                // Pinned (the polish): an equality, not a box without interior.
+                sp.equal(vec![(time, 1.0)], ft.dt_lo);
+            } else {
+                let radius = Self::time_radius(dt, rho);
+                sp.bounds(time, ft.dt_lo.max(dt - radius), ft.dt_hi.min(dt + radius));
+            }
         }
         let lam = sc.lambda;
         let (el, gl) = ((-lam * dt).exp(), -(-lam * dt).exp_m1() / lam);
@@ -1012,9 +1037,11 @@ impl CollisionProblem {
                 for i in 0..3 {
                     let mut form: Linear = vec![(idx(k, B, i), -1.0)];
                     let mut rhs = -t0[i];
-                    // Every coefficient, zeros included: the pattern must not depend on the
-                    // iterate (the solver is reused across iterations).
-                    for j in 0..15 {
+                    // Every coefficient that can be non-zero, zeros included: the pattern
+                    // must not depend on the iterate (the solver is reused across
+                    // iterations). Axis i's term depends on v, Φ, Ω of every axis but on m
+                    // and α of its own only (`feedback_terms`).
+                    for j in (0..15).filter(|&j| !matches!(j, 3..=5 | 12..=14) || j % 3 == i) {
                         form.push((cols(j), grad[i][j]));
                         rhs += grad[i][j] * xbar[j];
                     }
@@ -1259,6 +1286,11 @@ impl CollisionProblem {
     /// at every fine point against the worst `Φ`, `Ω` and `α` of its knot interval.
     pub fn certify(&self, it: &Iterate) -> Option<Certified> {
         let sc = &self.sc;
+        // Inconsistent knots are not one spline (it would jump at the knots): no certificate.
+        let scale = 1.0 + it.r.iter().map(|r| r.abs().max()).fold(0.0, f64::max);
+        if Self::dynamics_defect(it) > 1e-9 * scale {
+            return None;
+        }
         let spline = self.spline(it).ok()?;
         let (t, dt) = (it.times(), it.dt);
         let tube = certify_tube(
@@ -1344,12 +1376,12 @@ impl CollisionProblem {
             iterations: 0,
         };
         let mut status = PlanStatus::IterationLimit;
-        let mut certified: Option<Certified> = None;
-        // One Clarabel solver per pattern (free and fixed horizon) for the whole run, updated
-        // in place.
+        // The last certified iterate with its certificate: a later round that fails returns
+        // to it, so a plan never pairs one iterate's tube with another's trajectory.
+        let mut certified: Option<(Iterate, Certified)> = None;
+        // One Clarabel solver per pattern (free horizon, pinned horizon) for the whole run,
+        // updated in place.
         let mut caches = [SolverCache::default(), SolverCache::default()];
-        // (The polish keeps the free pattern, with the spacing pinned: one cache would do,
-        // but the bounds differ, and two keep each solver's warm data.)
         let free = self.free_time;
         for _round in 0..=settings.certification_rounds {
             let mut converged = match self.descend(&mut st, settings, &mut caches[0], false) {
@@ -1360,25 +1392,40 @@ impl CollisionProblem {
                 }
             };
             if let Some(ft) = free {
-                // The polish at the horizon found: the knot spacing fixed, so the dynamics
-                // rows are exact again and the first step (always taken) lands on them; the
-                // cost keeps its scale, so the penalty still outweighs the effort (at the
-                // least horizon there is no room to trade violation for effort).
+                // The polish at the horizon found: the knot spacing pinned (an equality row),
+                // so the dynamics rows are exact. Every free-horizon candidate is re-timed,
+                // so the iterate normally has no defect; if it has one (a failed re-timing),
+                // the first step is taken whatever it gains, to land on the rows. The cost
+                // keeps its scale (horizon + 1 % of the scenario's): at the least horizon
+                // there is no room to trade violation for effort, and the scenario's own
+                // cost did (`collision-fixed-alpha` became infeasible). So the polish
+                // cleans up violations; it does not optimise effort.
+                let before = st.it.clone();
                 self.free_time = Some(FreeTime {
                     dt_lo: st.it.dt,
                     dt_hi: st.it.dt,
                     ..ft
                 });
-                let polished = self.descend(&mut st, settings, &mut caches[1], true);
+                let project = Self::dynamics_defect(&st.it) > 1e-9;
+                let polished = self.descend(&mut st, settings, &mut caches[1], project);
                 self.free_time = free;
                 converged = match polished {
                     Ok(c) => c,
+                    // A polish that ends violating: keep the free-horizon iterate if it was
+                    // consistent (the certificate decides), else report the failure.
+                    Err(_) if !project => {
+                        st.it = before;
+                        false
+                    }
                     Err(s) => {
                         status = s;
                         break;
                     }
                 };
             }
+            // The certificate is of the spline through the knots, which is only the plan
+            // if the knots are consistent (the solver leaves its tolerance in the rows).
+            st.it = self.consistent(st.it.clone());
             let Some(cert) = self.certify(&st.it) else {
                 status = PlanStatus::SolverError {
                     message: "certification propagation failed".into(),
@@ -1387,7 +1434,7 @@ impl CollisionProblem {
             };
             let m = cert.margins;
             let failed = cert.intervals.clone();
-            certified = Some(cert);
+            certified = Some((st.it.clone(), cert));
             if m.hold() {
                 status = if converged {
                     PlanStatus::Solved
@@ -1415,6 +1462,10 @@ impl CollisionProblem {
                 break;
             }
         }
+        if let Some((it, _)) = &certified {
+            st.it = it.clone();
+        }
+        let certified = certified.map(|(_, c)| c);
         let elapsed = start.elapsed().as_secs_f64() * 1e3;
         let plan = self.plan(&st.it, certified.as_ref(), status, st.iterations, elapsed);
         (plan, Some(st.it))
@@ -1654,7 +1705,7 @@ impl CollisionProblem {
     }
 }
 
-/// One horizon tried by [`minimum_time`].
+/// One minimum-time run ([`minimum_time`]): the horizon it ended at and how.
 #[derive(Clone, Debug, PartialEq)]
 pub struct HorizonAttempt {
     /// The horizon `t_f` (s).
@@ -1669,19 +1720,19 @@ pub struct HorizonAttempt {
     pub solve_ms: f64,
 }
 
-/// The outcome of the minimum-time search.
+/// The outcome of the minimum-time run.
 pub struct MinimumTimePlan {
-    /// The problem at the shortest feasible horizon (or at the relaxed one if none was).
+    /// The problem (with its free horizon and the tightening its certification needed).
     pub problem: CollisionProblem,
     /// Its plan.
     pub plan: Plan,
     /// Its last iterate.
     pub iterate: Option<Iterate>,
-    /// The shortest horizon with a certified plan (`None` if even `t_final` had none).
+    /// The horizon of the certified plan (`None` when the run found none).
     pub t_min_feasible: Option<f64>,
-    /// The longest horizon tried without one (the bracket's lower end), if any.
+    /// The horizon the run ended at without a certified plan, if it did.
     pub t_max_infeasible: Option<f64>,
-    /// Every horizon tried, in order.
+    /// The runs, in order (one: the bisection that needed several is gone).
     pub attempts: Vec<HorizonAttempt>,
 }
 
@@ -1772,6 +1823,12 @@ pub fn adaptive_replan(
             "knot {k} leaves fewer than two intervals of {}",
             n1 - 1
         ));
+    }
+    if p.outputs
+        .iter()
+        .any(|o| o.phi.len() != n1 || o.omega.len() != n1)
+    {
+        return Err("the flown plan has no certified tube to start from".into());
     }
     let base = flown.problem.scenario();
     if cd_lo < base.cd_lo || cd_hi > base.cd_hi || cd_lo > cd_hi {
@@ -2037,8 +2094,9 @@ mod tests {
         println!("{checked} commands, largest feedback / ū_fb = {worst:.3}");
     }
 
-    /// A failed interval tightens its own two knots only, by 1.5× its excess plus 1 mm, and
-    /// a second failure there adds to the first.
+    /// A failed interval tightens its own two knots only, by 1.5× its excess plus 1 mm (a
+    /// knot between two failed intervals by the larger excess), and a second failure there
+    /// adds to the first.
     #[test]
     fn a_failed_certificate_tightens_only_the_knots_of_its_interval() {
         let ok = Margins {
@@ -2050,18 +2108,30 @@ mod tests {
         let mut intervals = vec![ok; 10];
         intervals[6].actuator = -0.02;
         intervals[9].velocity = -0.01;
+        intervals[2].obstacle = -0.01;
+        intervals[3].obstacle = -0.03;
         let mut t = Tightening::zero(11);
         assert!(t.tighten(&intervals));
         for k in 0..11 {
             let a = if k == 6 || k == 7 { 0.031 } else { 0.0 };
             let v = if k >= 9 { 0.016 } else { 0.0 };
+            // Knot 3 sits between two failed intervals: the larger excess, once.
+            let c = match k {
+                2 => 0.016,
+                3 | 4 => 0.046,
+                _ => 0.0,
+            };
             assert!(
                 (t.actuator[k] - a).abs() < 1e-12,
                 "knot {k}: {}",
                 t.actuator[k]
             );
             assert!((t.speed[k] - v).abs() < 1e-12, "knot {k}: {}", t.speed[k]);
-            assert_eq!(t.clearance[k], 0.0);
+            assert!(
+                (t.clearance[k] - c).abs() < 1e-12,
+                "knot {k}: {}",
+                t.clearance[k]
+            );
         }
         assert!(t.tighten(&intervals));
         assert!((t.actuator[7] - 0.062).abs() < 1e-12);
