@@ -16,8 +16,10 @@
 //! model's error there — collision: the true merit minus the predicted one; wing rock: the
 //! re-propagated minus the modelled `Ω`, priced by the multipliers of `Ω ≤ φ̃_max`. Within
 //! `cost_tol` of the cost, they stop. The returned plan is then
-//! certified; a failed certification tightens the violated constraint by 1.5× the measured
-//! excess and resumes.
+//! certified; a failed certification tightens the violated constraint where it failed (the
+//! collision problem: at the two knots of each failed interval) by 1.5× the measured excess
+//! and resumes. The collision problem can also make the horizon a decision (minimum time,
+//! `CollisionProblem::free_final_time`).
 
 /// SCP settings.
 #[derive(Clone, Copy, Debug, PartialEq)]

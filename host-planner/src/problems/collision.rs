@@ -25,7 +25,9 @@
 //! less than `cost_tol` of the merit, or — looking ahead — when a step inside the trust
 //! region left the true merit within that of what the model predicted (the next model, exact
 //! there, would promise no more). The result is certified on the fine grid against every
-//! tightened constraint ([`CollisionProblem::certify`]).
+//! tightened constraint ([`CollisionProblem::certify`]); a failure tightens the failed
+//! intervals' knots only. Minimum time (Problem 9) is the same SCP with the knot spacing
+//! `Δt = t_f/N` a decision ([`CollisionProblem::free_final_time`], [`minimum_time`]).
 
 // Knot arrays (r, v, a, α, Φ, Ω) are indexed together throughout.
 #![allow(clippy::needless_range_loop)]
