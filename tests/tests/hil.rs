@@ -50,8 +50,11 @@ fn assert_safe(s: &HilSummary) {
 fn assert_replans_speed_up(s: &HilSummary) {
     let flown: Vec<_> = s.plans.iter().filter(|p| p.outcome == "flown").collect();
     assert!(flown.len() >= 3, "{:?}", s.plans);
+    // Arrivals are sums of f64 times (plan start + horizon); the node's clock counts whole
+    // microseconds, so "no later" is decided at that resolution (a re-plan that gains
+    // nothing reproduces the flown arrival to ~1e-15 s, either side).
     for p in &flown[1..] {
-        assert!(p.t_end <= p.replaced_end, "{p:?}");
+        assert!(p.t_end <= p.replaced_end + 1e-6, "{p:?}");
     }
     let first = flown[0].t_end;
     let last = flown.last().unwrap().t_end;
