@@ -146,6 +146,14 @@ struct Descent {
     iterations: usize,
 }
 
+/// An iterate's re-propagated tube and its merit (cost + penalty × violations).
+struct Evaluated {
+    phi: Vec<V3>,
+    omega: Vec<V3>,
+    violation: f64,
+    merit: f64,
+}
+
 /// Free final time (thesis Problem 9 in one SCP run, SPEC §5): the knot spacing `Δt` is a
 /// decision in `[dt_lo, dt_hi]` with its own trust region, and the cost is the horizon
 /// `NΔt` plus [`EFFORT_REGULARISATION`] × the scenario's cost.
@@ -462,15 +470,15 @@ impl CollisionProblem {
             (0..16)
                 .map(|j| self.straight_line_over(tf, lo + (hi - lo) * j as f64 / 15.0))
                 .map(|it| {
-                    let (phi, omega) = self.propagate(&it);
-                    let merit = self.cost(&it) + PENALTY * self.violation_sum(&it, &phi, &omega);
+                    let ev = self.evaluate(&it);
                     let limits: f64 = (0..it.r.len())
                         .map(|k| {
-                            let [speed, actuator, _] = self.node_violations(&it, &phi, &omega, k);
+                            let [speed, actuator, _] =
+                                self.node_violations(&it, &ev.phi, &ev.omega, k);
                             speed + actuator
                         })
                         .sum();
-                    (merit, limits, it)
+                    (ev.merit, limits, it)
                 })
                 .min_by(|a, b| a.0.total_cmp(&b.0))
         };
@@ -1473,6 +1481,19 @@ impl CollisionProblem {
         (plan, Some(st.it))
     }
 
+    /// The true merit of an iterate: its tube propagated, its violations summed, priced.
+    fn evaluate(&self, it: &Iterate) -> Evaluated {
+        let (phi, omega) = self.propagate(it);
+        let violation = self.violation_sum(it, &phi, &omega);
+        let merit = self.cost(it) + PENALTY * violation;
+        Evaluated {
+            phi,
+            omega,
+            violation,
+            merit,
+        }
+    }
+
     /// One SCP descent (SCvx, [`crate::scp`]) from `st.it` until the model promises less than
     /// the tolerance, the trust region collapses or the round's iteration budget
     /// (`max_iterations`) is spent. `Ok(converged)`, or the status of a failed subproblem or
@@ -1486,13 +1507,11 @@ impl CollisionProblem {
         cache: &mut SolverCache,
         mut project: bool,
     ) -> Result<bool, PlanStatus> {
-        let (mut phi, mut omega) = self.propagate(&st.it);
-        let mut converged = false;
         // SCvx: slacks keep every subproblem feasible; a step is taken when the merit
         // (cost + penalty × re-propagated violations) falls by a fair share of what the
         // convex model predicted.
-        let mut violation = self.violation_sum(&st.it, &phi, &omega);
-        let mut merit = self.cost(&st.it) + PENALTY * violation;
+        let mut cur = self.evaluate(&st.it);
+        let mut converged = false;
         // The stop tolerance on the merit: relative to the cost at a fixed horizon, the
         // scenario's horizon tolerance (s) with a free one.
         let tolerance = |merit: f64| match self.free_time {
@@ -1503,12 +1522,12 @@ impl CollisionProblem {
         while st.iterations < budget {
             st.iterations += 1;
             let it = &st.it;
-            let sp = self.subproblem(it, &phi, &omega, st.rho)?;
+            let sp = self.subproblem(it, &cur.phi, &cur.omega, st.rho)?;
             let sol = match sp.solve_reusing(settings.solver_tolerance, cache) {
                 Ok(s) => s,
                 Err(SolveFailure::Infeasible) => {
                     return Err(PlanStatus::Infeasible {
-                        binding: self.binding_guess(it, &phi, &omega),
+                        binding: self.binding_guess(it, &cur.phi, &cur.omega),
                     })
                 }
                 Err(e) => {
@@ -1519,17 +1538,13 @@ impl CollisionProblem {
             };
             let predicted = self.model_merit(&sol.x, it);
             let new = self.retimed(self.read(&sol.x, it));
-            let (np, no) = self.propagate(&new);
-            let new_violation = self.violation_sum(&new, &np, &no);
-            let actual = self.cost(&new) + PENALTY * new_violation;
+            let next = self.evaluate(&new);
+            let (merit, actual) = (cur.merit, next.merit);
             let expected = merit - predicted;
             if std::mem::take(&mut project) {
                 st.on_rows = true;
                 st.it = new;
-                phi = np;
-                omega = no;
-                violation = new_violation;
-                merit = actual;
+                cur = next;
                 continue;
             }
             // Stop when the model promises little — unless the iterate still violates a
@@ -1538,8 +1553,8 @@ impl CollisionProblem {
             // reached a stationary point of the penalised problem: stop there too (an
             // infeasible horizon ends instead of creeping to the iteration limit).
             let small = expected <= tolerance(merit);
-            let violating = violation > 0.1 * settings.feasibility_tol;
-            let stuck = self.model_violation(&sol.x) >= 0.5 * violation;
+            let violating = cur.violation > 0.1 * settings.feasibility_tol;
+            let stuck = self.model_violation(&sol.x) >= 0.5 * cur.violation;
             if expected <= 1e-9 * merit.abs().max(1.0) || (small && (!violating || stuck)) {
                 converged = true;
                 break;
@@ -1557,12 +1572,10 @@ impl CollisionProblem {
                 };
                 let searched = taus.iter().find_map(|&tau| {
                     let cand = self.retimed(st.it.towards(&new, tau));
-                    let (cp, co) = self.propagate(&cand);
-                    let cv = self.violation_sum(&cand, &cp, &co);
-                    let ca = self.cost(&cand) + PENALTY * cv;
-                    ((merit - ca) >= 0.1 * tau * expected).then_some((cand, cp, co, cv, ca))
+                    let ev = self.evaluate(&cand);
+                    ((merit - ev.merit) >= 0.1 * tau * expected).then_some((cand, ev))
                 });
-                let Some((cand, cp, co, cv, ca)) = searched else {
+                let Some((cand, ev)) = searched else {
                     if st.rho < settings.step_tol {
                         converged = true;
                         break;
@@ -1570,10 +1583,7 @@ impl CollisionProblem {
                     continue;
                 };
                 st.it = cand;
-                phi = cp;
-                omega = co;
-                violation = cv;
-                merit = ca;
+                cur = ev;
                 continue;
             }
             // Whether the step stayed inside the trust region (the model's own optimum).
@@ -1583,24 +1593,21 @@ impl CollisionProblem {
             }
             st.on_rows = true;
             st.it = new;
-            phi = np;
-            omega = no;
-            violation = new_violation;
-            merit = actual;
+            cur = next;
             // Look ahead: the model linearised here is exact here, so when the last one, at
             // its own optimum inside the trust region, already matched the true merit here
             // within the tolerance, the next would promise no more than that — stop without
             // the solve that would show it (same test as `small` above, with the violation
             // gone).
-            let matched = (actual - predicted).abs() <= tolerance(merit);
-            if inside && matched && violation <= 0.1 * settings.feasibility_tol {
+            let matched = (actual - predicted).abs() <= tolerance(actual);
+            if inside && matched && cur.violation <= 0.1 * settings.feasibility_tol {
                 converged = true;
                 break;
             }
         }
-        if violation > settings.feasibility_tol {
+        if cur.violation > settings.feasibility_tol {
             return Err(PlanStatus::Infeasible {
-                binding: self.binding_guess(&st.it, &phi, &omega),
+                binding: self.binding_guess(&st.it, &cur.phi, &cur.omega),
             });
         }
         Ok(converged)
