@@ -128,6 +128,7 @@ pub fn mission_session(bin: &str, scenario: &Path) -> Result<SessionTiming, Stri
         seed: 3,
         faults: crate::link::FaultConfig::default(),
         record_trace: false,
+        clock: crate::hil::Clock::LockStep,
     };
     let run = scenario_hil(&sc, &opts, NodeSite::External(&mut q), |_| {})?;
     let stack = q.stack_high_water()?;

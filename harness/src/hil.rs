@@ -120,21 +120,37 @@ pub fn round_up(x: f64) -> f32 {
     }
 }
 
+/// A re-plan as computed: the plan to stream and the mission's own record of it
+/// (`Ok(None)`: no certified plan, keep flying the current one).
+pub type Replan<const M: usize, C> = Result<Option<(HostPlan<M>, C)>, String>;
+
+/// A re-plan that can run away from the loop, on the planner's own thread
+/// ([`Clock::Wall`]); it owns everything it needs.
+pub type ReplanJob<const M: usize, C> = Box<dyn FnOnce() -> Replan<M, C> + Send>;
+
 /// The planning side of an adaptive mission.
+///
+/// A re-plan is split in two so that the planner can run on its own thread while the
+/// loop flies on: [`Mission::replan_job`] takes a snapshot of the flown plan and returns a
+/// job, and [`Mission::adopt`] makes the job's plan the candidate once it is back.
 pub trait Mission<const M: usize> {
+    /// What the mission keeps of a re-plan (its plan with its start on the mission clock).
+    type Candidate: Send + 'static;
     /// The model structure the node must run.
     fn kind(&self) -> ModelKind;
     /// The first plan, with the prior box.
     fn first_plan(&mut self) -> Result<HostPlan<M>, String>;
-    /// A re-plan with the identified box, starting at a knot no earlier than `t_earliest`
-    /// (`Ok(None)`: no certified plan, keep flying the current one). It becomes the
-    /// candidate until [`Mission::confirm`] or [`Mission::reject`].
-    fn replan(
-        &mut self,
+    /// A re-plan with the identified box, starting at a knot no earlier than `t_earliest`,
+    /// from the plan in flight (`Ok(None)`: nothing left to re-plan).
+    fn replan_job(
+        &self,
         t_earliest: f64,
         theta_lo: &[f32],
         theta_hi: &[f32],
-    ) -> Result<Option<HostPlan<M>>, String>;
+    ) -> Result<Option<ReplanJob<M, Self::Candidate>>, String>;
+    /// A finished job's plan becomes the candidate until [`Mission::confirm`] or
+    /// [`Mission::reject`].
+    fn adopt(&mut self, candidate: Self::Candidate);
     /// The node flies the candidate.
     fn confirm(&mut self);
     /// The node refused the candidate.
@@ -143,6 +159,21 @@ pub trait Mission<const M: usize> {
     fn penetration(&self, y: &SVector<f64, M>) -> Option<f64>;
     /// A one-line description of the candidate's improvement, for the log.
     fn describe_candidate(&self) -> String;
+}
+
+/// How the loop's time relates to the planner's.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "kebab-case", tag = "mode")]
+pub enum Clock {
+    /// Time waits for the planner: a re-plan is computed within the control period that
+    /// received its bounds (deterministic; the default).
+    LockStep,
+    /// The loop advances at `speed` × wall-clock time while the planner runs on its own
+    /// thread; a re-plan is streamed only if it is back in time for its first knot.
+    Wall {
+        /// Simulated seconds per wall-clock second.
+        speed: f64,
+    },
 }
 
 /// Host-side settings of a run.
@@ -164,6 +195,19 @@ pub struct HilConfig {
     pub faults: FaultConfig,
     /// Keep the state and command of every control period in [`HilSummary::trace`].
     pub record_trace: bool,
+    /// Lock-step or wall-clock time.
+    pub clock: Clock,
+    /// Wall-clock mode: a re-plan starts at a knot at least
+    /// `speed · (latency_factor · L̂ + replan_margin)` ahead of its bounds, where `L̂` is
+    /// the largest planning latency measured so far in the run (the first plan's before
+    /// any re-plan) (wall s).
+    pub replan_margin: f64,
+    /// See `replan_margin`.
+    pub latency_factor: f64,
+    /// Wall-clock mode: a re-plan that comes back less than this much simulated time
+    /// before its first knot is discarded unsent (a missed switch): the model update and
+    /// the first segments need this long to be delivered and acknowledged (s).
+    pub send_window: f64,
 }
 
 /// One control period of a recorded run.
@@ -207,6 +251,10 @@ pub struct PlanRecord {
     pub t_end: f64,
     /// The end of the plan it replaces (s; equal to `t_end` for the first plan).
     pub replaced_end: f64,
+    /// Mission time of the bounds that asked for it (s; 0 for the first plan).
+    pub requested_at: f64,
+    /// Mission time it was back from the planner (s; in lock-step equal to `requested_at`).
+    pub ready_at: f64,
     /// Box.
     pub theta_lo: Vec<f32>,
     /// Box.
@@ -280,6 +328,24 @@ pub struct HilSummary {
     /// The node's counters in its last telemetry (refused frames, transient and final
     /// Nacks, periods that needed the held-command excess, dropped samples, …).
     pub node_counters: Option<firmware_core::protocol::FaultCounters>,
+    /// `lock-step` or `wall` ([`Clock`]).
+    pub clock: String,
+    /// Simulated seconds per wall-clock second (`None` in lock-step).
+    pub speed: Option<f64>,
+    /// Re-plans that did not become the flown plan at their first knot: back from the
+    /// planner too late to be sent ([`HilConfig::send_window`]), refused by the node as
+    /// starting in its past (`Stale`), or not taken within a second of their start.
+    pub missed_switches: u32,
+    /// Wall time from a re-plan's bounds to its plan on the host, per re-plan (ms; in
+    /// lock-step the planner call itself).
+    pub replan_latency_ms: Vec<f64>,
+    /// Where each flown plan arrives (s), in order.
+    pub arrivals: Vec<f64>,
+    /// Wall-clock mode: periods that started more than one period (of wall time) behind
+    /// their schedule.
+    pub late_periods: u64,
+    /// Wall-clock mode: the largest delay of a period's start behind its schedule (ms).
+    pub max_lag_ms: f64,
     /// Every control period, when recorded.
     #[serde(skip)]
     pub trace: Vec<TraceRow>,
@@ -395,6 +461,18 @@ struct Runner<'a, const M: usize, Mi: Mission<M>> {
     hello: Message,
     planning: f64,
     true_theta: Vec<f64>,
+    job: Option<InFlight<M, Mi::Candidate>>,
+    /// The largest planning latency so far (wall s).
+    latency_estimate: f64,
+}
+
+/// A re-plan running on the planner's thread.
+struct InFlight<const M: usize, C> {
+    handle: std::thread::JoinHandle<Replan<M, C>>,
+    started: std::time::Instant,
+    bounds: (Vec<f32>, Vec<f32>),
+    replaced_end: f64,
+    requested_at: f64,
 }
 
 /// Drops every outstanding frame of plan `p`.
@@ -502,6 +580,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                         }
                     }
                     reason if plan.is_some() && plan == self.candidate.as_ref().map(|c| c.id) => {
+                        self.summary.missed_switches += u32::from(reason == NackReason::Stale);
                         self.reject_candidate(t, format!("{reason:?}"), log);
                     }
                     _ => {}
@@ -561,15 +640,28 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         }
     }
 
-    /// Re-plans on new bounds when no candidate is in flight.
+    /// Re-plans on new bounds when no candidate and no job is in flight; takes back a
+    /// finished job.
     fn maybe_replan(&mut self, t: f64, log: &mut impl FnMut(&str)) -> Result<(), String> {
         // A candidate the node never took (its Nack lost): give up a second after its start.
         if let (Some(c), Some(tel)) = (&self.candidate, &self.last_telemetry) {
             if c.id != 0 && t > c.plan.t0 + 1.0 && tel.plan != c.id {
+                self.summary.missed_switches += 1;
                 self.reject_candidate(t, "not taken".into(), log);
             }
         }
-        if self.candidate.is_some() {
+        if self.job.as_ref().is_some_and(|j| j.handle.is_finished()) {
+            if let Some(j) = self.job.take() {
+                let latency = j.started.elapsed().as_secs_f64();
+                let r = j
+                    .handle
+                    .join()
+                    .map_err(|_| "the planner thread panicked".to_string())?;
+                let asked = (j.bounds, j.replaced_end, j.requested_at);
+                self.take_replan(t, r, latency, asked, log)?;
+            }
+        }
+        if self.candidate.is_some() || self.job.is_some() {
             return Ok(());
         }
         let (Some((lo, hi)), Some(a)) = (self.latest_bounds.take(), &self.active) else {
@@ -579,29 +671,85 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
             return Ok(());
         }
         let replaced_end = a.plan.t_end();
-        let clock = std::time::Instant::now();
-        let r = self.mission.replan(t + self.cfg.replan_lead, &lo, &hi)?;
-        self.planning += clock.elapsed().as_secs_f64();
-        let Some(p) = r else {
+        let lead = match self.cfg.clock {
+            Clock::LockStep => self.cfg.replan_lead,
+            Clock::Wall { speed } => self.cfg.replan_lead.max(
+                speed * (self.cfg.latency_factor * self.latency_estimate + self.cfg.replan_margin),
+            ),
+        };
+        let Some(job) = self.mission.replan_job(t + lead, &lo, &hi)? else {
+            return Ok(());
+        };
+        let started = std::time::Instant::now();
+        match self.cfg.clock {
+            Clock::LockStep => {
+                let r = job();
+                let latency = started.elapsed().as_secs_f64();
+                self.take_replan(t, r, latency, ((lo, hi), replaced_end, t), log)
+            }
+            Clock::Wall { .. } => {
+                self.job = Some(InFlight {
+                    handle: std::thread::spawn(job),
+                    started,
+                    bounds: (lo, hi),
+                    replaced_end,
+                    requested_at: t,
+                });
+                Ok(())
+            }
+        }
+    }
+
+    /// A re-plan is back at host time `t`: stream it, or discard it when it is too late
+    /// for its first knot.
+    fn take_replan(
+        &mut self,
+        t: f64,
+        r: Replan<M, Mi::Candidate>,
+        latency: f64,
+        ((lo, hi), replaced_end, requested_at): ((Vec<f32>, Vec<f32>), f64, f64),
+        log: &mut impl FnMut(&str),
+    ) -> Result<(), String> {
+        self.planning += latency;
+        self.summary.replan_latency_ms.push(latency * 1e3);
+        self.latency_estimate = self.latency_estimate.max(latency);
+        let Some((p, c)) = r? else {
             return Ok(());
         };
         let id = self.next_id;
         self.next_id = self.next_id.wrapping_add(1) % u16::MAX;
-        log(&format!(
-            "t = {t:.3} s: bounds {lo:?}..{hi:?}: plan {id} from {:.3} s, {}",
-            p.t0,
-            self.mission.describe_candidate()
-        ));
-        self.summary.plans.push(PlanRecord {
+        let mut record = PlanRecord {
             plan: id,
             t_start: p.t0,
             t_end: p.t_end(),
             replaced_end,
+            requested_at,
+            ready_at: t,
             theta_lo: lo,
             theta_hi: hi,
             solve_ms: p.solve_ms,
             outcome: "pending".into(),
-        });
+        };
+        if matches!(self.cfg.clock, Clock::Wall { .. }) && p.t0 - t < self.cfg.send_window {
+            self.summary.missed_switches += 1;
+            record.outcome = format!(
+                "missed: back at {t:.3} s, {:.0} ms of planning, for a first knot at {:.3} s",
+                latency * 1e3,
+                p.t0
+            );
+            log(&format!("t = {t:.3} s: plan {id} {}", record.outcome));
+            self.summary.plans.push(record);
+            return Ok(());
+        }
+        self.mission.adopt(c);
+        log(&format!(
+            "t = {t:.3} s: bounds {:?}..{:?}: plan {id} from {:.3} s, {}",
+            record.theta_lo,
+            record.theta_hi,
+            p.t0,
+            self.mission.describe_candidate()
+        ));
+        self.summary.plans.push(record);
         self.host.send(
             Message::ModelUpdate(p.model_update(id)),
             Some(About::Model(id)),
@@ -631,6 +779,13 @@ pub fn run<const M: usize>(
     cfg: &HilConfig,
     mut log: impl FnMut(&str),
 ) -> Result<HilSummary, String> {
+    if let Clock::Wall { speed } = cfg.clock {
+        if !(speed.is_finite() && speed > 0.0) {
+            return Err(format!(
+                "the wall-clock speed must be a positive number, not {speed}"
+            ));
+        }
+    }
     let wall = std::time::Instant::now();
     let clock = std::time::Instant::now();
     let first = mission.first_plan()?;
@@ -678,6 +833,8 @@ pub fn run<const M: usize>(
         hello,
         planning,
         true_theta: true_theta.to_vec(),
+        job: None,
+        latency_estimate: planning,
         mission,
     };
     r.summary.plans.push(PlanRecord {
@@ -685,6 +842,8 @@ pub fn run<const M: usize>(
         t_start: first.t0,
         t_end: first.t_end(),
         replaced_end: first.t_end(),
+        requested_at: 0.0,
+        ready_at: 0.0,
         theta_lo: first.theta_lo.clone(),
         theta_hi: first.theta_hi.clone(),
         solve_ms: first.solve_ms,
@@ -721,6 +880,7 @@ pub fn run<const M: usize>(
         host_t += h;
     }
     let t_offset = host_t;
+    let loop_start = std::time::Instant::now();
 
     let substeps = cfg.substeps.max(1);
     let mut x = x0;
@@ -795,6 +955,23 @@ pub fn run<const M: usize>(
             }
         }
         step += 1;
+        if let Clock::Wall { speed } = cfg.clock {
+            // The next period starts at its place on the wall clock.
+            let schedule =
+                std::time::Duration::from_secs_f64(f64::from(step * h_us) * 1e-6 / speed);
+            let now = loop_start.elapsed();
+            if now < schedule {
+                std::thread::sleep(schedule - now);
+            } else {
+                let lag = (now - schedule).as_secs_f64();
+                r.summary.max_lag_ms = r.summary.max_lag_ms.max(lag * 1e3);
+                r.summary.late_periods += u64::from(lag > h / speed);
+            }
+        }
+    }
+    // A re-plan still running when the mission ends is waited for and left unused.
+    if let Some(j) = r.job.take() {
+        let _ = j.handle.join();
     }
     let mut summary = r.summary;
     let host = r.host;
@@ -833,8 +1010,23 @@ pub fn run<const M: usize>(
     summary.wall_seconds = wall.elapsed().as_secs_f64();
     summary.planning_seconds = planning;
     summary.realtime_factor = summary.sim_seconds / summary.wall_seconds.max(1e-9);
+    // In wall-clock mode the planner runs beside the loop and does not stop it.
+    let stopped = match cfg.clock {
+        Clock::LockStep => planning,
+        Clock::Wall { .. } => 0.0,
+    };
     summary.realtime_factor_without_planning =
-        summary.sim_seconds / (summary.wall_seconds - planning).max(1e-9);
+        summary.sim_seconds / (summary.wall_seconds - stopped).max(1e-9);
+    (summary.clock, summary.speed) = match cfg.clock {
+        Clock::LockStep => ("lock-step".into(), None),
+        Clock::Wall { speed } => ("wall".into(), Some(speed)),
+    };
+    summary.arrivals = summary
+        .plans
+        .iter()
+        .filter(|p| p.outcome == "flown")
+        .map(|p| p.t_end)
+        .collect();
     Ok(summary)
 }
 

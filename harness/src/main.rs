@@ -37,6 +37,14 @@ enum LinkArg {
     Qemu,
 }
 
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum ClockArg {
+    /// Time waits for the planner (deterministic).
+    LockStep,
+    /// The loop runs at `--speed` × wall-clock time; the planner runs on its own thread.
+    Wall,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Built-in default scenario: wing rock flying a roll manoeuvre with SMID running.
@@ -151,6 +159,14 @@ enum Command {
         /// Seed (disturbance phases, sensor noise, link faults).
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// `lock-step`: time waits for the planner; `wall`: the loop runs at `--speed` ×
+        /// wall-clock time while the planner works on its own thread, and a re-plan that
+        /// is not back in time for its first knot is discarded (`missed_switches`).
+        #[arg(long, value_enum, default_value = "lock-step")]
+        clock: ClockArg,
+        /// Simulated seconds per wall-clock second (with `--clock wall`).
+        #[arg(long)]
+        speed: Option<f64>,
         /// Folder for summary.json.
         #[arg(long, default_value = "out/hil")]
         out: PathBuf,
@@ -256,9 +272,21 @@ fn main() -> std::process::ExitCode {
             delay,
             noise,
             seed,
+            clock,
+            speed,
             out,
             json,
         } => {
+            let clock = match (clock, speed) {
+                (ClockArg::LockStep, None) => harness::hil::Clock::LockStep,
+                (ClockArg::LockStep, Some(_)) => {
+                    eprintln!("error: --speed needs --clock wall");
+                    return std::process::ExitCode::from(2);
+                }
+                (ClockArg::Wall, speed) => harness::hil::Clock::Wall {
+                    speed: speed.unwrap_or(1.0),
+                },
+            };
             let faults = harness::link::FaultConfig {
                 drop,
                 corrupt,
@@ -272,6 +300,7 @@ fn main() -> std::process::ExitCode {
                 seed,
                 faults,
                 record_trace: matches!(link, LinkArg::Qemu),
+                clock,
             };
             hil_command(&scenario, &opts, matches!(link, LinkArg::Qemu), &out, json)
         }
@@ -670,6 +699,16 @@ fn hil_command(
     println!(
         "  tube violations {}, collisions {}, missing commands {}",
         s.violations, s.collisions, s.missing_commands
+    );
+    if let Some(speed) = s.speed {
+        println!(
+            "  wall clock at {speed}x: missed switches {}, late periods {}, max lag {:.2} ms",
+            s.missed_switches, s.late_periods, s.max_lag_ms
+        );
+    }
+    println!(
+        "  re-plan latency (ms) {:.0?}, arrivals (s) {:.3?}",
+        s.replan_latency_ms, s.arrivals
     );
     println!(
         "  parameter box [{:?}, {:?}] (truth {:?}, always inside: {})",

@@ -118,6 +118,7 @@ pub fn run_scenario(
             seed: flight.seed.wrapping_mul(7919),
         },
         record_trace: true,
+        clock: crate::hil::Clock::LockStep,
     };
     let adaptive = sc.wing_rock.is_some()
         || sc

@@ -2,7 +2,7 @@
 //! ADTMPC collision avoidance (thesis Problem 9 re-solved as SMID shrinks the `C_d` box) and
 //! ADTMPC wing rock (Problem 10: the bandwidth re-optimised with the identified box).
 
-use crate::hil::{HostPlan, Mission};
+use crate::hil::{HostPlan, Mission, ReplanJob};
 use firmware_core::protocol::ModelKind;
 use host_planner::plan::Plan;
 use host_planner::problems::collision::{adaptive_replan, minimum_time, MinimumTimePlan};
@@ -123,15 +123,17 @@ impl FixedPlanMission {
 }
 
 impl Mission<3> for FixedPlanMission {
+    type Candidate = ();
     fn kind(&self) -> ModelKind {
         ModelKind::Drag3d
     }
     fn first_plan(&mut self) -> Result<HostPlan<3>, String> {
         Ok(host_plan(&self.plan, 0, 0.0, &self.theta.0, &self.theta.1))
     }
-    fn replan(&mut self, _: f64, _: &[f32], _: &[f32]) -> Result<Option<HostPlan<3>>, String> {
+    fn replan_job(&self, _: f64, _: &[f32], _: &[f32]) -> Result<Option<ReplanJob<3, ()>>, String> {
         Ok(None)
     }
+    fn adopt(&mut self, (): ()) {}
     fn confirm(&mut self) {
         if self.flown.is_empty() {
             self.flown.push(FlownPlan {
@@ -220,6 +222,8 @@ impl CollisionMission {
 }
 
 impl Mission<3> for CollisionMission {
+    /// The re-plan and its start on the mission clock.
+    type Candidate = (MinimumTimePlan, f64);
     fn kind(&self) -> ModelKind {
         ModelKind::Drag3d
     }
@@ -238,35 +242,38 @@ impl Mission<3> for CollisionMission {
         self.candidate = Some((m, 0.0));
         Ok(p)
     }
-    fn replan(
-        &mut self,
+    fn replan_job(
+        &self,
         t_earliest: f64,
         theta_lo: &[f32],
         theta_hi: &[f32],
-    ) -> Result<Option<HostPlan<3>>, String> {
+    ) -> Result<Option<ReplanJob<3, Self::Candidate>>, String> {
         let Some((cur, offset)) = &self.current else {
             return Ok(None);
         };
-        let (Some(lo), Some(hi)) = (theta_lo.first(), theta_hi.first()) else {
+        let (Some(&lo), Some(&hi)) = (theta_lo.first(), theta_hi.first()) else {
             return Err("the C_d box has no entry".into());
         };
-        let p = &cur.plan;
-        let Some(k) = p.t.iter().position(|t| offset + t >= t_earliest) else {
+        let Some(k) = cur.plan.t.iter().position(|t| offset + t >= t_earliest) else {
             return Ok(None);
         };
-        if k + 2 >= p.t.len() {
+        if k + 2 >= cur.plan.t.len() {
             return Ok(None);
         }
-        let clock = std::time::Instant::now();
-        let new = adaptive_replan(cur, k, f64::from(*lo), f64::from(*hi), &self.settings)?;
-        if !usable(&new.plan) {
-            return Ok(None);
-        }
-        let t0 = offset + p.t[k];
-        let mut hp = host_plan(&new.plan, 0, t0, theta_lo, theta_hi);
-        hp.solve_ms = clock.elapsed().as_secs_f64() * 1e3;
-        self.candidate = Some((new, t0));
-        Ok(Some(hp))
+        let (cur, t0, settings) = (cur.clone(), offset + cur.plan.t[k], self.settings);
+        Ok(Some(Box::new(move || {
+            let clock = std::time::Instant::now();
+            let new = adaptive_replan(&cur, k, f64::from(lo), f64::from(hi), &settings)?;
+            if !usable(&new.plan) {
+                return Ok(None);
+            }
+            let mut hp = host_plan(&new.plan, 0, t0, &[lo], &[hi]);
+            hp.solve_ms = clock.elapsed().as_secs_f64() * 1e3;
+            Ok(Some((hp, (new, t0))))
+        })))
+    }
+    fn adopt(&mut self, candidate: Self::Candidate) {
+        self.candidate = Some(candidate);
     }
     fn confirm(&mut self) {
         if let Some(c) = self.candidate.take() {
@@ -338,6 +345,8 @@ impl WingRockMission {
 }
 
 impl Mission<1> for WingRockMission {
+    /// The re-plan and the mission time from which it would be flown.
+    type Candidate = (Plan, f64);
     fn kind(&self) -> ModelKind {
         ModelKind::WingRock
     }
@@ -352,12 +361,12 @@ impl Mission<1> for WingRockMission {
         self.candidate = Some((plan, 0.0));
         Ok(hp)
     }
-    fn replan(
-        &mut self,
+    fn replan_job(
+        &self,
         t_earliest: f64,
         theta_lo: &[f32],
         theta_hi: &[f32],
-    ) -> Result<Option<HostPlan<1>>, String> {
+    ) -> Result<Option<ReplanJob<1, Self::Candidate>>, String> {
         let Some(cur) = &self.current else {
             return Ok(None);
         };
@@ -370,15 +379,22 @@ impl Mission<1> for WingRockMission {
         let mut sc = self.sc.clone();
         sc.theta_lo = std::array::from_fn(|j| f64::from(theta_lo[j]));
         sc.theta_hi = std::array::from_fn(|j| f64::from(theta_hi[j]));
-        let mut problem = WingRockProblem::new(&sc)?;
-        problem.fix_prefix(&cur.outputs[0].alpha[..=k]);
-        let plan = problem.solve(&self.settings);
-        if !usable(&plan) {
-            return Ok(None);
-        }
-        let hp = host_plan(&plan, k, cur.t[k], theta_lo, theta_hi);
-        self.candidate = Some((plan, cur.t[k]));
-        Ok(Some(hp))
+        let (flown_alpha, t0, settings) =
+            (cur.outputs[0].alpha[..=k].to_vec(), cur.t[k], self.settings);
+        let (lo, hi) = (theta_lo.to_vec(), theta_hi.to_vec());
+        Ok(Some(Box::new(move || {
+            let mut problem = WingRockProblem::new(&sc)?;
+            problem.fix_prefix(&flown_alpha);
+            let plan = problem.solve(&settings);
+            if !usable(&plan) {
+                return Ok(None);
+            }
+            let hp = host_plan(&plan, k, t0, &lo, &hi);
+            Ok(Some((hp, (plan, t0))))
+        })))
+    }
+    fn adopt(&mut self, candidate: Self::Candidate) {
+        self.candidate = Some(candidate);
     }
     fn confirm(&mut self) {
         if let Some((plan, from)) = self.candidate.take() {
@@ -420,6 +436,8 @@ pub struct HilOptions {
     pub faults: crate::link::FaultConfig,
     /// Record every control period ([`crate::hil::HilSummary::trace`]).
     pub record_trace: bool,
+    /// Lock-step (the default) or wall-clock time.
+    pub clock: crate::hil::Clock,
 }
 
 /// Where the node runs.
@@ -520,6 +538,13 @@ pub fn hil_config(control_dt: f64, opts: &HilOptions) -> crate::hil::HilConfig {
         retransmit_after: 0.05,
         heartbeat: 0.5,
         faults: opts.faults,
+        clock: opts.clock,
+        // Wall clock: the start knot is 1.5 × the worst latency so far + 0.1 s ahead, and
+        // a plan back less than 0.1 s before its first knot (50 collision periods, two
+        // retransmission timeouts) is not sent.
+        latency_factor: 1.5,
+        replan_margin: 0.1,
+        send_window: 0.1,
     }
 }
 
@@ -613,8 +638,10 @@ pub fn fixed_plan_hil(
     })
 }
 
-/// A collision mission on the drag plant (true `C_d = 0.15`) and node of `site`.
-fn fly_collision(
+/// Flies any collision mission (its plans and re-plans) on the drag plant (true
+/// `C_d = 0.15`) and the node of `site`, with the disturbance and noise of
+/// [`collision_hil`].
+pub fn fly_collision(
     mission: &mut impl Mission<3>,
     sc: &CollisionScenario,
     opts: &HilOptions,
@@ -661,6 +688,22 @@ pub fn wing_rock_hil(
     log: impl FnMut(&str),
 ) -> Result<MissionRun, String> {
     let mut mission = WingRockMission::new(sc, ScpSettings::default());
+    let summary = fly_wing_rock(&mut mission, sc, opts, site, log)?;
+    Ok(MissionRun {
+        summary,
+        plans: mission.flown,
+    })
+}
+
+/// Flies any wing-rock mission on the wing-rock plant (truth [`WING_ROCK_TRUTH`]) and the
+/// node of `site`, with the disturbance and noise of [`wing_rock_hil`].
+pub fn fly_wing_rock(
+    mission: &mut impl Mission<1>,
+    sc: &WingRockScenario,
+    opts: &HilOptions,
+    site: NodeSite<'_>,
+    log: impl FnMut(&str),
+) -> Result<crate::hil::HilSummary, String> {
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = wing_rock_node_config(sc, noise)?;
     if matches!(site, NodeSite::External(_)) {
@@ -674,8 +717,8 @@ pub fn wing_rock_hil(
         coefficients: WING_ROCK_TRUTH,
         input_gain: 1.0,
     };
-    let summary = fly_mission(
-        &mut mission,
+    fly_mission(
+        mission,
         site,
         || WingRockNode::new(cfg, firmware_core::models::WingRock).map_err(|e| e.to_string()),
         &plant,
@@ -684,11 +727,7 @@ pub fn wing_rock_hil(
         1e-3,
         opts,
         log,
-    )?;
-    Ok(MissionRun {
-        summary,
-        plans: mission.flown,
-    })
+    )
 }
 
 /// Flies a scenario file's mission host-in-the-loop: [`collision_hil`] for a minimum-time

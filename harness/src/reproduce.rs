@@ -109,6 +109,7 @@ impl Context {
             seed: HIL_SEED,
             faults: Default::default(),
             record_trace: true,
+            clock: crate::hil::Clock::LockStep,
         };
         scenario_hil(&self.scenario(file)?, &opts, NodeSite::InProcess, |_| {})
     }

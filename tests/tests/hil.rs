@@ -20,6 +20,7 @@ fn collision(noise_over_d: f64, faults: FaultConfig) -> HilSummary {
         seed: 3,
         faults,
         record_trace: false,
+        clock: harness::hil::Clock::LockStep,
     };
     let s = collision_hil(
         sc.collision.as_ref().unwrap(),
@@ -122,6 +123,7 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
         seed: 5,
         faults: FaultConfig::default(),
         record_trace: false,
+        clock: harness::hil::Clock::LockStep,
     };
     let run = wing_rock_hil(
         sc.wing_rock.as_ref().unwrap(),
@@ -164,4 +166,102 @@ fn a_box_not_exact_in_f32_is_planned_with_its_outward_rounding() {
     let first = m.first_plan().unwrap();
     assert_eq!(first.theta_lo, vec![f.cd_lo as f32]);
     assert_eq!(first.theta_hi, vec![f.cd_hi as f32]);
+}
+
+/// A mission whose planner takes at least `delay` of wall time per re-plan.
+struct SlowPlanner<Mi> {
+    inner: Mi,
+    delay: std::time::Duration,
+}
+
+impl<const M: usize, Mi: harness::hil::Mission<M>> harness::hil::Mission<M> for SlowPlanner<Mi> {
+    type Candidate = Mi::Candidate;
+    fn kind(&self) -> firmware_core::protocol::ModelKind {
+        self.inner.kind()
+    }
+    fn first_plan(&mut self) -> Result<harness::hil::HostPlan<M>, String> {
+        self.inner.first_plan()
+    }
+    fn replan_job(
+        &self,
+        t_earliest: f64,
+        lo: &[f32],
+        hi: &[f32],
+    ) -> Result<Option<harness::hil::ReplanJob<M, Mi::Candidate>>, String> {
+        let delay = self.delay;
+        Ok(self.inner.replan_job(t_earliest, lo, hi)?.map(|job| {
+            Box::new(move || {
+                std::thread::sleep(delay);
+                job()
+            }) as harness::hil::ReplanJob<M, Mi::Candidate>
+        }))
+    }
+    fn adopt(&mut self, c: Mi::Candidate) {
+        self.inner.adopt(c)
+    }
+    fn confirm(&mut self) {
+        self.inner.confirm()
+    }
+    fn reject(&mut self) {
+        self.inner.reject()
+    }
+    fn penetration(&self, y: &nalgebra::SVector<f64, M>) -> Option<f64> {
+        self.inner.penetration(y)
+    }
+    fn describe_candidate(&self) -> String {
+        self.inner.describe_candidate()
+    }
+}
+
+/// Wall clock (issue 14): the loop does not wait for the planner. A re-plan that takes
+/// 0.6 s of wall time at 4× speed (2.4 s of mission time, more than the first start knot's
+/// lead of 1 s) comes back after its first knot: it is discarded unsent and counted, the
+/// node flies on with its plan, and the next re-plan starts from a knot chosen from that
+/// measured latency, so it is in time and flown.
+#[test]
+fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_latency() {
+    use harness::missions::{fly_wing_rock, WingRockMission};
+    let sc = scenario("wing-rock-dtmpc.toml").wing_rock.unwrap();
+    let speed = 4.0;
+    let opts = HilOptions {
+        noise_over_d: 0.0,
+        seed: 5,
+        faults: FaultConfig::default(),
+        record_trace: false,
+        clock: harness::hil::Clock::Wall { speed },
+    };
+    let delay = std::time::Duration::from_millis(600);
+    let mut mission = SlowPlanner {
+        inner: WingRockMission::new(&sc, Default::default()),
+        delay,
+    };
+    let s = fly_wing_rock(&mut mission, &sc, &opts, NodeSite::InProcess, |l| {
+        eprintln!("{l}")
+    })
+    .unwrap();
+    eprintln!("{}", serde_json::to_string(&s).unwrap());
+    assert_safe(&s);
+    assert_eq!((s.clock.as_str(), s.speed), ("wall", Some(speed)));
+    assert!(s
+        .replan_latency_ms
+        .iter()
+        .all(|l| *l >= delay.as_secs_f64() * 1e3));
+    let send_window = 0.1;
+    let missed: Vec<_> = s
+        .plans
+        .iter()
+        .filter(|p| p.outcome.starts_with("missed"))
+        .collect();
+    assert!(!missed.is_empty(), "{:?}", s.plans);
+    assert!(s.missed_switches as usize >= missed.len());
+    assert!(missed.iter().all(|p| p.ready_at + send_window > p.t_start));
+    let flown: Vec<_> = s.plans[1..]
+        .iter()
+        .filter(|p| p.outcome == "flown")
+        .collect();
+    assert!(!flown.is_empty(), "{:?}", s.plans);
+    assert!(flown
+        .iter()
+        .all(|p| p.ready_at + send_window <= p.t_start && p.requested_at < p.ready_at));
+    assert_eq!(s.arrivals.len(), s.replans + 1);
 }

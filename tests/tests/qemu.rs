@@ -68,6 +68,7 @@ fn wing_rock_under_qemu_is_bit_identical_to_the_in_process_node() {
         seed: 1,
         faults: Default::default(),
         record_trace: true,
+        clock: harness::hil::Clock::LockStep,
     };
     let elf = build_image("node_wing_rock", 0.0).unwrap();
     let mut q = QemuLink::start(&elf, &[], Duration::from_secs(10)).unwrap();

@@ -178,6 +178,7 @@ const EFFORT_REGULARISATION: f64 = 1e-2;
 const TIME_TRUST_REGION: f64 = 0.15;
 
 /// The problem built from a validated scenario.
+#[derive(Clone, Debug)]
 pub struct CollisionProblem {
     sc: CollisionScenario,
     unc: Uncertainty<f64, 3, 1>,
@@ -1730,6 +1731,7 @@ pub struct HorizonAttempt {
 }
 
 /// The outcome of the minimum-time run.
+#[derive(Clone, Debug)]
 pub struct MinimumTimePlan {
     /// The problem (with its free horizon and the tightening its certification needed).
     pub problem: CollisionProblem,
