@@ -21,7 +21,6 @@
 //! | [`experiments`] | the thesis's experiments: Table 4.2, Fig. 4-2 traces, the identification runs of Table 6.2, sharded scenario campaigns |
 //! | [`plots`] | figures (SVG + PNG): top views of planar plans with their tubes, time-series charts |
 //! | [`missions`] | the ADTMPC collision and wing-rock missions, the fixed-plan mission, node configurations |
-//! | [`planning`] | plans any scenario file (one entry point for `plan`, `run`, `reproduce`) |
 //! | [`mission_run`] | `harness run`: plan, fly host in the loop, plot, summarise |
 //! | [`reproduce`] | every reproduced thesis figure and table |
 #![deny(missing_docs)]
@@ -37,7 +36,6 @@ pub mod link;
 pub mod mission_run;
 pub mod missions;
 pub mod montecarlo;
-pub mod planning;
 pub mod plant;
 pub mod plots;
 pub mod qemu;

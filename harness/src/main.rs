@@ -506,7 +506,7 @@ fn plan_command(
         Ok(s) => s,
         Err(code) => return code,
     };
-    let planned = match harness::planning::plan_scenario(
+    let planned = match host_planner::planning::plan_scenario(
         &sc,
         &host_planner::scp::ScpSettings::default(),
         |l| println!("  {l}"),

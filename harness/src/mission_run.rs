@@ -19,9 +19,9 @@
 
 use crate::hil::HilSummary;
 use crate::missions::{fixed_plan_hil, scenario_hil, HilOptions, MissionRun, NodeSite};
-use crate::planning::{plan_scenario, Planned};
 use crate::plots::{save, Chart, Line, Panel, PALETTE};
 use crate::reproduce::{bandwidth_panels, bounds_panels, mission_top_view};
+use host_planner::planning::{plan_scenario, Planned};
 use host_planner::scenario::{Flight, Scenario};
 use host_planner::scp::ScpSettings;
 use serde_json::{json, Value};

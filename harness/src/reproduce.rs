@@ -257,7 +257,7 @@ fn collision_plan_figure(
 ) -> Result<Outcome, String> {
     let sc = ctx.scenario(file)?;
     let c = sc.collision.as_ref().ok_or("no [collision]")?;
-    let planned = crate::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {})?;
+    let planned = host_planner::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {})?;
     if !planned.certified() {
         return Err(format!(
             "{file}: no certified plan: {:?}",
@@ -403,7 +403,7 @@ fn fig_4_2(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
 fn fig_4_3(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
     let sc = ctx.scenario("collision-receding.toml")?;
     let c = sc.collision.as_ref().ok_or("no [collision]")?;
-    let planned = crate::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {})?;
+    let planned = host_planner::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {})?;
     let letters = ["a", "b", "c", "d", "e", "f"];
     let panels: Vec<TopPanel> = planned
         .segments

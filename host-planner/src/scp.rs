@@ -1,5 +1,5 @@
-//! Sequential convex programming: settings and the exponential-step linearisation shared by
-//! the problems.
+//! Sequential convex programming: the driver ([`solve`] over an [`ScpProblem`]), its
+//! settings and the exponential-step linearisation shared by the problems.
 //!
 //! Each iteration linearises the non-convex parts about the last iterate, solves the convex
 //! subproblem ([`crate::subproblem`]) inside a trust region and re-propagates the tube
@@ -21,10 +21,13 @@
 //! and resumes. The collision problem can also make the horizon a decision (minimum time,
 //! `CollisionProblem::free_final_time`).
 
+use crate::plan::PlanStatus;
+
 /// SCP settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ScpSettings {
-    /// Iteration limit.
+    /// Iteration limit: subproblem solves over the whole run (every certification round
+    /// and, with a free horizon, every polish).
     pub max_iterations: usize,
     /// Initial (and largest) trust-region radius of the collision problem: ±2ρ m on
     /// positions, ±ρ m/s on velocities, ±ρ α/α_hi on bandwidths.
@@ -65,6 +68,108 @@ impl Default for ScpSettings {
             certification_rounds: 4,
             solver_tolerance: 1e-3,
         }
+    }
+}
+
+/// A problem the SCP driver ([`solve`]) can run: thesis Algorithm 1/2's loop of descents,
+/// certifications and tightenings. The descent (linearise about the iterate, solve the
+/// convex subproblem in a trust region, re-propagate the tube, accept or reject the step)
+/// is the problem's, because the two problems globalise differently (module docs); the
+/// rounds around it, the iteration budget and which iterate is returned are the driver's.
+pub trait ScpProblem {
+    /// A decision: the trajectory and bandwidth (collision) or the bandwidth (wing rock).
+    type Iterate: Clone;
+    /// What [`ScpProblem::certify`] returns: the fine-grid tube and its margins.
+    type Certified;
+    /// Descends from `it` until the model promises less than the tolerance, the trust
+    /// region collapses or `iterations` reaches `settings.max_iterations` (the budget of
+    /// the whole run, every round and polish included). `Ok(converged)`, or the status of
+    /// a failed subproblem or of an iterate left violating its constraints. `it` is left
+    /// ready to certify.
+    fn descend(
+        &mut self,
+        it: &mut Self::Iterate,
+        iterations: &mut usize,
+        settings: &ScpSettings,
+    ) -> Result<bool, PlanStatus>;
+    /// The iterate's tube on the fine grid and its margins (`None`: the propagation failed).
+    fn certify(&self, it: &Self::Iterate) -> Option<Self::Certified>;
+    /// `Ok` when every margin holds, else the constraint with the worst margin and by how
+    /// much it is exceeded.
+    fn verdict(&self, cert: &Self::Certified) -> Result<(), (String, f64)>;
+    /// Tightens the constraints where `cert` failed, by 1.5× the excess; `false` when there
+    /// is nothing to tighten (the run ends with the failed certificate).
+    fn tighten(&mut self, cert: &Self::Certified) -> bool;
+}
+
+/// What an SCP run ([`solve`]) ended with.
+#[derive(Clone, Debug)]
+pub struct ScpOutcome<I, C> {
+    /// The last certified iterate (the last iterate when none was certified).
+    pub iterate: I,
+    /// Its certificate (held or not), when one was computed.
+    pub certified: Option<C>,
+    /// How the run ended.
+    pub status: PlanStatus,
+    /// Subproblem solves over the whole run.
+    pub iterations: usize,
+}
+
+/// The SCP driver: descend, certify; on a failed certificate tighten and resume from the
+/// iterate, at most `settings.certification_rounds` times. A round that fails (a
+/// subproblem, or an iterate left violating) returns to the last certified iterate with its
+/// certificate, so a plan never pairs one iterate's tube with another's trajectory.
+pub fn solve<P: ScpProblem>(
+    problem: &mut P,
+    mut it: P::Iterate,
+    settings: &ScpSettings,
+) -> ScpOutcome<P::Iterate, P::Certified> {
+    let mut iterations = 0;
+    let mut status = PlanStatus::IterationLimit;
+    let mut last: Option<(P::Iterate, P::Certified)> = None;
+    for _round in 0..=settings.certification_rounds {
+        let converged = match problem.descend(&mut it, &mut iterations, settings) {
+            Ok(c) => c,
+            Err(s) => {
+                status = s;
+                break;
+            }
+        };
+        let Some(cert) = problem.certify(&it) else {
+            status = PlanStatus::SolverError {
+                message: "certification propagation failed".into(),
+            };
+            break;
+        };
+        let verdict = problem.verdict(&cert);
+        let tightened = verdict.is_err() && problem.tighten(&cert);
+        last = Some((it.clone(), cert));
+        match verdict {
+            Ok(()) => {
+                status = if converged {
+                    PlanStatus::Solved
+                } else {
+                    PlanStatus::IterationLimit
+                };
+                break;
+            }
+            Err((constraint, by)) => {
+                status = PlanStatus::CertificationFailed { constraint, by };
+                if !tightened {
+                    break;
+                }
+            }
+        }
+    }
+    let (iterate, certified) = match last {
+        Some((i, c)) => (i, Some(c)),
+        None => (it, None),
+    };
+    ScpOutcome {
+        iterate,
+        certified,
+        status,
+        iterations,
     }
 }
 

@@ -343,7 +343,8 @@ mod collision {
         ] {
             let sc = Scenario::load(&scenarios_dir().join(file)).unwrap();
             let planned =
-                harness::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {}).unwrap();
+                host_planner::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {})
+                    .unwrap();
             assert_eq!(planned.plan.status, PlanStatus::Solved, "{file}");
             assert!(planned.plan.certificate.certified, "{file}");
             for s in &planned.segments {

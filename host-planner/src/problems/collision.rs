@@ -35,7 +35,7 @@
 use crate::certify::certify_tube;
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
 use crate::scenario::{CollisionScenario, Obstacle, UncertaintyKind};
-use crate::scp::{exponential_step, ScpSettings};
+use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{Linear, SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::{CubicSpline, Trajectory};
 use firmware_core::boundary_layer::SlidingGains;
@@ -137,13 +137,111 @@ impl Iterate {
     }
 }
 
-/// The state of an SCP run between descents: the iterate, the trust-region radius, whether
-/// the iterate meets the subproblem's linear rows, and the iterations spent.
+/// The state of an SCP run between descents: the trust-region radius and whether the
+/// iterate meets the subproblem's linear rows.
 struct Descent {
-    it: Iterate,
     rho: f64,
     on_rows: bool,
-    iterations: usize,
+}
+
+/// A collision SCP run for the driver ([`scp::solve`]): the problem, the descent's state and
+/// one Clarabel solver per pattern (free horizon, pinned horizon) for the whole run,
+/// updated in place.
+struct CollisionRun<'a> {
+    problem: &'a mut CollisionProblem,
+    st: Descent,
+    caches: [SolverCache; 2],
+}
+
+impl ScpProblem for CollisionRun<'_> {
+    type Iterate = Iterate;
+    type Certified = Certified;
+
+    /// A round: one descent; with a free horizon ([`CollisionProblem::free_final_time`])
+    /// then the polish at the horizon found; the knots made exactly consistent.
+    fn descend(
+        &mut self,
+        it: &mut Iterate,
+        iterations: &mut usize,
+        settings: &ScpSettings,
+    ) -> Result<bool, PlanStatus> {
+        let p = &mut *self.problem;
+        let mut converged = p.descend(
+            it,
+            iterations,
+            &mut self.st,
+            settings,
+            &mut self.caches[0],
+            false,
+        )?;
+        if let Some(ft) = p.free_time {
+            // The polish at the horizon found: the knot spacing pinned (an equality row),
+            // so the dynamics rows are exact. Every free-horizon candidate is re-timed,
+            // so the iterate normally has no defect; if it has one (a failed re-timing),
+            // the first step is taken whatever it gains, to land on the rows. The cost
+            // keeps its scale (horizon + 1 % of the scenario's): at the least horizon
+            // there is no room to trade violation for effort, and the scenario's own
+            // cost did (`collision-fixed-alpha` became infeasible). So the polish
+            // cleans up violations; it does not optimise effort.
+            let before = it.clone();
+            p.free_time = Some(FreeTime {
+                dt_lo: it.dt,
+                dt_hi: it.dt,
+                ..ft
+            });
+            let project = CollisionProblem::dynamics_defect(it) > 1e-9;
+            let polished = p.descend(
+                it,
+                iterations,
+                &mut self.st,
+                settings,
+                &mut self.caches[1],
+                project,
+            );
+            p.free_time = Some(ft);
+            converged = match polished {
+                Ok(c) => c,
+                // A polish that ends violating: keep the free-horizon iterate if it was
+                // consistent (the certificate decides), else report the failure.
+                Err(_) if !project => {
+                    *it = before;
+                    false
+                }
+                Err(s) => return Err(s),
+            };
+        }
+        // The certificate is of the spline through the knots, which is only the plan if
+        // the knots are consistent (the solver leaves its tolerance in the rows).
+        *it = p.consistent(it.clone());
+        Ok(converged)
+    }
+
+    fn certify(&self, it: &Iterate) -> Option<Certified> {
+        self.problem.certify(it)
+    }
+
+    fn verdict(&self, cert: &Certified) -> Result<(), (String, f64)> {
+        let m = cert.margins;
+        if m.hold() {
+            return Ok(());
+        }
+        let worst = [
+            ("obstacle", m.obstacle),
+            ("velocity", m.velocity),
+            ("actuator", m.actuator),
+            ("bandwidth", m.bandwidth),
+        ]
+        .into_iter()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap_or(("obstacle", 0.0));
+        Err((worst.0.into(), -worst.1))
+    }
+
+    /// What failed, where it failed ([`Tightening`]). A bandwidth failure is the plan's own
+    /// bounds: nothing to tighten.
+    fn tighten(&mut self, cert: &Certified) -> bool {
+        cert.margins.bandwidth >= 0.0 && self.problem.tightening.tighten(&cert.intervals)
+    }
 }
 
 /// An iterate's re-propagated tube and its merit (cost + penalty × violations).
@@ -1374,112 +1472,31 @@ impl CollisionProblem {
     /// (the dynamics exact again, the scenario's own cost), and certifies that.
     pub fn solve_from(&mut self, it: Iterate, settings: &ScpSettings) -> (Plan, Option<Iterate>) {
         let start = std::time::Instant::now();
-        let mut st = Descent {
+        let st = Descent {
             // Whether `it` meets the subproblem's linear rows (dynamics, boundary, fixed first
             // knot): the straight line of a continued plan does not fix its first
             // acceleration, so a line search from it would not either. After a full step it
             // does.
             on_rows: self.start.is_none() && Self::dynamics_defect(&it) <= 1e-9,
-            it,
             // The trust region carries over between certification rounds: the tightened
             // problem is close to the last one.
             rho: settings.trust_region,
-            iterations: 0,
         };
-        let mut status = PlanStatus::IterationLimit;
-        // The last certified iterate with its certificate: a later round that fails returns
-        // to it, so a plan never pairs one iterate's tube with another's trajectory.
-        let mut certified: Option<(Iterate, Certified)> = None;
-        // One Clarabel solver per pattern (free horizon, pinned horizon) for the whole run,
-        // updated in place.
-        let mut caches = [SolverCache::default(), SolverCache::default()];
-        let free = self.free_time;
-        for _round in 0..=settings.certification_rounds {
-            let mut converged = match self.descend(&mut st, settings, &mut caches[0], false) {
-                Ok(c) => c,
-                Err(s) => {
-                    status = s;
-                    break;
-                }
-            };
-            if let Some(ft) = free {
-                // The polish at the horizon found: the knot spacing pinned (an equality row),
-                // so the dynamics rows are exact. Every free-horizon candidate is re-timed,
-                // so the iterate normally has no defect; if it has one (a failed re-timing),
-                // the first step is taken whatever it gains, to land on the rows. The cost
-                // keeps its scale (horizon + 1 % of the scenario's): at the least horizon
-                // there is no room to trade violation for effort, and the scenario's own
-                // cost did (`collision-fixed-alpha` became infeasible). So the polish
-                // cleans up violations; it does not optimise effort.
-                let before = st.it.clone();
-                self.free_time = Some(FreeTime {
-                    dt_lo: st.it.dt,
-                    dt_hi: st.it.dt,
-                    ..ft
-                });
-                let project = Self::dynamics_defect(&st.it) > 1e-9;
-                let polished = self.descend(&mut st, settings, &mut caches[1], project);
-                self.free_time = free;
-                converged = match polished {
-                    Ok(c) => c,
-                    // A polish that ends violating: keep the free-horizon iterate if it was
-                    // consistent (the certificate decides), else report the failure.
-                    Err(_) if !project => {
-                        st.it = before;
-                        false
-                    }
-                    Err(s) => {
-                        status = s;
-                        break;
-                    }
-                };
-            }
-            // The certificate is of the spline through the knots, which is only the plan
-            // if the knots are consistent (the solver leaves its tolerance in the rows).
-            st.it = self.consistent(st.it.clone());
-            let Some(cert) = self.certify(&st.it) else {
-                status = PlanStatus::SolverError {
-                    message: "certification propagation failed".into(),
-                };
-                break;
-            };
-            let m = cert.margins;
-            let failed = cert.intervals.clone();
-            certified = Some((st.it.clone(), cert));
-            if m.hold() {
-                status = if converged {
-                    PlanStatus::Solved
-                } else {
-                    PlanStatus::IterationLimit
-                };
-                break;
-            }
-            let worst = [
-                ("obstacle", m.obstacle),
-                ("velocity", m.velocity),
-                ("actuator", m.actuator),
-                ("bandwidth", m.bandwidth),
-            ]
-            .into_iter()
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .unwrap_or(("obstacle", 0.0));
-            status = PlanStatus::CertificationFailed {
-                constraint: worst.0.into(),
-                by: -worst.1,
-            };
-            // Tighten what failed, where it failed, by 1.5× its excess and resume from this
-            // iterate. A bandwidth failure is the plan's own bounds: nothing to tighten.
-            if m.bandwidth < 0.0 || !self.tightening.tighten(&failed) {
-                break;
-            }
-        }
-        if let Some((it, _)) = &certified {
-            st.it = it.clone();
-        }
-        let certified = certified.map(|(_, c)| c);
+        let mut run = CollisionRun {
+            problem: self,
+            st,
+            caches: Default::default(),
+        };
+        let out = scp::solve(&mut run, it, settings);
         let elapsed = start.elapsed().as_secs_f64() * 1e3;
-        let plan = self.plan(&st.it, certified.as_ref(), status, st.iterations, elapsed);
-        (plan, Some(st.it))
+        let plan = self.plan(
+            &out.iterate,
+            out.certified.as_ref(),
+            out.status,
+            out.iterations,
+            elapsed,
+        );
+        (plan, Some(out.iterate))
     }
 
     /// The true merit of an iterate: its tube propagated, its violations summed, priced.
@@ -1503,6 +1520,8 @@ impl CollisionProblem {
     /// after a free-horizon descent, whose iterate has a dynamics defect).
     fn descend(
         &self,
+        iterate: &mut Iterate,
+        iterations: &mut usize,
         st: &mut Descent,
         settings: &ScpSettings,
         cache: &mut SolverCache,
@@ -1511,7 +1530,7 @@ impl CollisionProblem {
         // SCvx: slacks keep every subproblem feasible; a step is taken when the merit
         // (cost + penalty × re-propagated violations) falls by a fair share of what the
         // convex model predicted.
-        let mut cur = self.evaluate(&st.it);
+        let mut cur = self.evaluate(iterate);
         let mut converged = false;
         // The stop tolerance on the merit: relative to the cost at a fixed horizon, the
         // scenario's horizon tolerance (s) with a free one.
@@ -1519,10 +1538,9 @@ impl CollisionProblem {
             Some(ft) => ft.tolerance,
             None => settings.cost_tol * merit.abs().max(1.0),
         };
-        let budget = st.iterations + settings.max_iterations;
-        while st.iterations < budget {
-            st.iterations += 1;
-            let it = &st.it;
+        while *iterations < settings.max_iterations {
+            *iterations += 1;
+            let it = &*iterate;
             let sp = self.subproblem(it, &cur.phi, &cur.omega, st.rho)?;
             let sol = match sp.solve_reusing(settings.solver_tolerance, cache) {
                 Ok(s) => s,
@@ -1544,7 +1562,7 @@ impl CollisionProblem {
             let expected = merit - predicted;
             if std::mem::take(&mut project) {
                 st.on_rows = true;
-                st.it = new;
+                *iterate = new;
                 cur = next;
                 continue;
             }
@@ -1572,7 +1590,7 @@ impl CollisionProblem {
                     &[]
                 };
                 let searched = taus.iter().find_map(|&tau| {
-                    let cand = self.retimed(st.it.towards(&new, tau));
+                    let cand = self.retimed(iterate.towards(&new, tau));
                     let ev = self.evaluate(&cand);
                     ((merit - ev.merit) >= 0.1 * tau * expected).then_some((cand, ev))
                 });
@@ -1583,17 +1601,17 @@ impl CollisionProblem {
                     }
                     continue;
                 };
-                st.it = cand;
+                *iterate = cand;
                 cur = ev;
                 continue;
             }
             // Whether the step stayed inside the trust region (the model's own optimum).
-            let inside = self.trust_fraction(&st.it, &new, st.rho) < 0.99;
+            let inside = self.trust_fraction(iterate, &new, st.rho) < 0.99;
             if ratio > 0.75 {
                 st.rho = (2.0 * st.rho).min(settings.trust_region);
             }
             st.on_rows = true;
-            st.it = new;
+            *iterate = new;
             cur = next;
             // Look ahead: the model linearised here is exact here, so when the last one, at
             // its own optimum inside the trust region, already matched the true merit here
@@ -1608,7 +1626,7 @@ impl CollisionProblem {
         }
         if cur.violation > settings.feasibility_tol {
             return Err(PlanStatus::Infeasible {
-                binding: self.binding_guess(&st.it, &cur.phi, &cur.omega),
+                binding: self.binding_guess(iterate, &cur.phi, &cur.omega),
             });
         }
         Ok(converged)

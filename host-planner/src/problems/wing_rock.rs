@@ -24,7 +24,7 @@
 use crate::certify::{certify_tube, forcing_over, CertifiedTube};
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
 use crate::scenario::WingRockScenario;
-use crate::scp::{exponential_step, ScpSettings};
+use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::{MinJerkMove, MinJerkSteps, Trajectory};
 use firmware_core::boundary_layer::SlidingGains;
@@ -296,156 +296,157 @@ impl WingRockProblem {
         towards(hi)
     }
 
-    /// Solves Problem 7 by SCP from the least constant bandwidth level that meets `φ̃_max`
-    /// (ramped from the fixed prefix at the rate limit), then certifies.
+    /// Solves Problem 7 by SCP ([`scp::solve`]) from the least constant bandwidth level that
+    /// meets `φ̃_max` (ramped from the fixed prefix at the rate limit), then certifies; a
+    /// failed certificate lowers the cap on `Ω` by 1.5× the excess and resumes.
     pub fn solve(&self, settings: &ScpSettings) -> Plan {
         let start = std::time::Instant::now();
-        let sc = &self.sc;
-        let mut alpha = self.initial_guess();
-        let mut margin = 0.0;
-        let mut iterations = 0;
-        let mut status = PlanStatus::IterationLimit;
-        let mut certificate = Certificate::default();
-        let mut certified_tube = None;
-        // One Clarabel solver for the whole run: every subproblem has the same pattern.
-        let mut cache = SolverCache::default();
-        let radius = settings.bandwidth_trust_region * (sc.alpha_hi - sc.alpha_lo);
-        'rounds: for _round in 0..=settings.certification_rounds {
-            let cap = sc.omega_max * (1.0 - margin);
-            let mut rho = radius;
-            let (mut phi, _) = self.propagate(&alpha);
-            let mut converged = false;
-            while iterations < settings.max_iterations {
-                iterations += 1;
-                let (sp, cap_rows) = self.subproblem(&alpha, &phi, rho, cap);
-                let sol = match sp.solve_reusing(settings.solver_tolerance, &mut cache) {
-                    Ok(s) => s,
-                    Err(SolveFailure::Infeasible) if rho < sc.alpha_hi - sc.alpha_lo => {
-                        rho *= 2.0;
-                        continue;
-                    }
-                    Err(SolveFailure::Infeasible) => {
-                        status = PlanStatus::Infeasible { binding: format!("omega_max: Omega <= {cap:.6} rad is unreachable within alpha <= {}", sc.alpha_hi) };
-                        break 'rounds;
-                    }
-                    Err(e) => {
-                        status = PlanStatus::SolverError {
-                            message: format!("{e:?}"),
-                        };
-                        break 'rounds;
-                    }
-                };
-                // The interior-point solution meets equalities to ~1e-9: pin the prefix exactly.
-                let mut new_alpha: Vec<f64> = (0..alpha.len())
-                    .map(|k| sol.x[alpha_var(k)].clamp(sc.alpha_lo, sc.alpha_hi))
-                    .collect();
-                for (a, p) in new_alpha.iter_mut().zip(&self.prefix) {
-                    *a = *p;
-                }
-                let (new_phi, new_omega) = self.propagate(&new_alpha);
-                let worst = new_omega.iter().fold(0.0f64, |a, b| a.max(*b));
-                let step = new_alpha
-                    .iter()
-                    .zip(&alpha)
-                    .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-                if worst > cap * (1.0 + settings.feasibility_tol) {
-                    // The linearisation overshot: shrink the trust region, and before another
-                    // solve try fractions of the step (a propagation each). The cost is
-                    // convex, so a point on the segment costs no more than its ends.
-                    rho *= 0.5;
-                    let limit = cap * (1.0 + settings.feasibility_tol);
-                    let searched = self.longest_feasible_step(&alpha, &new_alpha, limit);
-                    match searched {
-                        Some((cand, cp)) => {
-                            alpha = cand;
-                            phi = cp;
-                        }
-                        None if rho < settings.step_tol => break,
-                        None => {}
-                    }
-                    continue;
-                }
-                let cost_change = (self.cost(&new_alpha) - self.cost(&alpha)).abs();
-                let bound_by_trust_region = step >= 0.99 * rho;
-                if bound_by_trust_region {
-                    // The trust region bound the step and the model held: widen it.
-                    rho = (2.0 * rho).min(radius);
-                }
-                // What the next iteration would change, to first order: the model's Ω at the
-                // solution differs from the re-propagated one by the linearisation error, and
-                // each knot's cap multiplier prices that error in cost. When the step was
-                // free (not at the trust region) and that price is within the tolerance, the
-                // next subproblem — linearised here — would move the cost by no more.
-                let model_error_price: f64 = cap_rows
-                    .iter()
-                    .enumerate()
-                    .map(|(k, &row)| {
-                        let mu = sol.inequality_duals.get(row).copied().unwrap_or(0.0);
-                        mu * (new_omega[k] - sol.x[omega_var(k)])
-                    })
-                    .sum();
-                alpha = new_alpha;
-                phi = new_phi;
-                let tolerance =
-                    (settings.cost_tol * self.cost(&alpha)).max(settings.solver_tolerance);
-                // A cost change within the solver's absolute gap is no change: it decides
-                // when the optimal cost is 0 (α at α_lo throughout, e.g. a small box).
-                if step < settings.step_tol
-                    || cost_change <= tolerance
-                    || (!bound_by_trust_region && model_error_price.abs() <= tolerance)
-                {
-                    converged = true;
-                    break;
-                }
-            }
-            let Some(tube) = self.certified_tube(&alpha) else {
-                status = PlanStatus::SolverError {
-                    message: "certification propagation failed".into(),
-                };
-                break;
-            };
-            let worst = tube.omega_max.iter().fold(0.0f64, |a, b| a.max(b.x));
-            let rate = alpha
-                .windows(2)
-                .fold(0.0f64, |m, p| m.max((p[1] - p[0]).abs() / sc.dt));
-            let in_range = alpha.iter().fold(f64::INFINITY, |m, a| {
-                m.min((a - sc.alpha_lo).min(sc.alpha_hi - a))
-            });
-            certificate = Certificate {
-                certified: false,
-                fine_dt: tube.fine_dt,
-                points: tube.points,
-                margins: vec![
-                    ("omega_max".into(), sc.omega_max - worst),
-                    ("alpha_rate".into(), sc.alpha_rate_max * (1.0 + 1e-9) - rate),
-                    ("alpha_range".into(), in_range),
-                ],
-            };
-            certificate.certified = certificate.margins.iter().all(|(_, m)| *m >= 0.0);
-            certified_tube = Some(tube);
-            if certificate.certified {
-                status = if converged {
-                    PlanStatus::Solved
-                } else {
-                    PlanStatus::IterationLimit
-                };
-                break;
-            }
-            let (name, by) = certificate.binding().cloned().unwrap_or_default();
-            status = PlanStatus::CertificationFailed {
-                constraint: name,
-                by: -by,
-            };
-            margin += 1.5 * (-by).max(0.0) / sc.omega_max + 1e-4;
-        }
+        let mut run = WingRockRun {
+            problem: self,
+            margin: 0.0,
+            cache: SolverCache::default(),
+        };
+        let out = scp::solve(&mut run, self.initial_guess(), settings);
+        let (tube, certificate) = match out.certified {
+            Some((tube, certificate)) => (Some(tube), certificate),
+            None => (None, Certificate::default()),
+        };
         self.plan(
-            &alpha,
-            certified_tube.as_ref(),
-            status,
-            iterations,
+            &out.iterate,
+            tube.as_ref(),
+            out.status,
+            out.iterations,
             start.elapsed().as_secs_f64() * 1e3,
             certificate,
         )
+    }
+
+    /// One descent from `alpha` with `Ω` capped at `cap`: a step is accepted when the
+    /// re-propagated `Ω` meets the cap within `feasibility_tol`, else the longest fraction
+    /// of it that does ([`crate::scp`]).
+    fn descend(
+        &self,
+        alpha: &mut Vec<f64>,
+        iterations: &mut usize,
+        cap: f64,
+        settings: &ScpSettings,
+        cache: &mut SolverCache,
+    ) -> Result<bool, PlanStatus> {
+        let sc = &self.sc;
+        let radius = settings.bandwidth_trust_region * (sc.alpha_hi - sc.alpha_lo);
+        let mut rho = radius;
+        let (mut phi, _) = self.propagate(alpha);
+        while *iterations < settings.max_iterations {
+            *iterations += 1;
+            let (sp, cap_rows) = self.subproblem(alpha, &phi, rho, cap);
+            let sol = match sp.solve_reusing(settings.solver_tolerance, cache) {
+                Ok(s) => s,
+                Err(SolveFailure::Infeasible) if rho < sc.alpha_hi - sc.alpha_lo => {
+                    rho *= 2.0;
+                    continue;
+                }
+                Err(SolveFailure::Infeasible) => {
+                    return Err(PlanStatus::Infeasible {
+                        binding: format!(
+                            "omega_max: Omega <= {cap:.6} rad is unreachable within alpha <= {}",
+                            sc.alpha_hi
+                        ),
+                    });
+                }
+                Err(e) => {
+                    return Err(PlanStatus::SolverError {
+                        message: format!("{e:?}"),
+                    });
+                }
+            };
+            // The interior-point solution meets equalities to ~1e-9: pin the prefix exactly.
+            let mut new_alpha: Vec<f64> = (0..alpha.len())
+                .map(|k| sol.x[alpha_var(k)].clamp(sc.alpha_lo, sc.alpha_hi))
+                .collect();
+            for (a, p) in new_alpha.iter_mut().zip(&self.prefix) {
+                *a = *p;
+            }
+            let (new_phi, new_omega) = self.propagate(&new_alpha);
+            let worst = new_omega.iter().fold(0.0f64, |a, b| a.max(*b));
+            let step = new_alpha
+                .iter()
+                .zip(alpha.iter())
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            if worst > cap * (1.0 + settings.feasibility_tol) {
+                // The linearisation overshot: shrink the trust region, and before another
+                // solve try fractions of the step (a propagation each). The cost is
+                // convex, so a point on the segment costs no more than its ends.
+                rho *= 0.5;
+                let limit = cap * (1.0 + settings.feasibility_tol);
+                let searched = self.longest_feasible_step(alpha, &new_alpha, limit);
+                match searched {
+                    Some((cand, cp)) => {
+                        *alpha = cand;
+                        phi = cp;
+                    }
+                    None if rho < settings.step_tol => break,
+                    None => {}
+                }
+                continue;
+            }
+            let cost_change = (self.cost(&new_alpha) - self.cost(alpha)).abs();
+            let bound_by_trust_region = step >= 0.99 * rho;
+            if bound_by_trust_region {
+                // The trust region bound the step and the model held: widen it.
+                rho = (2.0 * rho).min(radius);
+            }
+            // What the next iteration would change, to first order: the model's Ω at the
+            // solution differs from the re-propagated one by the linearisation error, and
+            // each knot's cap multiplier prices that error in cost. When the step was
+            // free (not at the trust region) and that price is within the tolerance, the
+            // next subproblem — linearised here — would move the cost by no more.
+            let model_error_price: f64 = cap_rows
+                .iter()
+                .enumerate()
+                .map(|(k, &row)| {
+                    let mu = sol.inequality_duals.get(row).copied().unwrap_or(0.0);
+                    mu * (new_omega[k] - sol.x[omega_var(k)])
+                })
+                .sum();
+            *alpha = new_alpha;
+            phi = new_phi;
+            let tolerance = (settings.cost_tol * self.cost(alpha)).max(settings.solver_tolerance);
+            // A cost change within the solver's absolute gap is no change: it decides
+            // when the optimal cost is 0 (α at α_lo throughout, e.g. a small box).
+            if step < settings.step_tol
+                || cost_change <= tolerance
+                || (!bound_by_trust_region && model_error_price.abs() <= tolerance)
+            {
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
+
+    /// The certificate of `alpha`: the fine-grid tube, `Ω ≤ φ̃_max`, the rate and range of
+    /// `α`.
+    fn certificate(&self, alpha: &[f64]) -> Option<(CertifiedTube<1>, Certificate)> {
+        let sc = &self.sc;
+        let tube = self.certified_tube(alpha)?;
+        let worst = tube.omega_max.iter().fold(0.0f64, |a, b| a.max(b.x));
+        let rate = alpha
+            .windows(2)
+            .fold(0.0f64, |m, p| m.max((p[1] - p[0]).abs() / sc.dt));
+        let in_range = alpha.iter().fold(f64::INFINITY, |m, a| {
+            m.min((a - sc.alpha_lo).min(sc.alpha_hi - a))
+        });
+        let mut certificate = Certificate {
+            certified: false,
+            fine_dt: tube.fine_dt,
+            points: tube.points,
+            margins: vec![
+                ("omega_max".into(), sc.omega_max - worst),
+                ("alpha_rate".into(), sc.alpha_rate_max * (1.0 + 1e-9) - rate),
+                ("alpha_range".into(), in_range),
+            ],
+        };
+        certificate.certified = certificate.margins.iter().all(|(_, m)| *m >= 0.0);
+        Some((tube, certificate))
     }
 
     fn plan(
@@ -504,6 +505,50 @@ impl WingRockProblem {
             cost: self.cost(alpha),
             certificate,
         }
+    }
+}
+
+/// A wing-rock SCP run for the driver ([`scp::solve`]): the problem, the relative margin
+/// taken off `φ̃_max` by failed certifications, and one Clarabel solver for the whole run
+/// (every subproblem has the same pattern).
+struct WingRockRun<'a> {
+    problem: &'a WingRockProblem,
+    margin: f64,
+    cache: SolverCache,
+}
+
+impl ScpProblem for WingRockRun<'_> {
+    type Iterate = Vec<f64>;
+    type Certified = (CertifiedTube<1>, Certificate);
+
+    fn descend(
+        &mut self,
+        alpha: &mut Vec<f64>,
+        iterations: &mut usize,
+        settings: &ScpSettings,
+    ) -> Result<bool, PlanStatus> {
+        let cap = self.problem.sc.omega_max * (1.0 - self.margin);
+        self.problem
+            .descend(alpha, iterations, cap, settings, &mut self.cache)
+    }
+
+    fn certify(&self, alpha: &Vec<f64>) -> Option<Self::Certified> {
+        self.problem.certificate(alpha)
+    }
+
+    fn verdict(&self, (_, certificate): &Self::Certified) -> Result<(), (String, f64)> {
+        if certificate.certified {
+            return Ok(());
+        }
+        let (name, by) = certificate.binding().cloned().unwrap_or_default();
+        Err((name, -by))
+    }
+
+    /// Lowers the cap on `Ω` by 1.5× the worst excess (relative to `φ̃_max`).
+    fn tighten(&mut self, (_, certificate): &Self::Certified) -> bool {
+        let by = certificate.binding().map_or(0.0, |(_, m)| *m);
+        self.margin += 1.5 * (-by).max(0.0) / self.problem.sc.omega_max + 1e-4;
+        true
     }
 }
 

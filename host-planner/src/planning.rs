@@ -1,13 +1,13 @@
 //! Plans a scenario file whatever its problem (thesis Problems 6, 7, 9 and the variants of
-//! Chapter 4): the one entry point of `harness plan`, `harness run` and `harness reproduce`.
+//! Chapter 4): the front door of the planner (`harness plan`, `harness run` and `harness reproduce` use it).
 
-use host_planner::plan::Plan;
-use host_planner::problems::collision::{
+use crate::plan::Plan;
+use crate::problems::collision::{
     minimum_time, receding_horizon, stitch, CollisionProblem, Proximity, Segment,
 };
-use host_planner::problems::wing_rock::WingRockProblem;
-use host_planner::scenario::Scenario;
-use host_planner::scp::ScpSettings;
+use crate::problems::wing_rock::WingRockProblem;
+use crate::scenario::Scenario;
+use crate::scp::ScpSettings;
 use serde_json::{json, Map, Value};
 
 /// A planned scenario.
