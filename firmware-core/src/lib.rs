@@ -9,7 +9,7 @@
 //!
 //! | module | object | SPEC / thesis |
 //! |---|---|---|
-//! | [`real`] | the scalar type, rounding constants | — |
+//! | [`real`] | the scalar type, rounding constants, the `libm` functions a model must use | — |
 //! | [`model`] | system class `ÿ = F0 + φᵀθ + B u + d`, parameter box Θ, uncertainty bounds | §1, (3.1) |
 //! | [`models`] | `Drag3d` (thesis 4.1) and `WingRock` (thesis 4.5) | §8 |
 //! | [`boundary_layer`] | the boundary-layer sliding controller | §2, (3.17), (3.18), (3.23) |
@@ -56,4 +56,12 @@ pub mod tube;
 pub mod workloads;
 
 pub use error::InputError;
-pub use real::Real;
+pub use real::{LibmMath, Real};
+
+/// The linear algebra this crate is written in (`no_std`, `libm`), re-exported so that a
+/// model crate uses the same version and features without naming them
+/// (`firmware_core::nalgebra::SVector`).
+pub use nalgebra;
+
+/// The fixed-capacity collections of the wire and the node, re-exported for the same reason.
+pub use heapless;

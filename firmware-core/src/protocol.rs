@@ -53,13 +53,18 @@ pub fn crc32(bytes: &[u8]) -> u32 {
     CRC.checksum(bytes)
 }
 
-/// The model structure a node runs (its regressor and outputs are compiled in).
+/// The model structure a node runs (its regressor and outputs are compiled in). A node
+/// takes a host's [`Hello`] only when its kind, output count and parameter count equal the
+/// node's own (else `Nack ModelMismatch`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ModelKind {
     /// Double integrator with quadratic drag (thesis 4.1), `m = 3`, `p = 1`.
     Drag3d,
     /// Wing rock (thesis 4.5), `m = 1`, `p = 4`.
     WingRock,
+    /// A user's model, named by an id the user chooses (`docs/your-own-system.md`); two
+    /// user models with the same id and dimensions are indistinguishable on the wire.
+    User(u16),
 }
 
 /// Version and capability exchange; the host sends it first, the node answers with its own.
@@ -675,9 +680,9 @@ mod tests {
 
     fn segment() -> Message {
         let knot = Knot {
-            y: values([1.0, 2.0, 3.0]),
-            ydot: values([4.0, 5.0, 6.0]),
-            alpha: values([7.0, 8.0, 9.0]),
+            y: values((0..MAX_OUTPUTS).map(|i| i as f32)),
+            ydot: values((0..MAX_OUTPUTS).map(|i| 1.0 + i as f32)),
+            alpha: values((0..MAX_OUTPUTS).map(|i| 2.0 + i as f32)),
         };
         let mut knots = Vec::new();
         for _ in 0..KNOTS_PER_SEGMENT {
@@ -696,6 +701,105 @@ mod tests {
     #[test]
     fn crc_matches_the_standard_check_value() {
         assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+    }
+
+    fn encoded_len(msg: &Message) -> usize {
+        let mut scratch = [0u8; 4096];
+        postcard::to_slice(msg, &mut scratch).unwrap().len()
+    }
+
+    /// `docs/wire-format.md`, "Raising the caps": at the caps `m = MAX_OUTPUTS`,
+    /// `p = MAX_PARAMS`, with every integer at its longest varint, a PlanSegment is
+    /// `43 + 96 m` bytes and a ConfigReport `62 + 28 m + 16 p`, and every message fits
+    /// [`MAX_MESSAGE`].
+    #[test]
+    fn every_message_at_the_caps_fits_and_the_documented_sizes_hold() {
+        let (m, p) = (MAX_OUTPUTS, MAX_PARAMS);
+        let outs = || values((0..m).map(|i| i as f32));
+        let pars = || values((0..p).map(|i| i as f32));
+        let seg = segment();
+        assert_eq!(encoded_len(&seg), 43 + 96 * m);
+        let report = Message::ConfigReport(ConfigReport {
+            model: ModelKind::User(u16::MAX),
+            outputs: u8::MAX,
+            params: u8::MAX,
+            segment_capacity: u8::MAX,
+            control_period_us: u32::MAX,
+            link_timeout_us: u32::MAX,
+            telemetry_every: u16::MAX,
+            smid_sample_every: u16::MAX,
+            smid_update_every: u16::MAX,
+            smid_budget: u16::MAX,
+            report_fraction: 0.3,
+            alpha_lo: 1.0,
+            alpha_hi: 2.0,
+            alpha_rate_max: 3.0,
+            lambda: outs(),
+            eta: outs(),
+            disturbance: outs(),
+            noise: outs(),
+            y_max: outs(),
+            ydot_max: outs(),
+            accel_max: outs(),
+            prior_lo: pars(),
+            prior_hi: pars(),
+            theta_lo: pars(),
+            theta_hi: pars(),
+            smid_updates: u32::MAX,
+        });
+        assert_eq!(encoded_len(&report), 62 + 28 * m + 16 * p);
+        let update = Message::ModelUpdate(ModelUpdate {
+            plan: u16::MAX,
+            theta_lo: pars(),
+            theta_hi: pars(),
+            phi0: outs(),
+            omega0: outs(),
+        });
+        let hello = Message::Hello(Hello {
+            model: ModelKind::User(u16::MAX),
+            outputs: u8::MAX,
+            params: u8::MAX,
+            segment_capacity: u8::MAX,
+            control_period_us: u32::MAX,
+        });
+        for msg in [seg, report, update, hello] {
+            assert!(encoded_len(&msg) <= MAX_MESSAGE, "{msg:?}");
+        }
+    }
+
+    #[test]
+    fn a_user_model_kind_round_trips_with_its_id() {
+        for kind in [
+            ModelKind::Drag3d,
+            ModelKind::WingRock,
+            ModelKind::User(0),
+            ModelKind::User(4242),
+        ] {
+            let msg = Message::Hello(Hello {
+                model: kind,
+                outputs: 1,
+                params: 2,
+                segment_capacity: 0,
+                control_period_us: 1000,
+            });
+            let mut out = [0u8; MAX_FRAME];
+            let len = encode_frame(3, &msg, &mut out).unwrap();
+            let mut rx = FrameReceiver::<MAX_FRAME>::new();
+            let mut got = None;
+            rx.feed(&out[..len], |r| got = Some(r));
+            assert_eq!(got.unwrap().unwrap().message, msg);
+        }
+        // The shipped kinds keep their one-byte encodings (tags 0 and 1); a user kind is
+        // tag 2 followed by its id as a varint.
+        let mut buf = [0u8; 8];
+        assert_eq!(
+            postcard::to_slice(&ModelKind::WingRock, &mut buf).unwrap(),
+            &[1]
+        );
+        assert_eq!(
+            postcard::to_slice(&ModelKind::User(300), &mut buf).unwrap(),
+            &[2, 0xac, 0x02]
+        );
     }
 
     #[test]
