@@ -83,11 +83,34 @@ pub fn noise_bound() -> f64 {
 const PAINT: u32 = 0xA5A5_5A5A;
 const RAM_START: u32 = 0x2000_0000;
 
-/// Fills the stack region below the caller's frame with a pattern (with flip-link the
-/// stack grows down towards the start of RAM), for [`stack_high_water`].
+extern "C" {
+    static _stack_start: u32;
+    static __sdata: u32;
+    static __ebss: u32;
+}
+
+/// With flip-link (this crate's linker, `.cargo/config.toml`) the stack sits below
+/// `.data`/`.bss` and grows down towards the start of RAM, where an overflow faults.
+/// `harness` refuses an image linked otherwise.
+pub fn flip_link_layout() -> bool {
+    core::ptr::addr_of!(__sdata) as u32 >= stack_top()
+}
+
+/// The lowest address the stack may reach: the start of RAM with flip-link, the end of
+/// `.bss` with the default layout (so painting never overwrites the statics either way).
+fn stack_bottom() -> u32 {
+    if flip_link_layout() {
+        RAM_START
+    } else {
+        core::ptr::addr_of!(__ebss) as u32
+    }
+}
+
+/// Fills the stack region below the caller's frame with a pattern, for
+/// [`stack_high_water`].
 pub fn paint_stack() {
     let sp = cortex_m::register::msp::read();
-    let mut p = RAM_START;
+    let mut p = stack_bottom();
     while p + 64 < sp {
         // SAFETY: below the live stack, inside RAM, not used by anything else.
         unsafe { (p as *mut u32).write_volatile(PAINT) };
@@ -98,7 +121,7 @@ pub fn paint_stack() {
 /// The lowest stack address written since the last [`paint_stack`].
 pub fn lowest_touched() -> u32 {
     let sp = cortex_m::register::msp::read();
-    let mut low = RAM_START;
+    let mut low = stack_bottom();
     // SAFETY: reading RAM below the live stack.
     while low < sp && unsafe { (low as *const u32).read_volatile() } == PAINT {
         low += 4;
@@ -108,9 +131,6 @@ pub fn lowest_touched() -> u32 {
 
 /// The top of the stack (`_stack_start`).
 pub fn stack_top() -> u32 {
-    extern "C" {
-        static _stack_start: u32;
-    }
     core::ptr::addr_of!(_stack_start) as u32
 }
 

@@ -18,6 +18,11 @@ pub struct Footprint {
     /// Symbols whose names contain `panic` (after LTO and `--gc-sections`; empty means no
     /// code path can reach the panic handler).
     pub panic_symbols: Vec<String>,
+    /// The stack's top (`_stack_start`) is at or below every static RAM section: flip-link's
+    /// layout, where an overflow runs off the start of RAM and faults instead of
+    /// overwriting the node's statics (`false`: the default layout, stack at the end of RAM
+    /// growing down into `.bss`).
+    pub stack_below_statics: bool,
 }
 
 /// Reads an ELF's footprint. RAM starts at `0x2000_0000` on the mps2-an386.
@@ -54,6 +59,22 @@ pub fn footprint(path: &Path) -> Result<Footprint, String> {
         .filter_map(|s| s.name().ok().map(str::to_string))
         .filter(|n| n.contains("panic"))
         .collect();
+    let stack_top = file
+        .symbols()
+        .find(|s| s.name() == Ok("_stack_start"))
+        .map(|s| s.address());
+    let lowest_static = f
+        .sections
+        .iter()
+        .filter(|(_, addr, _)| *addr >= 0x2000_0000)
+        .map(|(_, addr, _)| *addr)
+        .min();
+    f.stack_below_statics = match (stack_top, lowest_static) {
+        (Some(top), Some(low)) => top <= low,
+        // No static RAM: nothing to overwrite.
+        (Some(_), None) => true,
+        (None, _) => false,
+    };
     f.panic_symbols.sort();
     f.panic_symbols.dedup();
     Ok(f)

@@ -34,11 +34,16 @@ pub fn build_image(bin: &str, noise: f64) -> Result<PathBuf, String> {
         ));
     }
     let elf = dir.join("target/thumbv7em-none-eabihf/release").join(bin);
-    if elf.exists() {
-        Ok(elf)
-    } else {
-        Err(format!("no image at {}", elf.display()))
+    if !elf.exists() {
+        return Err(format!("no image at {}", elf.display()));
     }
+    if !crate::elf::footprint(&elf)?.stack_below_statics {
+        return Err(format!(
+            "{}: not linked with flip-link (the stack sits above .data/.bss, so an overflow would overwrite the node's state unseen): `cargo install flip-link` and keep `linker = \"flip-link\"` in firmware/.cargo/config.toml",
+            elf.display()
+        ));
+    }
+    Ok(elf)
 }
 
 /// Starts `qemu-system-arm` on the mps2-an386 (Cortex-M4) with `elf`, no display or
