@@ -550,9 +550,10 @@ pub fn hil_config(control_dt: f64, opts: &HilOptions) -> crate::hil::HilConfig {
 
 /// Flies `mission` host-in-the-loop against `plant`: on the node of `site`, built by `node`
 /// when in process; a 0.5 Hz sinusoidal disturbance reaching `±D` on every output (over
-/// `horizon` s) and uniform accelerometer noise `±noise`, seeded from `opts.seed`.
+/// `horizon` s) and uniform accelerometer noise `±noise`, seeded from `opts.seed`. Generic
+/// in the model: the door for a user's own system (its [`Mission`], its plant, its node).
 #[allow(clippy::too_many_arguments)]
-fn fly_mission<const M: usize, const P: usize, Mo: firmware_core::model::Model<f32, M, P>>(
+pub fn fly_mission<const M: usize, const P: usize, Mo: firmware_core::model::Model<f32, M, P>>(
     mission: &mut impl Mission<M>,
     site: NodeSite<'_>,
     node: impl FnOnce() -> Result<
