@@ -585,7 +585,7 @@ fn fig_4_7(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
 /// Fig. 4-8: `Φ` and `Ω` for `α_lo`, `α_hi` and the optimum, against `Ω_max`.
 fn fig_4_8(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
     let (problem, plan) = wing_rock_plan(ctx)?;
-    let w = problem.scenario().clone();
+    let w = problem.spec().clone();
     let n = problem.grid().len();
     let tubes = [
         ("α = α_lo", vec![w.alpha_lo; n]),

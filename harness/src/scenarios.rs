@@ -542,7 +542,7 @@ pub fn wing_rock_plan_flight(
     s0_frac: f64,
     seed: u64,
 ) -> Result<(Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig), String> {
-    let sc = problem.scenario();
+    let sc = problem.spec();
     let alpha = host_planner::trajectory::PiecewiseLinearAlpha::new(
         plan.t.clone(),
         plan.outputs[0]

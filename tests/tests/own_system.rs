@@ -78,6 +78,24 @@ impl Plant<1> for PendulumPlant {
     }
 }
 
+fn swings() -> MinJerkSteps<1> {
+    let swing = |t0: f64, t1: f64, from: f64, to: f64| MinJerkMove {
+        t0,
+        t1,
+        from: Vector1::new(from),
+        to: Vector1::new(to),
+    };
+    MinJerkSteps::new(
+        Vector1::new(0.0),
+        vec![
+            swing(1.0, 3.0, 0.0, 0.8),
+            swing(4.0, 7.0, 0.8, -0.8),
+            swing(8.0, 9.5, -0.8, 0.0),
+        ],
+    )
+    .unwrap()
+}
+
 fn scenario() -> (Scenario<1, 2, Pendulum, PendulumPlant>, LoopConfig) {
     let truth = [10.7, 0.22];
     let theta = ParamBox::new(Vector2::new(8.0, 0.1), Vector2::new(12.0, 0.5)).unwrap();
@@ -92,21 +110,7 @@ fn scenario() -> (Scenario<1, 2, Pendulum, PendulumPlant>, LoopConfig) {
         adapt_controller: true,
         log_every: 0,
     };
-    let swing = |t0: f64, t1: f64, from: f64, to: f64| MinJerkMove {
-        t0,
-        t1,
-        from: Vector1::new(from),
-        to: Vector1::new(to),
-    };
-    let reference = MinJerkSteps::new(
-        Vector1::new(0.0),
-        vec![
-            swing(1.0, 3.0, 0.0, 0.8),
-            swing(4.0, 7.0, 0.8, -0.8),
-            swing(8.0, 9.5, -0.8, 0.0),
-        ],
-    )
-    .unwrap();
+    let reference = swings();
     let sc = Scenario {
         model: Pendulum,
         plant: PendulumPlant { a: truth },
@@ -153,4 +157,70 @@ fn a_user_pendulum_keeps_its_tube_and_identifies_its_box_in_f32_and_f64() {
         let reduction = s.reduction();
         assert!(reduction[0] > 0.5, "{reduction:?}");
     }
+}
+
+/// Step 5 of the guide: the model-generic bandwidth planner (thesis Problem 7) plans `α(t)`
+/// for the pendulum along its swings with `Ω ≤ 0.15 rad` (a constant `α` needs more than 6 for
+/// that, the sound tube at `α = 10` reaches 0.11 rad), certifies the tube on the 1 kHz
+/// grid, and the closed loop flown with that `α(t)` (and without SMID, so with the prior
+/// box the plan assumed) stays inside it.
+#[test]
+fn a_user_pendulum_gets_a_certified_bandwidth_plan_and_flies_inside_its_tube() {
+    use host_planner::plan::PlanStatus;
+    use host_planner::problems::bandwidth::{BandwidthProblem, BandwidthSpec};
+    use host_planner::scp::ScpSettings;
+    use host_planner::trajectory::PiecewiseLinearAlpha;
+    let spec = BandwidthSpec {
+        theta_lo: [8.0, 0.1],
+        theta_hi: [12.0, 0.5],
+        disturbance_bound: 0.5,
+        eta: 0.1,
+        lambda: 2.0,
+        alpha_lo: 2.0,
+        alpha_hi: 10.0,
+        alpha_rate_max: 5.0,
+        alpha0: 2.0,
+        phi0: 0.3,
+        omega0: 0.0,
+        omega_max: 0.15,
+        t_final: 10.0,
+        dt: 0.05,
+        certify_dt: 1e-3,
+        weight_alpha: 0.1,
+    };
+    let problem = BandwidthProblem::with_model(Pendulum, &spec, swings()).unwrap();
+    let plan = problem.solve(&ScpSettings::default());
+    eprintln!(
+        "{:?}, {} SCP iterations, {:.1} ms, cost {:.4}, max Omega {:.4}",
+        plan.status,
+        plan.scp_iterations,
+        plan.solve_ms,
+        plan.cost,
+        plan.max_omega()
+    );
+    assert_eq!(plan.status, PlanStatus::Solved);
+    assert!(plan.certificate.certified, "{:?}", plan.certificate);
+    assert!(plan.max_omega() <= spec.omega_max);
+    // The bandwidth is used where the swings need it: a constant α_lo would not meet Ω_max.
+    let at_lo = problem
+        .certified_tube(&vec![spec.alpha_lo; plan.t.len()])
+        .unwrap();
+    assert!(at_lo.omega_max.iter().any(|o| o.x > spec.omega_max));
+    let (mut sc, mut cfg) = scenario();
+    sc.alpha = Box::new(
+        PiecewiseLinearAlpha::new(
+            plan.t.clone(),
+            plan.outputs[0]
+                .alpha
+                .iter()
+                .map(|a| Vector1::new(*a))
+                .collect(),
+        )
+        .unwrap(),
+    );
+    cfg.smid_sample_every = 0;
+    cfg.adapt_controller = false;
+    let s = run::<f32, 1, 2, _, _>(sc, &cfg, |_| {});
+    assert_eq!(s.violations, 0, "first at {:?}", s.first_violation_t);
+    assert_eq!(s.firmware_errors, 0, "{:?}", s.first_error);
 }
