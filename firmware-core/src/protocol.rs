@@ -56,15 +56,18 @@ pub fn crc32(bytes: &[u8]) -> u32 {
 /// The model structure a node runs (its regressor and outputs are compiled in). A node
 /// takes a host's [`Hello`] only when its kind, output count and parameter count equal the
 /// node's own (else `Nack ModelMismatch`).
+///
+/// There is no user kind yet: a `User(id)` variant (tried for issue 15, encoded as a postcard
+/// enum payload or as a `u16` code) made the node's Measurement decoding ≈ 470 instructions
+/// longer on the Cortex-M4F (`harness measure-firmware`: `frame_decode_measurement` 4,106 →
+/// 4,576), which broke the drag node's command-latency target (10,200 > 10,000), so it was
+/// withdrawn until the decoder is restructured.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ModelKind {
     /// Double integrator with quadratic drag (thesis 4.1), `m = 3`, `p = 1`.
     Drag3d,
     /// Wing rock (thesis 4.5), `m = 1`, `p = 4`.
     WingRock,
-    /// A user's model, named by an id the user chooses (`docs/your-own-system.md`); two
-    /// user models with the same id and dimensions are indistinguishable on the wire.
-    User(u16),
 }
 
 /// Version and capability exchange; the host sends it first, the node answers with its own.
@@ -710,7 +713,7 @@ mod tests {
 
     /// `docs/wire-format.md`, "Raising the caps": at the caps `m = MAX_OUTPUTS`,
     /// `p = MAX_PARAMS`, with every integer at its longest varint, a PlanSegment is
-    /// `43 + 96 m` bytes and a ConfigReport `62 + 28 m + 16 p`, and every message fits
+    /// `43 + 96 m` bytes and a ConfigReport `59 + 28 m + 16 p`, and every message fits
     /// [`MAX_MESSAGE`].
     #[test]
     fn every_message_at_the_caps_fits_and_the_documented_sizes_hold() {
@@ -720,7 +723,7 @@ mod tests {
         let seg = segment();
         assert_eq!(encoded_len(&seg), 43 + 96 * m);
         let report = Message::ConfigReport(ConfigReport {
-            model: ModelKind::User(u16::MAX),
+            model: ModelKind::WingRock,
             outputs: u8::MAX,
             params: u8::MAX,
             segment_capacity: u8::MAX,
@@ -747,7 +750,7 @@ mod tests {
             theta_hi: pars(),
             smid_updates: u32::MAX,
         });
-        assert_eq!(encoded_len(&report), 62 + 28 * m + 16 * p);
+        assert_eq!(encoded_len(&report), 59 + 28 * m + 16 * p);
         let update = Message::ModelUpdate(ModelUpdate {
             plan: u16::MAX,
             theta_lo: pars(),
@@ -756,7 +759,7 @@ mod tests {
             omega0: outs(),
         });
         let hello = Message::Hello(Hello {
-            model: ModelKind::User(u16::MAX),
+            model: ModelKind::WingRock,
             outputs: u8::MAX,
             params: u8::MAX,
             segment_capacity: u8::MAX,
@@ -765,41 +768,6 @@ mod tests {
         for msg in [seg, report, update, hello] {
             assert!(encoded_len(&msg) <= MAX_MESSAGE, "{msg:?}");
         }
-    }
-
-    #[test]
-    fn a_user_model_kind_round_trips_with_its_id() {
-        for kind in [
-            ModelKind::Drag3d,
-            ModelKind::WingRock,
-            ModelKind::User(0),
-            ModelKind::User(4242),
-        ] {
-            let msg = Message::Hello(Hello {
-                model: kind,
-                outputs: 1,
-                params: 2,
-                segment_capacity: 0,
-                control_period_us: 1000,
-            });
-            let mut out = [0u8; MAX_FRAME];
-            let len = encode_frame(3, &msg, &mut out).unwrap();
-            let mut rx = FrameReceiver::<MAX_FRAME>::new();
-            let mut got = None;
-            rx.feed(&out[..len], |r| got = Some(r));
-            assert_eq!(got.unwrap().unwrap().message, msg);
-        }
-        // The shipped kinds keep their one-byte encodings (tags 0 and 1); a user kind is
-        // tag 2 followed by its id as a varint.
-        let mut buf = [0u8; 8];
-        assert_eq!(
-            postcard::to_slice(&ModelKind::WingRock, &mut buf).unwrap(),
-            &[1]
-        );
-        assert_eq!(
-            postcard::to_slice(&ModelKind::User(300), &mut buf).unwrap(),
-            &[2, 0xac, 0x02]
-        );
     }
 
     #[test]

@@ -728,39 +728,3 @@ fn plan_segments_on_the_bus_do_not_hold_back_identification() {
         ep.node().smid_updates()
     );
 }
-
-/// Issue 15: a node built for a user's model (here the drag dynamics under a user id)
-/// announces that id, takes a host Hello with its id and dimensions, and refuses one with
-/// another id, a shipped kind or other dimensions.
-#[test]
-fn a_user_model_node_takes_only_a_hello_with_its_own_id_and_dimensions() {
-    let cfg = NodeConfig {
-        kind: ModelKind::User(7),
-        ..firmware_core::presets::drag3d_adtmpc(0.0).unwrap()
-    };
-    let mut n: DragNode = Node::new(cfg, Drag3d::new(Vector3::new(0.0, 0.0, -9.8))).unwrap();
-    let hello = |model: ModelKind, outputs: u8, params: u8| {
-        Message::Hello(Hello {
-            model,
-            outputs,
-            params,
-            segment_capacity: 0,
-            control_period_us: 2000,
-        })
-    };
-    let out = send(&mut n, 1, hello(ModelKind::User(7), 3, 1));
-    assert!(matches!(&out[0], Message::Hello(h) if h.model == ModelKind::User(7)));
-    assert_eq!(nack_reason(&out), None);
-    for (seq, wrong) in [
-        hello(ModelKind::User(8), 3, 1),
-        hello(ModelKind::Drag3d, 3, 1),
-        hello(ModelKind::User(7), 3, 2),
-        hello(ModelKind::User(7), 1, 1),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let out = send(&mut n, 2 + seq as u16, wrong);
-        assert_eq!(nack_reason(&out), Some(NackReason::ModelMismatch));
-    }
-}
