@@ -543,20 +543,8 @@ pub fn wing_rock_plan_flight(
     seed: u64,
 ) -> Result<(Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig), String> {
     let sc = problem.spec();
-    let alpha = host_planner::trajectory::PiecewiseLinearAlpha::new(
-        plan.t.clone(),
-        plan.outputs[0]
-            .alpha
-            .iter()
-            .map(|a| Vector1::new(*a))
-            .collect(),
-    )?;
-    let theta = ParamBox::new(Vector4::from(sc.theta_lo), Vector4::from(sc.theta_hi))
-        .map_err(|e| e.to_string())?;
-    let unc =
-        Uncertainty::new(theta, Vector1::new(sc.disturbance_bound)).map_err(|e| e.to_string())?;
-    let gains = SlidingGains::new(Vector1::new(sc.lambda), Vector1::new(sc.eta))
-        .map_err(|e| e.to_string())?;
+    let alpha = plan.bandwidth_profile::<1>()?;
+    let (unc, gains) = (sc.uncertainty()?, sc.gains()?);
     let mut cfg = wing_rock_timing(sc.t_final);
     cfg.control_dt = sc.certify_dt;
     let reference = problem.reference().clone();
@@ -576,12 +564,11 @@ pub fn wing_rock_plan_flight(
         gains,
         reference: Box::new(reference),
         alpha: Box::new(alpha),
-        alpha_limits: BandwidthLimits::new(sc.alpha_lo, sc.alpha_hi, sc.alpha_rate_max)
-            .map_err(|e| e.to_string())?,
+        alpha_limits: sc.limits()?,
         disturbance: Disturbance::new(kind, Vector1::new(sc.disturbance_bound), sc.t_final, seed),
         sensor: AccelSensor::new(Vector1::new(0.0), NoiseMode::Uniform, seed),
         x0,
-        tube0: (Vector1::new(sc.phi0), Vector1::new(sc.omega0)),
+        tube0: sc.tube0(),
     };
     Ok((scenario, cfg))
 }

@@ -146,4 +146,22 @@ impl Plan {
             .flat_map(|o| o.omega.iter().chain(&o.omega_max))
             .fold(0.0, |a, b| a.max(*b))
     }
+    /// The plan's `α(t)` as a profile to fly (linear between knots, as the node
+    /// interpolates a streamed plan): for the closed-loop runner, with `M` the plan's
+    /// output count.
+    pub fn bandwidth_profile<const M: usize>(
+        &self,
+    ) -> Result<crate::trajectory::PiecewiseLinearAlpha<M>, String> {
+        if self.outputs.len() != M || self.outputs.iter().any(|o| o.alpha.len() != self.t.len()) {
+            return Err(format!(
+                "the plan has {} outputs with {} knots; asked for {M}",
+                self.outputs.len(),
+                self.t.len()
+            ));
+        }
+        let alpha = (0..self.t.len())
+            .map(|k| nalgebra::SVector::from_fn(|i, _| self.outputs[i].alpha[k]))
+            .collect();
+        crate::trajectory::PiecewiseLinearAlpha::new(self.t.clone(), alpha)
+    }
 }

@@ -169,7 +169,6 @@ fn a_user_pendulum_gets_a_certified_bandwidth_plan_and_flies_inside_its_tube() {
     use host_planner::plan::PlanStatus;
     use host_planner::problems::bandwidth::{BandwidthProblem, BandwidthSpec};
     use host_planner::scp::ScpSettings;
-    use host_planner::trajectory::PiecewiseLinearAlpha;
     let spec = BandwidthSpec {
         theta_lo: [8.0, 0.1],
         theta_hi: [12.0, 0.5],
@@ -207,17 +206,12 @@ fn a_user_pendulum_gets_a_certified_bandwidth_plan_and_flies_inside_its_tube() {
         .unwrap();
     assert!(at_lo.omega_max.iter().any(|o| o.x > spec.omega_max));
     let (mut sc, mut cfg) = scenario();
-    sc.alpha = Box::new(
-        PiecewiseLinearAlpha::new(
-            plan.t.clone(),
-            plan.outputs[0]
-                .alpha
-                .iter()
-                .map(|a| Vector1::new(*a))
-                .collect(),
-        )
-        .unwrap(),
-    );
+    // The closed loop gets the values the plan used, from the spec and the plan.
+    sc.uncertainty = spec.uncertainty().unwrap();
+    sc.gains = spec.gains().unwrap();
+    sc.tube0 = spec.tube0();
+    sc.alpha_limits = spec.limits().unwrap();
+    sc.alpha = Box::new(plan.bandwidth_profile::<1>().unwrap());
     cfg.smid_sample_every = 0;
     cfg.adapt_controller = false;
     let s = run::<f32, 1, 2, _, _>(sc, &cfg, |_| {});

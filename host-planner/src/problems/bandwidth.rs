@@ -30,6 +30,7 @@ use crate::subproblem::{SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::Trajectory;
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{nominal_drift, Model, ParamBox, Uncertainty};
+use firmware_core::tube::BandwidthLimits;
 use nalgebra::{SVector, Vector1};
 
 /// The subproblem's index of `α_k`. Its variables are knot-major (`α_k, Φ_k, Ω_k` together:
@@ -85,6 +86,28 @@ pub struct BandwidthSpec<const P: usize> {
 }
 
 impl<const P: usize> BandwidthSpec<P> {
+    /// The box and disturbance bound as the firmware's [`Uncertainty`] (for the closed
+    /// loop and the node: the same values the plan used).
+    pub fn uncertainty(&self) -> Result<Uncertainty<f64, 1, P>, String> {
+        let theta = ParamBox::new(SVector::from(self.theta_lo), SVector::from(self.theta_hi))
+            .map_err(|e| e.to_string())?;
+        Uncertainty::new(theta, Vector1::new(self.disturbance_bound)).map_err(|e| e.to_string())
+    }
+    /// `λ`, `η` as the firmware's [`SlidingGains`].
+    pub fn gains(&self) -> Result<SlidingGains<f64, 1>, String> {
+        SlidingGains::new(Vector1::new(self.lambda), Vector1::new(self.eta))
+            .map_err(|e| e.to_string())
+    }
+    /// The initial tube `(Φ0, Ω0)`.
+    pub fn tube0(&self) -> (Vector1<f64>, Vector1<f64>) {
+        (Vector1::new(self.phi0), Vector1::new(self.omega0))
+    }
+    /// The bandwidth limits `[α_lo, α_hi]`, `v_max` as the firmware's [`BandwidthLimits`].
+    pub fn limits(&self) -> Result<BandwidthLimits<f64>, String> {
+        BandwidthLimits::new(self.alpha_lo, self.alpha_hi, self.alpha_rate_max)
+            .map_err(|e| e.to_string())
+    }
+
     /// Checks every value is finite and in range (the scenario loader's rules for the
     /// wing-rock table); the error names the field.
     pub fn validate(&self) -> Result<(), String> {
@@ -153,12 +176,7 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
     pub fn with_model(model: Mo, spec: &BandwidthSpec<P>, reference: R) -> Result<Self, String> {
         spec.validate()?;
         let sc = spec;
-        let theta = ParamBox::new(SVector::from(sc.theta_lo), SVector::from(sc.theta_hi))
-            .map_err(|e| e.to_string())?;
-        let unc = Uncertainty::new(theta, Vector1::new(sc.disturbance_bound))
-            .map_err(|e| e.to_string())?;
-        let gains = SlidingGains::new(Vector1::new(sc.lambda), Vector1::new(sc.eta))
-            .map_err(|e| e.to_string())?;
+        let (unc, gains) = (sc.uncertainty()?, sc.gains()?);
         let n = (sc.t_final / sc.dt).round().max(1.0) as usize;
         let t: Vec<f64> = (0..=n)
             .map(|k| (k as f64 * sc.dt).min(sc.t_final))
