@@ -19,9 +19,18 @@
 //! - The panic handler executes `udf` (a fault). No panic is reachable: the release ELF
 //!   contains no `core::panicking` code (checked by `harness measure-firmware`).
 //!
+//! - [`node_image!`]: a whole node image in one line, for the shipped nodes and a user's own
+//!   model (`docs/your-own-system.md`, step 7).
+//!
 //! The accelerometer noise bound `N` is compiled in from the environment variable
 //! `DTMPC_NOISE` (default 0; the harness sets it when it builds the image).
 #![no_std]
+
+// For [`node_image!`]: a user's image needs no version matching with these.
+#[doc(hidden)]
+pub use cortex_m;
+pub use cortex_m_rt;
+pub use firmware_core;
 
 use core::panic::PanicInfo;
 use firmware_core::model::Model;
@@ -236,6 +245,48 @@ pub fn serve<
         uart.write(u8::from(report.is_some()) | (u8::from(busy) << 1));
         uart.write(0xFF);
     }
+}
+
+/// Defines a node image's entry point (`#![no_std]`, `#![no_main]` binary): paints the
+/// stack, starts the cycle counter, builds the node with `$node` (an expression of type
+/// `Result<Node<…>, E>`), keeps its endpoint of type `$endpoint` (an
+/// `Endpoint<T, Model, M, P, W, S, N>`) in a static, so its size counts as static RAM, not
+/// stack, and [`serve`]s it on UART0. A node that cannot be built (a bad configuration)
+/// faults at boot (`udf`): the harness sees an image that never answers.
+///
+/// ```ignore
+/// #![no_std]
+/// #![no_main]
+/// use dtmpc_firmware::firmware_core::{node::{Endpoint, Node}, protocol::MAX_FRAME};
+/// dtmpc_firmware::node_image!(
+///     Endpoint<f32, my_model::Pendulum, 1, 2, 32, 8, MAX_FRAME>,
+///     my_model::node_config::<f32>(dtmpc_firmware::noise_bound())
+///         .and_then(|cfg| Node::new(cfg, my_model::Pendulum))
+/// );
+/// ```
+///
+/// The image must be linked with flip-link (see [`flip_link_layout`]): copy
+/// `firmware/.cargo/config.toml`.
+#[macro_export]
+macro_rules! node_image {
+    ($endpoint:ty, $node:expr) => {
+        #[$crate::cortex_m_rt::entry]
+        fn main() -> ! {
+            $crate::paint_stack();
+            if let Some(mut cp) = $crate::cortex_m::Peripherals::take() {
+                $crate::start_cycle_counter(&mut cp.SYST);
+            }
+            // SAFETY: UART0 is used by nothing else in a node image.
+            let uart = unsafe { $crate::Uart::new($crate::UART0) };
+            let endpoint = ($node).ok().and_then(|node| {
+                $crate::cortex_m::singleton!(: $endpoint = $crate::firmware_core::node::Endpoint::new(node))
+            });
+            match endpoint {
+                Some(ep) => $crate::serve(ep, &uart),
+                None => $crate::cortex_m::asm::udf(),
+            }
+        }
+    };
 }
 
 #[panic_handler]

@@ -3,12 +3,16 @@
 //! ADTMPC wing rock (Problem 10: the bandwidth re-optimised with the identified box).
 
 use crate::hil::{HostPlan, Mission, ReplanJob};
+use firmware_core::model::Model;
+use firmware_core::models::WingRock;
 use firmware_core::protocol::ModelKind;
 use host_planner::plan::Plan;
+use host_planner::problems::bandwidth::{BandwidthProblem, BandwidthSpec};
 use host_planner::problems::collision::{adaptive_replan, minimum_time, MinimumTimePlan};
 use host_planner::problems::wing_rock::WingRockProblem;
 use host_planner::scenario::{CollisionScenario, Obstacle, WingRockScenario};
 use host_planner::scp::ScpSettings;
+use host_planner::trajectory::{MinJerkSteps, Trajectory};
 use nalgebra::SVector;
 
 fn usable(p: &Plan) -> bool {
@@ -303,10 +307,16 @@ impl Mission<3> for CollisionMission {
     }
 }
 
-/// ADTMPC wing rock: Problem 7 with the prior box, then Problem 10 with each identified
-/// box, keeping the flown bandwidth up to the switch knot ([`WingRockProblem::fix_prefix`]).
-pub struct WingRockMission {
-    sc: WingRockScenario,
+/// ADTMPC with a planned bandwidth, for any one-output model (thesis Problems 7 and 10,
+/// [`BandwidthProblem`]): the first plan with the prior box, then a re-plan with each
+/// identified box, keeping the flown bandwidth up to the switch knot
+/// ([`BandwidthProblem::fix_prefix`]). Wing rock is [`WingRockMission`]; a user's model
+/// gets the same mission from [`BandwidthMission::with_model`].
+pub struct BandwidthMission<Mo, R, const P: usize> {
+    kind: ModelKind,
+    model: Mo,
+    spec: BandwidthSpec<P>,
+    reference: R,
     settings: ScpSettings,
     current: Option<Plan>,
     /// A candidate and the mission time from which it would be flown.
@@ -314,18 +324,49 @@ pub struct WingRockMission {
     flown: Vec<FlownPlan>,
 }
 
+/// ADTMPC wing rock (Tables 4.3 and 4.4): [`BandwidthMission`] of the wing-rock model.
+pub type WingRockMission = BandwidthMission<WingRock, MinJerkSteps<1>, 4>;
+
 impl WingRockMission {
     /// A mission for a wing-rock scenario.
-    pub fn new(sc: &WingRockScenario, settings: ScpSettings) -> Self {
-        // Planned with the box sent to the node (f32, rounded outward).
-        let (lo, hi) = outward(&sc.theta_lo, &sc.theta_hi);
-        let mut sc = sc.clone();
-        for j in 0..4 {
-            sc.theta_lo[j] = lo.get(j).map_or(sc.theta_lo[j], |v| f64::from(*v));
-            sc.theta_hi[j] = hi.get(j).map_or(sc.theta_hi[j], |v| f64::from(*v));
+    pub fn new(sc: &WingRockScenario, settings: ScpSettings) -> Result<Self, String> {
+        let problem = WingRockProblem::new(sc)?;
+        Ok(Self::with_model(
+            ModelKind::WingRock,
+            WingRock,
+            problem.spec(),
+            problem.reference().clone(),
+            settings,
+        ))
+    }
+}
+
+impl<Mo, R, const P: usize> BandwidthMission<Mo, R, P>
+where
+    Mo: Model<f64, 1, P> + Clone + Send + 'static,
+    R: Trajectory<1> + Clone + Send + 'static,
+{
+    /// A mission for `model` (announced as `kind`, which the node must run) along
+    /// `reference`, planned with `spec` and `settings`. The plans use `spec`'s box rounded
+    /// outward to `f32`, the box the node holds exactly.
+    pub fn with_model(
+        kind: ModelKind,
+        model: Mo,
+        spec: &BandwidthSpec<P>,
+        reference: R,
+        settings: ScpSettings,
+    ) -> Self {
+        let (lo, hi) = outward(&spec.theta_lo, &spec.theta_hi);
+        let mut spec = spec.clone();
+        for j in 0..P {
+            spec.theta_lo[j] = lo.get(j).map_or(spec.theta_lo[j], |v| f64::from(*v));
+            spec.theta_hi[j] = hi.get(j).map_or(spec.theta_hi[j], |v| f64::from(*v));
         }
         Self {
-            sc,
+            kind,
+            model,
+            spec,
+            reference,
             settings,
             current: None,
             candidate: None,
@@ -337,6 +378,10 @@ impl WingRockMission {
     pub fn flown_plans(&self) -> &[FlownPlan] {
         &self.flown
     }
+    /// The spec the plans use (its box rounded outward to `f32`).
+    pub fn spec(&self) -> &BandwidthSpec<P> {
+        &self.spec
+    }
     /// Mean `α` of a plan from knot `k` on.
     fn mean_alpha_from(p: &Plan, k: usize) -> f64 {
         let a = &p.outputs[0].alpha[k.min(p.t.len().saturating_sub(1))..];
@@ -344,19 +389,25 @@ impl WingRockMission {
     }
 }
 
-impl Mission<1> for WingRockMission {
+impl<Mo, R, const P: usize> Mission<1> for BandwidthMission<Mo, R, P>
+where
+    Mo: Model<f64, 1, P> + Clone + Send + 'static,
+    R: Trajectory<1> + Clone + Send + 'static,
+{
     /// The re-plan and the mission time from which it would be flown.
     type Candidate = (Plan, f64);
     fn kind(&self) -> ModelKind {
-        ModelKind::WingRock
+        self.kind
     }
     fn first_plan(&mut self) -> Result<HostPlan<1>, String> {
-        let plan = WingRockProblem::new(&self.sc)?.solve(&self.settings);
+        let problem =
+            BandwidthProblem::with_model(self.model.clone(), &self.spec, self.reference.clone())?;
+        let plan = problem.solve(&self.settings);
         if !usable(&plan) {
             return Err(format!("no certified first plan: {:?}", plan.status));
         }
         // The node's prior is the f32 box rounded outward; plan with that box.
-        let (lo, hi) = outward(&self.sc.theta_lo, &self.sc.theta_hi);
+        let (lo, hi) = outward(&self.spec.theta_lo, &self.spec.theta_hi);
         let hp = host_plan(&plan, 0, 0.0, &lo, &hi);
         self.candidate = Some((plan, 0.0));
         Ok(hp)
@@ -373,17 +424,18 @@ impl Mission<1> for WingRockMission {
         let Some(k) = cur.t.iter().position(|t| *t >= t_earliest) else {
             return Ok(None);
         };
-        if k + 2 >= cur.t.len() || theta_lo.len() != 4 || theta_hi.len() != 4 {
+        if k + 2 >= cur.t.len() || theta_lo.len() != P || theta_hi.len() != P {
             return Ok(None);
         }
-        let mut sc = self.sc.clone();
-        sc.theta_lo = std::array::from_fn(|j| f64::from(theta_lo[j]));
-        sc.theta_hi = std::array::from_fn(|j| f64::from(theta_hi[j]));
+        let mut spec = self.spec.clone();
+        spec.theta_lo = std::array::from_fn(|j| f64::from(theta_lo[j]));
+        spec.theta_hi = std::array::from_fn(|j| f64::from(theta_hi[j]));
         let (flown_alpha, t0, settings) =
             (cur.outputs[0].alpha[..=k].to_vec(), cur.t[k], self.settings);
         let (lo, hi) = (theta_lo.to_vec(), theta_hi.to_vec());
+        let (model, reference) = (self.model.clone(), self.reference.clone());
         Ok(Some(Box::new(move || {
-            let mut problem = WingRockProblem::new(&sc)?;
+            let mut problem = BandwidthProblem::with_model(model, &spec, reference)?;
             problem.fix_prefix(&flown_alpha);
             let plan = problem.solve(&settings);
             if !usable(&plan) {
@@ -415,10 +467,10 @@ impl Mission<1> for WingRockMission {
     fn describe_candidate(&self) -> String {
         match (&self.candidate, &self.current) {
             (Some((c, _)), Some(cur)) => format!(
-                "mean alpha {:.3} (was {:.3}), max Omega {:.3} deg",
+                "mean alpha {:.3} (was {:.3}), max Omega {:.3}",
                 Self::mean_alpha_from(c, 0),
                 Self::mean_alpha_from(cur, 0),
-                c.max_omega().to_degrees()
+                c.max_omega()
             ),
             _ => String::new(),
         }
@@ -688,7 +740,7 @@ pub fn wing_rock_hil(
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, String> {
-    let mut mission = WingRockMission::new(sc, ScpSettings::default());
+    let mut mission = WingRockMission::new(sc, ScpSettings::default())?;
     let summary = fly_wing_rock(&mut mission, sc, opts, site, log)?;
     Ok(MissionRun {
         summary,

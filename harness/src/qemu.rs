@@ -16,30 +16,42 @@ pub fn firmware_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware")
 }
 
-/// Builds a firmware binary (release, thumbv7em-none-eabihf) with the compiled-in noise
-/// bound `noise` and returns the ELF's path. Cargo does nothing when it is up to date.
+/// Builds a binary of the shipped firmware crate ([`firmware_dir`]): [`build_image_in`].
 pub fn build_image(bin: &str, noise: f64) -> Result<PathBuf, String> {
-    let dir = firmware_dir();
+    build_image_in(&firmware_dir(), bin, noise)
+}
+
+/// Builds binary `bin` of the firmware crate at `dir` (release, its own target, normally
+/// thumbv7em-none-eabihf from its `.cargo/config.toml`) with the compiled-in noise bound
+/// `noise` (`DTMPC_NOISE`) and returns the ELF's path. Cargo does nothing when it is up to
+/// date. An image not linked with flip-link is refused
+/// ([`crate::elf::Footprint::stack_below_statics`]).
+pub fn build_image_in(dir: &Path, bin: &str, noise: f64) -> Result<PathBuf, String> {
     let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
         .args(["build", "--release", "--quiet", "--bin", bin])
-        .current_dir(&dir)
+        .current_dir(dir)
         .env("DTMPC_NOISE", format!("{noise:?}"))
         .env_remove("RUSTFLAGS")
         .env_remove("CARGO_TARGET_DIR")
+        .env_remove("CARGO_BUILD_TARGET")
         .status()
         .map_err(|e| format!("cannot run cargo in {}: {e}", dir.display()))?;
     if !status.success() {
         return Err(format!(
-            "building the firmware image {bin} failed (needs `rustup target add thumbv7em-none-eabihf` and `cargo install flip-link`)"
+            "building the firmware image {bin} in {} failed (needs `rustup target add thumbv7em-none-eabihf` and `cargo install flip-link`)",
+            dir.display()
         ));
     }
     let elf = dir.join("target/thumbv7em-none-eabihf/release").join(bin);
     if !elf.exists() {
-        return Err(format!("no image at {}", elf.display()));
+        return Err(format!(
+            "no image at {} (the crate's `.cargo/config.toml` must set `target = \"thumbv7em-none-eabihf\"`)",
+            elf.display()
+        ));
     }
     if !crate::elf::footprint(&elf)?.stack_below_statics {
         return Err(format!(
-            "{}: not linked with flip-link (the stack sits above .data/.bss, so an overflow would overwrite the node's state unseen): `cargo install flip-link` and keep `linker = \"flip-link\"` in firmware/.cargo/config.toml",
+            "{}: not linked with flip-link (the stack sits above .data/.bss, so an overflow would overwrite the node's state unseen): `cargo install flip-link` and set `linker = \"flip-link\"` in the crate's .cargo/config.toml (as firmware/.cargo/config.toml does)",
             elf.display()
         ));
     }

@@ -232,7 +232,7 @@ fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_l
     };
     let delay = std::time::Duration::from_millis(600);
     let mut mission = SlowPlanner {
-        inner: WingRockMission::new(&sc, Default::default()),
+        inner: WingRockMission::new(&sc, Default::default()).unwrap(),
         delay,
     };
     let s = fly_wing_rock(&mut mission, &sc, &opts, NodeSite::InProcess, |l| {
