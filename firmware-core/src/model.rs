@@ -193,6 +193,18 @@ pub trait Model<T: Real, const M: usize, const P: usize> {
     fn input_matrix(&self, x: &OutputState<T, M>) -> SMatrix<T, M, M>;
     /// Solves `B̂(x) u = v`; `None` when `B̂(x)` is singular.
     fn solve_input(&self, x: &OutputState<T, M>, v: &SVector<T, M>) -> Option<SVector<T, M>>;
+    /// A sound element-wise bound of `|B̂(x)⁻¹|` over the same state box as
+    /// [`Model::regressor_magnitude_bound`], so that `|u| ≤ bound · |v|` for `B̂(x) u = v`.
+    /// Used only by planners with an actuator constraint (the command bound of
+    /// `host_planner::actuator`, SPEC §4); the default, `None`, says the model gives none,
+    /// and such a planner then refuses the constraint. Never called on the node.
+    fn input_inverse_bound(
+        &self,
+        _y_abs: &SVector<T, M>,
+        _ydot_abs: &SVector<T, M>,
+    ) -> Option<SMatrix<T, M, M>> {
+        None
+    }
 }
 
 /// Model-error bound `Δ_F(x) = |φ(x)| θ̃` (SPEC §1; the corrected form of §9.3, §9.4):

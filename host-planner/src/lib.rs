@@ -10,12 +10,14 @@
 //! | [`scenario`] | TOML scenario files, validated with errors naming file and key | — |
 //! | [`subproblem`] | the convex subproblem, assembled for Clarabel | §5 |
 //! | [`scp`] | sequential convex programming: the driver over a problem trait, settings, linearisations | §5 |
+//! | [`actuator`] | a sound bound of the controller's command over a tube, for any model | §4 |
 //! | [`certify`] | sound re-propagation of a plan's tube on a fine grid | §3, §4 |
 //! | [`problems`] | the problems: collision avoidance (Problems 6, 9, receding horizon) and wing rock (Problems 7, 10) | §5 |
 //! | [`plan`] | the plan, its status and certificate | §7 |
 //! | [`planning`] | the front door: plans any scenario file, whatever its problem | §5, §7 |
 #![deny(missing_docs)]
 
+pub mod actuator;
 pub mod certify;
 pub mod plan;
 pub mod planning;

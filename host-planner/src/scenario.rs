@@ -256,6 +256,10 @@ pub struct WingRockScenario {
     pub certify_dt: f64,
     /// Bandwidth weight `R` in `Σ R (α − α_lo)² Δt`.
     pub weight_alpha: f64,
+    /// Actuator limit `|u| ≤ u_max` on the whole command over the tube (rad/s²; absent:
+    /// none), [`crate::actuator`].
+    #[serde(default)]
+    pub u_max: Option<f64>,
     /// The roll reference: minimum-jerk moves (rest before, hold after).
     pub reference: Vec<RollMove>,
 }
@@ -460,6 +464,9 @@ impl WingRockScenario {
         positive("phi0", self.phi0)?;
         nonnegative("omega0", self.omega0)?;
         positive("omega_max", self.omega_max)?;
+        if let Some(u) = self.u_max {
+            positive("u_max", u)?;
+        }
         if self.omega0 > self.omega_max {
             return Err((
                 "omega0".into(),

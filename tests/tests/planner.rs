@@ -181,6 +181,11 @@ fn bad_scenarios_are_rejected_with_the_file_and_key() {
     bad("t1 = 0.5", "t1 = 3.0", "wing_rock.reference[0]");
     bad("speed = 3.0\nlambda = 2.0", "lambda = 2.0", "speed");
     bad(
+        "u_max = -1.0\nlambda = 2.0",
+        "lambda = 2.0",
+        "wing_rock.u_max",
+    );
+    bad(
         "omega_max = inf",
         "omega_max = 0.174533",
         "wing_rock.omega_max",

@@ -74,6 +74,7 @@ pub fn spec() -> BandwidthSpec<2> {
         dt: 0.05,
         certify_dt: 1e-3,
         weight_alpha: 0.1,
+        u_max: None,
     }
 }
 

@@ -73,6 +73,14 @@ impl<T: Real> Model<T, 1, 2> for Pendulum {
     fn solve_input(&self, _: &OutputState<T, 1>, v: &SVector<T, 1>) -> Option<SVector<T, 1>> {
         Some(v / T::lit(2.0))
     }
+    fn input_inverse_bound(
+        &self,
+        _: &SVector<T, 1>,
+        _: &SVector<T, 1>,
+    ) -> Option<SMatrix<T, 1, 1>> {
+        // B̂ = 2 everywhere (needed only for an actuator constraint in the planner).
+        Some(SMatrix::<T, 1, 1>::new(T::lit(0.5)))
+    }
 }
 
 /// The prior parameter box `[a1, a2]`.

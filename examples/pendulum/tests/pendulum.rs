@@ -187,3 +187,66 @@ fn the_pendulum_image_under_qemu_is_bit_identical_to_the_in_process_node() {
     assert!(a.periods >= 10_000, "{a:?}");
     assert!(a.bit_identical && a.same_plans, "{a:?}");
 }
+
+/// Guide step 5 with an actuator limit: `|u| ≤ u_max` on the whole command over the tube
+/// (`BandwidthSpec::u_max`, the bound of `host_planner::actuator`). Below the unconstrained
+/// plan's command bound the limit binds: the plan is certified with a non-negative
+/// actuator margin and costs more, and the closed loop flown with it (prior box, no SMID)
+/// never commands more than `u_max`. A limit far below is infeasible, and says so.
+#[test]
+fn an_actuator_limit_binds_and_the_flown_commands_respect_it() {
+    let plan_with = |u_max: Option<f64>| {
+        let mut spec = spec();
+        spec.u_max = u_max;
+        BandwidthProblem::with_model(Pendulum, &spec, swings())
+            .unwrap()
+            .solve(&ScpSettings::default())
+    };
+    let actuator_margin = |p: &host_planner::plan::Plan| {
+        p.certificate
+            .margins
+            .iter()
+            .find(|(n, _)| n == "actuator")
+            .map(|(_, m)| *m)
+    };
+    // The unconstrained plan's command bound (a limit that cannot bind reports it).
+    let free = plan_with(Some(1e6));
+    let unconstrained = 1e6 - actuator_margin(&free).unwrap();
+    // A limit that cannot bind moves the cost only within the SCP's stop tolerance (its
+    // rows change the subproblems' interior-point path, not their solution).
+    let none = plan_with(None);
+    let tol = ScpSettings::default().cost_tol;
+    assert!(
+        (none.cost - free.cost).abs() <= tol * none.cost,
+        "{} vs {}",
+        none.cost,
+        free.cost
+    );
+    let u_max = 0.97 * unconstrained;
+    let plan = plan_with(Some(u_max));
+    eprintln!(
+        "unconstrained command bound {unconstrained:.3} (cost {:.4}); u_max {u_max:.3}: {:?}, cost {:.4}, margins {:?}",
+        free.cost, plan.status, plan.cost, plan.certificate.margins
+    );
+    assert_eq!(plan.status, PlanStatus::Solved);
+    assert!(plan.certificate.certified, "{:?}", plan.certificate);
+    assert!(actuator_margin(&plan).unwrap() >= 0.0);
+    assert!(plan.cost > free.cost);
+    let (mut sc, mut cfg) = scenario();
+    sc.uncertainty = spec().uncertainty().unwrap();
+    sc.alpha = Box::new(plan.bandwidth_profile::<1>().unwrap());
+    cfg.smid_sample_every = 0;
+    cfg.adapt_controller = false;
+    cfg.log_every = 1;
+    let mut largest = 0.0f64;
+    let s = run::<f32, 1, 2, _, _>(sc, &cfg, |row| largest = largest.max(row.u.x.abs()));
+    eprintln!("largest flown |u| {largest:.3} <= u_max {u_max:.3}");
+    assert_eq!(s.violations, 0, "first at {:?}", s.first_violation_t);
+    assert!(largest > 0.0 && largest <= u_max, "{largest} > {u_max}");
+    let hopeless = plan_with(Some(0.5 * unconstrained));
+    match &hopeless.status {
+        PlanStatus::Infeasible { binding } => assert!(binding.contains("u_max"), "{binding}"),
+        other => panic!("{other:?}"),
+    }
+    assert!(!hopeless.certificate.certified);
+}

@@ -81,4 +81,12 @@ impl<T: Real> Model<T, OUTPUTS, PARAMS> for Drag3d<T> {
     fn solve_input(&self, _x: &OutputState<T, 3>, v: &SVector<T, 3>) -> Option<SVector<T, 3>> {
         Some(*v)
     }
+    /// `B̂ = I`, so `|B̂⁻¹| = I` everywhere.
+    fn input_inverse_bound(
+        &self,
+        _y_abs: &SVector<T, 3>,
+        _ydot_abs: &SVector<T, 3>,
+    ) -> Option<SMatrix<T, 3, 3>> {
+        Some(SMatrix::identity())
+    }
 }

@@ -66,4 +66,12 @@ impl<T: Real> Model<T, OUTPUTS, PARAMS> for WingRock {
     fn solve_input(&self, _x: &OutputState<T, 1>, v: &SVector<T, 1>) -> Option<SVector<T, 1>> {
         Some(*v)
     }
+    /// `B̂ = I`, so `|B̂⁻¹| = I` everywhere.
+    fn input_inverse_bound(
+        &self,
+        _y_abs: &SVector<T, 1>,
+        _ydot_abs: &SVector<T, 1>,
+    ) -> Option<SMatrix<T, 1, 1>> {
+        Some(SMatrix::identity())
+    }
 }

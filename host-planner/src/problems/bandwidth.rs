@@ -23,6 +23,7 @@
 //! within the cost tolerance: that price is a first-order estimate of what the next solve
 //! would change, so the solve is saved.
 
+use crate::actuator::command_bound;
 use crate::certify::{certify_tube, forcing_over, CertifiedTube};
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
 use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
@@ -30,6 +31,7 @@ use crate::subproblem::{SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::Trajectory;
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{nominal_drift, Model, ParamBox, Uncertainty};
+use firmware_core::reference::ReferenceBounds;
 use firmware_core::tube::BandwidthLimits;
 use nalgebra::{SVector, Vector1};
 
@@ -83,6 +85,10 @@ pub struct BandwidthSpec<const P: usize> {
     pub certify_dt: f64,
     /// Bandwidth weight `R` in `Σ R (α − α_lo)² Δt`.
     pub weight_alpha: f64,
+    /// Actuator limit: `|u| ≤ u_max` for the whole command over the tube
+    /// ([`crate::actuator::command_bound`]; `None`: no limit). Needs the model's
+    /// [`Model::input_inverse_bound`].
+    pub u_max: Option<f64>,
 }
 
 impl<const P: usize> BandwidthSpec<P> {
@@ -149,6 +155,11 @@ impl<const P: usize> BandwidthSpec<P> {
                 self.alpha0
             ));
         }
+        if let Some(u) = self.u_max {
+            if !(u.is_finite() && u > 0.0) {
+                return Err(format!("u_max must be a positive number, not {u}"));
+            }
+        }
         if self.certify_dt > self.dt || self.dt > self.t_final {
             return Err("the steps must satisfy certify_dt <= dt <= t_final".into());
         }
@@ -165,6 +176,8 @@ pub struct BandwidthProblem<Mo, R, const P: usize> {
     gains: SlidingGains<f64, 1>,
     t: Vec<f64>,
     w: Vec<f64>,
+    /// The reference's bounds over each plan interval.
+    interval_bounds: Vec<ReferenceBounds<f64, 1>>,
     prefix: Vec<f64>,
 }
 
@@ -189,7 +202,19 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
                     .ok_or("forcing bound failed")
             })
             .collect::<Result<Vec<f64>, _>>()?;
-        Ok(Self {
+        let interval_bounds = t
+            .windows(2)
+            .map(|p| {
+                ReferenceBounds::over_step(
+                    &reference.sample(p[0]),
+                    &reference.sample(p[1]),
+                    p[1] - p[0],
+                    &reference.jerk_bound(),
+                )
+                .map_err(|e| e.to_string())
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let problem = Self {
             model,
             sc: sc.clone(),
             reference,
@@ -197,8 +222,13 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
             gains,
             t,
             w,
+            interval_bounds,
             prefix: vec![sc.alpha0],
-        })
+        };
+        if sc.u_max.is_some() && problem.command_bound_at(0, 1.0, 0.0, 1.0).is_none() {
+            return Err("u_max: the model gives no bound of |B̂(x)⁻¹| (Model::input_inverse_bound), which an actuator constraint needs".into());
+        }
+        Ok(problem)
     }
 
     /// Fixes `α` on the first `alpha.len()` knots (at least `α0`): the ADTMPC re-plan of a
@@ -257,6 +287,32 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
         )
     }
 
+    /// The reference's bounds near knot `j`: over the plan intervals that meet there.
+    fn knot_bounds(&self, j: usize) -> ReferenceBounds<f64, 1> {
+        let n = self.interval_bounds.len();
+        let a = &self.interval_bounds[j.min(n - 1)];
+        let b = &self.interval_bounds[j.saturating_sub(1).min(n - 1)];
+        ReferenceBounds {
+            y_abs: a.y_abs.sup(&b.y_abs),
+            ydot_abs: a.ydot_abs.sup(&b.ydot_abs),
+            yddot_abs: a.yddot_abs.sup(&b.yddot_abs),
+            yddot_change: a.yddot_change.sup(&b.yddot_change),
+        }
+    }
+
+    /// [`command_bound`] near knot `j` for a tube `Φ`, `Ω` and bandwidth `α` there.
+    fn command_bound_at(&self, j: usize, phi: f64, omega: f64, alpha: f64) -> Option<f64> {
+        let v = |x: f64| Vector1::new(x);
+        command_bound(
+            &self.model,
+            &self.unc,
+            &self.gains,
+            &self.knot_bounds(j),
+            (&v(phi), &v(omega), &v(alpha)),
+        )
+        .map(|u| u.x)
+    }
+
     /// Exact (plan-grid) propagation of `(Φ, Ω)` for bandwidth knots `alpha`.
     fn propagate(&self, alpha: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let dt = self.sc.dt;
@@ -310,14 +366,16 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
             .sum()
     }
 
-    /// One convex subproblem about `(alpha, phi)` with trust radius `rho` and `Ω ≤ omega_cap`,
-    /// with the row index ([`Subproblem::inequalities`]) of each knot's `Ω_k ≤ omega_cap`.
+    /// One convex subproblem about `(alpha, phi, omega)` with trust radius `rho`,
+    /// `Ω ≤ omega_cap` and, with an actuator limit, the command bound at every knot
+    /// linearised about the iterate `≤ u_cap`; with the row index
+    /// ([`Subproblem::inequalities`]) of each knot's `Ω_k ≤ omega_cap`.
     fn subproblem(
         &self,
-        alpha: &[f64],
-        phi: &[f64],
+        (alpha, phi, omega): (&[f64], &[f64], &[f64]),
         rho: f64,
         omega_cap: f64,
+        u_cap: Option<f64>,
     ) -> (Subproblem, Vec<usize>) {
         let n1 = alpha.len();
         let (ia, ip, io) = (alpha_var, phi_var, omega_var);
@@ -354,6 +412,26 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
             }
             for j in [k, k + 1] {
                 sp.at_most(vec![(io(k + 1), -1.0), (io(k), el), (ip(j), gl)], 0.0);
+            }
+        }
+        if let Some(cap) = u_cap {
+            for j in 0..n1 {
+                // g(Φ, Ω, α) ≤ cap, linearised about the iterate (forward differences; g
+                // is bilinear in α and Φ, and monotone in every argument).
+                let g = |p: f64, o: f64, a: f64| self.command_bound_at(j, p, o, a);
+                let (p, o, a) = (phi[j], omega[j], alpha[j]);
+                let Some(g0) = g(p, o, a) else { continue };
+                let slope = |moved: Option<f64>, x: f64| {
+                    moved.map_or(0.0, |m| (m - g0) / (1e-6 * (1.0 + x.abs())))
+                };
+                let h = |x: f64| 1e-6 * (1.0 + x.abs());
+                let gp = slope(g(p + h(p), o, a), p);
+                let go = slope(g(p, o + h(o), a), o);
+                let ga = slope(g(p, o, a + h(a)), a);
+                sp.at_most(
+                    vec![(ip(j), gp), (io(j), go), (ia(j), ga)],
+                    cap - g0 + gp * p + go * o + ga * a,
+                );
             }
         }
         (sp, cap_rows)
@@ -409,6 +487,7 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
         let mut run = BandwidthRun {
             problem: self,
             margin: 0.0,
+            actuator_margin: 0.0,
             cache: SolverCache::default(),
         };
         let out = scp::solve(&mut run, self.initial_guess(), settings);
@@ -433,17 +512,17 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
         &self,
         alpha: &mut Vec<f64>,
         iterations: &mut usize,
-        cap: f64,
+        (cap, u_cap): (f64, Option<f64>),
         settings: &ScpSettings,
         cache: &mut SolverCache,
     ) -> Result<bool, PlanStatus> {
         let sc = &self.sc;
         let radius = settings.bandwidth_trust_region * (sc.alpha_hi - sc.alpha_lo);
         let mut rho = radius;
-        let (mut phi, _) = self.propagate(alpha);
+        let (mut phi, mut omega) = self.propagate(alpha);
         while *iterations < settings.max_iterations {
             *iterations += 1;
-            let (sp, cap_rows) = self.subproblem(alpha, &phi, rho, cap);
+            let (sp, cap_rows) = self.subproblem((alpha, &phi, &omega), rho, cap, u_cap);
             let sol = match sp.solve_reusing(settings.solver_tolerance, cache) {
                 Ok(s) => s,
                 Err(SolveFailure::Infeasible) if rho < sc.alpha_hi - sc.alpha_lo => {
@@ -451,12 +530,17 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
                     continue;
                 }
                 Err(SolveFailure::Infeasible) => {
-                    return Err(PlanStatus::Infeasible {
-                        binding: format!(
-                            "omega_max: Omega <= {cap:.6} rad is unreachable within alpha <= {}",
+                    let binding = match u_cap {
+                        None => format!(
+                            "omega_max: Omega <= {cap:.6} is unreachable within alpha <= {}",
                             sc.alpha_hi
                         ),
-                    });
+                        Some(u) => format!(
+                            "omega_max and u_max: Omega <= {cap:.6} within alpha <= {} and the command bound <= {u:.6} do not hold together (linearised about the iterate)",
+                            sc.alpha_hi
+                        ),
+                    };
+                    return Err(PlanStatus::Infeasible { binding });
                 }
                 Err(e) => {
                     return Err(PlanStatus::SolverError {
@@ -486,6 +570,7 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
                 let searched = self.longest_feasible_step(alpha, &new_alpha, limit);
                 match searched {
                     Some((cand, cp)) => {
+                        omega = self.propagate(&cand).1;
                         *alpha = cand;
                         phi = cp;
                     }
@@ -515,6 +600,7 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
                 .sum();
             *alpha = new_alpha;
             phi = new_phi;
+            omega = new_omega;
             let tolerance = (settings.cost_tol * self.cost(alpha)).max(settings.solver_tolerance);
             // A cost change within the solver's absolute gap is no change: it decides
             // when the optimal cost is 0 (α at α_lo throughout, e.g. a small box).
@@ -550,6 +636,20 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
                 ("alpha_range".into(), in_range),
             ],
         };
+        if let Some(u_max) = sc.u_max {
+            // Over every plan interval: the reference's bounds there, the tube's largest
+            // values on its fine points and the larger bandwidth knot (α is linear between).
+            let mut worst_u = 0.0f64;
+            for (k, bounds) in self.interval_bounds.iter().enumerate() {
+                let (pm, om) = tube.row_maxima(k)?;
+                let a = Vector1::new(alpha[k].max(alpha[k + 1]));
+                let u = command_bound(&self.model, &self.unc, &self.gains, bounds, (&pm, &om, &a))?;
+                worst_u = worst_u.max(u.x);
+            }
+            certificate
+                .margins
+                .push(("actuator".into(), u_max - worst_u));
+        }
         certificate.certified = certificate.margins.iter().all(|(_, m)| *m >= 0.0);
         Some((tube, certificate))
     }
@@ -619,6 +719,8 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
 struct BandwidthRun<'a, Mo, R, const P: usize> {
     problem: &'a BandwidthProblem<Mo, R, P>,
     margin: f64,
+    /// The relative margin taken off `u_max` by failed certifications.
+    actuator_margin: f64,
     cache: SolverCache,
 }
 
@@ -634,9 +736,11 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> ScpProblem
         iterations: &mut usize,
         settings: &ScpSettings,
     ) -> Result<bool, PlanStatus> {
-        let cap = self.problem.sc.omega_max * (1.0 - self.margin);
+        let sc = &self.problem.sc;
+        let cap = sc.omega_max * (1.0 - self.margin);
+        let u_cap = sc.u_max.map(|u| u * (1.0 - self.actuator_margin));
         self.problem
-            .descend(alpha, iterations, cap, settings, &mut self.cache)
+            .descend(alpha, iterations, (cap, u_cap), settings, &mut self.cache)
     }
 
     fn certify(&self, alpha: &Vec<f64>) -> Option<Self::Certified> {
@@ -651,10 +755,30 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> ScpProblem
         Err((name, -by))
     }
 
-    /// Lowers the cap on `Ω` by 1.5× the worst excess (relative to `Ω_max`).
+    /// Lowers the cap on `Ω`, and the one on the command, by 1.5× its excess (relative to
+    /// `Ω_max`, `u_max`) where the certificate failed.
     fn tighten(&mut self, (_, certificate): &Self::Certified) -> bool {
-        let by = certificate.binding().map_or(0.0, |(_, m)| *m);
-        self.margin += 1.5 * (-by).max(0.0) / self.problem.sc.omega_max + 1e-4;
+        let excess = |name: &str| {
+            certificate
+                .margins
+                .iter()
+                .find(|(n, _)| n == name)
+                .map_or(0.0, |(_, m)| (-m).max(0.0))
+        };
+        let sc = &self.problem.sc;
+        let (omega, actuator) = (excess("omega_max"), excess("actuator"));
+        match sc.u_max {
+            Some(u_max) if actuator > 0.0 => {
+                self.actuator_margin += 1.5 * actuator / u_max + 1e-4;
+                if omega > 0.0 {
+                    self.margin += 1.5 * omega / sc.omega_max + 1e-4;
+                }
+            }
+            _ => {
+                let by = certificate.binding().map_or(0.0, |(_, m)| *m);
+                self.margin += 1.5 * (-by).max(0.0) / sc.omega_max + 1e-4;
+            }
+        }
         true
     }
 }
@@ -700,7 +824,8 @@ mod tests {
         let alpha = plan.outputs[0].alpha.clone();
         let (phi, _) = p.propagate(&alpha);
         let radius = settings.bandwidth_trust_region * (p.sc.alpha_hi - p.sc.alpha_lo);
-        let (sp, _) = p.subproblem(&alpha, &phi, radius, p.sc.omega_max);
+        let omega = p.propagate(&alpha).1;
+        let (sp, _) = p.subproblem((&alpha, &phi, &omega), radius, p.sc.omega_max, None);
         let sol = sp.solve_to(settings.solver_tolerance).unwrap();
         let next: Vec<f64> = (0..alpha.len())
             .map(|k| sol.x[alpha_var(k)].clamp(p.sc.alpha_lo, p.sc.alpha_hi))

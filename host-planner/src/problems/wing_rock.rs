@@ -30,6 +30,7 @@ impl From<&WingRockScenario> for BandwidthSpec<4> {
             dt: sc.dt,
             certify_dt: sc.certify_dt,
             weight_alpha: sc.weight_alpha,
+            u_max: sc.u_max,
         }
     }
 }
