@@ -85,8 +85,11 @@ pub const NO_PLAN: u16 = u16::MAX;
 /// Fixed configuration of a node (what the firmware is built or set up with).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NodeConfig<T: Real, const M: usize, const P: usize> {
-    /// Model structure announced in Hello.
+    /// Model structure announced in Hello (a shipped kind only with its own `m`, `p`).
     pub kind: ModelKind,
+    /// The id announced with a `User` kind (0 for a shipped kind): the host's Hello must
+    /// carry the same.
+    pub model_id: u16,
     /// `λ`, `η`.
     pub gains: SlidingGains<T, M>,
     /// Prior parameter box `Θ⁰` (SMID starts here) and disturbance bound `D`.
@@ -205,6 +208,13 @@ impl<
         if cfg.control_period_us == 0 {
             return Err(InputError::NotPositive("control_period_us"));
         }
+        // A shipped kind is announced only with its own dimensions and id 0: a user's
+        // model cannot pass for one.
+        if let Some(dims) = cfg.kind.dimensions() {
+            if dims != (M, P) || cfg.model_id != 0 {
+                return Err(InputError::OutOfRange("kind"));
+            }
+        }
         let smid = Smid::new(cfg.prior.theta, cfg.noise_bound)?;
         let schedule = Schedule {
             sample_every: cfg.smid_sample_every,
@@ -237,6 +247,7 @@ impl<
     pub fn hello(&self) -> Hello {
         Hello {
             model: self.cfg.kind,
+            model_id: self.cfg.model_id,
             outputs: u8::try_from(M).unwrap_or(u8::MAX),
             params: u8::try_from(P).unwrap_or(u8::MAX),
             segment_capacity: u8::try_from(S).unwrap_or(u8::MAX),
@@ -254,6 +265,7 @@ impl<
         let theta = self.identifier.smid().theta();
         ConfigReport {
             model: hello.model,
+            model_id: hello.model_id,
             outputs: hello.outputs,
             params: hello.params,
             segment_capacity: hello.segment_capacity,
@@ -357,7 +369,9 @@ impl<
             (Channel::Host, Message::Hello(h)) => {
                 let mine = self.hello();
                 self.send(out, Message::Hello(mine.clone()));
-                if (h.model, h.outputs, h.params) == (mine.model, mine.outputs, mine.params) {
+                if (h.model, h.model_id, h.outputs, h.params)
+                    == (mine.model, mine.model_id, mine.outputs, mine.params)
+                {
                     self.rearm();
                 } else {
                     // A host for another model is not this node's host: no re-arm.

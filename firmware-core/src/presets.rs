@@ -38,6 +38,7 @@ pub fn outward_box<T: Real, const P: usize>(
 pub fn drag3d_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 3, 1>, InputError> {
     Ok(NodeConfig {
         kind: ModelKind::Drag3d,
+        model_id: 0,
         gains: SlidingGains::new(v(2.0), v(0.1))?,
         prior: Uncertainty::new(outward_box([0.0], [0.5])?, v(0.5))?,
         noise_bound: v(noise),
@@ -67,6 +68,7 @@ pub fn wing_rock_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 1, 4>, Inpu
     )?;
     Ok(NodeConfig {
         kind: ModelKind::WingRock,
+        model_id: 0,
         gains: SlidingGains::new(v(2.0), v(5.7f64.to_radians()))?,
         prior: Uncertainty::new(prior, v(1.0))?,
         noise_bound: v(noise),

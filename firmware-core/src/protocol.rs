@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 /// Protocol version carried in every frame; a frame with another version is rejected.
 /// Version 2: strict channels, honest repeats, the configuration query, the longer
 /// [`FaultCounters`].
-pub const PROTOCOL_VERSION: u8 = 2;
+pub const PROTOCOL_VERSION: u8 = 3;
 /// Largest number of outputs a message carries.
 pub const MAX_OUTPUTS: usize = 3;
 /// Largest number of parameters a message carries.
@@ -54,20 +54,36 @@ pub fn crc32(bytes: &[u8]) -> u32 {
 }
 
 /// The model structure a node runs (its regressor and outputs are compiled in). A node
-/// takes a host's [`Hello`] only when its kind, output count and parameter count equal the
-/// node's own (else `Nack ModelMismatch`).
+/// takes a host's [`Hello`] only when its kind, model id, output count and parameter count
+/// equal the node's own (else `Nack ModelMismatch`).
 ///
-/// There is no user kind yet: a `User(id)` variant (tried for issue 15, encoded as a postcard
-/// enum payload or as a `u16` code) made the node's Measurement decoding ≈ 470 instructions
-/// longer on the Cortex-M4F (`harness measure-firmware`: `frame_decode_measurement` 4,106 →
-/// 4,576), which broke the drag node's command-latency target (10,200 > 10,000), so it was
-/// withdrawn until the decoder is restructured.
+/// A user's model is `User`, told apart by the `model_id` the user chooses ([`Hello`],
+/// [`ConfigReport`]). The id is a field of its own, not a payload of this enum, and the two
+/// messages that carry it are decoded out of line (`out_of_line`): with a `User(id)`
+/// payload, or with `User` and the id decoded inline, the node's Measurement decoding was
+/// ≈ 500 instructions longer on the Cortex-M4F (`frame_decode_measurement` 4,106 → 4,606,
+/// the drag node's command latency 10,200 > its 10,000 target); decoded out of line it is
+/// 3,880 (`harness measure-firmware`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ModelKind {
     /// Double integrator with quadratic drag (thesis 4.1), `m = 3`, `p = 1`.
     Drag3d,
     /// Wing rock (thesis 4.5), `m = 1`, `p = 4`.
     WingRock,
+    /// A model of the user's own (`docs/your-own-system.md`): any `m`, `p` within the caps,
+    /// identified by its `model_id`.
+    User,
+}
+
+impl ModelKind {
+    /// The output and parameter counts `(m, p)` of a shipped model (`None` for `User`).
+    pub fn dimensions(self) -> Option<(usize, usize)> {
+        match self {
+            Self::Drag3d => Some((3, 1)),
+            Self::WingRock => Some((1, 4)),
+            Self::User => None,
+        }
+    }
 }
 
 /// Version and capability exchange; the host sends it first, the node answers with its own.
@@ -75,6 +91,8 @@ pub enum ModelKind {
 pub struct Hello {
     /// Model structure.
     pub model: ModelKind,
+    /// The user's id of a `User` model (0 for the shipped models).
+    pub model_id: u16,
     /// Outputs `m`.
     pub outputs: u8,
     /// Parameters `p`.
@@ -337,6 +355,8 @@ pub struct ConfigRequest;
 pub struct ConfigReport {
     /// Model structure.
     pub model: ModelKind,
+    /// The user's id of a `User` model (0 for the shipped models).
+    pub model_id: u16,
     /// Outputs `m`.
     pub outputs: u8,
     /// Parameters `p`.
@@ -395,6 +415,7 @@ pub struct ConfigReport {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Message {
     /// 0: version and capabilities.
+    #[serde(deserialize_with = "out_of_line")]
     Hello(Hello),
     /// 1: a piece of a plan.
     PlanSegment(PlanSegment),
@@ -417,7 +438,15 @@ pub enum Message {
     /// 10: configuration query.
     ConfigRequest(ConfigRequest),
     /// 11: configuration report.
+    #[serde(deserialize_with = "out_of_line")]
     ConfigReport(ConfigReport),
+}
+
+/// Decodes a rare message in a function of its own, so that its fields do not weigh on the
+/// code of the per-period ones (Measurement) the compiler lays out together with them.
+#[inline(never)]
+fn out_of_line<'de, D: serde::Deserializer<'de>, V: Deserialize<'de>>(d: D) -> Result<V, D::Error> {
+    V::deserialize(d)
 }
 
 /// Number of message tags (`0..MESSAGE_TAGS`).
@@ -713,7 +742,7 @@ mod tests {
 
     /// `docs/wire-format.md`, "Raising the caps": at the caps `m = MAX_OUTPUTS`,
     /// `p = MAX_PARAMS`, with every integer at its longest varint, a PlanSegment is
-    /// `43 + 96 m` bytes and a ConfigReport `59 + 28 m + 16 p`, and every message fits
+    /// `43 + 96 m` bytes and a ConfigReport `62 + 28 m + 16 p`, and every message fits
     /// [`MAX_MESSAGE`].
     #[test]
     fn every_message_at_the_caps_fits_and_the_documented_sizes_hold() {
@@ -723,7 +752,8 @@ mod tests {
         let seg = segment();
         assert_eq!(encoded_len(&seg), 43 + 96 * m);
         let report = Message::ConfigReport(ConfigReport {
-            model: ModelKind::WingRock,
+            model: ModelKind::User,
+            model_id: u16::MAX,
             outputs: u8::MAX,
             params: u8::MAX,
             segment_capacity: u8::MAX,
@@ -750,7 +780,7 @@ mod tests {
             theta_hi: pars(),
             smid_updates: u32::MAX,
         });
-        assert_eq!(encoded_len(&report), 59 + 28 * m + 16 * p);
+        assert_eq!(encoded_len(&report), 62 + 28 * m + 16 * p);
         let update = Message::ModelUpdate(ModelUpdate {
             plan: u16::MAX,
             theta_lo: pars(),
@@ -759,7 +789,8 @@ mod tests {
             omega0: outs(),
         });
         let hello = Message::Hello(Hello {
-            model: ModelKind::WingRock,
+            model: ModelKind::User,
+            model_id: u16::MAX,
             outputs: u8::MAX,
             params: u8::MAX,
             segment_capacity: u8::MAX,

@@ -138,6 +138,11 @@ pub trait Mission<const M: usize> {
     type Candidate: Send + 'static;
     /// The model structure the node must run.
     fn kind(&self) -> ModelKind;
+    /// The id of a `User` kind, which the node must run too (0, the default, for the
+    /// shipped kinds).
+    fn model_id(&self) -> u16 {
+        0
+    }
     /// The first plan, with the prior box.
     fn first_plan(&mut self) -> Result<HostPlan<M>, String>;
     /// A re-plan with the identified box, starting at a knot no earlier than `t_earliest`,
@@ -793,6 +798,7 @@ pub fn run<const M: usize>(
     let x0 = OutputState::new(SVector::from(first.y[0]), SVector::from(first.ydot[0]));
     let hello = Message::Hello(Hello {
         model: mission.kind(),
+        model_id: mission.model_id(),
         outputs: M as u8,
         params: first.theta_lo.len() as u8,
         segment_capacity: 0,

@@ -314,6 +314,7 @@ impl Mission<3> for CollisionMission {
 /// gets the same mission from [`BandwidthMission::with_model`].
 pub struct BandwidthMission<Mo, R, const P: usize> {
     kind: ModelKind,
+    model_id: u16,
     model: Mo,
     spec: BandwidthSpec<P>,
     reference: R,
@@ -332,7 +333,7 @@ impl WingRockMission {
     pub fn new(sc: &WingRockScenario, settings: ScpSettings) -> Result<Self, String> {
         let problem = WingRockProblem::new(sc)?;
         Ok(Self::with_model(
-            ModelKind::WingRock,
+            (ModelKind::WingRock, 0),
             WingRock,
             problem.spec(),
             problem.reference().clone(),
@@ -346,11 +347,12 @@ where
     Mo: Model<f64, 1, P> + Clone + Send + 'static,
     R: Trajectory<1> + Clone + Send + 'static,
 {
-    /// A mission for `model` (announced as `kind`, which the node must run) along
-    /// `reference`, planned with `spec` and `settings`. The plans use `spec`'s box rounded
-    /// outward to `f32`, the box the node holds exactly.
+    /// A mission for `model` (announced as `(kind, model_id)`, which the node must run:
+    /// `(ModelKind::User, id)` for a model of your own) along `reference`, planned with
+    /// `spec` and `settings`. The plans use `spec`'s box rounded outward to `f32`, the box
+    /// the node holds exactly.
     pub fn with_model(
-        kind: ModelKind,
+        (kind, model_id): (ModelKind, u16),
         model: Mo,
         spec: &BandwidthSpec<P>,
         reference: R,
@@ -364,6 +366,7 @@ where
         }
         Self {
             kind,
+            model_id,
             model,
             spec,
             reference,
@@ -398,6 +401,9 @@ where
     type Candidate = (Plan, f64);
     fn kind(&self) -> ModelKind {
         self.kind
+    }
+    fn model_id(&self) -> u16 {
+        self.model_id
     }
     fn first_plan(&mut self) -> Result<HostPlan<1>, String> {
         let problem =

@@ -323,6 +323,7 @@ fn nack_reason(out: &[Message]) -> Option<NackReason> {
 fn hello_from_host() -> Message {
     Message::Hello(Hello {
         model: ModelKind::Drag3d,
+        model_id: 0,
         outputs: 3,
         params: 1,
         segment_capacity: 0,
@@ -617,6 +618,59 @@ fn the_host_can_read_the_configuration_and_the_identified_box() {
     assert!(matches!(&out[0], Message::Hello(h) if h.model == ModelKind::Drag3d));
     assert_eq!(nack_reason(&out), Some(NackReason::ModelMismatch));
     assert!(nack_reason(&send(&mut n, 3, hello_from_host())).is_none());
+    // So is a user model with the node's dimensions: the kind and the id must match too.
+    let mut user = hello_from_host();
+    if let Message::Hello(h) = &mut user {
+        h.model = ModelKind::User;
+        h.model_id = 7;
+    }
+    assert_eq!(
+        nack_reason(&send(&mut n, 4, user)),
+        Some(NackReason::ModelMismatch)
+    );
+}
+
+/// A node announces a shipped kind only with that model's dimensions and id 0, so a user's
+/// model cannot pass for one; a `User` node answers a Hello only with its own id.
+#[test]
+fn a_user_model_cannot_pass_for_a_shipped_one_and_is_told_apart_by_its_id() {
+    use firmware_core::models::WingRock;
+    let wing_rock = firmware_core::presets::wing_rock_adtmpc::<f32>(0.0).unwrap();
+    assert!(Node::<f32, _, 1, 4, 32, 8>::new(wing_rock, WingRock).is_ok());
+    let with_id = firmware_core::node::NodeConfig {
+        model_id: 3,
+        ..wing_rock
+    };
+    assert!(Node::<f32, _, 1, 4, 32, 8>::new(with_id, WingRock).is_err());
+    let drag = firmware_core::presets::drag3d_adtmpc::<f32>(0.0).unwrap();
+    let as_wing_rock = firmware_core::node::NodeConfig {
+        kind: ModelKind::WingRock,
+        ..drag
+    };
+    let model = firmware_core::workloads::drag_model();
+    assert!(DragNode::new(as_wing_rock, model).is_err());
+    let user = firmware_core::node::NodeConfig {
+        kind: ModelKind::User,
+        model_id: 0x0701,
+        ..drag
+    };
+    let mut n = DragNode::new(user, model).unwrap();
+    let hello = |id: u16| {
+        Message::Hello(Hello {
+            model: ModelKind::User,
+            model_id: id,
+            outputs: 3,
+            params: 1,
+            segment_capacity: 0,
+            control_period_us: 2000,
+        })
+    };
+    let out = send(&mut n, 1, hello(0x0702));
+    assert!(
+        matches!(&out[0], Message::Hello(h) if (h.model, h.model_id) == (ModelKind::User, 0x0701))
+    );
+    assert_eq!(nack_reason(&out), Some(NackReason::ModelMismatch));
+    assert!(nack_reason(&send(&mut n, 2, hello(0x0701))).is_none());
 }
 
 #[test]

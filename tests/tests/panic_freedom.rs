@@ -180,6 +180,7 @@ mod node_inputs {
             }),
             _ => Message::Hello(Hello {
                 model: ModelKind::WingRock,
+                model_id: 0,
                 outputs: 0,
                 params: 0,
                 segment_capacity: 0,

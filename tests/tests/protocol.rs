@@ -29,18 +29,31 @@ fn golden() -> Vec<(u16, Message, &'static str)> {
         (
             0,
             Message::Ack(Ack { seq: 0x1234 }),
-            "02 02 01 08 07 b4 24 40 99 ef 45 00",
+            "02 03 01 08 07 b4 24 e5 4a b3 8e 00",
         ),
         (
             1,
             Message::Hello(Hello {
                 model: ModelKind::WingRock,
+                model_id: 0,
                 outputs: 1,
                 params: 4,
                 segment_capacity: 8,
                 control_period_us: 1000,
             }),
-            "03 02 01 01 0b 01 01 04 08 e8 07 b5 7c 8a 8f 00",
+            "03 03 01 01 02 01 0a 01 04 08 e8 07 7f b4 02 0f 00",
+        ),
+        (
+            2,
+            Message::Hello(Hello {
+                model: ModelKind::User,
+                model_id: 0x0701,
+                outputs: 1,
+                params: 2,
+                segment_capacity: 8,
+                control_period_us: 1000,
+            }),
+            "03 03 02 01 0d 02 81 0e 01 02 08 e8 07 d1 76 d0 93 00",
         ),
         (
             300,
@@ -50,7 +63,7 @@ fn golden() -> Vec<(u16, Message, &'static str)> {
                 ydot: values([-0.5]),
                 accel: values([0.0]),
             }),
-            "08 02 2c 01 03 d0 0f 01 01 04 80 3f 01 01 01 03 bf 01 01 01 01 05 8b 4c 8f 74 00",
+            "08 03 2c 01 03 d0 0f 01 01 04 80 3f 01 01 01 03 bf 01 01 01 01 05 15 cf 55 eb 00",
         ),
         (
             7,
@@ -58,12 +71,12 @@ fn golden() -> Vec<(u16, Message, &'static str)> {
                 seq: 5,
                 reason: NackReason::TubeCheckFailed,
             }),
-            "03 02 07 08 08 05 07 e6 ec 2a a3 00",
+            "03 03 07 08 08 05 07 43 3f 76 68 00",
         ),
         (
             9,
             Message::ConfigRequest(ConfigRequest),
-            "03 02 09 06 0a 06 c5 49 64 00",
+            "03 03 09 06 0a 63 a2 f5 dc 00",
         ),
     ]
 }
@@ -343,7 +356,8 @@ fn the_largest_frame_is_max_frame_bytes() {
     let f = encode(u16::MAX, &seg);
     assert!(f.len() <= MAX_FRAME, "{}", f.len());
     let report = Message::ConfigReport(ConfigReport {
-        model: ModelKind::Drag3d,
+        model: ModelKind::User,
+        model_id: u16::MAX,
         outputs: 3,
         params: 4,
         segment_capacity: 255,

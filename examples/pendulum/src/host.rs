@@ -85,7 +85,7 @@ pub type PendulumMission = BandwidthMission<Pendulum, MinJerkSteps<1>, 2>;
 /// A new [`PendulumMission`] with the default SCP settings.
 pub fn mission() -> PendulumMission {
     BandwidthMission::with_model(
-        ModelKind::WingRock,
+        (ModelKind::User, crate::MODEL_ID),
         Pendulum,
         &spec(),
         swings(),

@@ -96,17 +96,20 @@ pub const ETA: f64 = 0.1;
 /// The bandwidth range `[α_lo, α_hi]` and rate bound `v_max` (1/s, 1/s²).
 pub const ALPHA: [f64; 3] = [2.0, 10.0, 5.0];
 
-/// The pendulum node's configuration (guide step 4): the prior box rounded outward to `T`,
-/// `D`, the gains and bandwidth limits above, accelerometer noise bound `noise`; 1 kHz
-/// control, SMID sampling at 100 Hz and updating at 25 Hz, bounds reported when a width has
-/// dropped by 30 %, telemetry at 20 Hz. The wire has no user model kind (see
-/// `ModelKind`'s docs), so the node announces `WingRock`: one output, and its `m = 1`,
-/// `p = 2` are what the node checks in the host's Hello.
+/// The id the pendulum announces on the wire with `ModelKind::User` (any `u16` the user
+/// chooses; the host's Hello must carry the same).
+pub const MODEL_ID: u16 = 0x0701;
+
+/// The pendulum node's configuration (guide step 4): announced as `(User, MODEL_ID)`, the
+/// prior box rounded outward to `T`, `D`, the gains and bandwidth limits above,
+/// accelerometer noise bound `noise`; 1 kHz control, SMID sampling at 100 Hz and updating
+/// at 25 Hz, bounds reported when a width has dropped by 30 %, telemetry at 20 Hz.
 pub fn node_config<T: Real>(noise: f64) -> Result<NodeConfig<T, 1, 2>, InputError> {
     let v = |x: f64| SVector::<T, 1>::new(T::lit(x));
     let [alpha_lo, alpha_hi, rate] = ALPHA;
     Ok(NodeConfig {
-        kind: ModelKind::WingRock,
+        kind: ModelKind::User,
+        model_id: MODEL_ID,
         gains: SlidingGains::new(v(LAMBDA), v(ETA))?,
         prior: Uncertainty::new(outward_box(THETA_LO, THETA_HI)?, v(DISTURBANCE_BOUND))?,
         noise_bound: v(noise),
