@@ -1047,17 +1047,19 @@ pub struct Agreement {
     pub max_output_difference: f64,
     /// Largest `|ẏ_a − ẏ_b|`.
     pub max_rate_difference: f64,
-    /// Every command and state equal bit for bit, and the same number of periods.
+    /// Every command and state equal bit for bit, the same number of periods, and at least
+    /// one period recorded (runs without [`HilConfig::record_trace`] are never identical:
+    /// there is nothing to compare).
     pub bit_identical: bool,
     /// The same plans were computed and flown.
     pub same_plans: bool,
 }
 
-/// Compares two recorded runs.
+/// Compares two recorded runs (both with [`HilConfig::record_trace`]).
 pub fn compare(a: &HilSummary, b: &HilSummary) -> Agreement {
     let mut g = Agreement {
         periods: a.trace.len().min(b.trace.len()),
-        bit_identical: a.trace.len() == b.trace.len(),
+        bit_identical: a.trace.len() == b.trace.len() && !a.trace.is_empty(),
         same_plans: a.plans.len() == b.plans.len()
             && a.plans.iter().zip(&b.plans).all(|(p, q)| {
                 p.t_start == q.t_start && p.theta_lo == q.theta_lo && p.theta_hi == q.theta_hi
@@ -1076,4 +1078,26 @@ pub fn compare(a: &HilSummary, b: &HilSummary) -> Agreement {
         g.bit_identical &= p == q;
     }
     g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two runs without a recorded trace are not "bit-identical": there was nothing to
+    /// compare (a processor-in-the-loop check must record the trace).
+    #[test]
+    fn runs_without_a_trace_are_never_bit_identical() {
+        let empty = HilSummary::default();
+        let a = compare(&empty, &empty);
+        assert_eq!(a.periods, 0);
+        assert!(!a.bit_identical);
+        let row = TraceRow::default();
+        let one = HilSummary {
+            trace: vec![row.clone(), row],
+            ..HilSummary::default()
+        };
+        assert!(compare(&one, &one).bit_identical);
+        assert!(!compare(&one, &empty).bit_identical);
+    }
 }

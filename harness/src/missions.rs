@@ -312,11 +312,11 @@ impl Mission<3> for CollisionMission {
 /// identified box, keeping the flown bandwidth up to the switch knot
 /// ([`BandwidthProblem::fix_prefix`]). Wing rock is [`WingRockMission`]; a user's model
 /// gets the same mission from [`BandwidthMission::with_model`].
-pub struct BandwidthMission<Mo, R, const P: usize> {
+pub struct BandwidthMission<Mo, R, const P: usize, const M: usize = 1> {
     kind: ModelKind,
     model_id: u16,
     model: Mo,
-    spec: BandwidthSpec<P>,
+    spec: BandwidthSpec<P, M>,
     reference: R,
     settings: ScpSettings,
     current: Option<Plan>,
@@ -342,10 +342,10 @@ impl WingRockMission {
     }
 }
 
-impl<Mo, R, const P: usize> BandwidthMission<Mo, R, P>
+impl<Mo, R, const P: usize, const M: usize> BandwidthMission<Mo, R, P, M>
 where
-    Mo: Model<f64, 1, P> + Clone + Send + 'static,
-    R: Trajectory<1> + Clone + Send + 'static,
+    Mo: Model<f64, M, P> + Clone + Send + 'static,
+    R: Trajectory<M> + Clone + Send + 'static,
 {
     /// A mission for `model` (announced as `(kind, model_id)`, which the node must run:
     /// `(ModelKind::User, id)` for a model of your own) along `reference`, planned with
@@ -354,7 +354,7 @@ where
     pub fn with_model(
         (kind, model_id): (ModelKind, u16),
         model: Mo,
-        spec: &BandwidthSpec<P>,
+        spec: &BandwidthSpec<P, M>,
         reference: R,
         settings: ScpSettings,
     ) -> Self {
@@ -382,20 +382,25 @@ where
         &self.flown
     }
     /// The spec the plans use (its box rounded outward to `f32`).
-    pub fn spec(&self) -> &BandwidthSpec<P> {
+    pub fn spec(&self) -> &BandwidthSpec<P, M> {
         &self.spec
     }
-    /// Mean `α` of a plan from knot `k` on.
+    /// Mean `α` of a plan from knot `k` on (over every output).
     fn mean_alpha_from(p: &Plan, k: usize) -> f64 {
-        let a = &p.outputs[0].alpha[k.min(p.t.len().saturating_sub(1))..];
+        let from = k.min(p.t.len().saturating_sub(1));
+        let a: Vec<f64> = p
+            .outputs
+            .iter()
+            .flat_map(|o| o.alpha[from..].iter().copied())
+            .collect();
         a.iter().sum::<f64>() / a.len().max(1) as f64
     }
 }
 
-impl<Mo, R, const P: usize> Mission<1> for BandwidthMission<Mo, R, P>
+impl<Mo, R, const P: usize, const M: usize> Mission<M> for BandwidthMission<Mo, R, P, M>
 where
-    Mo: Model<f64, 1, P> + Clone + Send + 'static,
-    R: Trajectory<1> + Clone + Send + 'static,
+    Mo: Model<f64, M, P> + Clone + Send + 'static,
+    R: Trajectory<M> + Clone + Send + 'static,
 {
     /// The re-plan and the mission time from which it would be flown.
     type Candidate = (Plan, f64);
@@ -405,7 +410,7 @@ where
     fn model_id(&self) -> u16 {
         self.model_id
     }
-    fn first_plan(&mut self) -> Result<HostPlan<1>, String> {
+    fn first_plan(&mut self) -> Result<HostPlan<M>, String> {
         let problem =
             BandwidthProblem::with_model(self.model.clone(), &self.spec, self.reference.clone())?;
         let plan = problem.solve(&self.settings);
@@ -423,21 +428,28 @@ where
         t_earliest: f64,
         theta_lo: &[f32],
         theta_hi: &[f32],
-    ) -> Result<Option<ReplanJob<1, Self::Candidate>>, String> {
+    ) -> Result<Option<ReplanJob<M, Self::Candidate>>, String> {
         let Some(cur) = &self.current else {
             return Ok(None);
         };
         let Some(k) = cur.t.iter().position(|t| *t >= t_earliest) else {
             return Ok(None);
         };
-        if k + 2 >= cur.t.len() || theta_lo.len() != P || theta_hi.len() != P {
+        if k + 2 >= cur.t.len()
+            || theta_lo.len() != P
+            || theta_hi.len() != P
+            || cur.outputs.len() != M
+        {
             return Ok(None);
         }
         let mut spec = self.spec.clone();
         spec.theta_lo = std::array::from_fn(|j| f64::from(theta_lo[j]));
         spec.theta_hi = std::array::from_fn(|j| f64::from(theta_hi[j]));
-        let (flown_alpha, t0, settings) =
-            (cur.outputs[0].alpha[..=k].to_vec(), cur.t[k], self.settings);
+        // Knot-major, as BandwidthProblem::fix_prefix takes it.
+        let flown_alpha: Vec<f64> = (0..=k)
+            .flat_map(|kk| cur.outputs.iter().map(move |o| o.alpha[kk]))
+            .collect();
+        let (t0, settings) = (cur.t[k], self.settings);
         let (lo, hi) = (theta_lo.to_vec(), theta_hi.to_vec());
         let (model, reference) = (self.model.clone(), self.reference.clone());
         Ok(Some(Box::new(move || {
@@ -467,7 +479,7 @@ where
     fn reject(&mut self) {
         self.candidate = None;
     }
-    fn penetration(&self, _y: &SVector<f64, 1>) -> Option<f64> {
+    fn penetration(&self, _y: &SVector<f64, M>) -> Option<f64> {
         None
     }
     fn describe_candidate(&self) -> String {

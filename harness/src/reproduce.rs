@@ -619,13 +619,13 @@ fn fig_4_8(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
         let worst = tube.omega_max.iter().fold(0.0f64, |m, o| m.max(o.x));
         maxima.insert(
             name.to_string(),
-            json!({"max_omega_deg": worst.to_degrees(), "meets_omega_max": worst <= w.omega_max}),
+            json!({"max_omega_deg": worst.to_degrees(), "meets_omega_max": worst <= w.omega_max[0]}),
         );
         say(&format!(
             "Fig. 4-8: {name}: max Omega {:.3} deg (limit {:.3} deg){}",
             worst.to_degrees(),
-            w.omega_max.to_degrees(),
-            if worst <= w.omega_max {
+            w.omega_max[0].to_degrees(),
+            if worst <= w.omega_max[0] {
                 ""
             } else {
                 " — exceeds"
@@ -636,8 +636,8 @@ fn fig_4_8(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
         "Ω_max",
         PALETTE[5],
         vec![
-            (0.0, w.omega_max.to_degrees()),
-            (w.t_final, w.omega_max.to_degrees()),
+            (0.0, w.omega_max[0].to_degrees()),
+            (w.t_final, w.omega_max[0].to_degrees()),
         ],
     ));
     let chart = Chart {
@@ -666,7 +666,7 @@ fn fig_4_8(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
         .and_then(|v| v["meets_omega_max"].as_bool())
         .unwrap_or(false);
     Ok(Outcome {
-        summary: json!({"omega_max_deg": w.omega_max.to_degrees(), "tubes": maxima}),
+        summary: json!({"omega_max_deg": w.omega_max[0].to_degrees(), "tubes": maxima}),
         ok: opt_ok,
         files,
     })

@@ -551,7 +551,7 @@ pub fn wing_rock_plan_flight(
     let r0 = crate::reference::Trajectory::sample(&reference, 0.0);
     let x0 = OutputState::new(
         r0.y,
-        r0.ydot + Vector1::new(s0_frac.clamp(-1.0, 1.0) * sc.phi0),
+        r0.ydot + Vector1::new(s0_frac.clamp(-1.0, 1.0) * sc.phi0[0]),
     );
     let scenario = Scenario {
         model: WingRock,
@@ -565,7 +565,12 @@ pub fn wing_rock_plan_flight(
         reference: Box::new(reference),
         alpha: Box::new(alpha),
         alpha_limits: sc.limits()?,
-        disturbance: Disturbance::new(kind, Vector1::new(sc.disturbance_bound), sc.t_final, seed),
+        disturbance: Disturbance::new(
+            kind,
+            Vector1::new(sc.disturbance_bound[0]),
+            sc.t_final,
+            seed,
+        ),
         sensor: AccelSensor::new(Vector1::new(0.0), NoiseMode::Uniform, seed),
         x0,
         tube0: sc.tube0(),

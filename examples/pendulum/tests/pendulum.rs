@@ -102,12 +102,12 @@ fn the_pendulum_gets_a_certified_bandwidth_plan_and_flies_inside_its_tube() {
     );
     assert_eq!(plan.status, PlanStatus::Solved);
     assert!(plan.certificate.certified, "{:?}", plan.certificate);
-    assert!(plan.max_omega() <= spec.omega_max);
+    assert!(plan.max_omega() <= spec.omega_max[0]);
     // The bandwidth is used where the swings need it: a constant α_lo would not meet Ω_max.
     let at_lo = problem
         .certified_tube(&vec![spec.alpha_lo; plan.t.len()])
         .unwrap();
-    assert!(at_lo.omega_max.iter().any(|o| o.x > spec.omega_max));
+    assert!(at_lo.omega_max.iter().any(|o| o.x > spec.omega_max[0]));
     let (mut sc, mut cfg) = scenario();
     sc.uncertainty = spec.uncertainty().unwrap();
     sc.alpha = Box::new(plan.bandwidth_profile::<1>().unwrap());
@@ -197,7 +197,7 @@ fn the_pendulum_image_under_qemu_is_bit_identical_to_the_in_process_node() {
 fn an_actuator_limit_binds_and_the_flown_commands_respect_it() {
     let plan_with = |u_max: Option<f64>| {
         let mut spec = spec();
-        spec.u_max = u_max;
+        spec.u_max = u_max.map(|u| [u]);
         BandwidthProblem::with_model(Pendulum, &spec, swings())
             .unwrap()
             .solve(&ScpSettings::default())
@@ -209,18 +209,25 @@ fn an_actuator_limit_binds_and_the_flown_commands_respect_it() {
             .find(|(n, _)| n == "actuator")
             .map(|(_, m)| *m)
     };
-    // The unconstrained plan's command bound (a limit that cannot bind reports it).
-    let free = plan_with(Some(1e6));
-    let unconstrained = 1e6 - actuator_margin(&free).unwrap();
-    // A limit that cannot bind moves the cost only within the SCP's stop tolerance (its
-    // rows change the subproblems' interior-point path, not their solution).
-    let none = plan_with(None);
+    // The unconstrained plan's command bound, what a limit is checked against.
+    let problem = BandwidthProblem::with_model(Pendulum, &spec(), swings()).unwrap();
+    let free = problem.solve(&ScpSettings::default());
+    let [unconstrained] = problem.command_bound(&free.outputs[0].alpha).unwrap();
+    // A limit that cannot bind reports the same bound as its margin, and moves the cost
+    // only within the SCP's stop tolerance (its rows change the subproblems'
+    // interior-point path, not their solution).
+    let loose = plan_with(Some(1e6));
     let tol = ScpSettings::default().cost_tol;
     assert!(
-        (none.cost - free.cost).abs() <= tol * none.cost,
+        (loose.cost - free.cost).abs() <= tol * free.cost,
         "{} vs {}",
-        none.cost,
+        loose.cost,
         free.cost
+    );
+    let loose_bound = 1e6 - actuator_margin(&loose).unwrap();
+    assert!(
+        (loose_bound - unconstrained).abs() <= 0.05 * unconstrained,
+        "{loose_bound}"
     );
     let u_max = 0.97 * unconstrained;
     let plan = plan_with(Some(u_max));

@@ -1,27 +1,35 @@
-//! Bandwidth optimisation for any one-output model (thesis Problem 7; Problem 10 is the same
-//! with the box SMID returned): [`BandwidthProblem`] over a [`Model`] and a reference
-//! [`Trajectory`]; wing rock ([`super::wing_rock`]) is one instance. The reference `y*(t)` is
-//! given; the decision is `α` on the plan grid.
+//! Bandwidth optimisation for any model with `M` outputs (thesis Problem 7; Problem 10 is
+//! the same with the box SMID returned): [`BandwidthProblem`] over a [`Model`] and a
+//! reference [`Trajectory`]; wing rock ([`super::wing_rock`]) is the one-output instance.
+//! The reference `y*(t)` is given; the decision is `α_i` of every output `i` on the plan
+//! grid. Per output:
 //!
 //! ```text
-//! min  Σ_k R (α_k − α_lo)² Δt
+//! min  Σ_k Σ_i R (α_k,i − α_lo)² Δt
 //! s.t. Φ_{k+1} ≥ f(Φ_k, α_k), Φ_{k+1} ≥ f(Φ_k, α_{k+1})       (sound step with α_min, SPEC §3)
 //!      Ω_{k+1} ≥ e^{−λΔt} Ω_k + (1 − e^{−λΔt})/λ · Φ_j, j ∈ {k, k+1}
 //!      Ω_k ≤ Ω_max (tightened after a failed certification),  α ∈ [α_lo, α_hi],
-//!      |α_{k+1} − α_k| ≤ v_max Δt,  α_0, Φ_0, Ω_0 given
+//!      |α_{k+1} − α_k| ≤ v_max Δt,  α_0, Φ_0, Ω_0 given,
+//!      |u| ≤ u_max (optional, every input: [`crate::actuator`], linearised)
 //! ```
 //!
 //! with `f(x, a) = e^{−aΔt}x + w̄_k (1 − e^{−aΔt})/a` and `w̄_k` the sound forcing bound of
-//! the interval (`Σ|θ̃_i||φ_i(x*)| + D + η` over the reference box, SPEC §9.3). `f` is
+//! the interval (`Σ|θ̃_i||φ_i(x*)| + D + η` over the reference box, SPEC §9.3). The outputs'
+//! tubes are independent given the reference (the forcing bound of output `i` depends on
+//! the reference of every output, which is fixed); the actuator limit couples them through
+//! `B̂⁻¹`. `α_lo`, `α_hi` and `v_max` are shared by all outputs, as the node's
+//! [`BandwidthLimits`] are. `f` is
 //! linearised in `(Φ_k, α)` about the last iterate (SCP); the returned tube is certified on
 //! the fine grid ([`crate::certify`]). The SCP starts from the least constant bandwidth level
-//! that meets `Ω_max` ([`BandwidthProblem::solve`]); its trust region on `α` is the whole range
-//! by default, and a step whose re-propagated `Ω` overshoots is cut back to the longest
-//! fraction that does not (bisection) before the next solve. It stops when the step or the
-//! cost change is within tolerance, or when the linearisation error left at an accepted step
-//! (re-propagated minus modelled `Ω`), priced by the multipliers of the `Ω ≤ Ω_max` rows, is
-//! within the cost tolerance: that price is a first-order estimate of what the next solve
-//! would change, so the solve is saved.
+//! (per output) that meets `Ω_max` ([`BandwidthProblem::solve`]); its trust region on `α` is
+//! the whole range by default, and a step whose re-propagated `Ω` overshoots is cut back to
+//! the longest fraction that does not (bisection) before the next solve. It stops when the
+//! step or the cost change is within tolerance, or when the linearisation error left at an
+//! accepted step (re-propagated minus modelled `Ω`), priced by the multipliers of the
+//! `Ω ≤ Ω_max` rows, is within the cost tolerance: that price is a first-order estimate of
+//! what the next solve would change, so the solve is saved.
+//!
+//! An iterate is the bandwidth knot-major: `α[k·M + i]` is output `i` at knot `k`.
 
 use crate::actuator::command_bound;
 use crate::certify::{certify_tube, forcing_over, CertifiedTube};
@@ -33,50 +41,52 @@ use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{nominal_drift, Model, ParamBox, Uncertainty};
 use firmware_core::reference::ReferenceBounds;
 use firmware_core::tube::BandwidthLimits;
-use nalgebra::{SVector, Vector1};
+use nalgebra::SVector;
 
-/// The subproblem's index of `α_k`. Its variables are knot-major (`α_k, Φ_k, Ω_k` together:
-/// less fill in the KKT factorisation than three blocks).
-fn alpha_var(k: usize) -> usize {
-    3 * k
+/// The subproblem's index of `α_k,i` (`j = k·M + i`, the iterate's index). Its variables
+/// are knot-major and output-major within a knot (`α, Φ, Ω` of each output together: less
+/// fill in the KKT factorisation than three blocks).
+fn alpha_var(j: usize) -> usize {
+    3 * j
 }
-/// The subproblem's index of `Φ_k` (see [`alpha_var`]).
-fn phi_var(k: usize) -> usize {
-    3 * k + 1
+/// The subproblem's index of `Φ_k,i` (see [`alpha_var`]).
+fn phi_var(j: usize) -> usize {
+    3 * j + 1
 }
-/// The subproblem's index of `Ω_k` (see [`alpha_var`]).
-fn omega_var(k: usize) -> usize {
-    3 * k + 2
+/// The subproblem's index of `Ω_k,i` (see [`alpha_var`]).
+fn omega_var(j: usize) -> usize {
+    3 * j + 2
 }
 
 /// What a bandwidth problem needs besides the model and the reference (thesis Problem 7;
-/// for wing rock, the `[wing_rock]` table of a scenario file, Tables 4.3 and 4.4).
+/// for wing rock, the `[wing_rock]` table of a scenario file, Tables 4.3 and 4.4). Per-output
+/// values are arrays of `M` (one entry for a one-output model).
 #[derive(Clone, Debug, PartialEq)]
-pub struct BandwidthSpec<const P: usize> {
+pub struct BandwidthSpec<const P: usize, const M: usize = 1> {
     /// Lower corner of the parameter box `Θ`.
     pub theta_lo: [f64; P],
     /// Upper corner of `Θ`.
     pub theta_hi: [f64; P],
-    /// Disturbance bound `D` (output units / s²).
-    pub disturbance_bound: f64,
-    /// Attraction margin `η` (output units / s²).
-    pub eta: f64,
-    /// Sliding slope `λ` (1/s).
-    pub lambda: f64,
-    /// `α_lo`.
+    /// Disturbance bound `D` per output (output units / s²).
+    pub disturbance_bound: [f64; M],
+    /// Attraction margin `η` per output (output units / s²).
+    pub eta: [f64; M],
+    /// Sliding slope `λ` per output (1/s).
+    pub lambda: [f64; M],
+    /// `α_lo` (every output).
     pub alpha_lo: f64,
-    /// `α_hi`.
+    /// `α_hi` (every output).
     pub alpha_hi: f64,
-    /// `v_max`, the largest `|dα/dt|` (1/s²).
+    /// `v_max`, the largest `|dα/dt|` (every output, 1/s²).
     pub alpha_rate_max: f64,
-    /// `α(t0)`.
-    pub alpha0: f64,
-    /// `Φ(t0)`.
-    pub phi0: f64,
-    /// `Ω(t0)`.
-    pub omega0: f64,
-    /// Tracking-error requirement `Ω_max` (`Ω_max` for wing rock).
-    pub omega_max: f64,
+    /// `α(t0)` per output.
+    pub alpha0: [f64; M],
+    /// `Φ(t0)` per output.
+    pub phi0: [f64; M],
+    /// `Ω(t0)` per output.
+    pub omega0: [f64; M],
+    /// Tracking-error requirement `Ω_max` per output.
+    pub omega_max: [f64; M],
     /// Horizon (s).
     pub t_final: f64,
     /// Plan grid step (s).
@@ -85,28 +95,28 @@ pub struct BandwidthSpec<const P: usize> {
     pub certify_dt: f64,
     /// Bandwidth weight `R` in `Σ R (α − α_lo)² Δt`.
     pub weight_alpha: f64,
-    /// Actuator limit: `|u| ≤ u_max` for the whole command over the tube
+    /// Actuator limit per input: `|u_i| ≤ u_max_i` for the whole command over the tube
     /// ([`crate::actuator::command_bound`]; `None`: no limit). Needs the model's
     /// [`Model::input_inverse_bound`].
-    pub u_max: Option<f64>,
+    pub u_max: Option<[f64; M]>,
 }
 
-impl<const P: usize> BandwidthSpec<P> {
+impl<const P: usize, const M: usize> BandwidthSpec<P, M> {
     /// The box and disturbance bound as the firmware's [`Uncertainty`] (for the closed
     /// loop and the node: the same values the plan used).
-    pub fn uncertainty(&self) -> Result<Uncertainty<f64, 1, P>, String> {
+    pub fn uncertainty(&self) -> Result<Uncertainty<f64, M, P>, String> {
         let theta = ParamBox::new(SVector::from(self.theta_lo), SVector::from(self.theta_hi))
             .map_err(|e| e.to_string())?;
-        Uncertainty::new(theta, Vector1::new(self.disturbance_bound)).map_err(|e| e.to_string())
+        Uncertainty::new(theta, SVector::from(self.disturbance_bound)).map_err(|e| e.to_string())
     }
     /// `λ`, `η` as the firmware's [`SlidingGains`].
-    pub fn gains(&self) -> Result<SlidingGains<f64, 1>, String> {
-        SlidingGains::new(Vector1::new(self.lambda), Vector1::new(self.eta))
+    pub fn gains(&self) -> Result<SlidingGains<f64, M>, String> {
+        SlidingGains::new(SVector::from(self.lambda), SVector::from(self.eta))
             .map_err(|e| e.to_string())
     }
     /// The initial tube `(Φ0, Ω0)`.
-    pub fn tube0(&self) -> (Vector1<f64>, Vector1<f64>) {
-        (Vector1::new(self.phi0), Vector1::new(self.omega0))
+    pub fn tube0(&self) -> (SVector<f64, M>, SVector<f64, M>) {
+        (SVector::from(self.phi0), SVector::from(self.omega0))
     }
     /// The bandwidth limits `[α_lo, α_hi]`, `v_max` as the firmware's [`BandwidthLimits`].
     pub fn limits(&self) -> Result<BandwidthLimits<f64>, String> {
@@ -117,13 +127,17 @@ impl<const P: usize> BandwidthSpec<P> {
     /// Checks every value is finite and in range (the scenario loader's rules for the
     /// wing-rock table); the error names the field.
     pub fn validate(&self) -> Result<(), String> {
+        if M == 0 {
+            return Err("a bandwidth problem needs at least one output".into());
+        }
+        let per_output = |v: &[f64; M]| v.iter().fold(f64::INFINITY, |m, x| m.min(*x));
         let positive = [
-            ("lambda", self.lambda),
-            ("eta", self.eta),
+            ("lambda", per_output(&self.lambda)),
+            ("eta", per_output(&self.eta)),
             ("alpha_lo", self.alpha_lo),
             ("alpha_rate_max", self.alpha_rate_max),
-            ("phi0", self.phi0),
-            ("omega_max", self.omega_max),
+            ("phi0", per_output(&self.phi0)),
+            ("omega_max", per_output(&self.omega_max)),
             ("t_final", self.t_final),
             ("dt", self.dt),
             ("certify_dt", self.certify_dt),
@@ -134,8 +148,8 @@ impl<const P: usize> BandwidthSpec<P> {
             }
         }
         let non_negative = [
-            ("disturbance_bound", self.disturbance_bound),
-            ("omega0", self.omega0),
+            ("disturbance_bound", per_output(&self.disturbance_bound)),
+            ("omega0", per_output(&self.omega0)),
             ("weight_alpha", self.weight_alpha),
         ];
         for (name, v) in non_negative {
@@ -143,20 +157,37 @@ impl<const P: usize> BandwidthSpec<P> {
                 return Err(format!("{name} must be a non-negative number, not {v}"));
             }
         }
+        let finite = [
+            &self.lambda,
+            &self.eta,
+            &self.phi0,
+            &self.omega_max,
+            &self.disturbance_bound,
+            &self.omega0,
+            &self.alpha0,
+        ];
+        if let Some(v) = finite
+            .iter()
+            .flat_map(|a| a.iter())
+            .find(|v| !v.is_finite())
+        {
+            return Err(format!("every per-output value must be finite, not {v}"));
+        }
         if !(self.alpha_hi.is_finite() && self.alpha_hi >= self.alpha_lo) {
             return Err(format!(
                 "alpha_hi ({}) must be at least alpha_lo ({})",
                 self.alpha_hi, self.alpha_lo
             ));
         }
-        if !(self.alpha_lo..=self.alpha_hi).contains(&self.alpha0) {
-            return Err(format!(
-                "alpha0 ({}) must lie in [alpha_lo, alpha_hi]",
-                self.alpha0
-            ));
+        if let Some(a) = self
+            .alpha0
+            .iter()
+            .find(|a| !(self.alpha_lo..=self.alpha_hi).contains(*a))
+        {
+            return Err(format!("alpha0 ({a}) must lie in [alpha_lo, alpha_hi]"));
         }
         if let Some(u) = self.u_max {
-            if !(u.is_finite() && u > 0.0) {
+            if let Some(u) = u.iter().find(|u| !(u.is_finite() && **u > 0.0)) {
                 return Err(format!("u_max must be a positive number, not {u}"));
             }
         }
@@ -167,26 +198,30 @@ impl<const P: usize> BandwidthSpec<P> {
     }
 }
 
-/// Problem 7/10 for a one-output model `Mo` with `P` parameters along the reference `R`.
-pub struct BandwidthProblem<Mo, R, const P: usize> {
+/// Problem 7/10 for a model `Mo` with `M` outputs and `P` parameters along the reference
+/// `R` (`M = 1` by default).
+pub struct BandwidthProblem<Mo, R, const P: usize, const M: usize = 1> {
     model: Mo,
-    sc: BandwidthSpec<P>,
+    sc: BandwidthSpec<P, M>,
     reference: R,
-    unc: Uncertainty<f64, 1, P>,
-    gains: SlidingGains<f64, 1>,
+    unc: Uncertainty<f64, M, P>,
+    gains: SlidingGains<f64, M>,
     t: Vec<f64>,
-    w: Vec<f64>,
+    w: Vec<SVector<f64, M>>,
     /// The reference's bounds over each plan interval.
-    interval_bounds: Vec<ReferenceBounds<f64, 1>>,
+    interval_bounds: Vec<ReferenceBounds<f64, M>>,
+    /// Fixed knots, knot-major (a whole number of knots).
     prefix: Vec<f64>,
 }
 
-impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo, R, P> {
+impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
+    BandwidthProblem<Mo, R, P, M>
+{
     /// The problem for `model` along `reference` with the box, bounds and grid of `spec`
     /// (validated, [`BandwidthSpec::validate`]); the forcing bound `w̄` of every plan
     /// interval is computed here, from the model's magnitude bounds over the reference's
     /// box on the interval (SPEC §3).
-    pub fn with_model(model: Mo, spec: &BandwidthSpec<P>, reference: R) -> Result<Self, String> {
+    pub fn with_model(model: Mo, spec: &BandwidthSpec<P, M>, reference: R) -> Result<Self, String> {
         spec.validate()?;
         let sc = spec;
         let (unc, gains) = (sc.uncertainty()?, sc.gains()?);
@@ -198,10 +233,9 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
             .windows(2)
             .map(|p| {
                 forcing_over(&model, &unc, &gains, &reference, p[0], p[1])
-                    .map(|v| v.x)
                     .ok_or("forcing bound failed")
             })
-            .collect::<Result<Vec<f64>, _>>()?;
+            .collect::<Result<Vec<_>, _>>()?;
         let interval_bounds = t
             .windows(2)
             .map(|p| {
@@ -223,28 +257,29 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
             t,
             w,
             interval_bounds,
-            prefix: vec![sc.alpha0],
+            prefix: sc.alpha0.to_vec(),
         };
-        if sc.u_max.is_some() && problem.command_bound_at(0, 1.0, 0.0, 1.0).is_none() {
+        let one = [1.0; M];
+        if sc.u_max.is_some() && problem.command_bound_at(0, &one, &[0.0; M], &one).is_none() {
             return Err("u_max: the model gives no bound of |B̂(x)⁻¹| (Model::input_inverse_bound), which an actuator constraint needs".into());
         }
         Ok(problem)
     }
 
-    /// Fixes `α` on the first `alpha.len()` knots (at least `α0`): the ADTMPC re-plan of a
-    /// flown plan (Problem 10) keeps the bandwidth already flown up to the switch knot, so
-    /// the new tube is propagated — and certified — from `t = 0` with the new box and is
-    /// continuous with the flown one. Values are clamped to `[α_lo, α_hi]`; extra knots
-    /// beyond the grid are ignored.
+    /// Fixes `α` on the first knots (at least `α0`): the ADTMPC re-plan of a flown plan
+    /// (Problem 10) keeps the bandwidth already flown up to the switch knot, so the new tube
+    /// is propagated — and certified — from `t = 0` with the new box and is continuous with
+    /// the flown one. `alpha` is knot-major (`alpha[k·M + i]`); a trailing partial knot and
+    /// knots beyond the grid are ignored; values are clamped to `[α_lo, α_hi]`.
     pub fn fix_prefix(&mut self, alpha: &[f64]) {
         let sc = &self.sc;
-        self.prefix = alpha
+        let knots = (alpha.len() / M).min(self.t.len());
+        self.prefix = alpha[..knots * M]
             .iter()
-            .take(self.t.len())
             .map(|a| a.clamp(sc.alpha_lo, sc.alpha_hi))
             .collect();
         if self.prefix.is_empty() {
-            self.prefix.push(sc.alpha0);
+            self.prefix = sc.alpha0.to_vec();
         }
     }
 
@@ -254,7 +289,7 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
     }
 
     /// The box, bounds and grid.
-    pub fn spec(&self) -> &BandwidthSpec<P> {
+    pub fn spec(&self) -> &BandwidthSpec<P, M> {
         &self.sc
     }
 
@@ -269,26 +304,58 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
     }
 
     /// The certified tube (SPEC §3 sound propagation on the `certify_dt` grid from `Φ0`,
-    /// `Ω0`) for bandwidth knots `alpha` on [`Self::grid`] — the plan's own certificate,
-    /// and the comparison of thesis Fig. 4-8 for a constant `α_lo` or `α_hi`. `None` on a
-    /// length mismatch or an invalid bandwidth.
-    pub fn certified_tube(&self, alpha: &[f64]) -> Option<crate::certify::CertifiedTube<1>> {
+    /// `Ω0`) for bandwidth knots `alpha` on [`Self::grid`] (knot-major, `M` per knot) — the
+    /// plan's own certificate, and the comparison of thesis Fig. 4-8 for a constant `α_lo`
+    /// or `α_hi`. `None` on a length mismatch or an invalid bandwidth.
+    pub fn certified_tube(&self, alpha: &[f64]) -> Option<crate::certify::CertifiedTube<M>> {
         let sc = &self.sc;
+        if alpha.len() != self.t.len() * M {
+            return None;
+        }
+        let (phi0, omega0) = sc.tube0();
         certify_tube(
             &self.model,
             &self.unc,
             &self.gains,
             &self.reference,
             &self.t,
-            &alpha.iter().map(|a| Vector1::new(*a)).collect::<Vec<_>>(),
-            Vector1::new(sc.phi0),
-            Vector1::new(sc.omega0),
+            &alpha
+                .chunks_exact(M)
+                .map(SVector::from_column_slice)
+                .collect::<Vec<_>>(),
+            phi0,
+            omega0,
             sc.certify_dt,
         )
     }
 
+    /// The largest command bound of every input over the plan ([`command_bound`]) for
+    /// bandwidth knots `alpha` (knot-major): what an actuator limit `u_max` is checked
+    /// against, with or without one in the spec (so `u_max` can be chosen from the
+    /// unconstrained plan's value). `None` when the tube cannot be certified or the model
+    /// gives no `|B̂⁻¹|` bound.
+    pub fn command_bound(&self, alpha: &[f64]) -> Option<[f64; M]> {
+        self.worst_command(alpha, &self.certified_tube(alpha)?)
+    }
+
+    /// [`Self::command_bound`] with the certified tube at hand: over every plan interval,
+    /// the reference's bounds there, the tube's largest values on its fine points and the
+    /// larger bandwidth knot (α is linear between).
+    fn worst_command(&self, alpha: &[f64], tube: &CertifiedTube<M>) -> Option<[f64; M]> {
+        let mut worst = [0.0f64; M];
+        for (k, bounds) in self.interval_bounds.iter().enumerate() {
+            let (pm, om) = tube.row_maxima(k)?;
+            let a = SVector::<f64, M>::from_fn(|i, _| alpha[k * M + i].max(alpha[(k + 1) * M + i]));
+            let u = command_bound(&self.model, &self.unc, &self.gains, bounds, (&pm, &om, &a))?;
+            for (w, u) in worst.iter_mut().zip(u.iter()) {
+                *w = w.max(*u);
+            }
+        }
+        Some(worst)
+    }
+
     /// The reference's bounds near knot `j`: over the plan intervals that meet there.
-    fn knot_bounds(&self, j: usize) -> ReferenceBounds<f64, 1> {
+    fn knot_bounds(&self, j: usize) -> ReferenceBounds<f64, M> {
         let n = self.interval_bounds.len();
         let a = &self.interval_bounds[j.min(n - 1)];
         let b = &self.interval_bounds[j.saturating_sub(1).min(n - 1)];
@@ -300,9 +367,16 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
         }
     }
 
-    /// [`command_bound`] near knot `j` for a tube `Φ`, `Ω` and bandwidth `α` there.
-    fn command_bound_at(&self, j: usize, phi: f64, omega: f64, alpha: f64) -> Option<f64> {
-        let v = |x: f64| Vector1::new(x);
+    /// [`command_bound`] near knot `j` for a tube `Φ`, `Ω` and bandwidth `α` there (one
+    /// value per output each).
+    fn command_bound_at(
+        &self,
+        j: usize,
+        phi: &[f64],
+        omega: &[f64],
+        alpha: &[f64],
+    ) -> Option<SVector<f64, M>> {
+        let v = SVector::<f64, M>::from_column_slice;
         command_bound(
             &self.model,
             &self.unc,
@@ -310,22 +384,30 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
             &self.knot_bounds(j),
             (&v(phi), &v(omega), &v(alpha)),
         )
-        .map(|u| u.x)
     }
 
-    /// Exact (plan-grid) propagation of `(Φ, Ω)` for bandwidth knots `alpha`.
+    /// Exact (plan-grid) propagation of `(Φ, Ω)` for bandwidth knots `alpha` (knot-major,
+    /// as the results).
     fn propagate(&self, alpha: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let dt = self.sc.dt;
-        let (mut phi, mut omega) = (vec![self.sc.phi0], vec![self.sc.omega0]);
-        let el = (-self.sc.lambda * dt).exp();
-        let gl = -(-self.sc.lambda * dt).exp_m1() / self.sc.lambda;
+        let (mut phi, mut omega) = (self.sc.phi0.to_vec(), self.sc.omega0.to_vec());
+        let el = self.sc.lambda.map(|l| (-l * dt).exp());
+        let gl = self.sc.lambda.map(|l| -(-l * dt).exp_m1() / l);
         for k in 0..self.w.len() {
-            let a = alpha[k].min(alpha[k + 1]);
-            let p = exponential_step(phi[k], a, self.w[k], dt).0;
-            omega.push(el * omega[k] + gl * phi[k].max(p));
-            phi.push(p);
+            for i in 0..M {
+                let j = k * M + i;
+                let a = alpha[j].min(alpha[j + M]);
+                let p = exponential_step(phi[j], a, self.w[k][i], dt).0;
+                omega.push(el[i] * omega[j] + gl[i] * phi[j].max(p));
+                phi.push(p);
+            }
         }
         (phi, omega)
+    }
+
+    /// Whether every knot's `Ω` of every output is within `limit` of that output.
+    fn within(omega: &[f64], limit: &[f64; M]) -> bool {
+        omega.iter().enumerate().all(|(j, o)| *o <= limit[j % M])
     }
 
     /// The longest step `τ ∈ (0, 1)` from `from` towards `to` (found by bisection on `τ`, one
@@ -335,7 +417,7 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
         &self,
         from: &[f64],
         to: &[f64],
-        limit: f64,
+        limit: &[f64; M],
     ) -> Option<(Vec<f64>, Vec<f64>)> {
         let at = |tau: f64| -> Vec<f64> {
             from.iter()
@@ -349,7 +431,7 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
             let tau = 0.5 * (lo + hi);
             let cand = at(tau);
             let (cp, co) = self.propagate(&cand);
-            if co.iter().all(|o| *o <= limit) {
+            if Self::within(&co, limit) {
                 lo = tau;
                 best = Some((cand, cp));
             } else {
@@ -369,116 +451,168 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
     /// One convex subproblem about `(alpha, phi, omega)` with trust radius `rho`,
     /// `Ω ≤ omega_cap` and, with an actuator limit, the command bound at every knot
     /// linearised about the iterate `≤ u_cap`; with the row index
-    /// ([`Subproblem::inequalities`]) of each knot's `Ω_k ≤ omega_cap`.
+    /// ([`Subproblem::inequalities`]) of each knot's `Ω_k,i ≤ omega_cap_i`.
     fn subproblem(
         &self,
         (alpha, phi, omega): (&[f64], &[f64], &[f64]),
         rho: f64,
-        omega_cap: f64,
-        u_cap: Option<f64>,
+        omega_cap: &[f64; M],
+        u_cap: Option<[f64; M]>,
     ) -> (Subproblem, Vec<usize>) {
-        let n1 = alpha.len();
+        let n = alpha.len();
+        let knots = n / M;
         let (ia, ip, io) = (alpha_var, phi_var, omega_var);
         let sc = &self.sc;
-        let mut sp = Subproblem::new(3 * n1);
+        let mut sp = Subproblem::new(3 * n);
         let dt = sc.dt;
-        let mut cap_rows = Vec::with_capacity(n1);
-        for (k, a) in alpha.iter().enumerate() {
-            sp.add_square(ia(k), 2.0 * sc.weight_alpha * dt);
-            sp.add_linear(ia(k), -2.0 * sc.weight_alpha * dt * sc.alpha_lo);
-            sp.bounds(ia(k), sc.alpha_lo.max(a - rho), sc.alpha_hi.min(a + rho));
+        let mut cap_rows = Vec::with_capacity(n);
+        for (j, a) in alpha.iter().enumerate() {
+            sp.add_square(ia(j), 2.0 * sc.weight_alpha * dt);
+            sp.add_linear(ia(j), -2.0 * sc.weight_alpha * dt * sc.alpha_lo);
+            sp.bounds(ia(j), sc.alpha_lo.max(a - rho), sc.alpha_hi.min(a + rho));
             cap_rows.push(sp.inequalities());
-            sp.bounds(io(k), f64::NEG_INFINITY, omega_cap);
+            sp.bounds(io(j), f64::NEG_INFINITY, omega_cap[j % M]);
         }
-        for (k, a) in self.prefix.iter().enumerate() {
-            sp.equal(vec![(ia(k), 1.0)], *a);
+        for (j, a) in self.prefix.iter().enumerate() {
+            sp.equal(vec![(ia(j), 1.0)], *a);
         }
-        sp.equal(vec![(ip(0), 1.0)], sc.phi0);
-        sp.equal(vec![(io(0), 1.0)], sc.omega0);
-        let el = (-sc.lambda * dt).exp();
-        let gl = -(-sc.lambda * dt).exp_m1() / sc.lambda;
-        #[allow(clippy::needless_range_loop)] // k indexes α, Φ and w̄ together
-        for k in 0..n1 - 1 {
-            let dv = sc.alpha_rate_max * dt;
-            sp.at_most(vec![(ia(k + 1), 1.0), (ia(k), -1.0)], dv);
-            sp.at_most(vec![(ia(k + 1), -1.0), (ia(k), 1.0)], dv);
-            for ka in [k, k + 1] {
-                let (f, fx, fa) = exponential_step(phi[k], alpha[ka], self.w[k], dt);
-                // Φ_{k+1} ≥ f + fx (Φ_k − Φ̄_k) + fa (α − ᾱ)
-                sp.at_most(
-                    vec![(ip(k + 1), -1.0), (ip(k), fx), (ia(ka), fa)],
-                    -f + fx * phi[k] + fa * alpha[ka],
-                );
-            }
-            for j in [k, k + 1] {
-                sp.at_most(vec![(io(k + 1), -1.0), (io(k), el), (ip(j), gl)], 0.0);
+        for i in 0..M {
+            sp.equal(vec![(ip(i), 1.0)], sc.phi0[i]);
+            sp.equal(vec![(io(i), 1.0)], sc.omega0[i]);
+        }
+        let el = sc.lambda.map(|l| (-l * dt).exp());
+        let gl = sc.lambda.map(|l| -(-l * dt).exp_m1() / l);
+        let dv = sc.alpha_rate_max * dt;
+        for k in 0..knots - 1 {
+            for i in 0..M {
+                let (j, next) = (k * M + i, (k + 1) * M + i);
+                sp.at_most(vec![(ia(next), 1.0), (ia(j), -1.0)], dv);
+                sp.at_most(vec![(ia(next), -1.0), (ia(j), 1.0)], dv);
+                for ja in [j, next] {
+                    let (f, fx, fa) = exponential_step(phi[j], alpha[ja], self.w[k][i], dt);
+                    // Φ_{k+1} ≥ f + fx (Φ_k − Φ̄_k) + fa (α − ᾱ)
+                    sp.at_most(
+                        vec![(ip(next), -1.0), (ip(j), fx), (ia(ja), fa)],
+                        -f + fx * phi[j] + fa * alpha[ja],
+                    );
+                }
+                for jp in [j, next] {
+                    sp.at_most(vec![(io(next), -1.0), (io(j), el[i]), (ip(jp), gl[i])], 0.0);
+                }
             }
         }
         if let Some(cap) = u_cap {
-            for j in 0..n1 {
-                // g(Φ, Ω, α) ≤ cap, linearised about the iterate (forward differences; g
-                // is bilinear in α and Φ, and monotone in every argument).
-                let g = |p: f64, o: f64, a: f64| self.command_bound_at(j, p, o, a);
-                let (p, o, a) = (phi[j], omega[j], alpha[j]);
-                let Some(g0) = g(p, o, a) else { continue };
-                let slope = |moved: Option<f64>, x: f64| {
-                    moved.map_or(0.0, |m| (m - g0) / (1e-6 * (1.0 + x.abs())))
-                };
-                let h = |x: f64| 1e-6 * (1.0 + x.abs());
-                let gp = slope(g(p + h(p), o, a), p);
-                let go = slope(g(p, o + h(o), a), o);
-                let ga = slope(g(p, o, a + h(a)), a);
-                sp.at_most(
-                    vec![(ip(j), gp), (io(j), go), (ia(j), ga)],
-                    cap - g0 + gp * p + go * o + ga * a,
-                );
+            for k in 0..knots {
+                self.add_actuator_rows(&mut sp, k, (alpha, phi, omega), &cap);
             }
         }
         (sp, cap_rows)
     }
 
-    /// The initial guess: after the fixed prefix, `α` ramps at the rate limit towards the
-    /// least constant level `α_c` whose re-propagated `Ω` meets `Ω_max` (bisection, one
-    /// propagation each), or towards `α_hi` when none does.
-    fn initial_guess(&self) -> Vec<f64> {
-        let sc = &self.sc;
-        let np = self.prefix.len();
-        let (a_last, t_last) = (self.prefix[np - 1], self.t[np - 1]);
-        let towards = |level: f64| -> Vec<f64> {
-            self.t
-                .iter()
-                .enumerate()
-                .map(|(k, t)| match self.prefix.get(k) {
-                    Some(a) => *a,
-                    None => {
-                        let reach = sc.alpha_rate_max * (t - t_last);
-                        level.clamp(a_last - reach, a_last + reach)
+    /// The rows `g_r(Φ, Ω, α) ≤ cap_r` of knot `k` for every input `r`, linearised about
+    /// the iterate in the `3M` variables of the knot (forward differences; `g` is bilinear
+    /// in `α` and `Φ` and monotone in every argument).
+    fn add_actuator_rows(
+        &self,
+        sp: &mut Subproblem,
+        k: usize,
+        (alpha, phi, omega): (&[f64], &[f64], &[f64]),
+        cap: &[f64; M],
+    ) {
+        let knot = k * M..(k + 1) * M;
+        let (a0, p0, o0) = (&alpha[knot.clone()], &phi[knot.clone()], &omega[knot]);
+        let Some(g0) = self.command_bound_at(k, p0, o0, a0) else {
+            return;
+        };
+        let h = |x: f64| 1e-6 * (1.0 + x.abs());
+        // slopes[r·M + i][c]: ∂g_r / ∂(α, Φ, Ω)_i, c = 0, 1, 2.
+        let mut slopes = vec![[0.0; 3]; M * M];
+        for i in 0..M {
+            #[allow(clippy::needless_range_loop)] // c picks the variable and the slot
+            for c in 0..3 {
+                let (mut a, mut p, mut o) = (a0.to_vec(), p0.to_vec(), o0.to_vec());
+                let x = match c {
+                    0 => &mut a[i],
+                    1 => &mut p[i],
+                    _ => &mut o[i],
+                };
+                let step = h(*x);
+                *x += step;
+                if let Some(g) = self.command_bound_at(k, &p, &o, &a) {
+                    for r in 0..M {
+                        slopes[r * M + i][c] = (g[r] - g0[r]) / step;
                     }
-                })
-                .collect()
-        };
-        let meets = |alpha: &[f64]| {
-            let (_, omega) = self.propagate(alpha);
-            omega.iter().all(|o| *o <= sc.omega_max)
-        };
-        if !meets(&towards(sc.alpha_hi)) {
-            return towards(sc.alpha_hi);
-        }
-        let (mut lo, mut hi) = (sc.alpha_lo, sc.alpha_hi);
-        if meets(&towards(lo)) {
-            return towards(lo);
-        }
-        while hi - lo > 1e-3 * (sc.alpha_hi - sc.alpha_lo) {
-            let mid = 0.5 * (lo + hi);
-            if meets(&towards(mid)) {
-                hi = mid;
-            } else {
-                lo = mid;
+                }
             }
         }
-        towards(hi)
+        for r in 0..M {
+            let mut row = Vec::with_capacity(3 * M);
+            let mut rhs = cap[r] - g0[r];
+            for i in 0..M {
+                let j = k * M + i;
+                let [ga, gp, go] = slopes[r * M + i];
+                row.extend([(phi_var(j), gp), (omega_var(j), go), (alpha_var(j), ga)]);
+                rhs += gp * phi[j] + go * omega[j] + ga * alpha[j];
+            }
+            sp.at_most(row, rhs);
+        }
     }
 
+    /// The initial guess: after the fixed prefix, `α_i` ramps at the rate limit towards the
+    /// least constant level `α_c,i` whose re-propagated `Ω_i` meets `Ω_max,i` (bisection, one
+    /// propagation each, per output: the outputs' tubes are independent), or towards `α_hi`
+    /// when none does.
+    fn initial_guess(&self) -> Vec<f64> {
+        let sc = &self.sc;
+        let np = self.prefix.len() / M;
+        let t_last = self.t[np - 1];
+        let towards = |level: &[f64; M]| -> Vec<f64> {
+            let mut out = Vec::with_capacity(self.t.len() * M);
+            for (k, t) in self.t.iter().enumerate() {
+                for (i, level) in level.iter().enumerate() {
+                    out.push(match self.prefix.get(k * M + i) {
+                        Some(a) => *a,
+                        None => {
+                            let a_last = self.prefix[(np - 1) * M + i];
+                            let reach = sc.alpha_rate_max * (t - t_last);
+                            level.clamp(a_last - reach, a_last + reach)
+                        }
+                    });
+                }
+            }
+            out
+        };
+        let meets = |i: usize, alpha: &[f64]| {
+            let (_, omega) = self.propagate(alpha);
+            omega
+                .iter()
+                .skip(i)
+                .step_by(M)
+                .all(|o| *o <= sc.omega_max[i])
+        };
+        let mut level = [sc.alpha_hi; M];
+        for i in 0..M {
+            if !meets(i, &towards(&level)) {
+                continue;
+            }
+            level[i] = sc.alpha_lo;
+            if meets(i, &towards(&level)) {
+                continue;
+            }
+            let (mut lo, mut hi) = (sc.alpha_lo, sc.alpha_hi);
+            while hi - lo > 1e-3 * (sc.alpha_hi - sc.alpha_lo) {
+                let mid = 0.5 * (lo + hi);
+                level[i] = mid;
+                if meets(i, &towards(&level)) {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            level[i] = hi;
+        }
+        towards(&level)
+    }
     /// Solves Problem 7 by SCP ([`scp::solve`]) from the least constant bandwidth level that
     /// meets `Ω_max` (ramped from the fixed prefix at the rate limit), then certifies; a
     /// failed certificate lowers the cap on `Ω` by 1.5× the excess and resumes.
@@ -512,7 +646,7 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
         &self,
         alpha: &mut Vec<f64>,
         iterations: &mut usize,
-        (cap, u_cap): (f64, Option<f64>),
+        (cap, u_cap): ([f64; M], Option<[f64; M]>),
         settings: &ScpSettings,
         cache: &mut SolverCache,
     ) -> Result<bool, PlanStatus> {
@@ -522,7 +656,7 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
         let (mut phi, mut omega) = self.propagate(alpha);
         while *iterations < settings.max_iterations {
             *iterations += 1;
-            let (sp, cap_rows) = self.subproblem((alpha, &phi, &omega), rho, cap, u_cap);
+            let (sp, cap_rows) = self.subproblem((alpha, &phi, &omega), rho, &cap, u_cap);
             let sol = match sp.solve_reusing(settings.solver_tolerance, cache) {
                 Ok(s) => s,
                 Err(SolveFailure::Infeasible) if rho < sc.alpha_hi - sc.alpha_lo => {
@@ -530,14 +664,23 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
                     continue;
                 }
                 Err(SolveFailure::Infeasible) => {
+                    let list = |v: &[f64; M]| {
+                        v.iter()
+                            .map(|x| format!("{x:.6}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    };
                     let binding = match u_cap {
                         None => format!(
-                            "omega_max: Omega <= {cap:.6} is unreachable within alpha <= {}",
+                            "omega_max: Omega <= {} is unreachable within alpha <= {}",
+                            list(&cap),
                             sc.alpha_hi
                         ),
                         Some(u) => format!(
-                            "omega_max and u_max: Omega <= {cap:.6} within alpha <= {} and the command bound <= {u:.6} do not hold together (linearised about the iterate)",
-                            sc.alpha_hi
+                            "omega_max and u_max: Omega <= {} within alpha <= {} and the command bound <= {} do not hold together (linearised about the iterate)",
+                            list(&cap),
+                            sc.alpha_hi,
+                            list(&u)
                         ),
                     };
                     return Err(PlanStatus::Infeasible { binding });
@@ -556,18 +699,17 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
                 *a = *p;
             }
             let (new_phi, new_omega) = self.propagate(&new_alpha);
-            let worst = new_omega.iter().fold(0.0f64, |a, b| a.max(*b));
+            let limit = cap.map(|c| c * (1.0 + settings.feasibility_tol));
             let step = new_alpha
                 .iter()
                 .zip(alpha.iter())
                 .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-            if worst > cap * (1.0 + settings.feasibility_tol) {
+            if !Self::within(&new_omega, &limit) {
                 // The linearisation overshot: shrink the trust region, and before another
                 // solve try fractions of the step (a propagation each). The cost is
                 // convex, so a point on the segment costs no more than its ends.
                 rho *= 0.5;
-                let limit = cap * (1.0 + settings.feasibility_tol);
-                let searched = self.longest_feasible_step(alpha, &new_alpha, limit);
+                let searched = self.longest_feasible_step(alpha, &new_alpha, &limit);
                 match searched {
                     Some((cand, cp)) => {
                         omega = self.propagate(&cand).1;
@@ -616,13 +758,17 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
 
     /// The certificate of `alpha`: the fine-grid tube, `Ω ≤ Ω_max`, the rate and range of
     /// `α`.
-    fn certificate(&self, alpha: &[f64]) -> Option<(CertifiedTube<1>, Certificate)> {
+    fn certificate(&self, alpha: &[f64]) -> Option<(CertifiedTube<M>, Certificate)> {
         let sc = &self.sc;
         let tube = self.certified_tube(alpha)?;
-        let worst = tube.omega_max.iter().fold(0.0f64, |a, b| a.max(b.x));
+        let omega_margin = (0..M).fold(f64::INFINITY, |m, i| {
+            let worst = tube.omega_max.iter().fold(0.0f64, |a, b| a.max(b[i]));
+            m.min(sc.omega_max[i] - worst)
+        });
         let rate = alpha
-            .windows(2)
-            .fold(0.0f64, |m, p| m.max((p[1] - p[0]).abs() / sc.dt));
+            .iter()
+            .zip(&alpha[M..])
+            .fold(0.0f64, |m, (a, b)| m.max((b - a).abs() / sc.dt));
         let in_range = alpha.iter().fold(f64::INFINITY, |m, a| {
             m.min((a - sc.alpha_lo).min(sc.alpha_hi - a))
         });
@@ -631,24 +777,18 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
             fine_dt: tube.fine_dt,
             points: tube.points,
             margins: vec![
-                ("omega_max".into(), sc.omega_max - worst),
+                ("omega_max".into(), omega_margin),
                 ("alpha_rate".into(), sc.alpha_rate_max * (1.0 + 1e-9) - rate),
                 ("alpha_range".into(), in_range),
             ],
         };
         if let Some(u_max) = sc.u_max {
-            // Over every plan interval: the reference's bounds there, the tube's largest
-            // values on its fine points and the larger bandwidth knot (α is linear between).
-            let mut worst_u = 0.0f64;
-            for (k, bounds) in self.interval_bounds.iter().enumerate() {
-                let (pm, om) = tube.row_maxima(k)?;
-                let a = Vector1::new(alpha[k].max(alpha[k + 1]));
-                let u = command_bound(&self.model, &self.unc, &self.gains, bounds, (&pm, &om, &a))?;
-                worst_u = worst_u.max(u.x);
-            }
-            certificate
-                .margins
-                .push(("actuator".into(), u_max - worst_u));
+            let worst = self.worst_command(alpha, &tube)?;
+            let margin = u_max
+                .iter()
+                .zip(worst.iter())
+                .fold(f64::INFINITY, |m, (limit, u)| m.min(limit - u));
+            certificate.margins.push(("actuator".into(), margin));
         }
         certificate.certified = certificate.margins.iter().all(|(_, m)| *m >= 0.0);
         Some((tube, certificate))
@@ -657,53 +797,54 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
     fn plan(
         &self,
         alpha: &[f64],
-        tube: Option<&CertifiedTube<1>>,
+        tube: Option<&CertifiedTube<M>>,
         status: PlanStatus,
         scp_iterations: usize,
         solve_ms: f64,
         certificate: Certificate,
     ) -> Plan {
         let sc = &self.sc;
-        let mut out = OutputPlan::default();
+        let mut outs = vec![OutputPlan::default(); M];
+        let knots = self.t.len();
         for (k, t) in self.t.iter().enumerate() {
             let r = self.reference.sample(*t);
-            let f_hat = nominal_drift(&self.model, &r.state(), &self.unc.theta).x;
-            out.y.push(r.y.x);
-            out.ydot.push(r.ydot.x);
-            out.yddot.push(r.yddot.x);
-            out.u.push(
-                self.model
-                    .solve_input(&r.state(), &Vector1::new(r.yddot.x - f_hat))
-                    .map_or(f64::NAN, |u| u.x),
-            );
-            out.alpha.push(alpha[k]);
-            let v = if k + 1 < alpha.len() {
-                (alpha[k + 1] - alpha[k]) / sc.dt
-            } else {
-                0.0
-            };
-            out.v.push(v);
-            if let Some(tb) = tube {
-                out.phi.push(tb.phi[k].x);
-                out.omega.push(tb.omega[k].x);
-                if let Some((pm, om)) = tb.row_maxima(k) {
-                    out.phi_max.push(pm.x);
-                    out.omega_max.push(om.x);
+            let f_hat = nominal_drift(&self.model, &r.state(), &self.unc.theta);
+            let u = self.model.solve_input(&r.state(), &(r.yddot - f_hat));
+            let maxima = tube.and_then(|tb| tb.row_maxima(k));
+            for (i, out) in outs.iter_mut().enumerate() {
+                out.y.push(r.y[i]);
+                out.ydot.push(r.ydot[i]);
+                out.yddot.push(r.yddot[i]);
+                out.u.push(u.map_or(f64::NAN, |u| u[i]));
+                out.alpha.push(alpha[k * M + i]);
+                let v = if k + 1 < knots {
+                    (alpha[(k + 1) * M + i] - alpha[k * M + i]) / sc.dt
+                } else {
+                    0.0
+                };
+                out.v.push(v);
+                if let Some(tb) = tube {
+                    out.phi.push(tb.phi[k][i]);
+                    out.omega.push(tb.omega[k][i]);
+                    if let Some((pm, om)) = &maxima {
+                        out.phi_max.push(pm[i]);
+                        out.omega_max.push(om[i]);
+                    }
                 }
             }
         }
         Plan {
             t: self.t.clone(),
-            outputs: vec![out],
+            outputs: outs,
             model: PlanModel {
                 theta_hat: self.unc.theta.estimate().iter().copied().collect(),
                 theta_tilde: self.unc.theta.half_width().iter().copied().collect(),
-                disturbance: vec![sc.disturbance_bound],
-                eta: vec![sc.eta],
-                lambda: vec![sc.lambda],
+                disturbance: sc.disturbance_bound.to_vec(),
+                eta: sc.eta.to_vec(),
+                lambda: sc.lambda.to_vec(),
             },
-            phi0: vec![sc.phi0],
-            omega0: vec![sc.omega0],
+            phi0: sc.phi0.to_vec(),
+            omega0: sc.omega0.to_vec(),
             status,
             scp_iterations,
             solve_ms,
@@ -716,19 +857,19 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> BandwidthProblem<Mo
 /// A bandwidth SCP run for the driver ([`scp::solve`]): the problem, the relative margin
 /// taken off `Ω_max` by failed certifications, and one Clarabel solver for the whole run
 /// (every subproblem has the same pattern).
-struct BandwidthRun<'a, Mo, R, const P: usize> {
-    problem: &'a BandwidthProblem<Mo, R, P>,
+struct BandwidthRun<'a, Mo, R, const P: usize, const M: usize> {
+    problem: &'a BandwidthProblem<Mo, R, P, M>,
     margin: f64,
     /// The relative margin taken off `u_max` by failed certifications.
     actuator_margin: f64,
     cache: SolverCache,
 }
 
-impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> ScpProblem
-    for BandwidthRun<'_, Mo, R, P>
+impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize> ScpProblem
+    for BandwidthRun<'_, Mo, R, P, M>
 {
     type Iterate = Vec<f64>;
-    type Certified = (CertifiedTube<1>, Certificate);
+    type Certified = (CertifiedTube<M>, Certificate);
 
     fn descend(
         &mut self,
@@ -737,8 +878,10 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> ScpProblem
         settings: &ScpSettings,
     ) -> Result<bool, PlanStatus> {
         let sc = &self.problem.sc;
-        let cap = sc.omega_max * (1.0 - self.margin);
-        let u_cap = sc.u_max.map(|u| u * (1.0 - self.actuator_margin));
+        let cap = sc.omega_max.map(|o| o * (1.0 - self.margin));
+        let u_cap = sc
+            .u_max
+            .map(|u| u.map(|u| u * (1.0 - self.actuator_margin)));
         self.problem
             .descend(alpha, iterations, (cap, u_cap), settings, &mut self.cache)
     }
@@ -767,16 +910,19 @@ impl<Mo: Model<f64, 1, P>, R: Trajectory<1>, const P: usize> ScpProblem
         };
         let sc = &self.problem.sc;
         let (omega, actuator) = (excess("omega_max"), excess("actuator"));
+        // Relative to the smallest requirement and limit (the margins are absolute).
+        let least = |v: &[f64; M]| v.iter().fold(f64::INFINITY, |m, x| m.min(*x));
+        let omega_max = least(&sc.omega_max);
         match sc.u_max {
             Some(u_max) if actuator > 0.0 => {
-                self.actuator_margin += 1.5 * actuator / u_max + 1e-4;
+                self.actuator_margin += 1.5 * actuator / least(&u_max) + 1e-4;
                 if omega > 0.0 {
-                    self.margin += 1.5 * omega / sc.omega_max + 1e-4;
+                    self.margin += 1.5 * omega / omega_max + 1e-4;
                 }
             }
             _ => {
                 let by = certificate.binding().map_or(0.0, |(_, m)| *m);
-                self.margin += 1.5 * (-by).max(0.0) / sc.omega_max + 1e-4;
+                self.margin += 1.5 * (-by).max(0.0) / omega_max + 1e-4;
             }
         }
         true
@@ -805,11 +951,11 @@ mod tests {
         let rate = sc.alpha_rate_max * sc.dt * (1.0 + 1e-12);
         assert!(guess.windows(2).all(|w| (w[1] - w[0]).abs() <= rate));
         let worst = |alpha: &[f64]| p.propagate(alpha).1.into_iter().fold(0.0, f64::max);
-        assert!(worst(&guess) <= sc.omega_max);
+        assert!(worst(&guess) <= sc.omega_max[0]);
         let level = guess.iter().fold(0.0f64, |m, a| m.max(*a));
         assert!(level > sc.alpha_lo && level < sc.alpha_hi, "{level}");
         let lower: Vec<f64> = guess.iter().map(|a| a.min(level - 0.01)).collect();
-        assert!(worst(&lower) > sc.omega_max);
+        assert!(worst(&lower) > sc.omega_max[0]);
     }
 
     /// The stop on the priced model error keeps its promise: one more subproblem, linearised
@@ -825,7 +971,7 @@ mod tests {
         let (phi, _) = p.propagate(&alpha);
         let radius = settings.bandwidth_trust_region * (p.sc.alpha_hi - p.sc.alpha_lo);
         let omega = p.propagate(&alpha).1;
-        let (sp, _) = p.subproblem((&alpha, &phi, &omega), radius, p.sc.omega_max, None);
+        let (sp, _) = p.subproblem((&alpha, &phi, &omega), radius, &p.sc.omega_max, None);
         let sol = sp.solve_to(settings.solver_tolerance).unwrap();
         let next: Vec<f64> = (0..alpha.len())
             .map(|k| sol.x[alpha_var(k)].clamp(p.sc.alpha_lo, p.sc.alpha_hi))
@@ -856,9 +1002,9 @@ mod tests {
         let from = vec![sc.alpha_hi; p.grid().len()];
         let to = vec![sc.alpha_lo; p.grid().len()];
         let worst = |alpha: &[f64]| p.propagate(alpha).1.into_iter().fold(0.0, f64::max);
-        assert!(worst(&to) > sc.omega_max);
-        let (cand, phi) = p.longest_feasible_step(&from, &to, sc.omega_max).unwrap();
-        assert!(worst(&cand) <= sc.omega_max);
+        assert!(worst(&to) > sc.omega_max[0]);
+        let (cand, phi) = p.longest_feasible_step(&from, &to, &sc.omega_max).unwrap();
+        assert!(worst(&cand) <= sc.omega_max[0]);
         assert_eq!(phi, p.propagate(&cand).0);
         let tau = (sc.alpha_hi - cand[0]) / (sc.alpha_hi - sc.alpha_lo);
         let further: Vec<f64> = from
@@ -866,6 +1012,173 @@ mod tests {
             .zip(&to)
             .map(|(a, b)| a + (tau + 1.0 / 64.0) * (b - a))
             .collect();
-        assert!(worst(&further) > sc.omega_max, "tau {tau}");
+        assert!(worst(&further) > sc.omega_max[0], "tau {tau}");
+    }
+
+    /// `ÿ_i = −a_i sin y_i + u_i + d_i`: `channels` independent pendulums, one parameter
+    /// each (`P = M`), so an `M`-output plan must be the one-output plans side by side.
+    #[derive(Clone, Copy)]
+    struct Pendulums;
+
+    impl<const M: usize> Model<f64, M, M> for Pendulums {
+        fn known_part(&self, _: &firmware_core::model::OutputState<f64, M>) -> SVector<f64, M> {
+            SVector::zeros()
+        }
+        fn regressor(
+            &self,
+            x: &firmware_core::model::OutputState<f64, M>,
+        ) -> nalgebra::SMatrix<f64, M, M> {
+            nalgebra::SMatrix::from_diagonal(&x.y.map(|y| -y.sin()))
+        }
+        fn regressor_magnitude_bound(
+            &self,
+            y: &SVector<f64, M>,
+            _: &SVector<f64, M>,
+        ) -> nalgebra::SMatrix<f64, M, M> {
+            nalgebra::SMatrix::from_diagonal(&y.map(|y| y.min(1.0)))
+        }
+        fn known_part_magnitude_bound(
+            &self,
+            _: &SVector<f64, M>,
+            _: &SVector<f64, M>,
+        ) -> SVector<f64, M> {
+            SVector::zeros()
+        }
+        fn regressor_rate_bound(
+            &self,
+            _: &SVector<f64, M>,
+            ydot: &SVector<f64, M>,
+            _: &SVector<f64, M>,
+        ) -> nalgebra::SMatrix<f64, M, M> {
+            nalgebra::SMatrix::from_diagonal(ydot)
+        }
+        fn known_part_rate_bound(
+            &self,
+            _: &SVector<f64, M>,
+            _: &SVector<f64, M>,
+            _: &SVector<f64, M>,
+        ) -> SVector<f64, M> {
+            SVector::zeros()
+        }
+        fn input_matrix(
+            &self,
+            _: &firmware_core::model::OutputState<f64, M>,
+        ) -> nalgebra::SMatrix<f64, M, M> {
+            nalgebra::SMatrix::identity()
+        }
+        fn solve_input(
+            &self,
+            _: &firmware_core::model::OutputState<f64, M>,
+            v: &SVector<f64, M>,
+        ) -> Option<SVector<f64, M>> {
+            Some(*v)
+        }
+        fn input_inverse_bound(
+            &self,
+            _: &SVector<f64, M>,
+            _: &SVector<f64, M>,
+        ) -> Option<nalgebra::SMatrix<f64, M, M>> {
+            Some(nalgebra::SMatrix::identity())
+        }
+    }
+
+    fn pendulum_spec<const M: usize>(
+        lo: [f64; M],
+        hi: [f64; M],
+        omega_max: [f64; M],
+    ) -> BandwidthSpec<M, M> {
+        BandwidthSpec {
+            theta_lo: lo,
+            theta_hi: hi,
+            disturbance_bound: [0.5; M],
+            eta: [0.1; M],
+            lambda: [2.0; M],
+            alpha_lo: 2.0,
+            alpha_hi: 10.0,
+            alpha_rate_max: 5.0,
+            alpha0: [2.0; M],
+            phi0: [0.3; M],
+            omega0: [0.0; M],
+            omega_max,
+            t_final: 8.0,
+            dt: 0.05,
+            certify_dt: 1e-3,
+            weight_alpha: 0.1,
+            u_max: None,
+        }
+    }
+
+    fn swings<const M: usize>(amplitude: [f64; M]) -> crate::trajectory::MinJerkSteps<M> {
+        use crate::trajectory::{MinJerkMove, MinJerkSteps};
+        let a = SVector::from(amplitude);
+        let mv = |t0: f64, t1: f64, from: f64, to: f64| MinJerkMove {
+            t0,
+            t1,
+            from: a * from,
+            to: a * to,
+        };
+        MinJerkSteps::new(
+            SVector::zeros(),
+            vec![
+                mv(1.0, 3.0, 0.0, 1.0),
+                mv(4.0, 6.5, 1.0, -1.0),
+                mv(7.0, 7.8, -1.0, 0.0),
+            ],
+        )
+        .unwrap()
+    }
+
+    /// The multi-output planner on two independent channels (different boxes, swings and
+    /// requirements) is the two one-output planners side by side: certified, each output's
+    /// `Ω` within its own `Ω_max`, each channel needing more bandwidth than `α_lo`, and the
+    /// cost the sum of the channels' costs within the SCP's cost tolerance. A fixed prefix
+    /// is kept knot-major.
+    #[test]
+    fn two_independent_outputs_plan_as_two_one_output_problems() {
+        let settings = ScpSettings::default();
+        let (lo, hi, omega_max, amp) = ([8.0, 3.0], [12.0, 6.0], [0.15, 0.1], [0.8, 0.5]);
+        let two =
+            BandwidthProblem::with_model(Pendulums, &pendulum_spec(lo, hi, omega_max), swings(amp))
+                .unwrap();
+        let plan = two.solve(&settings);
+        assert_eq!(plan.status, PlanStatus::Solved);
+        assert!(plan.certificate.certified, "{:?}", plan.certificate);
+        assert_eq!(plan.outputs.len(), 2);
+        let mut separate = 0.0;
+        for i in 0..2 {
+            let one = BandwidthProblem::with_model(
+                Pendulums,
+                &pendulum_spec([lo[i]], [hi[i]], [omega_max[i]]),
+                swings([amp[i]]),
+            )
+            .unwrap()
+            .solve(&settings);
+            assert!(one.certificate.certified);
+            let worst = plan.outputs[i].omega.iter().fold(0.0f64, |m, o| m.max(*o));
+            assert!(worst <= omega_max[i], "output {i}: {worst}");
+            let peak = plan.outputs[i].alpha.iter().fold(0.0f64, |m, a| m.max(*a));
+            assert!(peak > 2.5, "output {i} uses its bandwidth: {peak}");
+            println!(
+                "output {i}: cost alone {:.4}, peak alpha {peak:.3}",
+                one.cost
+            );
+            separate += one.cost;
+        }
+        println!(
+            "two outputs: cost {:.4}, separately {separate:.4}",
+            plan.cost
+        );
+        assert!((plan.cost - separate).abs() <= settings.cost_tol * separate);
+        // Re-plan with the flown prefix of both outputs (knot-major).
+        let mut again = two;
+        let prefix: Vec<f64> = (0..=20)
+            .flat_map(|k| plan.outputs.iter().map(move |o| o.alpha[k]))
+            .collect();
+        again.fix_prefix(&prefix);
+        let replan = again.solve(&settings);
+        assert!(replan.certificate.certified);
+        for (i, o) in replan.outputs.iter().enumerate() {
+            assert_eq!(&o.alpha[..=20], &plan.outputs[i].alpha[..=20]);
+        }
     }
 }
