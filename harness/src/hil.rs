@@ -469,6 +469,10 @@ struct Runner<'a, const M: usize, Mi: Mission<M>> {
     job: Option<InFlight<M, Mi::Candidate>>,
     /// The largest planning latency so far (wall s).
     latency_estimate: f64,
+    /// The node's last Hello.
+    node_hello: Option<Hello>,
+    /// The node answered a Hello with `Nack ModelMismatch`: it runs another model.
+    mismatch: bool,
 }
 
 /// A re-plan running on the planner's thread.
@@ -573,6 +577,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                     Some(About::Model(p) | About::Segment(p, _)) => Some(p),
                     None => None,
                 };
+                self.mismatch |= n.reason == NackReason::ModelMismatch;
                 match n.reason {
                     // Transient: the model update or a predecessor is missing, or the buffer
                     // is full. Resend with the next retransmissions.
@@ -641,8 +646,31 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                     self.summary.violations = self.summary.violations.max(1);
                 }
             }
+            Message::Hello(h) => self.node_hello = Some(h),
             _ => {}
         }
+    }
+
+    /// An error when the node has refused this host's Hello: it runs another model (kind,
+    /// id or dimensions), so nothing it does would be about this mission.
+    fn check_model(&self) -> Result<(), String> {
+        if !self.mismatch {
+            return Ok(());
+        }
+        let show = |h: &Hello| {
+            format!(
+                "{:?} id {:#06x} (m {}, p {})",
+                h.model, h.model_id, h.outputs, h.params
+            )
+        };
+        let mine = match &self.hello {
+            Message::Hello(h) => show(h),
+            _ => String::new(),
+        };
+        let node = self.node_hello.as_ref().map_or("?".into(), show);
+        Err(format!(
+            "the node runs another model: it announced {node}, this mission {mine} (Nack ModelMismatch)"
+        ))
     }
 
     /// Re-plans on new bounds when no candidate and no job is in flight; takes back a
@@ -841,6 +869,8 @@ pub fn run<const M: usize>(
         true_theta: true_theta.to_vec(),
         job: None,
         latency_estimate: planning,
+        node_hello: None,
+        mismatch: false,
         mission,
     };
     r.summary.plans.push(PlanRecord {
@@ -883,6 +913,7 @@ pub fn run<const M: usize>(
         let down = r.pump_down(host_t, 0);
         let replies = link.exchange(&down, &[])?;
         r.absorb_up(&replies.host, host_t, &mut log);
+        r.check_model()?;
         host_t += h;
     }
     let t_offset = host_t;
@@ -947,6 +978,7 @@ pub fn run<const M: usize>(
             });
         }
         r.absorb_up(&replies.host, t, &mut log);
+        r.check_model()?;
         r.maybe_replan(t, &mut log)?;
         // The plant.
         let hs = h / substeps as f64;
