@@ -224,5 +224,8 @@ fn a_two_output_user_model_flies_adtmpc_host_in_the_loop() {
     let (wrong, _) = fly(MODEL_ID + 1);
     let e = wrong.expect_err("a node running another model ends the run");
     eprintln!("{e}");
-    assert!(e.contains("ModelMismatch") && e.contains("id 0x2202") && e.contains("id 0x2203"), "{e}");
+    assert!(
+        e.contains("ModelMismatch") && e.contains("id 0x2202") && e.contains("id 0x2203"),
+        "{e}"
+    );
 }
