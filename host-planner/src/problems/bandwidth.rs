@@ -1181,4 +1181,40 @@ mod tests {
             assert_eq!(&o.alpha[..=20], &plan.outputs[i].alpha[..=20]);
         }
     }
+
+    /// The actuator limit with two outputs: each input's limit below its unconstrained
+    /// command bound binds (certified, margin ≥ 0, dearer), and the bound of the result is
+    /// within each limit.
+    #[test]
+    fn an_actuator_limit_binds_on_every_input_of_a_two_output_plan() {
+        let settings = ScpSettings::default();
+        let mut spec = pendulum_spec([8.0, 3.0], [12.0, 6.0], [0.15, 0.1]);
+        let problem = BandwidthProblem::with_model(Pendulums, &spec, swings([0.8, 0.5])).unwrap();
+        let free = problem.solve(&settings);
+        let alpha = |p: &Plan| -> Vec<f64> {
+            (0..p.t.len())
+                .flat_map(|k| p.outputs.iter().map(move |o| o.alpha[k]))
+                .collect()
+        };
+        let unconstrained = problem.command_bound(&alpha(&free)).unwrap();
+        let u_max = unconstrained.map(|u| 0.97 * u);
+        spec.u_max = Some(u_max);
+        let problem = BandwidthProblem::with_model(Pendulums, &spec, swings([0.8, 0.5])).unwrap();
+        let plan = problem.solve(&settings);
+        println!(
+            "unconstrained {unconstrained:?} (cost {:.4}); limited {u_max:?}: {:?}, cost {:.4}, {:?}",
+            free.cost, plan.status, plan.cost, plan.certificate.margins
+        );
+        assert!(plan.certificate.certified, "{:?}", plan.status);
+        let bound = problem.command_bound(&alpha(&plan)).unwrap();
+        for r in 0..2 {
+            assert!(
+                bound[r] <= u_max[r],
+                "input {r}: {} > {}",
+                bound[r],
+                u_max[r]
+            );
+        }
+        assert!(plan.cost > free.cost);
+    }
 }
