@@ -307,7 +307,7 @@ impl Mission<3> for CollisionMission {
     }
 }
 
-/// ADTMPC with a planned bandwidth, for any one-output model (thesis Problems 7 and 10,
+/// ADTMPC with a planned bandwidth, for any model with `M` outputs (thesis Problems 7 and 10,
 /// [`BandwidthProblem`]): the first plan with the prior box, then a re-plan with each
 /// identified box, keeping the flown bandwidth up to the switch knot
 /// ([`BandwidthProblem::fix_prefix`]). Wing rock is [`WingRockMission`]; a user's model

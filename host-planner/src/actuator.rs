@@ -22,6 +22,13 @@
 //!
 //! The bound holds for every `θ` in the box and every state in the tube; it is an upper
 //! bound of `|u*| + ū_fb` of SPEC §4 (it bounds the feedforward's drift with the same box).
+//!
+//! Its premise is that the controller's `Φ` is within the planned one. The node propagates
+//! `Φ` itself; in a period whose held-command excess `E` is positive
+//! ([`firmware_core::tube::hold_excess`], counted in `held_excess_periods`) its `Φ` grows by
+//! `E` beyond the plan's, the `αΦ` term with it, and the node reports its tube uncertified
+//! until the next plan (`TubeUncertified`). Choose the control period so that `E = 0`
+//! (`docs/your-own-system.md`, section 0).
 
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{Model, Uncertainty};

@@ -626,7 +626,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
         };
         let out = scp::solve(&mut run, self.initial_guess(), settings);
         let (tube, certificate) = match out.certified {
-            Some((tube, certificate)) => (Some(tube), certificate),
+            Some((tube, certificate, _)) => (Some(tube), certificate),
             None => (None, Certificate::default()),
         };
         self.plan(
@@ -758,13 +758,16 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
 
     /// The certificate of `alpha`: the fine-grid tube, `Ω ≤ Ω_max`, the rate and range of
     /// `α`.
-    fn certificate(&self, alpha: &[f64]) -> Option<(CertifiedTube<M>, Certificate)> {
+    fn certificate(&self, alpha: &[f64]) -> Option<Certified<M>> {
         let sc = &self.sc;
         let tube = self.certified_tube(alpha)?;
-        let omega_margin = (0..M).fold(f64::INFINITY, |m, i| {
+        let mut omega_margin = f64::INFINITY;
+        let mut excess = Excess::default();
+        for i in 0..M {
             let worst = tube.omega_max.iter().fold(0.0f64, |a, b| a.max(b[i]));
-            m.min(sc.omega_max[i] - worst)
-        });
+            omega_margin = omega_margin.min(sc.omega_max[i] - worst);
+            Excess::keep(&mut excess.omega, worst - sc.omega_max[i], sc.omega_max[i]);
+        }
         let rate = alpha
             .iter()
             .zip(&alpha[M..])
@@ -784,14 +787,15 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
         };
         if let Some(u_max) = sc.u_max {
             let worst = self.worst_command(alpha, &tube)?;
-            let margin = u_max
-                .iter()
-                .zip(worst.iter())
-                .fold(f64::INFINITY, |m, (limit, u)| m.min(limit - u));
+            let mut margin = f64::INFINITY;
+            for (limit, u) in u_max.iter().zip(worst.iter()) {
+                margin = margin.min(limit - u);
+                Excess::keep(&mut excess.actuator, u - limit, *limit);
+            }
             certificate.margins.push(("actuator".into(), margin));
         }
         certificate.certified = certificate.margins.iter().all(|(_, m)| *m >= 0.0);
-        Some((tube, certificate))
+        Some((tube, certificate, excess))
     }
 
     fn plan(
@@ -854,6 +858,33 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
     }
 }
 
+/// The largest relative excess of a failed certificate over all outputs, `(Ω − Ω_max)⁺/Ω_max`,
+/// and over all inputs, `(u − u_max)⁺/u_max` (what [`BandwidthRun::tighten`] cuts by; the
+/// certificate's margins are absolute, in each output's and input's own units).
+#[derive(Clone, Copy, Debug, Default)]
+struct Excess {
+    /// `(Ω − Ω_max, Ω_max)` of the output with the largest relative excess.
+    omega: (f64, f64),
+    /// `(u − u_max, u_max)` of the input with the largest relative excess.
+    actuator: (f64, f64),
+}
+
+impl Excess {
+    /// Keeps `(by, of)` in `slot` when its relative excess `by/of` is the larger.
+    fn keep(slot: &mut (f64, f64), by: f64, of: f64) {
+        if by > 0.0 && (slot.0 <= 0.0 || by / of > slot.0 / slot.1) {
+            *slot = (by, of);
+        }
+    }
+    /// `1.5 × by / of + 10⁻⁴`: the cut of a failed excess.
+    fn cut((by, of): (f64, f64)) -> f64 {
+        1.5 * by / of + 1e-4
+    }
+}
+
+/// A certified iterate: the fine-grid tube, the certificate and the relative excesses.
+type Certified<const M: usize> = (CertifiedTube<M>, Certificate, Excess);
+
 /// A bandwidth SCP run for the driver ([`scp::solve`]): the problem, the relative margin
 /// taken off `Ω_max` by failed certifications, and one Clarabel solver for the whole run
 /// (every subproblem has the same pattern).
@@ -869,7 +900,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize> Scp
     for BandwidthRun<'_, Mo, R, P, M>
 {
     type Iterate = Vec<f64>;
-    type Certified = (CertifiedTube<M>, Certificate);
+    type Certified = Certified<M>;
 
     fn descend(
         &mut self,
@@ -890,7 +921,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize> Scp
         self.problem.certificate(alpha)
     }
 
-    fn verdict(&self, (_, certificate): &Self::Certified) -> Result<(), (String, f64)> {
+    fn verdict(&self, (_, certificate, _): &Self::Certified) -> Result<(), (String, f64)> {
         if certificate.certified {
             return Ok(());
         }
@@ -898,32 +929,23 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize> Scp
         Err((name, -by))
     }
 
-    /// Lowers the cap on `Ω`, and the one on the command, by 1.5× its excess (relative to
-    /// `Ω_max`, `u_max`) where the certificate failed.
-    fn tighten(&mut self, (_, certificate): &Self::Certified) -> bool {
-        let excess = |name: &str| {
-            certificate
-                .margins
-                .iter()
-                .find(|(n, _)| n == name)
-                .map_or(0.0, |(_, m)| (-m).max(0.0))
-        };
+    /// Lowers the cap on `Ω`, and the one on the command, by 1.5× the largest relative
+    /// excess over the outputs (inputs) where the certificate failed. (When only a margin of
+    /// another kind failed — the rate or the range of `α` — the `Ω` cap is lowered by that
+    /// margin relative to `Ω_max`, as before the actuator limit existed.)
+    fn tighten(&mut self, (_, certificate, excess): &Self::Certified) -> bool {
         let sc = &self.problem.sc;
-        let (omega, actuator) = (excess("omega_max"), excess("actuator"));
-        // Relative to the smallest requirement and limit (the margins are absolute).
-        let least = |v: &[f64; M]| v.iter().fold(f64::INFINITY, |m, x| m.min(*x));
-        let omega_max = least(&sc.omega_max);
-        match sc.u_max {
-            Some(u_max) if actuator > 0.0 => {
-                self.actuator_margin += 1.5 * actuator / least(&u_max) + 1e-4;
-                if omega > 0.0 {
-                    self.margin += 1.5 * omega / omega_max + 1e-4;
-                }
+        if sc.u_max.is_some() && excess.actuator.0 > 0.0 {
+            self.actuator_margin += Excess::cut(excess.actuator);
+            if excess.omega.0 > 0.0 {
+                self.margin += Excess::cut(excess.omega);
             }
-            _ => {
-                let by = certificate.binding().map_or(0.0, |(_, m)| *m);
-                self.margin += 1.5 * (-by).max(0.0) / omega_max + 1e-4;
-            }
+        } else if excess.omega.0 > 0.0 {
+            self.margin += Excess::cut(excess.omega);
+        } else {
+            let least = sc.omega_max.iter().fold(f64::INFINITY, |m, x| m.min(*x));
+            let by = certificate.binding().map_or(0.0, |(_, m)| *m);
+            self.margin += 1.5 * (-by).max(0.0) / least + 1e-4;
         }
         true
     }
@@ -1216,5 +1238,21 @@ mod tests {
             );
         }
         assert!(plan.cost > free.cost);
+    }
+
+    /// A failed certificate is cut by the largest *relative* excess over the outputs, in
+    /// each output's own scale: 5 % over `Ω_max = 0.1` outweighs 1 % over `Ω_max = 10`
+    /// (in absolute terms 0.005 against 0.1), and the cut is 1.5 × 5 % (not 1.5 × 0.1/0.1).
+    #[test]
+    fn a_failed_certificate_is_cut_by_its_largest_relative_excess() {
+        let mut slot = (0.0, 1.0);
+        Excess::keep(&mut slot, 0.005, 0.1);
+        Excess::keep(&mut slot, 0.1, 10.0);
+        Excess::keep(&mut slot, -1.0, 1.0);
+        assert_eq!(slot, (0.005, 0.1));
+        assert!((Excess::cut(slot) - (1.5 * 0.05 + 1e-4)).abs() < 1e-15);
+        let mut none = (0.0, 1.0);
+        Excess::keep(&mut none, -0.2, 0.1);
+        assert_eq!(none.0, 0.0);
     }
 }
