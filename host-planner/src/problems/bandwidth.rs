@@ -260,7 +260,11 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
             prefix: sc.alpha0.to_vec(),
         };
         let one = [1.0; M];
-        if sc.u_max.is_some() && problem.command_bound_at(0, &one, &[0.0; M], &one).is_none() {
+        if sc.u_max.is_some()
+            && problem
+                .command_bound_with(&problem.knot_bounds(0), &one, &[0.0; M], &one)
+                .is_none()
+        {
             return Err("u_max: the model gives no bound of |B̂(x)⁻¹| (Model::input_inverse_bound), which an actuator constraint needs".into());
         }
         Ok(problem)
@@ -367,11 +371,11 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
         }
     }
 
-    /// [`command_bound`] near knot `j` for a tube `Φ`, `Ω` and bandwidth `α` there (one
-    /// value per output each).
-    fn command_bound_at(
+    /// [`command_bound`] with the reference's bounds `bounds` for a tube `Φ`, `Ω` and
+    /// bandwidth `α` (one value per output each).
+    fn command_bound_with(
         &self,
-        j: usize,
+        bounds: &ReferenceBounds<f64, M>,
         phi: &[f64],
         omega: &[f64],
         alpha: &[f64],
@@ -381,7 +385,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
             &self.model,
             &self.unc,
             &self.gains,
-            &self.knot_bounds(j),
+            bounds,
             (&v(phi), &v(omega), &v(alpha)),
         )
     }
@@ -502,26 +506,36 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
             }
         }
         if let Some(cap) = u_cap {
+            let it = (alpha, phi, omega);
             for k in 0..knots {
-                self.add_actuator_rows(&mut sp, k, (alpha, phi, omega), &cap);
+                let knot = self.knot_bounds(k);
+                self.add_actuator_rows(&mut sp, (k, k, &knot), it, &cap);
+            }
+            // The certificate takes each interval's larger bandwidth knot with its tube:
+            // the crossed pairs, with the interval's own reference bounds.
+            for (k, bounds) in self.interval_bounds.iter().enumerate() {
+                self.add_actuator_rows(&mut sp, (k, k + 1, bounds), it, &cap);
+                self.add_actuator_rows(&mut sp, (k + 1, k, bounds), it, &cap);
             }
         }
         (sp, cap_rows)
     }
 
-    /// The rows `g_r(Φ, Ω, α) ≤ cap_r` of knot `k` for every input `r`, linearised about
-    /// the iterate in the `3M` variables of the knot (forward differences; `g` is bilinear
-    /// in `α` and `Φ` and monotone in every argument).
+    /// The rows `g_r(Φ_k, Ω_k, α_ka) ≤ cap_r` for every input `r`, with the reference's
+    /// bounds `bounds`, linearised about the iterate in the `3M` variables of the tube knot
+    /// `k` and the bandwidth knot `ka` (forward differences; `g` is bilinear in `α` and `Φ`
+    /// and monotone in every argument).
     fn add_actuator_rows(
         &self,
         sp: &mut Subproblem,
-        k: usize,
+        (k, ka, bounds): (usize, usize, &ReferenceBounds<f64, M>),
         (alpha, phi, omega): (&[f64], &[f64], &[f64]),
         cap: &[f64; M],
     ) {
-        let knot = k * M..(k + 1) * M;
-        let (a0, p0, o0) = (&alpha[knot.clone()], &phi[knot.clone()], &omega[knot]);
-        let Some(g0) = self.command_bound_at(k, p0, o0, a0) else {
+        let (knot, aknot) = (k * M..(k + 1) * M, ka * M..(ka + 1) * M);
+        let (a0, p0, o0) = (&alpha[aknot], &phi[knot.clone()], &omega[knot]);
+        let g = |p: &[f64], o: &[f64], a: &[f64]| self.command_bound_with(bounds, p, o, a);
+        let Some(g0) = g(p0, o0, a0) else {
             return;
         };
         let h = |x: f64| 1e-6 * (1.0 + x.abs());
@@ -538,7 +552,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
                 };
                 let step = h(*x);
                 *x += step;
-                if let Some(g) = self.command_bound_at(k, &p, &o, &a) {
+                if let Some(g) = g(&p, &o, &a) {
                     for r in 0..M {
                         slopes[r * M + i][c] = (g[r] - g0[r]) / step;
                     }
@@ -549,10 +563,10 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
             let mut row = Vec::with_capacity(3 * M);
             let mut rhs = cap[r] - g0[r];
             for i in 0..M {
-                let j = k * M + i;
+                let (j, ja) = (k * M + i, ka * M + i);
                 let [ga, gp, go] = slopes[r * M + i];
-                row.extend([(phi_var(j), gp), (omega_var(j), go), (alpha_var(j), ga)]);
-                rhs += gp * phi[j] + go * omega[j] + ga * alpha[j];
+                row.extend([(phi_var(j), gp), (omega_var(j), go), (alpha_var(ja), ga)]);
+                rhs += gp * phi[j] + go * omega[j] + ga * alpha[ja];
             }
             sp.at_most(row, rhs);
         }
@@ -1205,8 +1219,8 @@ mod tests {
     }
 
     /// The actuator limit with two outputs: each input's limit below its unconstrained
-    /// command bound binds (certified, margin ≥ 0, dearer), and the bound of the result is
-    /// within each limit.
+    /// command bound binds (certified, margin ≥ 0, dearer: 23.30 → 35.54), and the bound of
+    /// the result is within each limit.
     #[test]
     fn an_actuator_limit_binds_on_every_input_of_a_two_output_plan() {
         let settings = ScpSettings::default();
