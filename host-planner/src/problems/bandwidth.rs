@@ -32,7 +32,7 @@
 //! An iterate is the bandwidth knot-major: `α[k·M + i]` is output `i` at knot `k`.
 
 use crate::actuator::command_bound;
-use crate::certify::{certify_tube, forcing_over, CertifiedTube};
+use crate::certify::{certify_tube, CertifiedTube};
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
 use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{SolveFailure, SolverCache, Subproblem};
@@ -40,7 +40,7 @@ use crate::trajectory::Trajectory;
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{nominal_drift, Model, ParamBox, Uncertainty};
 use firmware_core::reference::ReferenceBounds;
-use firmware_core::tube::BandwidthLimits;
+use firmware_core::tube::{forcing_bound, BandwidthLimits};
 use nalgebra::SVector;
 
 /// The subproblem's index of `α_k,i` (`j = k·M + i`, the iterate's index). Its variables
@@ -229,13 +229,6 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
         let t: Vec<f64> = (0..=n)
             .map(|k| (k as f64 * sc.dt).min(sc.t_final))
             .collect();
-        let w = t
-            .windows(2)
-            .map(|p| {
-                forcing_over(&model, &unc, &gains, &reference, p[0], p[1])
-                    .ok_or("forcing bound failed")
-            })
-            .collect::<Result<Vec<_>, _>>()?;
         let interval_bounds = t
             .windows(2)
             .map(|p| {
@@ -248,6 +241,12 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
                 .map_err(|e| e.to_string())
             })
             .collect::<Result<Vec<_>, _>>()?;
+        // The forcing bound of each interval over the reference's bounds there
+        // (`certify::forcing_over`, with the bounds computed once).
+        let w = interval_bounds
+            .iter()
+            .map(|b| forcing_bound(&model, &unc, &gains, b))
+            .collect();
         let problem = Self {
             model,
             sc: sc.clone(),
@@ -362,13 +361,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
     fn knot_bounds(&self, j: usize) -> ReferenceBounds<f64, M> {
         let n = self.interval_bounds.len();
         let a = &self.interval_bounds[j.min(n - 1)];
-        let b = &self.interval_bounds[j.saturating_sub(1).min(n - 1)];
-        ReferenceBounds {
-            y_abs: a.y_abs.sup(&b.y_abs),
-            ydot_abs: a.ydot_abs.sup(&b.ydot_abs),
-            yddot_abs: a.yddot_abs.sup(&b.yddot_abs),
-            yddot_change: a.yddot_change.sup(&b.yddot_change),
-        }
+        a.join(&self.interval_bounds[j.saturating_sub(1).min(n - 1)])
     }
 
     /// [`command_bound`] with the reference's bounds `bounds` for a tube `Φ`, `Ω` and
