@@ -32,6 +32,7 @@
 // Knot arrays (r, v, a, α, Φ, Ω) are indexed together throughout.
 #![allow(clippy::needless_range_loop)]
 
+use super::trajectory_model::TrajectoryModel;
 use crate::certify::certify_tube;
 use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
 use crate::scenario::{CollisionScenario, Obstacle, UncertaintyKind};
@@ -39,7 +40,7 @@ use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{Linear, SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::{CubicSpline, Trajectory};
 use firmware_core::boundary_layer::SlidingGains;
-use firmware_core::model::{ParamBox, Uncertainty};
+use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::models::Drag3d;
 use nalgebra::{Vector1, Vector3};
 
@@ -77,10 +78,6 @@ const BUMP: usize = 0;
 
 /// Penalty weight on constraint slacks and on re-propagated violations (the merit).
 const PENALTY: f64 = 100.0;
-
-/// Smoothing of `‖v‖` in the linearised forcing (m/s): `‖v‖ ≤ √(‖v‖² + ε²)`, so that its
-/// gradient exists at rest. (`|v_i|` needs none: it enters through `m_i ≥ |v_i|`, exactly.)
-const NORM_SMOOTHING: f64 = 1e-3;
 
 /// A nominal trajectory with its bandwidth on the knots.
 #[derive(Clone, Debug, PartialEq)]
@@ -147,13 +144,13 @@ struct Descent {
 /// A collision SCP run for the driver ([`scp::solve`]): the problem, the descent's state and
 /// one Clarabel solver per pattern (free horizon, pinned horizon) for the whole run,
 /// updated in place.
-struct CollisionRun<'a> {
-    problem: &'a mut CollisionProblem,
+struct CollisionRun<'a, Mo: TrajectoryModel<P>, const P: usize> {
+    problem: &'a mut CollisionProblem<Mo, P>,
     st: Descent,
     caches: [SolverCache; 2],
 }
 
-impl ScpProblem for CollisionRun<'_> {
+impl<Mo: TrajectoryModel<P>, const P: usize> ScpProblem for CollisionRun<'_, Mo, P> {
     type Iterate = Iterate;
     type Certified = Certified;
 
@@ -189,7 +186,7 @@ impl ScpProblem for CollisionRun<'_> {
                 dt_hi: it.dt,
                 ..ft
             });
-            let project = CollisionProblem::dynamics_defect(it) > 1e-9;
+            let project = CollisionProblem::<Mo, P>::dynamics_defect(it) > 1e-9;
             let polished = p.descend(
                 it,
                 iterations,
@@ -275,15 +272,18 @@ const EFFORT_REGULARISATION: f64 = 1e-2;
 /// the horizon by `TIME_TRUST_REGION × ρ/3` of itself (15 %).
 const TIME_TRUST_REGION: f64 = 0.15;
 
-/// The problem built from a validated scenario.
+/// The problem built from a validated scenario, for a model `Mo` with `P` parameters (the
+/// drag model by default, [`CollisionProblem::new`]; any [`TrajectoryModel`] by
+/// [`CollisionProblem::with_model`]).
 #[derive(Clone, Debug)]
-pub struct CollisionProblem {
+pub struct CollisionProblem<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize = 1> {
     sc: CollisionScenario,
-    unc: Uncertainty<f64, 3, 1>,
+    unc: Uncertainty<f64, 3, P>,
     gains: SlidingGains<f64, 3>,
-    model: Drag3d<f64>,
-    c_hat: f64,
-    c_tilde: f64,
+    model: Mo,
+    /// `Δ_F` over the speed box, with constant uncertainty
+    /// ([`TrajectoryModel::model_error_over_speeds`]).
+    model_error_bound: Option<V3>,
     /// Per knot: extra clearance added to every obstacle radius, and reductions of `ṙ_max`
     /// and `u_max`, after failed certifications of the intervals meeting at the knot.
     tightening: Tightening,
@@ -422,6 +422,16 @@ pub struct Proximity {
 }
 
 impl CollisionProblem {
+    /// Builds the problem of the drag model ([`Drag3d`] with the scenario's gravity and `C_d`
+    /// box).
+    pub fn new(sc: &CollisionScenario) -> Result<Self, String> {
+        let theta = ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi))
+            .map_err(|e| e.to_string())?;
+        Self::with_model(Drag3d::new(V3::from(sc.gravity)), theta, sc)
+    }
+}
+
+impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
     /// [`Proximity`] statistics of an iterate (NaN where a class has no knot).
     pub fn proximity(&self, it: &Iterate, within: f64) -> Proximity {
         let (mut near, mut open) = ((0usize, 0.0, 0.0), (0usize, 0.0, 0.0));
@@ -448,25 +458,47 @@ impl CollisionProblem {
         }
     }
 
-    /// Builds the problem.
-    pub fn new(sc: &CollisionScenario) -> Result<Self, String> {
-        let theta = ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi))
-            .map_err(|e| e.to_string())?;
+    /// Builds the problem for `model` with the parameter box `theta` from a validated scenario
+    /// (the scenario's `cd_lo`, `cd_hi` and `gravity` are the drag model's, and unused here).
+    /// Errors: a model with an input gain other than the identity at the start state (the
+    /// planner's class, [`TrajectoryModel`]), constant uncertainty without
+    /// [`TrajectoryModel::model_error_over_speeds`], or invalid tube parameters.
+    pub fn with_model(
+        model: Mo,
+        theta: ParamBox<f64, P>,
+        sc: &CollisionScenario,
+    ) -> Result<Self, String> {
+        let start = OutputState::new(V3::from(sc.r0), V3::from(sc.v0));
+        if model.input_matrix(&start) != nalgebra::Matrix3::identity() {
+            return Err("the trajectory planner needs a unit input gain (B = I)".into());
+        }
         let unc =
             Uncertainty::new(theta, V3::repeat(sc.disturbance_bound)).map_err(|e| e.to_string())?;
         let gains = SlidingGains::new(V3::repeat(sc.lambda), V3::repeat(sc.eta))
             .map_err(|e| e.to_string())?;
+        let model_error_bound = match sc.uncertainty {
+            UncertaintyKind::Constant => Some(
+                model
+                    .model_error_over_speeds(&unc.theta, sc.speed_max)
+                    .ok_or("the model gives no model-error bound over the speed box (constant uncertainty)")?,
+            ),
+            UncertaintyKind::StateDependent => None,
+        };
         Ok(Self {
             sc: sc.clone(),
             unc,
             gains,
-            model: Drag3d::new(V3::from(sc.gravity)),
-            c_hat: 0.5 * (sc.cd_lo + sc.cd_hi),
-            c_tilde: 0.5 * (sc.cd_hi - sc.cd_lo),
+            model,
+            model_error_bound,
             tightening: Tightening::zero(sc.intervals + 1),
             start: None,
             free_time: None,
         })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Mo {
+        &self.model
     }
 
     /// Fixes the bandwidth and the acceleration at the first knot: a re-plan that starts
@@ -601,32 +633,21 @@ impl CollisionProblem {
         longest.unwrap_or_else(|| self.straight_line(hi))
     }
 
-    /// The model-error part of the forcing on an axis, `θ̃‖v‖m` with `m = |v_i|` of that axis, and
-    /// its gradients in `v` and in `m`. The subproblem keeps `m ≥ |v|` as its own variable: the
-    /// forcing grows with `m`, so `m = |v|` at its optimum and the kink of `|v_i|` at 0 (the
-    /// vertical axis, the turns of a slalom) is modelled exactly instead of linearised.
-    fn drag_error(&self, v: &V3, m: f64) -> (f64, V3, f64) {
-        match self.sc.uncertainty {
-            UncertaintyKind::Constant => (
-                self.c_tilde * 3f64.sqrt() * self.sc.speed_max.powi(2),
-                V3::zeros(),
-                0.0,
-            ),
-            UncertaintyKind::StateDependent => {
-                let n = (v.norm_squared() + NORM_SMOOTHING * NORM_SMOOTHING).sqrt();
-                (
-                    self.c_tilde * n * m,
-                    v * (self.c_tilde * m / n),
-                    self.c_tilde * n,
-                )
-            }
+    /// The model-error part of the forcing on an axis at knot position `r`, velocity `v` and
+    /// speed magnitude `m ≥ |v_i|`, with its gradients in `v` and in `m`
+    /// ([`TrajectoryModel::model_error`]; with constant uncertainty the bound over the speed
+    /// box, without gradient). The subproblem keeps `m ≥ |v|` as its own variable.
+    fn model_error(&self, r: &V3, v: &V3, m: f64, axis: usize) -> (f64, V3, f64) {
+        match self.model_error_bound {
+            Some(bound) => (bound[axis], V3::zeros(), 0.0),
+            None => self.model.model_error(&self.unc.theta, r, v, m, axis),
         }
     }
 
-    /// Forcing `w_i(v) = Δ_F,i + D + η` (value only).
-    fn forcing(&self, v: &V3) -> V3 {
+    /// Forcing `w_i(x) = Δ_F,i + D + η` (value only).
+    fn forcing(&self, r: &V3, v: &V3) -> V3 {
         V3::from_fn(|i, _| {
-            self.drag_error(v, v[i].abs()).0 + self.sc.disturbance_bound + self.sc.eta
+            self.model_error(r, v, v[i].abs(), i).0 + self.sc.disturbance_bound + self.sc.eta
         })
     }
 
@@ -638,8 +659,8 @@ impl CollisionProblem {
         let (el, gl) = ((-lam * dt).exp(), -(-lam * dt).exp_m1() / lam);
         for k in 0..it.r.len() - 1 {
             let w = self
-                .forcing(&it.v[k])
-                .zip_map(&self.forcing(&it.v[k + 1]), f64::max);
+                .forcing(&it.r[k], &it.v[k])
+                .zip_map(&self.forcing(&it.r[k + 1], &it.v[k + 1]), f64::max);
             let a = it.alpha[k].zip_map(&it.alpha[k + 1], f64::min);
             let p = V3::from_fn(|i, _| exponential_step(phi[k][i], a[i], w[i], dt).0);
             omega.push(omega[k] * el + phi[k].zip_map(&p, f64::max) * gl);
@@ -649,58 +670,48 @@ impl CollisionProblem {
     }
 
     /// Sound bound `ū_fb ≥ ‖u − u*‖` of the feedback part of the command over the tube (SPEC
-    /// §4), at a reference velocity `v* = v` with bandwidth `α` and tube `Φ`, `Ω`.
+    /// §4), at a reference state `x* = (r, v)` with bandwidth `α` and tube `Φ`, `Ω`.
     ///
-    /// Derivation. For drag (`B = I`, `F̂(x) = −Ĉ‖v‖v + g`) the controller's command
+    /// Derivation. With `B̂ = I` the controller's command
     /// ([`firmware_core::boundary_layer::BoundaryLayerController::command`]) differs from the
     /// feedforward `u* = ÿ* − F̂(x*)` by
     /// `u − u* = −(F̂(x) − F̂(x*)) − λ ė − K ∘ sat(s/Φ)`, with
     /// `K = max(0, Δ_F(x) + D + η − Φ̇) = max(0, Δ_F(x) − Δ_F(x*) + αΦ)` because
     /// `Φ̇ = −αΦ + Δ_F(x*) + D + η`. Inside the tube `|s_i| ≤ Φ_i`, `|ỹ_i| ≤ Ω_i`, so the
-    /// velocity error `δ = v − v*` has `|δ_i| ≤ e_i` with `e = Φ + λΩ` (`ė = s − λỹ`).
-    /// Every component of `‖v‖v − ‖v*‖v*` splits as `‖v‖δ_i + (‖v‖ − ‖v*‖)v*_i`, and
-    /// `‖v‖ ≤ ‖v*‖ + ‖e‖`, `|‖v‖ − ‖v*‖| ≤ ‖δ‖ ≤ ‖e‖`, so per axis
-    ///
-    /// ```text
-    /// |‖v‖v_i − ‖v*‖v*_i| ≤ β_i := (‖v*‖ + ‖e‖) e_i + ‖e‖ |v*_i|,
-    /// ```
-    ///
-    /// and likewise `‖v‖|v_i| − ‖v*‖|v*_i| ≤ β_i` (the same split with `|v_i| − |v*_i| ≤ |δ_i|`).
-    /// Hence `|u_i − u*_i| ≤ b_i := (Ĉ + θ̃) β_i + λ e_i + α_i Φ_i` (the drift, the
-    /// extra gain `Δ_F(x) − Δ_F(x*) = θ̃(‖v‖|v_i| − ‖v*‖|v*_i|)`, the error feedback and the
-    /// nominal gain), and `ū_fb = ‖b‖`. The drift enters once per axis, through its own
-    /// component: `‖β‖ ≤ (‖v*‖ + ‖e‖)‖e‖ + ‖e‖‖v*‖ ≤ 2(‖v*‖ + ‖e‖)‖e‖`, so this is never looser
-    /// than the whole-vector Lipschitz bound `2Ĉ(‖v*‖ + ‖e‖)‖e‖` added once by the triangle
-    /// inequality — and tighter than adding that bound to every axis, which counted it up to
-    /// `√3` times (issue 14: 11.63 → 9.19 at collision-dtmpc's binding point).
-    pub fn feedback_bound(&self, v: &V3, phi: &V3, omega: &V3, alpha: &V3) -> f64 {
-        self.feedback_terms(v, &v.abs(), phi, omega, alpha).norm()
+    /// velocity error `δ = v − v*` has `|δ_i| ≤ e_i` with `e = Φ + λΩ` (`ė = s − λỹ`), and
+    /// the position error is within `Ω`. Hence `|u_i − u*_i| ≤ b_i := V_i + λ e_i + α_i Φ_i`,
+    /// where `V` bounds the drift's variation and the extra gain over that box
+    /// ([`TrajectoryModel::drift_variation`]; the drag model's derivation is there), and
+    /// `ū_fb = ‖b‖`.
+    pub fn feedback_bound(&self, r: &V3, v: &V3, phi: &V3, omega: &V3, alpha: &V3) -> f64 {
+        self.feedback_terms(r, v, &v.abs(), phi, omega, alpha)
+            .norm()
     }
 
     /// The per-axis terms `b_i` of [`Self::feedback_bound`], with `m = |v*|` given separately
-    /// (the subproblem's speed magnitudes). `β_i = (‖v‖ + ‖e‖)e_i + ‖e‖m_i ≥ 0` for `e ≥ 0`, so
-    /// the terms are smooth in `(v, m, Φ, Ω, α)` wherever `v ≠ 0` and `e ≠ 0`.
-    fn feedback_terms(&self, v: &V3, m: &V3, phi: &V3, omega: &V3, alpha: &V3) -> V3 {
+    /// (the subproblem's speed magnitudes).
+    fn feedback_terms(&self, r: &V3, v: &V3, m: &V3, phi: &V3, omega: &V3, alpha: &V3) -> V3 {
         let lam = self.sc.lambda;
         let ev = phi + omega * lam;
-        let (nv, ne) = (v.norm(), ev.norm());
-        V3::from_fn(|i, _| {
-            let beta = (nv + ne) * ev[i] + ne * m[i];
-            (self.c_hat + self.c_tilde) * beta + lam * ev[i] + alpha[i] * phi[i]
-        })
+        let variation = self
+            .model
+            .drift_variation(&self.unc.theta, (r, v), m, omega, &ev);
+        V3::from_fn(|i, _| variation[i] + lam * ev[i] + alpha[i] * phi[i])
     }
 
     /// Values and central-difference gradients of the feedback terms w.r.t. the 15 knot
-    /// variables `(v, m, Φ, Ω, α)` (for their linearisation in the subproblem), at `m = |v|`.
+    /// variables `(v, m, Φ, Ω, α)` (for their linearisation in the subproblem), at `m = |v|`
+    /// and the knot position `r` (not linearised, [`super::trajectory_model`]).
     fn feedback_linearisation(
         &self,
+        r: &V3,
         v: &V3,
         phi: &V3,
         omega: &V3,
         alpha: &V3,
     ) -> (V3, [[f64; 15]; 3]) {
         let m = v.abs();
-        let base = self.feedback_terms(v, &m, phi, omega, alpha);
+        let base = self.feedback_terms(r, v, &m, phi, omega, alpha);
         let mut grad = [[0.0; 15]; 3];
         let x: [f64; 15] = [
             v[0], v[1], v[2], m[0], m[1], m[2], phi[0], phi[1], phi[2], omega[0], omega[1],
@@ -712,7 +723,7 @@ impl CollisionProblem {
                 let mut y = x;
                 y[j] += d;
                 let f = |o: usize| V3::new(y[o], y[o + 1], y[o + 2]);
-                self.feedback_terms(&f(0), &f(3), &f(6), &f(9), &f(12))
+                self.feedback_terms(r, &f(0), &f(3), &f(6), &f(9), &f(12))
             };
             let g = (eval(h) - eval(-h)) / (2.0 * h);
             for i in 0..3 {
@@ -773,9 +784,10 @@ impl CollisionProblem {
         TIME_TRUST_REGION * rho / 3.0 * dt
     }
 
-    /// Net command `u + g = a + Ĉ‖v‖v`.
-    fn net_command(&self, a: &V3, v: &V3) -> V3 {
-        a + v * (self.c_hat * v.norm())
+    /// The effort `e = a + c(x)` ([`TrajectoryModel::effort_drift`]; drag: the net command
+    /// `u + g = a + Ĉ‖v‖v`).
+    fn effort(&self, a: &V3, r: &V3, v: &V3) -> V3 {
+        a + self.model.effort_drift(&self.unc.theta, r, v)
     }
 
     /// The cost: the scenario's ([`Self::scenario_cost`]), or with a free final time the
@@ -794,7 +806,7 @@ impl CollisionProblem {
         let mut c = 0.0;
         for k in 0..it.r.len() {
             c += it.dt
-                * (sc.weight_effort * self.net_command(&it.a[k], &it.v[k]).norm_squared()
+                * (sc.weight_effort * self.effort(&it.a[k], &it.r[k], &it.v[k]).norm_squared()
                     + sc.weight_alpha * (it.alpha[k] - lo).norm_squared());
         }
         c + sc.weight_alpha_final * (it.alpha[it.alpha.len() - 1] - lo).norm_squared()
@@ -837,7 +849,7 @@ impl CollisionProblem {
     fn paired_feedback(&self, k: usize, it: &Iterate, phi: &[V3], omega: &[V3]) -> f64 {
         let v = &it.v[k];
         Self::neighbours(k, phi.len())
-            .map(|l| self.feedback_terms(v, &v.abs(), &phi[l], &omega[l], &it.alpha[l]))
+            .map(|l| self.feedback_terms(&it.r[k], v, &v.abs(), &phi[l], &omega[l], &it.alpha[l]))
             .fold(V3::zeros(), |a, b| a.sup(&b))
             .norm()
     }
@@ -856,7 +868,7 @@ impl CollisionProblem {
             }
         }
         let fb = self.paired_feedback(k, it, phi, omega);
-        let actuator = (self.net_command(&it.a[k], &it.v[k]).norm() + fb
+        let actuator = (self.effort(&it.a[k], &it.r[k], &it.v[k]).norm() + fb
             - (sc.u_max - self.tightening.actuator[k]))
             .max(0.0);
         let obstacle = sc
@@ -1006,7 +1018,11 @@ impl CollisionProblem {
         let bump = SLACKS + 2 + self.sc.obstacles.len() + BUMP;
         let idx = |k: usize, off: usize, i: usize| w_knot * k + off + i;
         // The forcing at every knot, once: the tube rows of both intervals meeting at a knot use it.
-        let forcing: Vec<V3> = it.v.iter().map(|v| self.forcing(v)).collect();
+        let forcing: Vec<V3> =
+            it.r.iter()
+                .zip(&it.v)
+                .map(|(r, v)| self.forcing(r, v))
+                .collect();
         let sc = &self.sc;
         let n1 = it.r.len();
         let dt = it.dt;
@@ -1055,11 +1071,11 @@ impl CollisionProblem {
                 }
                 sp.bounds(idx(k, R, i), it.r[k][i] - rr, it.r[k][i] + rr);
                 sp.bounds(idx(k, V, i), it.v[k][i] - rv, it.v[k][i] + rv);
-                // m ≥ |v| (see `drag_error`), and the forcing w = θ̃‖v‖m + D + η linearised:
+                // m ≥ |v| (see `model_error`), and the forcing w = Δ_F(v, m) + D + η linearised:
                 // one variable per knot and axis keeps the tube rows below short (sparse).
                 sp.at_most(vec![(idx(k, V, i), 1.0), (idx(k, SPEED, i), -1.0)], 0.0);
                 sp.at_most(vec![(idx(k, V, i), -1.0), (idx(k, SPEED, i), -1.0)], 0.0);
-                let (g0, grad, grad_m) = self.drag_error(&it.v[k], it.v[k][i].abs());
+                let (g0, grad, grad_m) = self.model_error(&it.r[k], &it.v[k], it.v[k][i].abs(), i);
                 let mut form: Linear = vec![(idx(k, FORCING, i), 1.0), (idx(k, SPEED, i), -grad_m)];
                 let mut rhs = g0 + sc.disturbance_bound + sc.eta - grad_m * it.v[k][i].abs();
                 for j in 0..3 {
@@ -1101,24 +1117,28 @@ impl CollisionProblem {
                     }
                 }
             }
-            // e = a + Ĉ(‖v̄‖v̄ + J(v − v̄)),  J = ‖v̄‖I + v̄v̄ᵀ/‖v̄‖.
-            let vb = it.v[k];
-            let nv = vb.norm().max(1e-9);
-            let jac = nalgebra::Matrix3::identity() * nv + vb * vb.transpose() / nv;
-            let drag = vb * nv;
+            // e = a + c(v̄) + J(v − v̄)  ([`TrajectoryModel::effort_drift_linearisation`]).
+            let (jac, offset) =
+                self.model
+                    .effort_drift_linearisation(&self.unc.theta, &it.r[k], &it.v[k]);
             for i in 0..3 {
                 let mut form: Linear = vec![(idx(k, E, i), 1.0), (idx(k, A, i), -1.0)];
                 for j in 0..3 {
-                    form.push((idx(k, V, j), -self.c_hat * jac[(i, j)]));
+                    form.push((idx(k, V, j), -jac[(i, j)]));
                 }
-                sp.equal(form, self.c_hat * (drag[i] - (jac.row(i) * vb).x));
+                sp.equal(form, offset[i]);
             }
             // ‖e‖ + ū_fb ≤ u_max with ū_fb = ‖b‖, b ≥ the feedback terms linearised at the
             // knot's velocity paired with the tube and bandwidth of the knot and of each
             // neighbour (see `paired_feedback_terms`).
             for l in Self::neighbours(k, n1) {
-                let (t0, grad) =
-                    self.feedback_linearisation(&it.v[k], &phi[l], &omega[l], &it.alpha[l]);
+                let (t0, grad) = self.feedback_linearisation(
+                    &it.r[k],
+                    &it.v[k],
+                    &phi[l],
+                    &omega[l],
+                    &it.alpha[l],
+                );
                 let xbar = [
                     it.v[k][0],
                     it.v[k][1],
@@ -1435,8 +1455,8 @@ impl CollisionProblem {
                 }
                 m.actuator = m.actuator.min(
                     sc.u_max
-                        - self.net_command(&r.yddot, &r.ydot).norm()
-                        - self.feedback_bound(&r.ydot, &pm, &om, &amax),
+                        - self.effort(&r.yddot, &r.y, &r.ydot).norm()
+                        - self.feedback_bound(&r.y, &r.ydot, &pm, &om, &amax),
                 );
             }
             for i in 0..3 {
@@ -1669,10 +1689,11 @@ impl CollisionProblem {
             OutputPlan::default(),
             OutputPlan::default(),
         ];
-        let g = V3::from(sc.gravity);
         let t = it.times();
         for k in 0..t.len() {
-            let u = self.net_command(&it.a[k], &it.v[k]) - g;
+            let u = self
+                .model
+                .command_of_effort(&self.effort(&it.a[k], &it.r[k], &it.v[k]));
             for (i, o) in outputs.iter_mut().enumerate() {
                 o.y.push(it.r[k][i]);
                 o.ydot.push(it.v[k][i]);
@@ -1716,8 +1737,8 @@ impl CollisionProblem {
             t,
             outputs,
             model: PlanModel {
-                theta_hat: vec![self.c_hat],
-                theta_tilde: vec![self.c_tilde],
+                theta_hat: self.unc.theta.estimate().iter().copied().collect(),
+                theta_tilde: self.unc.theta.half_width().iter().copied().collect(),
                 disturbance: vec![sc.disturbance_bound; 3],
                 eta: vec![sc.eta; 3],
                 lambda: vec![sc.lambda; 3],
@@ -2079,16 +2100,17 @@ mod tests {
             let alpha = V3::from_fn(|_, _| 0.5 + 3.5 * uniform());
             let y = V3::new(0.0, 5.0, 1.0);
             let r = Reference::new(y, v, a);
-            let u_ff = p.net_command(&a, &v) - V3::from(p.sc.gravity);
-            let bound = p.feedback_bound(&v, &phi, &omega, &alpha);
+            let u_ff = p.effort(&a, &y, &v) - V3::from(p.sc.gravity);
+            let bound = p.feedback_bound(&y, &v, &phi, &omega, &alpha);
+            let (c_hat, c_tilde) = (p.unc.theta.estimate()[0], p.unc.theta.half_width()[0]);
             let lam = p.sc.lambda;
             let ev = phi + omega * lam;
             let (nv, ne) = (v.norm(), ev.norm());
             let rest = V3::from_fn(|i, _| {
-                p.c_tilde * ((nv + ne) * ev[i] + ne * v[i].abs()) + lam * ev[i] + alpha[i] * phi[i]
+                c_tilde * ((nv + ne) * ev[i] + ne * v[i].abs()) + lam * ev[i] + alpha[i] * phi[i]
             });
             assert!(
-                bound <= 2.0 * p.c_hat * (nv + ne) * ne + rest.norm() + 1e-12,
+                bound <= 2.0 * c_hat * (nv + ne) * ne + rest.norm() + 1e-12,
                 "looser than the whole-vector bound"
             );
             for j in 0..40 {

@@ -7,4 +7,5 @@
 
 pub mod bandwidth;
 pub mod collision;
+pub mod trajectory_model;
 pub mod wing_rock;
