@@ -188,8 +188,16 @@ fn uncast<T: Real, const R: usize, const C: usize>(m: &SMatrix<T, R, C>) -> SMat
 fn cast_ref<T: Real, const M: usize>(r: &Reference<f64, M>) -> Reference<T, M> {
     Reference::new(cast(&r.y), cast(&r.ydot), cast(&r.yddot))
 }
+/// The box in `T`, rounded outward: it holds every value of the f64 box, a truth at a corner
+/// included (rounded to nearest, an f32 box `[0.2, …]` starts at 0.2000000030 and excludes a
+/// truth of 0.2 before the first sample).
 fn cast_box<T: Real, const P: usize>(b: &ParamBox<f64, P>) -> Option<ParamBox<T, P>> {
-    ParamBox::new(cast(b.lo()), cast(b.hi())).ok()
+    ParamBox::new(b.lo().map(T::lit_down), b.hi().map(T::lit_up)).ok()
+}
+
+/// A bound in `T`, rounded up (a disturbance, input-gain or noise bound must not shrink).
+fn cast_up<T: Real, const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> SMatrix<T, R, C> {
+    m.map(T::lit_up)
 }
 
 /// Runs one scenario with the firmware in `T`; `log` receives a row every `log_every` periods.
@@ -238,12 +246,12 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
     };
     let unc_t = Uncertainty::with_input_gain(
         theta_t,
-        cast(&sc.uncertainty.disturbance),
-        cast(&sc.uncertainty.input_gain),
+        cast_up(&sc.uncertainty.disturbance),
+        cast_up(&sc.uncertainty.input_gain),
     );
     let gains_t = SlidingGains::new(cast(&lambda), cast(sc.gains.eta()));
     let tube_t = TubeState::new(cast(&sc.tube0.0), cast(&sc.tube0.1));
-    let smid_t = Smid::<T, M, P, SMID_WINDOW>::new(theta_t, cast(sc.sensor.bound()));
+    let smid_t = Smid::<T, M, P, SMID_WINDOW>::new(theta_t, cast_up(sc.sensor.bound()));
     let (mut unc_t, gains_t, tube0, smid) = match (unc_t, gains_t, tube_t, smid_t) {
         (Ok(a), Ok(b), Ok(c), Ok(d)) => (a, b, c, d),
         _ => {

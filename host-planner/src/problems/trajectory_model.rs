@@ -236,3 +236,94 @@ impl TrajectoryModel<1> for Drag3d<f64> {
         V3::from_fn(|i, _| c * ((nv + ne) * ev[i] + ne * m[i]))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{SMatrix, SVector, Vector1};
+
+    /// The drag model with none of its analytic forms: every method but the drift variation
+    /// is the trait's default.
+    #[derive(Clone, Debug)]
+    struct Defaults(Drag3d<f64>);
+
+    impl Model<f64, 3, 1> for Defaults {
+        fn known_part(&self, x: &OutputState<f64, 3>) -> V3 {
+            self.0.known_part(x)
+        }
+        fn regressor(&self, x: &OutputState<f64, 3>) -> SMatrix<f64, 3, 1> {
+            self.0.regressor(x)
+        }
+        fn regressor_magnitude_bound(&self, y: &V3, v: &V3) -> SMatrix<f64, 3, 1> {
+            self.0.regressor_magnitude_bound(y, v)
+        }
+        fn known_part_magnitude_bound(&self, y: &V3, v: &V3) -> V3 {
+            self.0.known_part_magnitude_bound(y, v)
+        }
+        fn regressor_rate_bound(&self, y: &V3, v: &V3, a: &V3) -> SMatrix<f64, 3, 1> {
+            self.0.regressor_rate_bound(y, v, a)
+        }
+        fn known_part_rate_bound(&self, y: &V3, v: &V3, a: &V3) -> V3 {
+            self.0.known_part_rate_bound(y, v, a)
+        }
+        fn input_matrix(&self, x: &OutputState<f64, 3>) -> Matrix3<f64> {
+            self.0.input_matrix(x)
+        }
+        fn solve_input(&self, x: &OutputState<f64, 3>, v: &V3) -> Option<V3> {
+            self.0.solve_input(x, v)
+        }
+    }
+
+    impl TrajectoryModel<1> for Defaults {
+        fn drift_variation(
+            &self,
+            theta: &ParamBox<f64, 1>,
+            reference: (&V3, &V3),
+            m: &V3,
+            omega: &V3,
+            e: &V3,
+        ) -> V3 {
+            self.0.drift_variation(theta, reference, m, omega, e)
+        }
+    }
+
+    /// The central-difference defaults agree with the drag model's analytic forms (the
+    /// stated error of the module docs, ~1e-10 relative, with room for the drag model's
+    /// norm smoothing of 1e-3 m/s): the model error and its velocity gradient at
+    /// `m = |v_i|`, and the effort's Jacobian; the default effort is the command `u*`, the
+    /// drag model's the net command `u + g`, so their offsets differ by exactly `g`.
+    #[test]
+    fn the_central_difference_defaults_agree_with_the_drag_models_analytic_forms() {
+        let g = V3::new(0.0, 0.0, -9.8);
+        let (drag, plain) = (Drag3d::new(g), Defaults(Drag3d::new(g)));
+        let theta = ParamBox::new(Vector1::new(0.05), Vector1::new(0.25)).unwrap();
+        let r = V3::new(1.0, 2.0, 3.0);
+        let mut worst: f64 = 0.0;
+        for v in [
+            V3::new(1.0, 0.5, -0.3),
+            V3::new(-2.0, 1.5, 0.7),
+            V3::new(0.2, -2.4, 1.1),
+        ] {
+            for i in 0..3 {
+                let (a, ga, _) = drag.model_error(&theta, &r, &v, v[i].abs(), i);
+                let (b, gb, gm) = plain.model_error(&theta, &r, &v, v[i].abs(), i);
+                assert_eq!(gm, 0.0);
+                // The smoothing: √(‖v‖² + ε²) − ‖v‖ ≤ ε²/(2‖v‖) ≤ 1e-6 here.
+                assert!((a - b).abs() <= 1e-6 * (1.0 + b.abs()), "{a} vs {b}");
+                // The drag gradient leaves out ∂m/∂v_i (the planner's m carries it).
+                let mut ga = ga;
+                ga[i] += drag.model_error(&theta, &r, &v, v[i].abs(), i).2 * v[i].signum();
+                worst = worst.max((ga - gb).amax() / (1.0 + gb.amax()));
+            }
+            let (ja, ba) = drag.effort_drift_linearisation(&theta, &r, &v);
+            let (jb, bb) = plain.effort_drift_linearisation(&theta, &r, &v);
+            worst = worst.max((ja - jb).amax() / (1.0 + jb.amax()));
+            assert!((ba - (bb + g)).amax() <= 1e-8, "{ba} vs {bb}");
+            let e: SVector<f64, 3> = V3::new(0.3, -0.2, 9.9);
+            assert_eq!(drag.command_of_effort(&e), e - g);
+            assert_eq!(plain.command_of_effort(&e), e);
+        }
+        println!("largest relative gradient difference {worst:.1e}");
+        assert!(worst <= 1e-6, "{worst}");
+    }
+}

@@ -1,0 +1,262 @@
+//! A user model planned by the trajectory-and-tube planner (issue 15, part 2): a free flyer
+//! in zero gravity, `r̈ = −κ(r − c) − diag(θ) ṙ + u + d`, a known spring toward `c` (a
+//! position-dependent known part) and linear drag with a coefficient of its own per axis,
+//! `θ ∈ [0.2, 0.4]³` (three parameters). Its `TrajectoryModel` is one method, the drift's
+//! variation over a tube; everything else is the trait's defaults (central differences).
+//! It is planned through `collision-dtmpc`'s obstacle field, certified, and flown by the f32
+//! firmware against true plants at corners of the box with an adversarial disturbance.
+
+use firmware_core::boundary_layer::SlidingGains;
+use firmware_core::model::{Model, OutputState, ParamBox, Uncertainty};
+use firmware_core::nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use firmware_core::tube::BandwidthLimits;
+use firmware_core::Real;
+use harness::closed_loop::{run, Scenario as Flight};
+use harness::disturbance::{Disturbance, DisturbanceKind};
+use harness::plant::Plant;
+use harness::scenarios::drag_timing;
+use harness::sensor::{AccelSensor, NoiseMode};
+use host_planner::problems::collision::CollisionProblem;
+use host_planner::problems::trajectory_model::TrajectoryModel;
+use host_planner::scenario::Scenario;
+use host_planner::scp::ScpSettings;
+use host_planner::trajectory::Trajectory;
+use std::path::Path;
+
+/// The spring constant `κ` (1/s²) and its centre.
+const KAPPA: f64 = 0.05;
+const CENTRE: [f64; 3] = [0.0, 12.5, 1.0];
+const THETA_LO: f64 = 0.2;
+const THETA_HI: f64 = 0.4;
+
+#[derive(Clone, Copy, Debug)]
+struct FreeFlyer;
+
+impl<T: Real> Model<T, 3, 3> for FreeFlyer {
+    fn known_part(&self, x: &OutputState<T, 3>) -> SVector<T, 3> {
+        (x.y - Vector3::from(CENTRE).map(T::lit)) * T::lit(-KAPPA)
+    }
+    fn regressor(&self, x: &OutputState<T, 3>) -> SMatrix<T, 3, 3> {
+        SMatrix::from_diagonal(&(-x.ydot))
+    }
+    fn regressor_magnitude_bound(&self, _: &SVector<T, 3>, v: &SVector<T, 3>) -> SMatrix<T, 3, 3> {
+        SMatrix::from_diagonal(v)
+    }
+    fn known_part_magnitude_bound(&self, y: &SVector<T, 3>, _: &SVector<T, 3>) -> SVector<T, 3> {
+        (y + Vector3::from(CENTRE).map(|c| T::lit(c.abs()))) * T::lit(KAPPA)
+    }
+    fn regressor_rate_bound(
+        &self,
+        _: &SVector<T, 3>,
+        _: &SVector<T, 3>,
+        a: &SVector<T, 3>,
+    ) -> SMatrix<T, 3, 3> {
+        SMatrix::from_diagonal(a)
+    }
+    fn known_part_rate_bound(
+        &self,
+        _: &SVector<T, 3>,
+        v: &SVector<T, 3>,
+        _: &SVector<T, 3>,
+    ) -> SVector<T, 3> {
+        v * T::lit(KAPPA)
+    }
+    fn input_matrix(&self, _: &OutputState<T, 3>) -> SMatrix<T, 3, 3> {
+        SMatrix::identity()
+    }
+    fn solve_input(&self, _: &OutputState<T, 3>, v: &SVector<T, 3>) -> Option<SVector<T, 3>> {
+        Some(*v)
+    }
+    fn input_inverse_bound(
+        &self,
+        _: &SVector<T, 3>,
+        _: &SVector<T, 3>,
+    ) -> Option<SMatrix<T, 3, 3>> {
+        Some(SMatrix::identity())
+    }
+}
+
+impl TrajectoryModel<3> for FreeFlyer {
+    /// `F̂_i = −κ(r_i − c_i) − θ̂_i v_i` varies by at most `κ Ω_i + |θ̂_i| e_i` over the tube,
+    /// and `Δ_F,i = θ̃_i |v_i|` by at most `θ̃_i e_i`.
+    fn drift_variation(
+        &self,
+        theta: &ParamBox<f64, 3>,
+        _reference: (&Vector3<f64>, &Vector3<f64>),
+        _m: &Vector3<f64>,
+        omega: &Vector3<f64>,
+        velocity_error: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let (hat, tilde) = (theta.estimate(), theta.half_width());
+        Vector3::from_fn(|i, _| KAPPA * omega[i] + (hat[i].abs() + tilde[i]) * velocity_error[i])
+    }
+}
+
+/// The true plant, written out on its own.
+struct FreeFlyerPlant {
+    theta: [f64; 3],
+}
+
+impl Plant<3> for FreeFlyerPlant {
+    fn accel(&self, x: &OutputState<f64, 3>, u: &Vector3<f64>, d: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::from_fn(|i, _| {
+            -KAPPA * (x.y[i] - CENTRE[i]) - self.theta[i] * x.ydot[i] + u[i] + d[i]
+        })
+    }
+}
+
+fn theta_box() -> ParamBox<f64, 3> {
+    ParamBox::new(Vector3::repeat(THETA_LO), Vector3::repeat(THETA_HI)).unwrap()
+}
+
+fn scenario() -> host_planner::scenario::CollisionScenario {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/collision-dtmpc.toml");
+    Scenario::load(&path).unwrap().collision.unwrap()
+}
+
+#[test]
+fn a_user_model_is_planned_through_the_obstacles_and_flown_inside_its_tube() {
+    let sc = scenario();
+    let mut problem = CollisionProblem::with_model(FreeFlyer, theta_box(), &sc).unwrap();
+    let (plan, it) = problem.solve(&ScpSettings::default());
+    println!(
+        "free flyer: {:?}, {} SCP iterations, {:.0} ms, cost {:.3}, margins {:?}",
+        plan.status, plan.scp_iterations, plan.solve_ms, plan.cost, plan.certificate.margins
+    );
+    assert!(plan.status.is_usable(), "{:?}", plan.status);
+    assert!(plan.certificate.certified, "{:?}", plan.certificate);
+    let hat = theta_box().estimate();
+    assert_eq!(plan.model.theta_hat, hat.as_slice());
+    let it = it.unwrap();
+    // The plan's feedforward is the model's command: u* = ÿ* − F̂(x*).
+    for k in 0..it.r.len() {
+        let x = OutputState::new(it.r[k], it.v[k]);
+        let f_hat = <FreeFlyer as Model<f64, 3, 3>>::known_part(&FreeFlyer, &x)
+            + <FreeFlyer as Model<f64, 3, 3>>::regressor(&FreeFlyer, &x) * hat;
+        let u = it.a[k] - f_hat;
+        for i in 0..3 {
+            assert!((plan.outputs[i].u[k] - u[i]).abs() <= 1e-9 * (1.0 + u[i].abs()));
+        }
+    }
+    let reference = problem.spline(&it).unwrap();
+    let alpha = plan.bandwidth_profile::<3>().unwrap();
+    let duration = *plan.t.last().unwrap();
+    let mut cfg = drag_timing(duration);
+    cfg.control_dt = sc.certify_dt;
+    let mut worst: f64 = 0.0;
+    for (n, corner) in [0u32, 3, 5, 6, 7].into_iter().enumerate() {
+        let truth: [f64; 3] = std::array::from_fn(|j| {
+            if corner & (1 << j) != 0 {
+                THETA_HI
+            } else {
+                THETA_LO
+            }
+        });
+        let kind = if n % 2 == 0 {
+            DisturbanceKind::SignOfS
+        } else {
+            DisturbanceKind::BangBang { mean_switch_s: 0.3 }
+        };
+        let r0 = reference.sample(0.0);
+        // Start on the tube's edge: |ỹ| = Ω0/2, s = ±0.9 Φ0.
+        let e0 = Vector3::from(sc.omega0) * 0.5;
+        let s0 = Vector3::from(sc.phi0) * if n % 2 == 0 { 0.9 } else { -0.9 };
+        let flight = Flight {
+            model: FreeFlyer,
+            plant: FreeFlyerPlant { theta: truth },
+            true_theta: Vector3::from(truth),
+            uncertainty: Uncertainty::new(theta_box(), Vector3::repeat(sc.disturbance_bound))
+                .unwrap(),
+            gains: SlidingGains::new(Vector3::repeat(sc.lambda), Vector3::repeat(sc.eta)).unwrap(),
+            reference: Box::new(reference.clone()),
+            alpha: Box::new(alpha.clone()),
+            alpha_limits: BandwidthLimits::new(sc.alpha_lo, sc.alpha_hi, sc.alpha_rate_max)
+                .unwrap(),
+            disturbance: Disturbance::new(
+                kind,
+                Vector3::repeat(sc.disturbance_bound),
+                duration,
+                n as u64,
+            ),
+            sensor: AccelSensor::new(Vector3::zeros(), NoiseMode::Uniform, n as u64),
+            x0: OutputState::new(r0.y + e0, r0.ydot + s0 - e0 * sc.lambda),
+            tube0: (Vector3::from(sc.phi0), Vector3::from(sc.omega0)),
+        };
+        let mut u_max: f64 = 0.0;
+        cfg.log_every = 1;
+        let s = run::<f32, 3, 3, _, _>(flight, &cfg, |row| u_max = u_max.max(row.u.norm()));
+        println!("truth {truth:?} {kind:?}: {s:?}, largest ‖u‖ {u_max:.3}");
+        assert!(s.inside(), "truth {truth:?} {kind:?}: {s:?}");
+        assert!(
+            u_max <= sc.u_max,
+            "the command {u_max} exceeded the limit the plan certified, {}",
+            sc.u_max
+        );
+        assert!(s.smid_truth_excluded == 0, "{s:?}");
+        worst = worst.max(s.max_err_over_omega);
+    }
+    println!("largest |ỹ|/Ω over the flights: {worst:.3}");
+}
+
+/// The planner refuses what its rows cannot state: a model whose input gain is not the
+/// identity.
+#[test]
+fn a_model_with_a_non_unit_input_gain_is_refused() {
+    #[derive(Clone, Copy, Debug)]
+    struct Doubled;
+    impl Model<f64, 3, 3> for Doubled {
+        fn known_part(&self, x: &OutputState<f64, 3>) -> Vector3<f64> {
+            FreeFlyer.known_part(x)
+        }
+        fn regressor(&self, x: &OutputState<f64, 3>) -> Matrix3<f64> {
+            FreeFlyer.regressor(x)
+        }
+        fn regressor_magnitude_bound(&self, y: &Vector3<f64>, v: &Vector3<f64>) -> Matrix3<f64> {
+            FreeFlyer.regressor_magnitude_bound(y, v)
+        }
+        fn known_part_magnitude_bound(&self, y: &Vector3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+            FreeFlyer.known_part_magnitude_bound(y, v)
+        }
+        fn regressor_rate_bound(
+            &self,
+            y: &Vector3<f64>,
+            v: &Vector3<f64>,
+            a: &Vector3<f64>,
+        ) -> Matrix3<f64> {
+            FreeFlyer.regressor_rate_bound(y, v, a)
+        }
+        fn known_part_rate_bound(
+            &self,
+            y: &Vector3<f64>,
+            v: &Vector3<f64>,
+            a: &Vector3<f64>,
+        ) -> Vector3<f64> {
+            FreeFlyer.known_part_rate_bound(y, v, a)
+        }
+        fn input_matrix(&self, _: &OutputState<f64, 3>) -> Matrix3<f64> {
+            Matrix3::identity() * 2.0
+        }
+        fn solve_input(&self, _: &OutputState<f64, 3>, v: &Vector3<f64>) -> Option<Vector3<f64>> {
+            Some(v / 2.0)
+        }
+    }
+    impl TrajectoryModel<3> for Doubled {
+        fn drift_variation(
+            &self,
+            theta: &ParamBox<f64, 3>,
+            reference: (&Vector3<f64>, &Vector3<f64>),
+            m: &Vector3<f64>,
+            omega: &Vector3<f64>,
+            e: &Vector3<f64>,
+        ) -> Vector3<f64> {
+            FreeFlyer.drift_variation(theta, reference, m, omega, e)
+        }
+    }
+    let err = CollisionProblem::with_model(Doubled, theta_box(), &scenario()).unwrap_err();
+    assert!(err.contains("unit input gain"), "{err}");
+    // Constant uncertainty needs the model's bound over the speed box, which it lacks.
+    let mut sc = scenario();
+    sc.uncertainty = host_planner::scenario::UncertaintyKind::Constant;
+    let err = CollisionProblem::with_model(FreeFlyer, theta_box(), &sc).unwrap_err();
+    assert!(err.contains("speed box"), "{err}");
+}
