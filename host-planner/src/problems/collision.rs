@@ -1771,9 +1771,9 @@ pub struct HorizonAttempt {
 
 /// The outcome of the minimum-time run.
 #[derive(Clone, Debug)]
-pub struct MinimumTimePlan {
+pub struct MinimumTimePlan<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize = 1> {
     /// The problem (with its free horizon and the tightening its certification needed).
-    pub problem: CollisionProblem,
+    pub problem: CollisionProblem<Mo, P>,
     /// Its plan.
     pub plan: Plan,
     /// Its last iterate.
@@ -1792,7 +1792,8 @@ pub struct MinimumTimePlan {
 /// certificate tightens the intervals that failed and the horizon stays free, so it can
 /// grow to make room. The SCP stops when the model promises less than `tolerance` seconds.
 /// Each horizon keeps the scenario's number of intervals. Errors are the scenario's (no
-/// `minimum_time` table, or a problem that cannot be built).
+/// `minimum_time` table, or a problem that cannot be built). The drag model; any model by
+/// [`minimum_time_of`].
 pub fn minimum_time(
     sc: &CollisionScenario,
     settings: &ScpSettings,
@@ -1810,10 +1811,21 @@ pub fn minimum_time_from(
     warm: Option<Iterate>,
     settings: &ScpSettings,
 ) -> Result<MinimumTimePlan, String> {
+    minimum_time_of(CollisionProblem::new(sc)?, start, warm, settings)
+}
+
+/// [`minimum_time_from`] for a problem of any model ([`CollisionProblem::with_model`]; its
+/// scenario's `minimum_time` table sets `t_min` and the tolerance).
+pub fn minimum_time_of<Mo: TrajectoryModel<P>, const P: usize>(
+    mut problem: CollisionProblem<Mo, P>,
+    start: Option<(V3, V3)>,
+    warm: Option<Iterate>,
+    settings: &ScpSettings,
+) -> Result<MinimumTimePlan<Mo, P>, String> {
+    let sc = problem.scenario().clone();
     let mt = sc
         .minimum_time
         .ok_or_else(|| "the scenario has no [collision.minimum_time] table".to_string())?;
-    let mut problem = CollisionProblem::new(sc)?;
     if let Some((alpha, accel)) = start {
         problem.continue_from(alpha, accel);
     }
@@ -1854,7 +1866,7 @@ pub fn minimum_time_from(
 /// velocity, acceleration and bandwidth with `Φ0`, `Ω0` the flown plan's certified tube
 /// there, keeps the remaining number of intervals, and its search starts from the flown
 /// plan's remaining time (feasible for the smaller box: recursive feasibility) down to the
-/// scenario's `t_min` share of it.
+/// scenario's `t_min` share of it. The drag model; any model by [`adaptive_replan_of`].
 pub fn adaptive_replan(
     flown: &MinimumTimePlan,
     k: usize,
@@ -1862,6 +1874,30 @@ pub fn adaptive_replan(
     cd_hi: f64,
     settings: &ScpSettings,
 ) -> Result<MinimumTimePlan, String> {
+    let base = flown.problem.scenario();
+    if cd_lo < base.cd_lo || cd_hi > base.cd_hi || cd_lo > cd_hi {
+        return Err(format!(
+            "identified box [{cd_lo}, {cd_hi}] is not inside the plan's [{}, {}]",
+            base.cd_lo, base.cd_hi
+        ));
+    }
+    let theta =
+        ParamBox::new(Vector1::new(cd_lo), Vector1::new(cd_hi)).map_err(|e| e.to_string())?;
+    let mut re = adaptive_replan_of(flown, k, theta, settings)?;
+    // The scenario's C_d box is the drag model's box: it follows the identified one.
+    re.problem.sc.cd_lo = cd_lo;
+    re.problem.sc.cd_hi = cd_hi;
+    Ok(re)
+}
+
+/// [`adaptive_replan`] for a plan of any model, with the identified box `theta` (inside the
+/// plan's).
+pub fn adaptive_replan_of<Mo: TrajectoryModel<P>, const P: usize>(
+    flown: &MinimumTimePlan<Mo, P>,
+    k: usize,
+    theta: ParamBox<f64, P>,
+    settings: &ScpSettings,
+) -> Result<MinimumTimePlan<Mo, P>, String> {
     let it = flown
         .iterate
         .as_ref()
@@ -1880,16 +1916,15 @@ pub fn adaptive_replan(
     {
         return Err("the flown plan has no certified tube to start from".into());
     }
-    let base = flown.problem.scenario();
-    if cd_lo < base.cd_lo || cd_hi > base.cd_hi || cd_lo > cd_hi {
+    if !theta.is_subset_of(&flown.problem.unc.theta) {
         return Err(format!(
-            "identified box [{cd_lo}, {cd_hi}] is not inside the plan's [{}, {}]",
-            base.cd_lo, base.cd_hi
+            "identified box [{:?}, {:?}] is not inside the plan's",
+            theta.lo().as_slice(),
+            theta.hi().as_slice()
         ));
     }
+    let base = flown.problem.scenario();
     let mut s = base.clone();
-    s.cd_lo = cd_lo;
-    s.cd_hi = cd_hi;
     s.r0 = it.r[k].into();
     s.v0 = it.v[k].into();
     s.phi0 = std::array::from_fn(|i| p.outputs[i].phi[k]);
@@ -1905,8 +1940,8 @@ pub fn adaptive_replan(
         t_min: share * remaining,
         tolerance,
     });
-    minimum_time_from(
-        &s,
+    minimum_time_of(
+        CollisionProblem::with_model(flown.problem.model.clone(), theta, &s)?,
         Some((it.alpha[k], it.a[k])),
         Some(it.from_knot(k)),
         settings,
