@@ -12,7 +12,7 @@
 //! | [`scp`] | sequential convex programming: the driver over a problem trait, settings, linearisations | §5 |
 //! | [`actuator`] | a sound bound of the controller's command over a tube, for any model | §4 |
 //! | [`certify`] | sound re-propagation of a plan's tube on a fine grid | §3, §4 |
-//! | [`problems`] | the problems: collision avoidance (Problems 6, 9, receding horizon) and wing rock (Problems 7, 10) | §5 |
+//! | [`problems`] | the problems: trajectory and tube for any three-position-output model (collision avoidance, Problems 6, 9, receding horizon; `problems::trajectory_model`) and bandwidth for any model (Problems 7, 10; wing rock an instance) | §5 |
 //! | [`plan`] | the plan, its status and certificate | §7 |
 //! | [`planning`] | the front door: plans any scenario file, whatever its problem | §5, §7 |
 #![deny(missing_docs)]

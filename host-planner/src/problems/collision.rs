@@ -1,8 +1,13 @@
-//! Collision-avoidance DTMPC for the drag double integrator (thesis Problem 6, SPEC §4–§5).
+//! Collision-avoidance DTMPC, the trajectory-and-tube planner (thesis Problem 6, SPEC
+//! §4–§5), for any [`TrajectoryModel`] (three position outputs, unit input gain); the drag
+//! double integrator ([`Drag3d`], [`CollisionProblem::new`]) is the shipped instance.
 //!
 //! Decision on `N + 1` knots, per axis: nominal position `r`, velocity `v`, acceleration
 //! `a` (linear between knots, so the reference is a C² cubic spline and its jerk is known),
-//! net command `e = u + g = a + Ĉ‖v‖v`, bandwidth `α`, and the tube `Φ`, `Ω`.
+//! the effort `e = a + c(x)` ([`TrajectoryModel::effort_drift`]; drag: the net command
+//! `u + g = a + Ĉ‖v‖v`), bandwidth `α`, and the tube `Φ`, `Ω`. The formulation below is
+//! written for the drag model; for another model `Δ_F` and `ū_fb` are its own
+//! ([`TrajectoryModel::model_error`], [`TrajectoryModel::drift_variation`]).
 //!
 //! ```text
 //! min  Σ_k Δt (Q‖e_k‖² + R‖α_k − α_lo‖²) + R_f ‖α_N − α_lo‖²
@@ -16,7 +21,7 @@
 //!      α ∈ [α_lo, α_hi], |α_{k+1} − α_k| ≤ v_max Δt, boundary states fixed
 //! ```
 //!
-//! The drag term in `e`, the forcing `w`, the products `αΦ` (inside `f`) and the obstacle
+//! The drift in `e`, the forcing `w`, the products `αΦ` (inside `f`) and the obstacle
 //! normals are linearised about the last iterate; `ū_fb` is evaluated at it. `|v_i|` in `w`
 //! and in `ū_fb` is a variable `m_i ≥ |v_i|` (both grow with it, so `m = |v|` at the optimum):
 //! the kink at `v_i = 0` — the vertical axis, the turns of a slalom — is modelled exactly,

@@ -156,7 +156,7 @@ const NORM_SMOOTHING: f64 = 1e-3;
 /// Its effort is the net command `e = u + g = a + Ĉ‖v‖v` (the thrust the actuator limit
 /// bounds, SPEC §9.5).
 impl TrajectoryModel<1> for Drag3d<f64> {
-    /// `Δ_F,i = θ̃‖v‖m` with the smoothed norm `n = √(‖v‖² + ε²)` ([`NORM_SMOOTHING`]): the
+    /// `Δ_F,i = θ̃‖v‖m` with the smoothed norm `n = √(‖v‖² + ε²)` (`ε = 10⁻³` m/s): the
     /// forcing grows with `m`, so `m = |v_i|` at the planner's optimum and the kink of
     /// `|v_i|` at 0 (the vertical axis, the turns of a slalom) is modelled exactly instead of
     /// linearised.
