@@ -4,11 +4,16 @@
 
 use crate::hil::{HostPlan, Mission, ReplanJob};
 use firmware_core::model::Model;
+use firmware_core::model::ParamBox;
+use firmware_core::models::Drag3d;
 use firmware_core::models::WingRock;
 use firmware_core::protocol::ModelKind;
 use host_planner::plan::Plan;
 use host_planner::problems::bandwidth::{BandwidthProblem, BandwidthSpec};
-use host_planner::problems::collision::{adaptive_replan, minimum_time, MinimumTimePlan};
+use host_planner::problems::collision::{
+    adaptive_replan_of, minimum_time_of, CollisionProblem, MinimumTimePlan,
+};
+use host_planner::problems::trajectory_model::TrajectoryModel;
 use host_planner::problems::wing_rock::WingRockProblem;
 use host_planner::scenario::{CollisionScenario, Obstacle, WingRockScenario};
 use host_planner::scp::ScpSettings;
@@ -190,26 +195,72 @@ impl MissionRun {
     }
 }
 
-/// ADTMPC collision avoidance: a minimum-time plan with the prior box, re-planned from a
-/// knot ahead with every identified box ([`adaptive_replan`]).
-pub struct CollisionMission {
+/// ADTMPC collision avoidance, for any [`TrajectoryModel`]: a minimum-time plan with the
+/// prior box, re-planned from a knot ahead with every identified box
+/// ([`adaptive_replan_of`]). The drag model's is [`CollisionMission::new`]; a user's model
+/// gets the same mission from [`CollisionMission::with_model`].
+pub struct CollisionMission<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize = 1> {
+    kind: ModelKind,
+    model_id: u16,
+    model: Mo,
+    /// The prior box, as the node holds it (f32, rounded outward).
+    theta: ParamBox<f64, P>,
     sc: CollisionScenario,
     settings: ScpSettings,
     /// The flown plan and its start on the mission clock.
-    current: Option<(MinimumTimePlan, f64)>,
-    candidate: Option<(MinimumTimePlan, f64)>,
+    current: Option<(MinimumTimePlan<Mo, P>, f64)>,
+    candidate: Option<(MinimumTimePlan<Mo, P>, f64)>,
     flown: Vec<FlownPlan>,
 }
 
 impl CollisionMission {
-    /// A mission for a minimum-time collision scenario.
+    /// A mission for a minimum-time collision scenario of the drag model.
     pub fn new(sc: &CollisionScenario, settings: ScpSettings) -> Result<Self, String> {
+        // Planned with the box the node holds (f32, rounded outward).
+        let sc = with_f32_box(sc);
+        let theta = ParamBox::new(
+            nalgebra::Vector1::new(sc.cd_lo),
+            nalgebra::Vector1::new(sc.cd_hi),
+        )
+        .map_err(|e| e.to_string())?;
+        let gravity = SVector::from(sc.gravity);
+        Self::with_model(
+            (ModelKind::Drag3d, 0),
+            Drag3d::new(gravity),
+            theta,
+            &sc,
+            settings,
+        )
+    }
+}
+
+impl<Mo: TrajectoryModel<P>, const P: usize> CollisionMission<Mo, P> {
+    /// A mission for `model` (announced as `kind` with `model_id`) with the prior box
+    /// `theta` on a minimum-time collision scenario (its `cd_lo`, `cd_hi` and `gravity`
+    /// unused, [`CollisionProblem::with_model`]). The box is planned as the f32 node holds
+    /// it, rounded outward.
+    pub fn with_model(
+        (kind, model_id): (ModelKind, u16),
+        model: Mo,
+        theta: ParamBox<f64, P>,
+        sc: &CollisionScenario,
+        settings: ScpSettings,
+    ) -> Result<Self, String> {
         if sc.minimum_time.is_none() {
             return Err("an ADTMPC collision mission needs [collision.minimum_time]".into());
         }
+        let (lo, hi) = outward(theta.lo().as_slice(), theta.hi().as_slice());
+        let theta = ParamBox::new(
+            SVector::from_fn(|j, _| f64::from(lo[j])),
+            SVector::from_fn(|j, _| f64::from(hi[j])),
+        )
+        .map_err(|e| e.to_string())?;
         Ok(Self {
-            // Planned with the box the node holds (f32, rounded outward).
-            sc: with_f32_box(sc),
+            kind,
+            model_id,
+            model,
+            theta,
+            sc: sc.clone(),
             settings,
             current: None,
             candidate: None,
@@ -225,22 +276,27 @@ impl CollisionMission {
     }
 }
 
-impl Mission<3> for CollisionMission {
+impl<Mo: TrajectoryModel<P> + Send + 'static, const P: usize> Mission<3>
+    for CollisionMission<Mo, P>
+{
     /// The re-plan and its start on the mission clock.
-    type Candidate = (MinimumTimePlan, f64);
+    type Candidate = (MinimumTimePlan<Mo, P>, f64);
     fn kind(&self) -> ModelKind {
-        ModelKind::Drag3d
+        self.kind
+    }
+    fn model_id(&self) -> u16 {
+        self.model_id
     }
     fn first_plan(&mut self) -> Result<HostPlan<3>, String> {
         let clock = std::time::Instant::now();
-        let m = minimum_time(&self.sc, &self.settings)?;
+        let problem = CollisionProblem::with_model(self.model.clone(), self.theta, &self.sc)?;
+        let m = minimum_time_of(problem, None, None, &self.settings)?;
         if !usable(&m.plan) {
             return Err(format!("no certified first plan: {:?}", m.plan.status));
         }
-        let (lo, hi) = ([self.sc.cd_lo as f32], [self.sc.cd_hi as f32]);
-        if f64::from(lo[0]) != self.sc.cd_lo || f64::from(hi[0]) != self.sc.cd_hi {
-            return Err("the prior C_d box must be exact in f32 (the node runs in f32)".into());
-        }
+        // Exact: the box was rounded to f32 outward when the mission was made.
+        let lo: Vec<f32> = self.theta.lo().iter().map(|v| *v as f32).collect();
+        let hi: Vec<f32> = self.theta.hi().iter().map(|v| *v as f32).collect();
         let mut p = host_plan(&m.plan, 0, 0.0, &lo, &hi);
         p.solve_ms = clock.elapsed().as_secs_f64() * 1e3;
         self.candidate = Some((m, 0.0));
@@ -255,9 +311,19 @@ impl Mission<3> for CollisionMission {
         let Some((cur, offset)) = &self.current else {
             return Ok(None);
         };
-        let (Some(&lo), Some(&hi)) = (theta_lo.first(), theta_hi.first()) else {
-            return Err("the C_d box has no entry".into());
-        };
+        if theta_lo.len() != P || theta_hi.len() != P {
+            return Err(format!(
+                "the identified box has {} and {} entries, the model {P}",
+                theta_lo.len(),
+                theta_hi.len()
+            ));
+        }
+        let (lo, hi) = (theta_lo.to_vec(), theta_hi.to_vec());
+        let theta = ParamBox::new(
+            SVector::from_fn(|j, _| f64::from(lo[j])),
+            SVector::from_fn(|j, _| f64::from(hi[j])),
+        )
+        .map_err(|e| e.to_string())?;
         let Some(k) = cur.plan.t.iter().position(|t| offset + t >= t_earliest) else {
             return Ok(None);
         };
@@ -267,11 +333,11 @@ impl Mission<3> for CollisionMission {
         let (cur, t0, settings) = (cur.clone(), offset + cur.plan.t[k], self.settings);
         Ok(Some(Box::new(move || {
             let clock = std::time::Instant::now();
-            let new = adaptive_replan(&cur, k, f64::from(lo), f64::from(hi), &settings)?;
+            let new = adaptive_replan_of(&cur, k, theta, &settings)?;
             if !usable(&new.plan) {
                 return Ok(None);
             }
-            let mut hp = host_plan(&new.plan, 0, t0, &[lo], &[hi]);
+            let mut hp = host_plan(&new.plan, 0, t0, &lo, &hi);
             hp.solve_ms = clock.elapsed().as_secs_f64() * 1e3;
             Ok(Some((hp, (new, t0))))
         })))
