@@ -260,3 +260,98 @@ fn a_model_with_a_non_unit_input_gain_is_refused() {
     let err = CollisionProblem::with_model(FreeFlyer, theta_box(), &sc).unwrap_err();
     assert!(err.contains("speed box"), "{err}");
 }
+
+/// ADTMPC for the user model, host in the loop (thesis Algorithm 3 with Problem 9): the
+/// free flyer flies `adtmpc-min-time`'s obstacles on a `ModelKind::User` node from a wide
+/// prior `θ ∈ [0.05, 0.6]³`; the node's SMID shrinks the box, the host re-plans the
+/// remaining minimum-time trajectory with it (`CollisionMission::with_model`), and the tube,
+/// the obstacles and the truth hold throughout.
+#[test]
+fn the_user_model_flies_adtmpc_minimum_time_host_in_the_loop() {
+    use firmware_core::node::{Node, NodeConfig};
+    use firmware_core::presets::outward_box;
+    use firmware_core::protocol::ModelKind;
+    use harness::hil::Clock;
+    use harness::missions::{fly_mission, CollisionMission, HilOptions, NodeSite};
+    const ID: u16 = 0x3303;
+    const PRIOR: ([f64; 3], [f64; 3]) = ([0.05; 3], [0.6; 3]);
+    const TRUTH: [f64; 3] = [0.45, 0.3, 0.2];
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/adtmpc-min-time.toml");
+    let sc = Scenario::load(&path).unwrap().collision.unwrap();
+    let prior = ParamBox::new(Vector3::from(PRIOR.0), Vector3::from(PRIOR.1)).unwrap();
+    let mut mission = CollisionMission::with_model(
+        (ModelKind::User, ID),
+        FreeFlyer,
+        prior,
+        &sc,
+        ScpSettings::default(),
+    )
+    .unwrap();
+    let opts = HilOptions {
+        noise_over_d: 0.1,
+        seed: 4,
+        faults: Default::default(),
+        record_trace: false,
+        clock: Clock::LockStep,
+    };
+    let noise = opts.noise_over_d * sc.disturbance_bound;
+    let v = |x: f64| Vector3::<f32>::repeat(x as f32);
+    let config = || -> Result<NodeConfig<f32, 3, 3>, firmware_core::InputError> {
+        Ok(NodeConfig {
+            kind: ModelKind::User,
+            model_id: ID,
+            gains: SlidingGains::new(v(sc.lambda), v(sc.eta))?,
+            prior: Uncertainty::new(outward_box(PRIOR.0, PRIOR.1)?, v(sc.disturbance_bound))?,
+            noise_bound: v(noise),
+            limits: BandwidthLimits::new(
+                sc.alpha_lo as f32,
+                sc.alpha_hi as f32,
+                sc.alpha_rate_max as f32,
+            )?,
+            control_period_us: 2000,
+            smid_sample_every: 5,
+            smid_update_every: 4,
+            smid_budget: firmware_core::presets::SMID_BUDGET,
+            report_fraction: 0.3,
+            telemetry_every: 25,
+            link_timeout_us: 2_000_000,
+            y_max: v(1e3),
+            ydot_max: v(50.0),
+            accel_max: v(500.0),
+        })
+    };
+    let s = fly_mission(
+        &mut mission,
+        NodeSite::InProcess,
+        || Node::new(config().map_err(|e| e.to_string())?, FreeFlyer).map_err(|e| e.to_string()),
+        &FreeFlyerPlant { theta: TRUTH },
+        (sc.disturbance_bound, sc.t_final + 5.0, noise),
+        &TRUTH,
+        sc.certify_dt,
+        &opts,
+        |l| eprintln!("{l}"),
+    )
+    .unwrap();
+    let arrivals: Vec<f64> = mission.flown_plans().iter().map(|p| p.arrival()).collect();
+    eprintln!(
+        "{} re-plans, arrivals {arrivals:.2?}, box [{:.3?}, {:.3?}], reduction {:.1?} %, \
+         violations {}, collisions {}",
+        s.replans,
+        s.final_theta_lo,
+        s.final_theta_hi,
+        s.reduction_percent,
+        s.violations,
+        s.collisions
+    );
+    assert_eq!(s.violations, 0);
+    assert_eq!(s.collisions, 0);
+    assert!(s.truth_always_inside);
+    assert_eq!(s.missing_commands, 0);
+    assert!(s.replans >= 1, "{:?}", s.plans);
+    assert_eq!(arrivals.len(), s.replans + 1);
+    // A smaller box, a shorter remaining horizon: every re-plan arrives no later.
+    for w in arrivals.windows(2) {
+        assert!(w[1] <= w[0] + 1e-9, "{arrivals:?}");
+    }
+    assert!(s.reduction_percent[0] > 30.0, "{:?}", s.reduction_percent);
+}
