@@ -355,3 +355,32 @@ fn the_user_model_flies_adtmpc_minimum_time_host_in_the_loop() {
     }
     assert!(s.reduction_percent[0] > 30.0, "{:?}", s.reduction_percent);
 }
+
+/// Receding horizon (thesis Fig. 4-3) for the user model: obstacles revealed within the
+/// sensing range of `collision-receding`, each re-plan continuing the last from its switch
+/// knot; every segment is certified and the last reaches the goal.
+#[test]
+fn the_user_model_re_plans_as_obstacles_are_sensed() {
+    use host_planner::problems::collision::receding_horizon_of;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/collision-receding.toml");
+    let sc = Scenario::load(&path).unwrap().collision.unwrap();
+    let segments =
+        receding_horizon_of(&FreeFlyer, theta_box(), &sc, &ScpSettings::default()).unwrap();
+    for s in &segments {
+        println!(
+            "from {:.2} s knowing {:?}: {:?}, certified {}, switch at knot {}",
+            s.t_start, s.known, s.plan.status, s.plan.certificate.certified, s.switch_knot
+        );
+        assert!(s.plan.status.is_usable() && s.plan.certificate.certified);
+    }
+    assert!(segments.len() >= 2, "no obstacle was ever sensed");
+    let last = segments.last().unwrap();
+    let goal = last.iterate.as_ref().unwrap().r.last().copied().unwrap();
+    assert!((goal - Vector3::from(sc.rf)).norm() < 1e-6);
+    // Each segment starts where the previous one switched.
+    for w in segments.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        let at = a.iterate.as_ref().unwrap().r[a.switch_knot];
+        assert!((b.iterate.as_ref().unwrap().r[0] - at).norm() < 1e-9);
+    }
+}

@@ -1977,8 +1977,22 @@ fn sensed(o: &Obstacle, r: &V3, range: f64) -> bool {
 /// the plan knot by knot, and when the reference position at a knot senses a new obstacle
 /// re-plans from that knot — its position, velocity, acceleration and bandwidth, and its
 /// certified `Φ`, `Ω` as `Φ0`, `Ω0` (SPEC §7) — to the goal over the remaining time, on
-/// the same grid step. Stops at the goal or at the first plan without a certificate.
+/// the same grid step. Stops at the goal or at the first plan without a certificate. The
+/// drag model; any model by [`receding_horizon_of`].
 pub fn receding_horizon(
+    sc: &CollisionScenario,
+    settings: &ScpSettings,
+) -> Result<Vec<Segment>, String> {
+    let theta =
+        ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi)).map_err(|e| e.to_string())?;
+    receding_horizon_of(&Drag3d::new(V3::from(sc.gravity)), theta, sc, settings)
+}
+
+/// [`receding_horizon`] for any model with the parameter box `theta`
+/// ([`CollisionProblem::with_model`]).
+pub fn receding_horizon_of<Mo: TrajectoryModel<P>, const P: usize>(
+    model: &Mo,
+    theta: ParamBox<f64, P>,
     sc: &CollisionScenario,
     settings: &ScpSettings,
 ) -> Result<Vec<Segment>, String> {
@@ -1995,7 +2009,7 @@ pub fn receding_horizon(
     let (mut t_start, mut segments) = (0.0, Vec::new());
     loop {
         s.obstacles = known.iter().map(|&j| sc.obstacles[j]).collect();
-        let mut problem = CollisionProblem::new(&s)?;
+        let mut problem = CollisionProblem::with_model(model.clone(), theta, &s)?;
         if let Some((a, acc)) = start {
             problem.continue_from(a, acc);
         }
