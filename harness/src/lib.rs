@@ -22,9 +22,11 @@
 //! | [`plots`] | figures (SVG + PNG): top views of planar plans with their tubes, time-series charts |
 //! | [`missions`] | the ADTMPC collision and wing-rock missions, the fixed-plan mission, node configurations |
 //! | [`mission_run`] | `harness run`: plan, fly host in the loop, plot, summarise |
-//! | [`reproduce`] | every reproduced thesis figure and table |
+//! | [`reproduce`] | every reproduced thesis figure and table, in one registry |
+//! | [`cli`] | the `harness` commands: one module each, a report per command, one exit-code policy |
 #![deny(missing_docs)]
 
+pub mod cli;
 pub mod closed_loop;
 pub mod csvlog;
 pub mod disturbance;

@@ -18,30 +18,6 @@ use host_planner::scp::ScpSettings;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 
-/// Every item, in thesis order.
-pub const IDS: [&str; 20] = [
-    "fig-4-1",
-    "fig-4-2",
-    "fig-4-3",
-    "fig-4-4",
-    "table-4.2",
-    "fig-4-7",
-    "fig-4-8",
-    "fig-6-1",
-    "fig-6-2",
-    "fig-6-3",
-    "fig-6-4",
-    "fig-6-5",
-    "fig-6-6",
-    "fig-6-7",
-    "table-6.2",
-    "fig-6-8",
-    "fig-6-9",
-    "fig-6-10",
-    "fig-6-11",
-    "table-6.4",
-];
-
 /// Seed of the host-in-the-loop runs (disturbance phases, sensor noise).
 pub const HIL_SEED: u64 = 3;
 
@@ -172,68 +148,85 @@ fn thin<T: Clone>(v: &[T], step: usize) -> Vec<T> {
     v.iter().step_by(step.max(1)).cloned().collect()
 }
 
-/// Regenerates item `id` (one of [`IDS`]) into `ctx.out`; `say` gets the human-readable
-/// lines.
-pub fn reproduce(
-    ctx: &mut Context,
-    id: &str,
-    say: &mut dyn FnMut(&str),
-) -> Result<Outcome, String> {
-    std::fs::create_dir_all(&ctx.out).map_err(|e| format!("{}: {e}", ctx.out.display()))?;
-    let mut o = match id {
-        "fig-4-1" => collision_plan_figure(
+/// How an item is made: from the context, its id and the sink of human-readable lines.
+type Make = fn(&mut Context, &str, &mut dyn FnMut(&str)) -> Result<Outcome, String>;
+
+/// Every item, in thesis order, with how it is made: the one registry of ids.
+const ITEMS: [(&str, Make); 20] = [
+    ("fig-4-1", |ctx, id, say| {
+        collision_plan_figure(
             ctx,
             id,
             "collision-dtmpc.toml",
             Colouring::Bandwidth,
             "Fig. 4-1: DTMPC, optimised bandwidth",
             say,
-        )?,
-        "fig-4-4" => collision_plan_figure(
+        )
+    }),
+    ("fig-4-2", |ctx, _, say| fig_4_2(ctx, say)),
+    ("fig-4-3", |ctx, _, say| fig_4_3(ctx, say)),
+    ("fig-4-4", |ctx, id, say| {
+        collision_plan_figure(
             ctx,
             id,
             "collision-fixed-alpha.toml",
             Colouring::Speed,
             "Fig. 4-4: alpha fixed, state-dependent uncertainty, minimum time",
             say,
-        )?,
-        "fig-4-2" => fig_4_2(ctx, say)?,
-        "fig-4-3" => fig_4_3(ctx, say)?,
-        "table-4.2" => table_4_2_item(ctx, say)?,
-        "fig-4-7" => fig_4_7(ctx, say)?,
-        "fig-4-8" => fig_4_8(ctx, say)?,
-        "fig-6-1" => {
-            let title = "Fig. 6-1: sinusoidal disturbance on the drag system (host in the loop)";
-            let run = ctx.collision_quiet()?.summary.clone();
-            disturbance_figure(ctx, id, &run, &["x", "y", "z"], "d (m/s²)", title, say)?
-        }
-        "fig-6-2" => {
-            let run = ctx.collision_quiet()?.clone();
-            adaptive_collision_figure(ctx, id, &run, &noise_label(0.0), say)?
-        }
-        "fig-6-3" | "fig-6-4" | "fig-6-5" | "fig-6-6" | "fig-6-7" => {
-            identification_figure(ctx, id, say)?
-        }
-        "table-6.2" => table_6_2_item(ctx, say)?,
-        "fig-6-8" => {
-            let run = ctx.collision_noisy()?.clone();
-            adaptive_collision_figure(ctx, id, &run, &noise_label(1.0), say)?
-        }
-        "fig-6-9" => {
-            let title = "Fig. 6-9: sinusoidal disturbance on wing rock (host in the loop)";
-            let run = ctx.wing_rock()?.summary.clone();
-            disturbance_figure(ctx, id, &run, &["roll"], "d (rad/s²)", title, say)?
-        }
-        "fig-6-10" => fig_6_10(ctx, say)?,
-        "fig-6-11" => fig_6_11(ctx, say)?,
-        "table-6.4" => table_6_4_item(ctx, say)?,
-        other => {
-            return Err(format!(
-                "unknown id {other:?}; known: {} (or all)",
-                IDS.join(", ")
-            ))
-        }
+        )
+    }),
+    ("table-4.2", |ctx, _, say| table_4_2_item(ctx, say)),
+    ("fig-4-7", |ctx, _, say| fig_4_7(ctx, say)),
+    ("fig-4-8", |ctx, _, say| fig_4_8(ctx, say)),
+    ("fig-6-1", |ctx, id, say| {
+        let title = "Fig. 6-1: sinusoidal disturbance on the drag system (host in the loop)";
+        let run = ctx.collision_quiet()?.summary.clone();
+        disturbance_figure(ctx, id, &run, &["x", "y", "z"], "d (m/s²)", title, say)
+    }),
+    ("fig-6-2", |ctx, id, say| {
+        let run = ctx.collision_quiet()?.clone();
+        adaptive_collision_figure(ctx, id, &run, &noise_label(0.0), say)
+    }),
+    ("fig-6-3", identification_figure),
+    ("fig-6-4", identification_figure),
+    ("fig-6-5", identification_figure),
+    ("fig-6-6", identification_figure),
+    ("fig-6-7", identification_figure),
+    ("table-6.2", |ctx, _, say| table_6_2_item(ctx, say)),
+    ("fig-6-8", |ctx, id, say| {
+        let run = ctx.collision_noisy()?.clone();
+        adaptive_collision_figure(ctx, id, &run, &noise_label(1.0), say)
+    }),
+    ("fig-6-9", |ctx, id, say| {
+        let title = "Fig. 6-9: sinusoidal disturbance on wing rock (host in the loop)";
+        let run = ctx.wing_rock()?.summary.clone();
+        disturbance_figure(ctx, id, &run, &["roll"], "d (rad/s²)", title, say)
+    }),
+    ("fig-6-10", |ctx, _, say| fig_6_10(ctx, say)),
+    ("fig-6-11", |ctx, _, say| fig_6_11(ctx, say)),
+    ("table-6.4", |ctx, _, say| table_6_4_item(ctx, say)),
+];
+
+/// Every item's id, in thesis order.
+pub fn ids() -> impl Iterator<Item = &'static str> {
+    ITEMS.iter().map(|(id, _)| *id)
+}
+
+/// Regenerates item `id` (one of [`ids`]) into `ctx.out`; `say` gets the human-readable
+/// lines.
+pub fn reproduce(
+    ctx: &mut Context,
+    id: &str,
+    say: &mut dyn FnMut(&str),
+) -> Result<Outcome, String> {
+    let Some((_, make)) = ITEMS.iter().find(|(i, _)| *i == id) else {
+        return Err(format!(
+            "unknown id {id:?}; known: {} (or all)",
+            ids().collect::<Vec<_>>().join(", ")
+        ));
     };
+    std::fs::create_dir_all(&ctx.out).map_err(|e| format!("{}: {e}", ctx.out.display()))?;
+    let mut o = make(ctx, id, say)?;
     o.files.push(ctx.write_json(id, &o.summary)?);
     say(&format!(
         "  wrote {}",
