@@ -16,7 +16,7 @@
 //!    tube evaluated at that sub-step — the fine grid. No tolerance is applied.
 
 use crate::disturbance::Disturbance;
-use crate::plant::{rk4_step, Plant};
+use crate::plant::{hold_period, Plant};
 use crate::reference::{BandwidthProfile, Trajectory};
 use crate::sensor::AccelSensor;
 use firmware_core::boundary_layer::{sliding_variable, SlidingGains};
@@ -400,31 +400,37 @@ pub fn run<T: Real, const M: usize, const P: usize, Mo: Model<T, M, P>, Pl: Plan
         err_sq += (x.y - r.y).norm_squared() * h;
 
         let hs = h / substeps as f64;
-        for j in 0..substeps {
-            let ts = t + j as f64 * hs;
-            let reference = sc.reference.as_ref();
-            let disturbance = &sc.disturbance;
-            x = rk4_step(&sc.plant, ts, &x, &u, hs, &mut |tt, xs| {
+        let (reference, disturbance) = (sc.reference.as_ref(), &sc.disturbance);
+        x = hold_period(
+            &sc.plant,
+            t,
+            &x,
+            &u,
+            h,
+            substeps,
+            &mut |tt, xs| {
                 let rs = reference.sample(tt);
                 disturbance.value(tt, &sliding_variable(xs, &rs, &lambda))
-            });
-            let tau = (j + 1) as f64 * hs;
-            let fine = if j + 1 == substeps {
-                Ok(step.next)
-            } else {
-                tube.propagate(
-                    T::lit(tau),
-                    &period.alpha_min,
-                    &period.alpha_min,
-                    &step.forcing,
-                    &lambda_t,
-                )
-            };
-            match fine {
-                Ok(ft) => check(&mut summary, t + tau, &x, &ft),
-                Err(e) => fail(&mut summary, format!("fine tube at t = {}: {e}", t + tau)),
-            }
-        }
+            },
+            &mut |j, x| {
+                let tau = (j + 1) as f64 * hs;
+                let fine = if j + 1 == substeps {
+                    Ok(step.next)
+                } else {
+                    tube.propagate(
+                        T::lit(tau),
+                        &period.alpha_min,
+                        &period.alpha_min,
+                        &step.forcing,
+                        &lambda_t,
+                    )
+                };
+                match fine {
+                    Ok(ft) => check(&mut summary, t + tau, x, &ft),
+                    Err(e) => fail(&mut summary, format!("fine tube at t = {}: {e}", t + tau)),
+                }
+            },
+        );
         u_prev = u;
     }
     let smid = identifier.smid();

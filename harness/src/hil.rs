@@ -23,7 +23,7 @@
 
 use crate::disturbance::Disturbance;
 use crate::link::{FaultConfig, FaultInjector, FaultStats, NodeLink};
-use crate::plant::{rk4_step, Plant};
+use crate::plant::{hold_period, Plant};
 use crate::sensor::AccelSensor;
 use firmware_core::model::OutputState;
 use firmware_core::protocol::{
@@ -981,17 +981,21 @@ pub fn run<const M: usize>(
         r.check_model()?;
         r.maybe_replan(t, &mut log)?;
         // The plant.
-        let hs = h / substeps as f64;
-        for j in 0..substeps {
-            let ts = t + j as f64 * hs;
-            x = rk4_step(plant, ts, &x, &u, hs, &mut |tt, _| {
-                disturbance.value(tt, &SVector::zeros())
-            });
-            if let Some(depth) = r.mission.penetration(&x.y) {
-                r.summary.collisions += 1;
-                r.summary.max_penetration = r.summary.max_penetration.max(depth);
-            }
-        }
+        x = hold_period(
+            plant,
+            t,
+            &x,
+            &u,
+            h,
+            substeps,
+            &mut |tt, _| disturbance.value(tt, &SVector::zeros()),
+            &mut |_, x| {
+                if let Some(depth) = r.mission.penetration(&x.y) {
+                    r.summary.collisions += 1;
+                    r.summary.max_penetration = r.summary.max_penetration.max(depth);
+                }
+            },
+        );
         step += 1;
         if let Clock::Wall { speed } = cfg.clock {
             // The next period starts at its place on the wall clock.

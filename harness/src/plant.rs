@@ -91,6 +91,33 @@ pub fn rk4_step<const M: usize>(
     )
 }
 
+/// One control period of length `h` under a zero-order hold — the stepper of both the
+/// closed-loop runner and the host-in-the-loop runner: `substeps` RK4 steps
+/// ([`rk4_step`]) of `h/substeps` from `(t, x)` with `u` held, the disturbance through
+/// `disturbance(t, x)` at every stage; `after(j, x)` sees the state after sub-step `j`
+/// (the fine grid, `j + 1` sub-steps into the period). Returns the state at `t + h`.
+#[allow(clippy::too_many_arguments)]
+pub fn hold_period<const M: usize>(
+    plant: &impl Plant<M>,
+    t: f64,
+    x: &OutputState<f64, M>,
+    u: &SVector<f64, M>,
+    h: f64,
+    substeps: usize,
+    disturbance: &mut impl FnMut(f64, &OutputState<f64, M>) -> SVector<f64, M>,
+    after: &mut impl FnMut(usize, &OutputState<f64, M>),
+) -> OutputState<f64, M> {
+    let substeps = substeps.max(1);
+    let hs = h / substeps as f64;
+    let mut x = *x;
+    for j in 0..substeps {
+        let ts = t + j as f64 * hs;
+        x = rk4_step(plant, ts, &x, u, hs, disturbance);
+        after(j, &x);
+    }
+    x
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
