@@ -4,14 +4,14 @@
 //! Every control period `h`:
 //! 1. the host sends what is due on the host link — a heartbeat `Hello`, the next
 //!    [`PlanSegment`]s of the active and the candidate plan (at most `lookahead` not yet
-//!    flown per plan), retransmissions of un-acknowledged frames — through the
-//!    [`FaultInjector`];
+//!    flown per plan), retransmissions of un-acknowledged frames — over the link wrapped
+//!    in a [`FaultyLink`] (its injectors fault the host link both ways);
 //! 2. the sensor reads the plant (`x`, the held `u`, `d(t)`, bounded noise) and the
 //!    [`Measurement`] goes on the bus; the node answers with a [`Command`](firmware_core::protocol::Command);
 //! 3. the node's host-link output (telemetry, parameter bounds, acks, faults) comes back
-//!    through a second injector; every accepted frame is re-encoded and compared with what
-//!    its sender sent under that sequence number (a corrupted frame that got through would
-//!    show up in `accepted_corrupt_frames`);
+//!    through the second injector; every accepted frame is re-encoded and compared with what
+//!    its sender sent under that sequence number ([`FaultyLink::intact`]: a corrupted frame
+//!    that got through would show up in `accepted_corrupt_frames`);
 //! 4. on a [`ParameterBounds`](firmware_core::protocol::ParameterBounds) the host re-plans with the identified box ([`Mission`]) from
 //!    a knot at least `replan_lead` ahead, sends the new [`ModelUpdate`] and segments, and
 //!    treats the plan as flown once telemetry reports it (a Nack drops it);
@@ -22,14 +22,13 @@
 //! step), read from its telemetry and fault frames. Disturbances here do not depend on `s`.
 
 use crate::disturbance::Disturbance;
-use crate::link::{FaultConfig, FaultInjector, FaultStats, NodeLink};
+use crate::link::{Direction, FaultConfig, FaultStats, FaultyLink, NodeLink};
 use crate::plant::{hold_period, Plant};
 use crate::sensor::AccelSensor;
 use firmware_core::model::OutputState;
 use firmware_core::protocol::{
-    decode_frame, encode_frame, values, FaultCode, Frame, FrameReceiver, Hello, Knot, Measurement,
-    Message, ModelKind, ModelUpdate, NackReason, PlanSegment, Telemetry, KNOTS_PER_SEGMENT,
-    MAX_FRAME,
+    encode_frame, values, FaultCode, Frame, FrameReceiver, Hello, Knot, Measurement, Message,
+    ModelKind, ModelUpdate, NackReason, PlanSegment, Telemetry, KNOTS_PER_SEGMENT, MAX_FRAME,
 };
 use nalgebra::SVector;
 use serde::Serialize;
@@ -415,10 +414,8 @@ struct HostEnd {
     bus_rx: FrameReceiver<MAX_FRAME>,
     outstanding: BTreeMap<u16, (Sent, About)>,
     about: HashMap<u16, About>,
-    sent_down: HashMap<u16, Vec<u8>>,
-    down: FaultInjector,
-    up: FaultInjector,
-    frames: u64,
+    /// Host-link bytes sent since the last exchange.
+    pending: Vec<u8>,
     bus_frames: u64,
 }
 
@@ -434,18 +431,11 @@ impl HostEnd {
     fn send(&mut self, msg: Message, about: Option<About>, t: f64) {
         let seq = self.seq;
         self.seq = self.seq.wrapping_add(1);
-        let bytes = encode(seq, &msg);
-        self.down.send(&bytes);
-        self.sent_down.insert(seq, bytes);
-        self.frames += 1;
+        self.pending.extend_from_slice(&encode(seq, &msg));
         if let Some(a) = about {
             self.about.insert(seq, a);
             self.outstanding.insert(seq, (Sent { msg, at: t }, a));
         }
-    }
-    /// Accepted frames whose bytes differ from the original under that sequence number.
-    fn check(sent: &HashMap<u16, Vec<u8>>, f: &Frame) -> bool {
-        sent.get(&f.seq) != Some(&encode(f.seq, &f.message))
     }
 }
 
@@ -462,7 +452,6 @@ struct Runner<'a, const M: usize, Mi: Mission<M>> {
     last_heartbeat: f64,
     end: f64,
     last_telemetry: Option<Telemetry>,
-    sent_up: HashMap<u16, Vec<u8>>,
     hello: Message,
     planning: f64,
     true_theta: Vec<f64>,
@@ -492,7 +481,7 @@ fn forget(host: &mut HostEnd, p: u16) {
 }
 
 impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
-    /// Host → node traffic due at host time `t` (plant time `t_us`), through the injector.
+    /// Host → node traffic due at host time `t` (plant time `t_us`).
     fn pump_down(&mut self, t: f64, t_us: u32) -> Vec<u8> {
         if t - self.last_heartbeat >= self.cfg.heartbeat {
             self.host.send(self.hello.clone(), None, t);
@@ -520,7 +509,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                 self.host.send(s.msg, Some(about), t);
             }
         }
-        self.host.down.deliver()
+        std::mem::take(&mut self.host.pending)
     }
 
     fn reject_candidate(&mut self, t: f64, why: String, log: &mut impl FnMut(&str)) {
@@ -535,25 +524,22 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         forget(&mut self.host, c.id);
     }
 
-    /// Node → host traffic (the node's host-link bytes), through the injector.
-    fn absorb_up(&mut self, bytes: &[u8], t: f64, log: &mut impl FnMut(&str)) {
-        for frame in bytes.split_inclusive(|&b| b == 0) {
-            let mut copy = frame[..frame.len().saturating_sub(1)].to_vec();
-            if let Ok(f) = decode_frame(&mut copy) {
-                self.sent_up.insert(f.seq, frame.to_vec());
-            }
-            self.host.frames += 1;
-        }
-        self.host.up.send_stream(bytes);
-        let up = self.host.up.deliver();
+    /// Node → host traffic (the node's host-link bytes as `link` delivered them).
+    fn absorb_up<L: NodeLink>(
+        &mut self,
+        bytes: &[u8],
+        t: f64,
+        link: &FaultyLink<L>,
+        log: &mut impl FnMut(&str),
+    ) {
         let mut received = Vec::new();
-        self.host.rx.feed(&up, |r| {
+        self.host.rx.feed(bytes, |r| {
             if let Ok(f) = r {
                 received.push(f);
             }
         });
         for f in received {
-            if HostEnd::check(&self.sent_up, &f) {
+            if !link.intact(Direction::Up, &f) {
                 self.summary.accepted_corrupt_frames += 1;
             }
             self.on_message(f.message, t, log);
@@ -819,6 +805,7 @@ pub fn run<const M: usize>(
             ));
         }
     }
+    let mut link = FaultyLink::new(link, cfg.faults);
     let wall = std::time::Instant::now();
     let clock = std::time::Instant::now();
     let first = mission.first_plan()?;
@@ -841,13 +828,7 @@ pub fn run<const M: usize>(
             bus_rx: FrameReceiver::new(),
             outstanding: BTreeMap::new(),
             about: HashMap::new(),
-            sent_down: HashMap::new(),
-            down: FaultInjector::new(cfg.faults),
-            up: FaultInjector::new(FaultConfig {
-                seed: cfg.faults.seed.wrapping_add(1),
-                ..cfg.faults
-            }),
-            frames: 0,
+            pending: Vec::new(),
             bus_frames: 0,
         },
         summary: HilSummary {
@@ -863,7 +844,6 @@ pub fn run<const M: usize>(
         last_heartbeat: f64::NEG_INFINITY,
         end: first.t_end(),
         last_telemetry: None,
-        sent_up: HashMap::new(),
         hello,
         planning,
         true_theta: true_theta.to_vec(),
@@ -912,7 +892,7 @@ pub fn run<const M: usize>(
         }
         let down = r.pump_down(host_t, 0);
         let replies = link.exchange(&down, &[])?;
-        r.absorb_up(&replies.host, host_t, &mut log);
+        r.absorb_up(&replies.host, host_t, &link, &mut log);
         r.check_model()?;
         host_t += h;
     }
@@ -948,7 +928,7 @@ pub fn run<const M: usize>(
             r.summary.timings.push(t);
         }
         for f in &replies.accepted_by_node {
-            if HostEnd::check(&r.host.sent_down, f) {
+            if !link.intact(Direction::Down, f) {
                 r.summary.accepted_corrupt_frames += 1;
             }
         }
@@ -977,7 +957,7 @@ pub fn run<const M: usize>(
                 accel_measured: accel.iter().copied().collect(),
             });
         }
-        r.absorb_up(&replies.host, t, &mut log);
+        r.absorb_up(&replies.host, t, &link, &mut log);
         r.check_model()?;
         r.maybe_replan(t, &mut log)?;
         // The plant.
@@ -1021,10 +1001,12 @@ pub fn run<const M: usize>(
     let planning = r.planning;
     summary.preflight_exchanges = ticks;
     summary.sim_seconds = f64::from(step * h_us) * 1e-6;
-    summary.frames_sent = host.frames + host.bus_frames;
+    let (down, up) = link.stats();
+    // Every host-link frame offered to the link, both ways, and every bus frame.
+    summary.frames_sent = down.frames + up.frames + host.bus_frames;
     summary.bus_frames = host.bus_frames;
-    summary.link_down = host.down.stats();
-    summary.link_up = host.up.stats();
+    summary.link_down = down;
+    summary.link_up = up;
     summary.frames_rejected = u64::from(host.rx.stats().rejected())
         + u64::from(host.bus_rx.stats().rejected())
         + last_telemetry

@@ -5,19 +5,23 @@
 //!   the bytes are exactly those a serial line would carry.
 //! - [`FaultInjector`]: a seeded, frame-level fault injector in the manner of smoltcp's
 //!   `FaultInjector` — drop, corrupt (one byte XOR a non-zero mask, so a corrupted frame may
-//!   also split in two), duplicate, delay (reordering) — applied by the host-in-the-loop
-//!   runner to the host link in both directions, whatever the [`NodeLink`].
+//!   also split in two), duplicate, delay (reordering).
+//! - [`FaultyLink`]: a [`NodeLink`] wrapped with two injectors on its host link (host →
+//!   node and node → host), as smoltcp wraps a device in a faulty device; whatever the link
+//!   inside (in process, QEMU). It keeps what was sent under each sequence number, so a
+//!   receiver can tell an intact frame from a corrupted one that got through.
 //!
 //! The sensor/actuator bus is not faulted: on hardware it is on-board wiring, and the tube
 //! guarantee assumes a command every control period.
 
 use firmware_core::model::Model;
 use firmware_core::node::{Channel, Endpoint};
-use firmware_core::protocol::Frame;
+use firmware_core::protocol::{decode_frame, encode_frame, Frame, MAX_FRAME};
 use firmware_core::Real;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+use std::collections::HashMap;
 
 /// The node's own timing of one exchange (the firmware image's timing record, in SysTick
 /// ticks of its core clock; see `firmware/src/lib.rs`).
@@ -229,9 +233,160 @@ impl FaultInjector {
     }
 }
 
+/// A link through a mutable reference is a link (so a [`FaultyLink`] can wrap a borrowed
+/// one).
+impl<L: NodeLink + ?Sized> NodeLink for &mut L {
+    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String> {
+        (**self).exchange(host, bus)
+    }
+    fn node_static_bytes(&self) -> Option<usize> {
+        (**self).node_static_bytes()
+    }
+}
+
+/// Which way a frame went on the host link.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Direction {
+    /// Host → node.
+    Down,
+    /// Node → host.
+    Up,
+}
+
+/// A [`NodeLink`] whose host link passes through a [`FaultInjector`] each way (seeds `seed`
+/// down and `seed + 1` up); the bus is not faulted. Each exchange sends the host's bytes
+/// through the down injector, delivers what is due, exchanges with the link inside, and
+/// sends the node's host-link answer through the up injector.
+pub struct FaultyLink<L> {
+    inner: L,
+    down: FaultInjector,
+    up: FaultInjector,
+    /// The frames as sent, by direction and sequence number (the last one under a number).
+    sent: [HashMap<u16, Vec<u8>>; 2],
+}
+
+impl<L: NodeLink> FaultyLink<L> {
+    /// `inner` with the faults of `cfg`.
+    pub fn new(inner: L, cfg: FaultConfig) -> Self {
+        Self {
+            inner,
+            down: FaultInjector::new(cfg),
+            up: FaultInjector::new(FaultConfig {
+                seed: cfg.seed.wrapping_add(1),
+                ..cfg
+            }),
+            sent: [HashMap::new(), HashMap::new()],
+        }
+    }
+
+    /// What the injectors did: `(down, up)`.
+    pub fn stats(&self) -> (FaultStats, FaultStats) {
+        (self.down.stats(), self.up.stats())
+    }
+
+    /// `true` when `f`, accepted by a receiver on the `way` side, is the frame sent under
+    /// its sequence number (re-encoded byte for byte); `false` for a corrupted frame that
+    /// got through (or one never sent).
+    pub fn intact(&self, way: Direction, f: &Frame) -> bool {
+        let mut buf = [0u8; MAX_FRAME];
+        let sent = self.sent[way as usize].get(&f.seq);
+        match encode_frame(f.seq, &f.message, &mut buf) {
+            Ok(n) => sent.is_some_and(|s| s[..] == buf[..n]),
+            Err(_) => false,
+        }
+    }
+
+    /// Remembers every decodable frame of a clean byte stream under its sequence number.
+    fn record(&mut self, way: Direction, bytes: &[u8]) {
+        for frame in bytes.split_inclusive(|&b| b == 0) {
+            let mut copy = frame[..frame.len().saturating_sub(1)].to_vec();
+            if let Ok(f) = decode_frame(&mut copy) {
+                self.sent[way as usize].insert(f.seq, frame.to_vec());
+            }
+        }
+    }
+}
+
+impl<L: NodeLink> NodeLink for FaultyLink<L> {
+    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String> {
+        self.record(Direction::Down, host);
+        self.down.send_stream(host);
+        let delivered = self.down.deliver();
+        let mut replies = self.inner.exchange(&delivered, bus)?;
+        self.record(Direction::Up, &replies.host);
+        self.up.send_stream(&replies.host);
+        replies.host = self.up.deliver();
+        Ok(replies)
+    }
+    fn node_static_bytes(&self) -> Option<usize> {
+        self.inner.node_static_bytes()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use firmware_core::protocol::{Ack, FrameReceiver, Message};
+
+    /// A node that answers every host-link frame with the same bytes.
+    struct Echo;
+    impl NodeLink for Echo {
+        fn exchange(&mut self, host: &[u8], _bus: &[u8]) -> Result<Replies, String> {
+            Ok(Replies {
+                host: host.to_vec(),
+                ..Replies::default()
+            })
+        }
+        fn node_static_bytes(&self) -> Option<usize> {
+            None
+        }
+    }
+
+    fn frame(seq: u16, acked: u16) -> Vec<u8> {
+        let mut buf = [0u8; MAX_FRAME];
+        let n = encode_frame(seq, &Message::Ack(Ack { seq: acked }), &mut buf).unwrap();
+        buf[..n].to_vec()
+    }
+
+    fn received(bytes: &[u8]) -> Vec<Frame> {
+        let mut rx = FrameReceiver::<MAX_FRAME>::new();
+        let mut out = Vec::new();
+        rx.feed(bytes, |r| out.extend(r.ok()));
+        out
+    }
+
+    /// Without faults the wrapped link delivers every frame both ways and each is intact;
+    /// a frame with another content under a sent sequence number is not, nor is one never
+    /// sent; with every frame dropped nothing arrives and the stats say so.
+    #[test]
+    fn a_faulty_link_wraps_a_link_and_tells_intact_frames_from_others() {
+        let mut clean = FaultyLink::new(Echo, FaultConfig::default());
+        let sent = [frame(1, 10), frame(2, 20)].concat();
+        let r = clean.exchange(&sent, &[]).unwrap();
+        let back = received(&r.host);
+        assert_eq!(back.len(), 2);
+        for f in &back {
+            assert!(clean.intact(Direction::Up, f) && clean.intact(Direction::Down, f));
+        }
+        let forged = received(&frame(1, 11));
+        assert!(!clean.intact(Direction::Down, &forged[0]));
+        let unknown = received(&frame(7, 10));
+        assert!(!clean.intact(Direction::Up, &unknown[0]));
+        let (down, up) = clean.stats();
+        assert_eq!((down.frames, up.frames, down.dropped), (2, 2, 0));
+
+        let mut lossy = FaultyLink::new(
+            Echo,
+            FaultConfig {
+                drop: 1.0,
+                ..FaultConfig::default()
+            },
+        );
+        let r = lossy.exchange(&sent, &[]).unwrap();
+        assert!(r.host.is_empty());
+        let (down, up) = lossy.stats();
+        assert_eq!((down.frames, down.dropped, up.frames), (2, 2, 0));
+    }
 
     #[test]
     fn injector_is_seeded_and_counts_what_it_did() {
