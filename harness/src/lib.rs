@@ -1,47 +1,23 @@
 //! # harness — the plant side of the DTMPC project
 //!
 //! Simulates the true plants, disturbances and sensor, closes the loop around
-//! [`firmware_core`] (in `f32` or `f64`) and checks the tube on a fine grid.
+//! [`firmware_core`] (in `f32` or `f64`) and checks the tube on a fine grid; flies the node
+//! host in the loop through frames; runs the thesis's experiments; and is the `harness`
+//! command line. Six layers, each a folder, each importing only the layers below it:
 //!
-//! | module | what |
+//! | layer | what |
 //! |---|---|
-//! | [`plant`] | true dynamics (drag, wing rock) and RK4 |
-//! | [`disturbance`] | zero, constant, sinusoid, uniform, white noise, bang-bang, `D·sign(s)` |
-//! | [`sensor`] | acceleration sensor with bounded noise |
-//! | [`reference`](mod@reference) | reference trajectories with jerk bounds, bandwidth profiles |
-//! | [`closed_loop`] | the runner: ZOH control, plant sub-steps, fine-grid tube check, SMID |
-//! | [`scenarios`] | built-in scenarios (the demo, SPEC §8 parameters) and random ones |
-//! | [`montecarlo`] | Monte Carlo campaigns over random scenarios |
-//! | [`csvlog`] | CSV logging of runs |
-//! | [`link`] | node links (in-process) and the frame-level fault injector |
-//! | [`hil`] | host-in-the-loop ADTMPC: plant ↔ node through frames only, re-planning on bounds |
-//! | [`qemu`] | the node as Cortex-M4F firmware under QEMU: build, start, lock-step link, timeouts |
-//! | [`elf`] | flash, static RAM and panic symbols of a firmware ELF |
-//! | [`firmware_timing`] | the node images' command latency, worst period and SMID updates over a mission under QEMU |
-//! | [`experiments`] | the thesis's experiments: Table 4.2, Fig. 4-2 traces, the identification runs of Table 6.2, sharded scenario campaigns |
-//! | [`plots`] | figures (SVG + PNG): top views of planar plans with their tubes, time-series charts |
-//! | [`missions`] | the ADTMPC collision and wing-rock missions, the fixed-plan mission, node configurations |
-//! | [`mission_run`] | `harness run`: plan, fly host in the loop, plot, summarise |
-//! | [`reproduce`] | every reproduced thesis figure and table, in one registry |
 //! | [`cli`] | the `harness` commands: one module each, a report per command, one exit-code policy |
+//! | [`experiments`] | the thesis's experiments (Table 4.2, Fig. 4-2 traces, identification runs, sharded campaigns), `montecarlo`, `reproduce` (every figure and table, one registry), `mission_run` (`harness run`) |
+//! | [`report`] | `csvlog` (CSV logs and tables), `plots` (top views and time series, SVG + PNG) |
+//! | [`hil`] | the host-in-the-loop runner (plant ↔ node through frames only, re-planning on bounds), `missions` (ADTMPC collision and bandwidth missions, node configurations), `firmware_timing` (latency, period and SMID figures of a mission under QEMU) |
+//! | [`sim`] | `plant` (true dynamics, RK4, the zero-order-hold stepper), `disturbance`, `sensor`, `closed_loop` (the closed-loop runner), `scenarios` (built-in and random scenarios) |
+//! | [`link`] | node links (in process, the faulty link that wraps one, the fault injector), `qemu` (the image under QEMU), `elf` (flash, static RAM, panic symbols) |
 #![deny(missing_docs)]
 
 pub mod cli;
-pub mod closed_loop;
-pub mod csvlog;
-pub mod disturbance;
-pub mod elf;
 pub mod experiments;
-pub mod firmware_timing;
 pub mod hil;
 pub mod link;
-pub mod mission_run;
-pub mod missions;
-pub mod montecarlo;
-pub mod plant;
-pub mod plots;
-pub mod qemu;
-pub mod reproduce;
-pub use host_planner::trajectory as reference;
-pub mod scenarios;
-pub mod sensor;
+pub mod report;
+pub mod sim;

@@ -1,7 +1,7 @@
 //! Shared helpers for the workspace-level tests: a proptest strategy over every random
-//! choice of a closed-loop scenario ([`harness::scenarios::Draw`]), so failures shrink.
+//! choice of a closed-loop scenario ([`harness::sim::scenarios::Draw`]), so failures shrink.
 
-use harness::scenarios::Draw;
+use harness::sim::scenarios::Draw;
 use proptest::prelude::*;
 
 /// Any scenario draw: true θ anywhere in Θ, any of the seven disturbance kinds, any

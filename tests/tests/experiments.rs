@@ -98,10 +98,10 @@ fn top_view_draws_obstacles_tube_sections_and_reference() {
         },
     ];
     let stem = std::env::temp_dir().join("dtmpc-top-view-test");
-    let written = harness::plots::plan_top_view(
+    let written = harness::report::plots::plan_top_view(
         &plan,
         &obstacles,
-        harness::plots::Colouring::Speed,
+        harness::report::plots::Colouring::Speed,
         "t",
         &stem,
     )
@@ -136,7 +136,7 @@ fn top_view_draws_obstacles_tube_sections_and_reference() {
 /// noise level, converges without noise and loosens with noise (Figs. 6-3 to 6-7).
 #[test]
 fn reproduce_items_write_their_files_and_show_the_thesis_properties() {
-    use harness::reproduce::{reproduce, Context};
+    use harness::experiments::reproduce::{reproduce, Context};
     let out = std::env::temp_dir().join(format!("dtmpc-reproduce-{}", std::process::id()));
     let mut ctx = Context::new(&out, 10, 7);
     let mut lines = Vec::new();
@@ -193,7 +193,7 @@ fn reproduce_items_write_their_files_and_show_the_thesis_properties() {
 /// with its status, and nothing is flown.
 #[test]
 fn run_flies_a_certified_plan_and_reports_an_infeasible_one() {
-    use harness::mission_run::run_scenario;
+    use harness::experiments::mission_run::run_scenario;
     use host_planner::scenario::Scenario;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
     let out = std::env::temp_dir().join(format!("dtmpc-run-{}", std::process::id()));

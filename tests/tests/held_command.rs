@@ -8,12 +8,12 @@
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::OutputState;
 use firmware_core::models::WingRock;
-use harness::closed_loop::{run, LoopConfig, RunSummary, Scenario};
-use harness::disturbance::{Disturbance, DisturbanceKind};
-use harness::plant::WingRockPlant;
-use harness::reference::{AlphaProfile, SumOfSines, Trajectory};
-use harness::scenarios::{limits, wing_rock_uncertainty, WING_ROCK_LAMBDA};
-use harness::sensor::{AccelSensor, NoiseMode};
+use harness::sim::closed_loop::{run, LoopConfig, RunSummary, Scenario};
+use harness::sim::disturbance::{Disturbance, DisturbanceKind};
+use harness::sim::plant::WingRockPlant;
+use host_planner::trajectory::{AlphaProfile, SumOfSines, Trajectory};
+use harness::sim::scenarios::{limits, wing_rock_uncertainty, WING_ROCK_LAMBDA};
+use harness::sim::sensor::{AccelSensor, NoiseMode};
 use nalgebra::{Vector1, Vector4};
 
 const H: f64 = 1e-3;

@@ -3,7 +3,7 @@
 
 use harness::hil::HilSummary;
 use harness::link::FaultConfig;
-use harness::missions::{collision_hil, wing_rock_hil, HilOptions, NodeSite};
+use harness::hil::missions::{collision_hil, wing_rock_hil, HilOptions, NodeSite};
 use host_planner::scenario::Scenario;
 
 fn scenario(name: &str) -> Scenario {
@@ -155,7 +155,7 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
 #[test]
 fn a_box_not_exact_in_f32_is_planned_with_its_outward_rounding() {
     use harness::hil::Mission;
-    use harness::missions::{with_f32_box, CollisionMission};
+    use harness::hil::missions::{with_f32_box, CollisionMission};
     let sc = scenario("adtmpc-min-time-shrunk.toml").collision.unwrap();
     let f = with_f32_box(&sc);
     assert!(f.cd_lo <= sc.cd_lo && sc.cd_hi <= f.cd_hi);
@@ -220,7 +220,7 @@ impl<const M: usize, Mi: harness::hil::Mission<M>> harness::hil::Mission<M> for 
 /// measured latency, so it is in time and flown.
 #[test]
 fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_latency() {
-    use harness::missions::{fly_wing_rock, WingRockMission};
+    use harness::hil::missions::{fly_wing_rock, WingRockMission};
     let sc = scenario("wing-rock-dtmpc.toml").wing_rock.unwrap();
     let speed = 4.0;
     let opts = HilOptions {

@@ -199,9 +199,9 @@ fn bad_scenarios_are_rejected_with_the_file_and_key() {
 /// stays within the requirement φ̃_max.
 #[test]
 fn planned_bandwidth_keeps_the_closed_loop_inside_the_requirement() {
-    use harness::closed_loop::run;
-    use harness::disturbance::DisturbanceKind;
-    use harness::scenarios::wing_rock_plan_flight;
+    use harness::sim::closed_loop::run;
+    use harness::sim::disturbance::DisturbanceKind;
+    use harness::sim::scenarios::wing_rock_plan_flight;
     let sc = load("wing-rock-dtmpc.toml");
     let problem = WingRockProblem::new(&sc).unwrap();
     let p = problem.solve(&ScpSettings::default());

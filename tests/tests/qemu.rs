@@ -3,7 +3,7 @@
 //! `cargo test -p dtmpc-tests --test qemu -- --ignored`).
 
 use harness::link::NodeLink;
-use harness::qemu::{build_image, QemuLink};
+use harness::link::qemu::{build_image, QemuLink};
 use std::time::{Duration, Instant};
 
 #[test]
@@ -59,7 +59,7 @@ fn a_qemu_that_dies_is_reported() {
 #[test]
 #[ignore = "needs qemu-system-arm and the firmware toolchain"]
 fn wing_rock_under_qemu_is_bit_identical_to_the_in_process_node() {
-    use harness::missions::{scenario_hil, HilOptions, NodeSite};
+    use harness::hil::missions::{scenario_hil, HilOptions, NodeSite};
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/wing-rock-dtmpc.toml");
     let sc = host_planner::scenario::Scenario::load(&path).unwrap();

@@ -6,8 +6,8 @@ use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::models::{Drag3d, WingRock};
 use firmware_core::smid::{Sample, Smid, SmidStatus};
 use firmware_core::Real;
-use harness::closed_loop::run;
-use harness::scenarios::smid_drag;
+use harness::sim::closed_loop::run;
+use harness::sim::scenarios::smid_drag;
 use nalgebra::{SVector, Vector1, Vector3, Vector4};
 use proptest::prelude::*;
 

@@ -4,9 +4,9 @@
 //! inside the tube and uncertain input gains. No tolerance: the check is `≤`.
 
 use dtmpc_tests::any_draw;
-use harness::closed_loop::{run, RunSummary};
-use harness::disturbance::{Disturbance, DisturbanceKind};
-use harness::scenarios::{drag3d_from_draw, wing_rock_from_draw, Draw};
+use harness::sim::closed_loop::{run, RunSummary};
+use harness::sim::disturbance::{Disturbance, DisturbanceKind};
+use harness::sim::scenarios::{drag3d_from_draw, wing_rock_from_draw, Draw};
 use proptest::prelude::*;
 
 fn assert_inside(s: &RunSummary) -> Result<(), TestCaseError> {
@@ -99,7 +99,7 @@ proptest! {
 /// and the fine-grid monitor reports it.
 #[test]
 fn monitor_reports_violations_when_the_plant_leaves_the_model() {
-    let mut draw = Draw::from_rng(&mut harness::scenarios::run_rng(5, 0));
+    let mut draw = Draw::from_rng(&mut harness::sim::scenarios::run_rng(5, 0));
     draw.disturbance = (6, 0.0);
     draw.input_gain = None;
     let (mut sc, mut cfg, _) = wing_rock_from_draw::<f64>(&draw);
@@ -123,7 +123,7 @@ fn monitor_reports_violations_when_the_plant_leaves_the_model() {
 /// `b̃ = −Δ_B` keeps (the corrected `(I − Δ_B)⁻¹` gain is tight, not loose by accident).
 #[test]
 fn input_gain_beyond_its_bound_breaks_the_tube_and_at_its_bound_does_not() {
-    let mut draw = Draw::from_rng(&mut harness::scenarios::run_rng(9, 0));
+    let mut draw = Draw::from_rng(&mut harness::sim::scenarios::run_rng(9, 0));
     draw.disturbance = (6, 0.0);
     draw.input_gain = Some((1.0, -1.0)); // Δ_B = 0.3, b̃ = −0.3
     draw.initial = [(CORNER, CORNER); 3];

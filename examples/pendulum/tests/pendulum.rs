@@ -6,11 +6,11 @@
 
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::nalgebra::{Vector1, Vector2};
-use harness::closed_loop::{run, LoopConfig, RunSummary, Scenario};
-use harness::disturbance::{Disturbance, DisturbanceKind};
+use harness::sim::closed_loop::{run, LoopConfig, RunSummary, Scenario};
+use harness::sim::disturbance::{Disturbance, DisturbanceKind};
 use harness::hil::{Clock, HilSummary};
-use harness::missions::{HilOptions, NodeSite};
-use harness::sensor::{AccelSensor, NoiseMode};
+use harness::hil::missions::{HilOptions, NodeSite};
+use harness::sim::sensor::{AccelSensor, NoiseMode};
 use host_planner::plan::PlanStatus;
 use host_planner::problems::bandwidth::BandwidthProblem;
 use host_planner::scp::ScpSettings;
@@ -18,7 +18,7 @@ use host_planner::trajectory::AlphaProfile;
 use pendulum::host::{mission, spec, swings, PendulumPlant, TRUTH};
 use pendulum::{Pendulum, DISTURBANCE_BOUND};
 
-/// Guide step 2: the closed loop of `harness::closed_loop` with a constant `α = 6`.
+/// Guide step 2: the closed loop of `harness::sim::closed_loop` with a constant `α = 6`.
 fn scenario() -> (Scenario<1, 2, Pendulum, PendulumPlant>, LoopConfig) {
     let theta = ParamBox::new(
         Vector2::from(pendulum::THETA_LO),
@@ -173,7 +173,7 @@ fn the_pendulum_flies_adtmpc_host_in_the_loop_with_re_plans_on_the_identified_bo
 #[test]
 #[ignore = "needs qemu-system-arm, the thumbv7em target and flip-link"]
 fn the_pendulum_image_under_qemu_is_bit_identical_to_the_in_process_node() {
-    use harness::qemu::{build_image_in, QemuLink};
+    use harness::link::qemu::{build_image_in, QemuLink};
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware");
     let opts = options();
     let elf = build_image_in(&dir, "node_pendulum", opts.noise_over_d * DISTURBANCE_BOUND).unwrap();

@@ -2,9 +2,9 @@
 //! manoeuvre with SMID running; writes `demo.csv` and `summary.json`.
 
 use super::{write_file, FloatKind, Outcome, Report};
-use crate::closed_loop::{run as fly, LogRow, RunSummary};
-use crate::csvlog::write_log;
-use crate::scenarios::{demo, DEG};
+use crate::sim::closed_loop::{run as fly, LogRow, RunSummary};
+use crate::report::csvlog::write_log;
+use crate::sim::scenarios::{demo, DEG};
 use std::path::PathBuf;
 
 /// Arguments of `harness demo`.

@@ -5,7 +5,7 @@
 
 use super::{load_scenario, write_file, Outcome, Report, Unusable};
 use crate::hil::{Clock, HilSummary};
-use crate::missions::{scenario_hil, HilOptions, NodeSite};
+use crate::hil::missions::{scenario_hil, HilOptions, NodeSite};
 use host_planner::scenario::Scenario;
 use std::path::PathBuf;
 
@@ -127,14 +127,14 @@ fn fly_qemu(
         (_, Some(w)) => ("node_wing_rock", w.disturbance_bound),
         _ => return Err("no problem table".into()),
     };
-    let elf = crate::qemu::build_image(bin, opts.noise_over_d * d)?;
-    let mut q = crate::qemu::QemuLink::start(&elf, &[], std::time::Duration::from_secs(10))?;
+    let elf = crate::link::qemu::build_image(bin, opts.noise_over_d * d)?;
+    let mut q = crate::link::qemu::QemuLink::start(&elf, &[], std::time::Duration::from_secs(10))?;
     let qemu = fly_on(sc, opts, NodeSite::External(&mut q), log)?;
     let stack = q.stack_high_water()?;
     drop(q);
     let inproc = fly_on(sc, opts, NodeSite::InProcess, |_| {})?;
     let agreement = crate::hil::compare(&qemu, &inproc);
-    let fp = crate::elf::footprint(&elf)?;
+    let fp = crate::link::elf::footprint(&elf)?;
     println!(
         "  QEMU vs in-process f32 over {} periods: max |du| {:.3e}, max |dy| {:.3e}, max |dydot| {:.3e}, bit-identical {}, same plans {}",
         agreement.periods,

@@ -83,7 +83,7 @@ const IMAGES: [(&str, &str, u64, u64, u64); 2] = [
 /// Runs the measurements, printing them as they come: whether every target is met, and the
 /// JSON with `json`.
 fn measure(json: bool) -> Result<(bool, Option<String>), String> {
-    use crate::qemu::{build_image, run_measurement};
+    use crate::link::qemu::{build_image, run_measurement};
     let timeout = std::time::Duration::from_secs(120);
     let elf = build_image("measure", 0.0)?;
     let counts = run_measurement(&elf, timeout)?;
@@ -112,8 +112,8 @@ fn measure(json: bool) -> Result<(bool, Option<String>), String> {
     let mut images = serde_json::Map::new();
     for (bin, scenario, latency_max, period_max, smid_max) in IMAGES {
         let e = build_image(bin, 0.0)?;
-        let fp = crate::elf::footprint(&e)?;
-        let session = crate::firmware_timing::mission_session(bin, &root.join(scenario))?;
+        let fp = crate::link::elf::footprint(&e)?;
+        let session = crate::hil::firmware_timing::mission_session(bin, &root.join(scenario))?;
         let stack = session.stack_high_water;
         let total = fp.static_ram as u64 + u64::from(stack);
         let ram_ok = total <= 16 * 1024;
@@ -123,7 +123,7 @@ fn measure(json: bool) -> Result<(bool, Option<String>), String> {
             "image {bin}: mission {} ({} periods, {} re-plans, {} SMID updates)",
             session.scenario, session.periods, session.replans, session.smid_updates
         );
-        let spread = |name: &str, s: &crate::firmware_timing::Spread, limit: u64, ok: &mut bool| {
+        let spread = |name: &str, s: &crate::hil::firmware_timing::Spread, limit: u64, ok: &mut bool| {
             println!(
                 "  {name:<34} median {:>7}, p99 {:>7}, max {:>7}{}",
                 s.median,

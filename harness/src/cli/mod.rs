@@ -90,4 +90,4 @@ pub fn write_file(path: &Path, text: &str) -> Outcome<()> {
         .map_err(|e| Unusable(format!("cannot write {}: {e}", path.display())))
 }
 
-pub use crate::montecarlo::FloatKind;
+pub use crate::experiments::montecarlo::FloatKind;

@@ -1,11 +1,11 @@
 //! `harness montecarlo [SCENARIO]`: Monte Carlo tube invariance — over random built-in
-//! scenarios of a model ([`crate::montecarlo`]), or flying a scenario file's certified
+//! scenarios of a model ([`crate::experiments::montecarlo`]), or flying a scenario file's certified
 //! plan with random true parameters, disturbances and initial errors
 //! ([`crate::experiments`]), sharded and merged by `harness merge`.
 
 use super::{load_scenario, Outcome, Report, Unusable};
 use crate::experiments::{collision_campaign, wing_rock_campaign, PlanCampaign, Shard};
-use crate::montecarlo::{campaign, CampaignSummary, FloatKind, ModelKind};
+use crate::experiments::montecarlo::{campaign, CampaignSummary, FloatKind, ModelKind};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -111,7 +111,7 @@ fn scenario_campaign(path: &Path, args: &Args) -> Outcome<CampaignReport> {
 pub fn write_campaign(c: &PlanCampaign, json_path: &Path) -> Outcome<()> {
     let text = serde_json::to_string(c).map_err(|e| e.to_string())?;
     super::write_file(json_path, &text)?;
-    crate::csvlog::write_rows(&json_path.with_extension("csv"), &c.per_run).map_err(Unusable)
+    crate::report::csvlog::write_rows(&json_path.with_extension("csv"), &c.per_run).map_err(Unusable)
 }
 
 /// A campaign's summary lines.

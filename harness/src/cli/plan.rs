@@ -2,7 +2,7 @@
 //! certifies its tube, writes `plan.csv` and `summary.json`.
 
 use super::{load_scenario, write_file, Outcome, Report};
-use crate::scenarios::DEG;
+use crate::sim::scenarios::DEG;
 use host_planner::planning::{plan_scenario, Planned};
 use host_planner::scp::ScpSettings;
 use std::path::PathBuf;
@@ -36,7 +36,7 @@ pub fn run(args: &Args) -> Outcome<PlanReport> {
     let csv = args.out.join("plan.csv");
     std::fs::create_dir_all(&args.out)
         .map_err(|e| format!("cannot create {}: {e}", args.out.display()))?;
-    crate::csvlog::write_plan(&csv, &planned.plan)
+    crate::report::csvlog::write_plan(&csv, &planned.plan)
         .map_err(|e| format!("cannot write plan.csv: {e}"))?;
     let json = planned.summary(&sc).to_string();
     write_file(&args.out.join("summary.json"), &json)?;

@@ -1,8 +1,8 @@
 //! `harness reproduce ID|all`: regenerates thesis figures and tables
-//! ([`crate::reproduce`]) into an output folder.
+//! ([`crate::experiments::reproduce`]) into an output folder.
 
 use super::{Outcome, Report, Unusable};
-use crate::reproduce::{ids, reproduce, Context};
+use crate::experiments::reproduce::{ids, reproduce, Context};
 use std::path::PathBuf;
 
 /// Arguments of `harness reproduce`.

@@ -1,9 +1,9 @@
 //! `harness run SCENARIO`: plans, flies host in the loop, plots and summarises one scenario
 //! file (ADTMPC scenarios re-plan with the node's identified boxes; others fly their
-//! certified plan), [`crate::mission_run`].
+//! certified plan), [`crate::experiments::mission_run`].
 
 use super::{load_scenario, Outcome, Report, Unusable};
-use crate::mission_run::{run_scenario, RunReport};
+use crate::experiments::mission_run::{run_scenario, RunReport};
 use std::path::PathBuf;
 
 /// Arguments of `harness run`.

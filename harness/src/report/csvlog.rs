@@ -1,6 +1,6 @@
 //! CSV logging of a run: one row per logged control period.
 
-use crate::closed_loop::LogRow;
+use crate::sim::closed_loop::LogRow;
 use std::path::Path;
 
 /// Writes `rows` to `path` with header `t`, per output `y{i},ydot{i},yref{i},ydotref{i},u{i},s{i},Phi{i},Omega{i},alpha{i},d{i}`,

@@ -1,16 +1,16 @@
 //! `harness reproduce ID|all`: every thesis figure and table this project reproduces, each
-//! written to an output folder as figure (SVG + PNG, [`crate::plots`]), CSV of the plotted
+//! written to an output folder as figure (SVG + PNG, [`crate::report::plots`]), CSV of the plotted
 //! data and JSON of the numbers, with the thesis's value beside ours where it gives one.
 //!
 //! The host-in-the-loop runs (Figs. 6-1, 6-2, 6-8, 6-9, 6-10, 6-11, Table 6.4) and the
 //! identification runs (Figs. 6-3 to 6-7, Table 6.2) are computed once per invocation and
 //! shared by the items that use them.
 
-use crate::csvlog::write_table;
+use crate::report::csvlog::write_table;
 use crate::experiments::{identification, table_4_2, tube_traces, Identification, NoiseRow};
 use crate::hil::HilSummary;
-use crate::missions::{scenario_hil, HilOptions, MissionRun, NodeSite};
-use crate::plots::{save, Band, Chart, Colouring, Line, Panel, TopPanel, TopView, PALETTE};
+use crate::hil::missions::{scenario_hil, HilOptions, MissionRun, NodeSite};
+use crate::report::plots::{save, Band, Chart, Colouring, Line, Panel, TopPanel, TopView, PALETTE};
 use host_planner::plan::Plan;
 use host_planner::problems::wing_rock::WingRockProblem;
 use host_planner::scenario::Scenario;
@@ -259,9 +259,9 @@ fn collision_plan_figure(
     }
     let plan = &planned.plan;
     let mut files =
-        crate::plots::plan_top_view(plan, &c.obstacles, colouring, title, &ctx.path(id))?;
+        crate::report::plots::plan_top_view(plan, &c.obstacles, colouring, title, &ctx.path(id))?;
     let csv = ctx.path(&format!("{id}.csv"));
-    crate::csvlog::write_plan(&csv, plan).map_err(|e| e.to_string())?;
+    crate::report::csvlog::write_plan(&csv, plan).map_err(|e| e.to_string())?;
     files.push(csv);
     let px = planned.proximity;
     say(&format!(
@@ -425,7 +425,7 @@ fn fig_4_3(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
     };
     let mut files = save(&view, &ctx.path("fig-4-3"))?;
     let csv = ctx.path("fig-4-3.csv");
-    crate::csvlog::write_plan(&csv, &planned.plan).map_err(|e| e.to_string())?;
+    crate::report::csvlog::write_plan(&csv, &planned.plan).map_err(|e| e.to_string())?;
     files.push(csv);
     let certified = planned.certified();
     say(&format!(
@@ -465,7 +465,7 @@ fn table_4_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcom
     ));
     say(&format!("  reduction {:.1} % (thesis {:.1} %); optimised lower in {} of {} runs; runs with a tube violation: {}; {:.1} s", t.reduction_percent, t.thesis_reduction_percent, t.runs_optimised_lower, t.runs, t.runs_with_violations, t.wall_seconds));
     let csv = ctx.path("table-4.2.csv");
-    crate::csvlog::write_rows(&csv, &t.per_run)?;
+    crate::report::csvlog::write_rows(&csv, &t.per_run)?;
     let mut v = serde_json::to_value(&t).map_err(|e| e.to_string())?;
     if let Some(o) = v.as_object_mut() {
         o.remove("per_run");
@@ -546,7 +546,7 @@ fn fig_4_7(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
     };
     let mut files = save(&chart, &ctx.path("fig-4-7"))?;
     let csv = ctx.path("fig-4-7.csv");
-    crate::csvlog::write_plan(&csv, &plan).map_err(|e| e.to_string())?;
+    crate::report::csvlog::write_plan(&csv, &plan).map_err(|e| e.to_string())?;
     files.push(csv);
     // Bandwidth at large roll angles versus near zero (the figure's claim).
     let o = &plan.outputs[0];
@@ -971,7 +971,7 @@ fn table_6_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcom
         say(&r.line());
     }
     let csv = ctx.path("table-6.2.csv");
-    crate::csvlog::write_rows(&csv, &rows)?;
+    crate::report::csvlog::write_rows(&csv, &rows)?;
     Ok(Outcome {
         summary: serde_json::to_value(&rows).map_err(|e| e.to_string())?,
         ok: rows.iter().all(|r| r.sound),
@@ -1221,7 +1221,7 @@ fn table_6_4_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcom
         ));
     }
     let csv = ctx.path("table-6.4.csv");
-    crate::csvlog::write_rows(&csv, &rows)?;
+    crate::report::csvlog::write_rows(&csv, &rows)?;
     Ok(Outcome {
         summary: json!({"rows": rows, "violations": s.violations, "replans": s.replans,
             "truth_always_inside": s.truth_always_inside}),

@@ -2,11 +2,11 @@
 //! one scenario file.
 //!
 //! - ADTMPC scenarios (a collision scenario with `[collision.minimum_time]`, or a wing-rock
-//!   scenario) fly their mission ([`crate::missions::scenario_hil`]): the first plan with the
+//!   scenario) fly their mission ([`crate::hil::missions::scenario_hil`]): the first plan with the
 //!   prior box, re-planned with every box the node's SMID reports.
 //! - Every other collision scenario (DTMPC with optimised or fixed bandwidth, receding
 //!   horizon — its stitched plan) is planned once and that certified plan is flown as it is
-//!   ([`crate::missions::fixed_plan_hil`]); the node still identifies and reports.
+//!   ([`crate::hil::missions::fixed_plan_hil`]); the node still identifies and reports.
 //! - A scenario without a certified plan (the constant-bound variant) is reported with the
 //!   planner's status and the binding constraint; nothing is flown.
 //!
@@ -18,9 +18,9 @@
 //! rock) and `flight`, each as SVG and PNG.
 
 use crate::hil::HilSummary;
-use crate::missions::{fixed_plan_hil, scenario_hil, HilOptions, MissionRun, NodeSite};
-use crate::plots::{save, Chart, Line, Panel, PALETTE};
-use crate::reproduce::{bandwidth_panels, bounds_panels, mission_top_view};
+use crate::hil::missions::{fixed_plan_hil, scenario_hil, HilOptions, MissionRun, NodeSite};
+use crate::report::plots::{save, Chart, Line, Panel, PALETTE};
+use crate::experiments::reproduce::{bandwidth_panels, bounds_panels, mission_top_view};
 use host_planner::planning::{plan_scenario, Planned};
 use host_planner::scenario::{Flight, Scenario};
 use host_planner::scp::ScpSettings;
@@ -150,7 +150,7 @@ pub fn run_scenario(
         say(&format!("{}: planning", sc.name));
         // Planned with the box the node holds (f32, rounded outward).
         let mut flown = sc.clone();
-        flown.collision = sc.collision.as_ref().map(crate::missions::with_f32_box);
+        flown.collision = sc.collision.as_ref().map(crate::hil::missions::with_f32_box);
         let planned = plan_scenario(&flown, &ScpSettings::default(), |l| say(&format!("  {l}")))?;
         let c = flown.collision.as_ref().ok_or("no problem table")?;
         if planned.certified() {
@@ -170,7 +170,7 @@ pub fn run_scenario(
         }
     };
     let plan_csv = out.join("plan.csv");
-    crate::csvlog::write_plan(&plan_csv, &planned.plan).map_err(|e| e.to_string())?;
+    crate::report::csvlog::write_plan(&plan_csv, &planned.plan).map_err(|e| e.to_string())?;
     files.push(plan_csv);
     let plan_summary = planned.summary(sc);
     let Some(run) = run else {
@@ -211,7 +211,7 @@ pub fn run_scenario(
         })
         .collect();
     let trace_csv = out.join("trace.csv");
-    crate::csvlog::write_table(&trace_csv, &header, &rows)?;
+    crate::report::csvlog::write_table(&trace_csv, &header, &rows)?;
     files.push(trace_csv);
     let params = parameter_names(sc);
     let mut header = vec!["t".to_string()];
@@ -227,7 +227,7 @@ pub fn run_scenario(
         })
         .collect();
     let bounds_csv = out.join("bounds.csv");
-    crate::csvlog::write_table(&bounds_csv, &header, &rows)?;
+    crate::report::csvlog::write_table(&bounds_csv, &header, &rows)?;
     files.push(bounds_csv);
     // Figures.
     if let Some(c) = &sc.collision {

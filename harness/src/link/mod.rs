@@ -23,6 +23,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::collections::HashMap;
 
+pub mod elf;
+pub mod qemu;
+
 /// The node's own timing of one exchange (the firmware image's timing record, in SysTick
 /// ticks of its core clock; see `firmware/src/lib.rs`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]

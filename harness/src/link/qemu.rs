@@ -25,7 +25,7 @@ pub fn build_image(bin: &str, noise: f64) -> Result<PathBuf, String> {
 /// thumbv7em-none-eabihf from its `.cargo/config.toml`) with the compiled-in noise bound
 /// `noise` (`DTMPC_NOISE`) and returns the ELF's path. Cargo does nothing when it is up to
 /// date. An image not linked with flip-link is refused
-/// ([`crate::elf::Footprint::stack_below_statics`]).
+/// ([`crate::link::elf::Footprint::stack_below_statics`]).
 pub fn build_image_in(dir: &Path, bin: &str, noise: f64) -> Result<PathBuf, String> {
     let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
         .args(["build", "--release", "--quiet", "--bin", bin])
@@ -49,7 +49,7 @@ pub fn build_image_in(dir: &Path, bin: &str, noise: f64) -> Result<PathBuf, Stri
             elf.display()
         ));
     }
-    if !crate::elf::footprint(&elf)?.stack_below_statics {
+    if !crate::link::elf::footprint(&elf)?.stack_below_statics {
         return Err(format!(
             "{}: not linked with flip-link (the stack sits above .data/.bss, so an overflow would overwrite the node's state unseen): `cargo install flip-link` and set `linker = \"flip-link\"` in the crate's .cargo/config.toml (as firmware/.cargo/config.toml does)",
             elf.display()
@@ -148,7 +148,7 @@ impl QemuLink {
             .and_then(|_| stream.set_read_timeout(Some(timeout)))
             .and_then(|_| stream.set_write_timeout(Some(timeout)))
             .map_err(|e| e.to_string())?;
-        let static_bytes = crate::elf::footprint(elf).ok().map(|f| f.static_ram);
+        let static_bytes = crate::link::elf::footprint(elf).ok().map(|f| f.static_ram);
         let reader = std::io::BufReader::new(stream.try_clone().map_err(|e| e.to_string())?);
         Ok(Self {
             child,

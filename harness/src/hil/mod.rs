@@ -21,10 +21,10 @@
 //! Tube violations are the node's own monitor (`|s| ≤ Φ`, `|ỹ| ≤ Ω` at every control
 //! step), read from its telemetry and fault frames. Disturbances here do not depend on `s`.
 
-use crate::disturbance::Disturbance;
+use crate::sim::disturbance::Disturbance;
 use crate::link::{Direction, FaultConfig, FaultStats, FaultyLink, NodeLink};
-use crate::plant::{hold_period, Plant};
-use crate::sensor::AccelSensor;
+use crate::sim::plant::{hold_period, Plant};
+use crate::sim::sensor::AccelSensor;
 use firmware_core::model::OutputState;
 use firmware_core::protocol::{
     encode_frame, values, FaultCode, Frame, FrameReceiver, Hello, Knot, Measurement, Message,
@@ -33,6 +33,9 @@ use firmware_core::protocol::{
 use nalgebra::SVector;
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
+
+pub mod firmware_timing;
+pub mod missions;
 
 /// A plan as the host streams it: knots on a uniform grid from `t0` (mission clock).
 #[derive(Clone, Debug, PartialEq)]

@@ -10,8 +10,8 @@
 //! headroom over these counts (README, "Measured").
 
 use crate::link::ExchangeTiming;
-use crate::missions::{scenario_hil, HilOptions, NodeSite};
-use crate::qemu::{build_image, QemuLink};
+use crate::hil::missions::{scenario_hil, HilOptions, NodeSite};
+use crate::link::qemu::{build_image, QemuLink};
 use serde::Serialize;
 use std::path::Path;
 use std::time::Duration;

@@ -696,15 +696,15 @@ pub fn fly_mission<const M: usize, const P: usize, Mo: firmware_core::model::Mod
         firmware_core::node::Node<f32, Mo, M, P, NODE_SMID_WINDOW, NODE_SEGMENTS>,
         String,
     >,
-    plant: &impl crate::plant::Plant<M>,
+    plant: &impl crate::sim::plant::Plant<M>,
     (disturbance_bound, horizon, noise): (f64, f64, f64),
     truth: &[f64],
     control_dt: f64,
     opts: &HilOptions,
     log: impl FnMut(&str),
 ) -> Result<crate::hil::HilSummary, String> {
-    use crate::disturbance::{Disturbance, DisturbanceKind};
-    use crate::sensor::{AccelSensor, NoiseMode};
+    use crate::sim::disturbance::{Disturbance, DisturbanceKind};
+    use crate::sim::sensor::{AccelSensor, NoiseMode};
     let disturbance = Disturbance::new(
         DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
         SVector::repeat(disturbance_bound),
@@ -795,7 +795,7 @@ pub fn fly_collision(
             return Err("the firmware image runs firmware_core::presets::drag3d_adtmpc; this scenario's node settings differ".into());
         }
     }
-    let plant = crate::plant::Drag3dPlant {
+    let plant = crate::sim::plant::Drag3dPlant {
         drag: 0.15,
         gravity: SVector::from(sc.gravity),
         input_gain: nalgebra::SMatrix::identity(),
@@ -850,7 +850,7 @@ pub fn fly_wing_rock(
             return Err("the firmware image runs firmware_core::presets::wing_rock_adtmpc; this scenario's node settings differ".into());
         }
     }
-    let plant = crate::plant::WingRockPlant {
+    let plant = crate::sim::plant::WingRockPlant {
         coefficients: WING_ROCK_TRUTH,
         input_gain: 1.0,
     };

@@ -4,11 +4,11 @@
 //! references and bandwidth profiles within `[α_lo, α_hi]`, `|α̇| ≤ v_max`, and in a share of
 //! runs an uncertain input gain with the true gain anywhere in its bound).
 
-use crate::closed_loop::{LoopConfig, Scenario};
-use crate::disturbance::{Disturbance, DisturbanceKind};
-use crate::plant::{Drag3dPlant, WingRockPlant};
-use crate::reference::{AlphaProfile, MinJerkSteps, SumOfSines};
-use crate::sensor::{AccelSensor, NoiseMode};
+use crate::sim::closed_loop::{LoopConfig, Scenario};
+use crate::sim::disturbance::{Disturbance, DisturbanceKind};
+use crate::sim::plant::{Drag3dPlant, WingRockPlant};
+use host_planner::trajectory::{AlphaProfile, MinJerkSteps, SumOfSines};
+use crate::sim::sensor::{AccelSensor, NoiseMode};
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::models::{Drag3d, WingRock};
@@ -366,7 +366,7 @@ pub fn wing_rock_from_draw<T: Real>(
     let reference = draw.reference::<1>(35.0 * DEG, 60.0 * DEG, Vector1::zeros());
     let tube0 = draw.tube0::<T, 1>((0.05, 0.5), (0.0, 0.1));
     let x0 = draw.initial_state(
-        &crate::reference::Trajectory::sample(&reference, 0.0),
+        &host_planner::trajectory::Trajectory::sample(&reference, 0.0),
         WING_ROCK_LAMBDA,
         &tube0,
     );
@@ -427,7 +427,7 @@ pub fn drag3d_from_draw<T: Real>(
     let reference = draw.reference::<3>(5.0, 1.4, Vector3::new(0.0, 0.0, 1.0));
     let tube0 = draw.tube0::<T, 3>((0.1, 0.8), (0.0, 0.3));
     let x0 = draw.initial_state(
-        &crate::reference::Trajectory::sample(&reference, 0.0),
+        &host_planner::trajectory::Trajectory::sample(&reference, 0.0),
         DRAG_LAMBDA,
         &tube0,
     );
@@ -548,7 +548,7 @@ pub fn wing_rock_plan_flight(
     let mut cfg = wing_rock_timing(sc.t_final);
     cfg.control_dt = sc.certify_dt;
     let reference = problem.reference().clone();
-    let r0 = crate::reference::Trajectory::sample(&reference, 0.0);
+    let r0 = host_planner::trajectory::Trajectory::sample(&reference, 0.0);
     let x0 = OutputState::new(
         r0.y,
         r0.ydot + Vector1::new(s0_frac.clamp(-1.0, 1.0) * sc.phi0[0]),

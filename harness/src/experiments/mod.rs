@@ -7,12 +7,12 @@
 //! `∫ ‖u + g‖² dt`, the commanded acceleration beyond gravity compensation (SPEC §9.5; the
 //! hover thrust would otherwise dominate both). The thesis reports a 21.4 % reduction.
 
-use crate::closed_loop::{run, LogRow, LoopConfig, Scenario};
-use crate::disturbance::{Disturbance, DisturbanceKind};
-use crate::plant::Drag3dPlant;
-use crate::reference::{AlphaProfile, BandwidthProfile, PiecewiseLinearAlpha};
-use crate::scenarios::{drag_timing, run_rng};
-use crate::sensor::{AccelSensor, NoiseMode};
+use crate::sim::closed_loop::{run, LogRow, LoopConfig, Scenario};
+use crate::sim::disturbance::{Disturbance, DisturbanceKind};
+use crate::sim::plant::Drag3dPlant;
+use host_planner::trajectory::{AlphaProfile, BandwidthProfile, PiecewiseLinearAlpha};
+use crate::sim::scenarios::{drag_timing, run_rng};
+use crate::sim::sensor::{AccelSensor, NoiseMode};
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::models::Drag3d;
@@ -24,6 +24,10 @@ use nalgebra::{Matrix3, Vector1, Vector3};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::Serialize;
+
+pub mod mission_run;
+pub mod montecarlo;
+pub mod reproduce;
 
 /// Mean, spread and range of a sample.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -114,7 +118,7 @@ fn fly(
     (noise, noise_seed): (f64, u64),
     cfg: &LoopConfig,
     log: &mut dyn FnMut(&LogRow<3, 1>),
-) -> Result<(f64, crate::closed_loop::RunSummary), String> {
+) -> Result<(f64, crate::sim::closed_loop::RunSummary), String> {
     let theta =
         ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi)).map_err(|e| e.to_string())?;
     let unc = Uncertainty::new(theta, Vector3::repeat(sc.disturbance_bound))
@@ -122,7 +126,7 @@ fn fly(
     let gains = SlidingGains::new(Vector3::repeat(sc.lambda), Vector3::repeat(sc.eta))
         .map_err(|e| e.to_string())?;
     let g = Vector3::from(sc.gravity);
-    let r0 = crate::reference::Trajectory::sample(reference, 0.0);
+    let r0 = host_planner::trajectory::Trajectory::sample(reference, 0.0);
     let scenario = Scenario {
         model: Drag3d::<f32>::new(g.map(|v| v as f32)),
         plant: Drag3dPlant {
@@ -363,7 +367,7 @@ fn fly_campaign_run(
     i: usize,
     cfg: &LoopConfig,
     log: &mut dyn FnMut(&LogRow<3, 1>),
-) -> Result<(f64, DisturbanceKind, f64, crate::closed_loop::RunSummary), String> {
+) -> Result<(f64, DisturbanceKind, f64, crate::sim::closed_loop::RunSummary), String> {
     let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
     let (effort, r) = fly(
         sc,
@@ -644,7 +648,7 @@ pub fn wing_rock_campaign(
         });
         let kind = draw_disturbance_kind(&mut rng);
         let s0 = rng.random_range(-0.99..=0.99);
-        let (scenario, mut cfg) = crate::scenarios::wing_rock_plan_flight(
+        let (scenario, mut cfg) = crate::sim::scenarios::wing_rock_plan_flight(
             &problem,
             &plan,
             truth,
@@ -732,7 +736,7 @@ impl NoiseRow {
     pub fn of_run(
         noise_over_d: f64,
         thesis_percent: f64,
-        s: &crate::closed_loop::RunSummary,
+        s: &crate::sim::closed_loop::RunSummary,
     ) -> Self {
         let (lo, hi) = (s.theta_lo[0], s.theta_hi[0]);
         NoiseRow {
@@ -824,9 +828,9 @@ pub fn identification(sc: &CollisionScenario, seed: u64) -> Result<Vec<Identific
 }
 
 /// Table 6.2: `C_d` identification at `N = 0, D/2, D, 2D, 5D` over `duration` seconds
-/// ([`crate::scenarios::smid_drag`]), firmware in `f32` or (`double`) `f64`.
+/// ([`crate::sim::scenarios::smid_drag`]), firmware in `f32` or (`double`) `f64`.
 pub fn table_6_2(duration: f64, double: bool) -> Vec<NoiseRow> {
-    use crate::scenarios::smid_drag;
+    use crate::sim::scenarios::smid_drag;
     TABLE_6_2_THESIS
         .into_iter()
         .map(|(factor, thesis_percent)| {

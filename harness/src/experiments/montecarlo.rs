@@ -1,8 +1,8 @@
-//! Monte Carlo campaigns: many random scenarios ([`crate::scenarios`]), run in parallel
+//! Monte Carlo campaigns: many random scenarios ([`crate::sim::scenarios`]), run in parallel
 //! (rayon), each from its own deterministic stream, summarised into one record.
 
-use crate::closed_loop::{run, RunSummary};
-use crate::scenarios::{random_drag3d, random_wing_rock, RandomTraits};
+use crate::sim::closed_loop::{run, RunSummary};
+use crate::sim::scenarios::{random_drag3d, random_wing_rock, RandomTraits};
 use firmware_core::Real;
 use rayon::prelude::*;
 use serde::Serialize;

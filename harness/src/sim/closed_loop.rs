@@ -15,10 +15,10 @@
 //!    the monitor checks `|s| ≤ Φ(τ)`, `|ỹ| ≤ Ω(τ)`, `|dỹ/dt| ≤ Φ + λΩ` against the sound
 //!    tube evaluated at that sub-step — the fine grid. No tolerance is applied.
 
-use crate::disturbance::Disturbance;
-use crate::plant::{hold_period, Plant};
-use crate::reference::{BandwidthProfile, Trajectory};
-use crate::sensor::AccelSensor;
+use crate::sim::disturbance::Disturbance;
+use crate::sim::plant::{hold_period, Plant};
+use host_planner::trajectory::{BandwidthProfile, Trajectory};
+use crate::sim::sensor::AccelSensor;
 use firmware_core::boundary_layer::{sliding_variable, SlidingGains};
 use firmware_core::control_period::{PeriodReference, Tracker};
 use firmware_core::model::{Model, OutputState, ParamBox, Uncertainty};
