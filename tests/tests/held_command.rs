@@ -11,9 +11,9 @@ use firmware_core::models::WingRock;
 use harness::sim::closed_loop::{run, LoopConfig, RunSummary, Scenario};
 use harness::sim::disturbance::{Disturbance, DisturbanceKind};
 use harness::sim::plant::WingRockPlant;
-use host_planner::trajectory::{AlphaProfile, SumOfSines, Trajectory};
 use harness::sim::scenarios::{limits, wing_rock_uncertainty, WING_ROCK_LAMBDA};
 use harness::sim::sensor::{AccelSensor, NoiseMode};
+use host_planner::trajectory::{AlphaProfile, SumOfSines, Trajectory};
 use nalgebra::{Vector1, Vector4};
 
 const H: f64 = 1e-3;

@@ -1,9 +1,9 @@
 //! Host-in-the-loop ADTMPC end to end (harness `hil`): plant and planner talk to the
 //! firmware-core node through frames only.
 
+use harness::hil::missions::{collision_hil, wing_rock_hil, HilOptions, NodeSite};
 use harness::hil::HilSummary;
 use harness::link::FaultConfig;
-use harness::hil::missions::{collision_hil, wing_rock_hil, HilOptions, NodeSite};
 use host_planner::scenario::Scenario;
 
 fn scenario(name: &str) -> Scenario {
@@ -154,8 +154,8 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
 /// for a box containing the node's. (It used to be refused.)
 #[test]
 fn a_box_not_exact_in_f32_is_planned_with_its_outward_rounding() {
-    use harness::hil::Mission;
     use harness::hil::missions::{with_f32_box, CollisionMission};
+    use harness::hil::Mission;
     let sc = scenario("adtmpc-min-time-shrunk.toml").collision.unwrap();
     let f = with_f32_box(&sc);
     assert!(f.cd_lo <= sc.cd_lo && sc.cd_hi <= f.cd_hi);

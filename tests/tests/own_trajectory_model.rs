@@ -271,8 +271,8 @@ fn the_user_model_flies_adtmpc_minimum_time_host_in_the_loop() {
     use firmware_core::node::{Node, NodeConfig};
     use firmware_core::presets::outward_box;
     use firmware_core::protocol::ModelKind;
-    use harness::hil::Clock;
     use harness::hil::missions::{fly_mission, CollisionMission, HilOptions, NodeSite};
+    use harness::hil::Clock;
     const ID: u16 = 0x3303;
     const PRIOR: ([f64; 3], [f64; 3]) = ([0.05; 3], [0.6; 3]);
     const TRUTH: [f64; 3] = [0.45, 0.3, 0.2];

@@ -2,8 +2,8 @@
 //! flip-link, so these are `#[ignore]`d in `cargo test --workspace`; CI runs them with
 //! `cargo test -p dtmpc-tests --test qemu -- --ignored`).
 
-use harness::link::NodeLink;
 use harness::link::qemu::{build_image, QemuLink};
+use harness::link::NodeLink;
 use std::time::{Duration, Instant};
 
 #[test]

@@ -3,8 +3,8 @@
 //! `firmware/` under QEMU; needs qemu-system-arm, the thumbv7em target and flip-link).
 //! Prints the mission log and a summary line; exits 1 if a guarantee failed.
 
-use harness::hil::Clock;
 use harness::hil::missions::{HilOptions, NodeSite};
+use harness::hil::Clock;
 use pendulum::host::{fly, mission};
 
 fn main() -> Result<(), String> {
@@ -21,7 +21,8 @@ fn main() -> Result<(), String> {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware");
         let noise = opts.noise_over_d * pendulum::DISTURBANCE_BOUND;
         let elf = harness::link::qemu::build_image_in(&dir, "node_pendulum", noise)?;
-        let mut q = harness::link::qemu::QemuLink::start(&elf, &[], std::time::Duration::from_secs(10))?;
+        let mut q =
+            harness::link::qemu::QemuLink::start(&elf, &[], std::time::Duration::from_secs(10))?;
         fly(&mut m, NodeSite::External(&mut q), &opts, log)?
     } else {
         fly(&mut m, NodeSite::InProcess, &opts, log)?

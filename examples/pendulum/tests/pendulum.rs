@@ -6,10 +6,10 @@
 
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::nalgebra::{Vector1, Vector2};
+use harness::hil::missions::{HilOptions, NodeSite};
+use harness::hil::{Clock, HilSummary};
 use harness::sim::closed_loop::{run, LoopConfig, RunSummary, Scenario};
 use harness::sim::disturbance::{Disturbance, DisturbanceKind};
-use harness::hil::{Clock, HilSummary};
-use harness::hil::missions::{HilOptions, NodeSite};
 use harness::sim::sensor::{AccelSensor, NoiseMode};
 use host_planner::plan::PlanStatus;
 use host_planner::problems::bandwidth::BandwidthProblem;

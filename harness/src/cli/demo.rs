@@ -2,8 +2,8 @@
 //! manoeuvre with SMID running; writes `demo.csv` and `summary.json`.
 
 use super::{write_file, FloatKind, Outcome, Report};
-use crate::sim::closed_loop::{run as fly, LogRow, RunSummary};
 use crate::report::csvlog::write_log;
+use crate::sim::closed_loop::{run as fly, LogRow, RunSummary};
 use crate::sim::scenarios::{demo, DEG};
 use std::path::PathBuf;
 

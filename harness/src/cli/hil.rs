@@ -4,8 +4,8 @@
 //! Cortex-M4F image under QEMU, and the run is repeated in process and compared.
 
 use super::{load_scenario, write_file, Outcome, Report, Unusable};
-use crate::hil::{Clock, HilSummary};
 use crate::hil::missions::{scenario_hil, HilOptions, NodeSite};
+use crate::hil::{Clock, HilSummary};
 use host_planner::scenario::Scenario;
 use std::path::PathBuf;
 

@@ -123,15 +123,16 @@ fn measure(json: bool) -> Result<(bool, Option<String>), String> {
             "image {bin}: mission {} ({} periods, {} re-plans, {} SMID updates)",
             session.scenario, session.periods, session.replans, session.smid_updates
         );
-        let spread = |name: &str, s: &crate::hil::firmware_timing::Spread, limit: u64, ok: &mut bool| {
-            println!(
-                "  {name:<34} median {:>7}, p99 {:>7}, max {:>7}{}",
-                s.median,
-                s.p99,
-                s.max,
-                verdict(s.max, limit, ok)
-            );
-        };
+        let spread =
+            |name: &str, s: &crate::hil::firmware_timing::Spread, limit: u64, ok: &mut bool| {
+                println!(
+                    "  {name:<34} median {:>7}, p99 {:>7}, max {:>7}{}",
+                    s.median,
+                    s.p99,
+                    s.max,
+                    verdict(s.max, limit, ok)
+                );
+            };
         spread(
             "command latency",
             &session.command_latency,

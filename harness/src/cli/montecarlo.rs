@@ -4,8 +4,8 @@
 //! ([`crate::experiments`]), sharded and merged by `harness merge`.
 
 use super::{load_scenario, Outcome, Report, Unusable};
-use crate::experiments::{collision_campaign, wing_rock_campaign, PlanCampaign, Shard};
 use crate::experiments::montecarlo::{campaign, CampaignSummary, FloatKind, ModelKind};
+use crate::experiments::{collision_campaign, wing_rock_campaign, PlanCampaign, Shard};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -111,7 +111,8 @@ fn scenario_campaign(path: &Path, args: &Args) -> Outcome<CampaignReport> {
 pub fn write_campaign(c: &PlanCampaign, json_path: &Path) -> Outcome<()> {
     let text = serde_json::to_string(c).map_err(|e| e.to_string())?;
     super::write_file(json_path, &text)?;
-    crate::report::csvlog::write_rows(&json_path.with_extension("csv"), &c.per_run).map_err(Unusable)
+    crate::report::csvlog::write_rows(&json_path.with_extension("csv"), &c.per_run)
+        .map_err(Unusable)
 }
 
 /// A campaign's summary lines.

@@ -17,10 +17,10 @@
 //! conditions and the files), and the figures `top-view` (collision) or `bandwidth` (wing
 //! rock) and `flight`, each as SVG and PNG.
 
-use crate::hil::HilSummary;
-use crate::hil::missions::{fixed_plan_hil, scenario_hil, HilOptions, MissionRun, NodeSite};
-use crate::report::plots::{save, Chart, Line, Panel, PALETTE};
 use crate::experiments::reproduce::{bandwidth_panels, bounds_panels, mission_top_view};
+use crate::hil::missions::{fixed_plan_hil, scenario_hil, HilOptions, MissionRun, NodeSite};
+use crate::hil::HilSummary;
+use crate::report::plots::{save, Chart, Line, Panel, PALETTE};
 use host_planner::planning::{plan_scenario, Planned};
 use host_planner::scenario::{Flight, Scenario};
 use host_planner::scp::ScpSettings;
@@ -150,7 +150,10 @@ pub fn run_scenario(
         say(&format!("{}: planning", sc.name));
         // Planned with the box the node holds (f32, rounded outward).
         let mut flown = sc.clone();
-        flown.collision = sc.collision.as_ref().map(crate::hil::missions::with_f32_box);
+        flown.collision = sc
+            .collision
+            .as_ref()
+            .map(crate::hil::missions::with_f32_box);
         let planned = plan_scenario(&flown, &ScpSettings::default(), |l| say(&format!("  {l}")))?;
         let c = flown.collision.as_ref().ok_or("no problem table")?;
         if planned.certified() {

@@ -10,7 +10,6 @@
 use crate::sim::closed_loop::{run, LogRow, LoopConfig, Scenario};
 use crate::sim::disturbance::{Disturbance, DisturbanceKind};
 use crate::sim::plant::Drag3dPlant;
-use host_planner::trajectory::{AlphaProfile, BandwidthProfile, PiecewiseLinearAlpha};
 use crate::sim::scenarios::{drag_timing, run_rng};
 use crate::sim::sensor::{AccelSensor, NoiseMode};
 use firmware_core::boundary_layer::SlidingGains;
@@ -20,6 +19,7 @@ use firmware_core::tube::BandwidthLimits;
 use host_planner::problems::collision::CollisionProblem;
 use host_planner::scenario::CollisionScenario;
 use host_planner::scp::ScpSettings;
+use host_planner::trajectory::{AlphaProfile, BandwidthProfile, PiecewiseLinearAlpha};
 use nalgebra::{Matrix3, Vector1, Vector3};
 use rand::Rng;
 use rayon::prelude::*;
@@ -367,7 +367,15 @@ fn fly_campaign_run(
     i: usize,
     cfg: &LoopConfig,
     log: &mut dyn FnMut(&LogRow<3, 1>),
-) -> Result<(f64, DisturbanceKind, f64, crate::sim::closed_loop::RunSummary), String> {
+) -> Result<
+    (
+        f64,
+        DisturbanceKind,
+        f64,
+        crate::sim::closed_loop::RunSummary,
+    ),
+    String,
+> {
     let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
     let (effort, r) = fly(
         sc,

@@ -6,10 +6,10 @@
 //! identification runs (Figs. 6-3 to 6-7, Table 6.2) are computed once per invocation and
 //! shared by the items that use them.
 
-use crate::report::csvlog::write_table;
 use crate::experiments::{identification, table_4_2, tube_traces, Identification, NoiseRow};
-use crate::hil::HilSummary;
 use crate::hil::missions::{scenario_hil, HilOptions, MissionRun, NodeSite};
+use crate::hil::HilSummary;
+use crate::report::csvlog::write_table;
 use crate::report::plots::{save, Band, Chart, Colouring, Line, Panel, TopPanel, TopView, PALETTE};
 use host_planner::plan::Plan;
 use host_planner::problems::wing_rock::WingRockProblem;

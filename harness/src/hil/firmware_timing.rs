@@ -9,9 +9,9 @@
 //! square root takes 14 cycles and a flash wait state adds more, so a real part needs
 //! headroom over these counts (README, "Measured").
 
-use crate::link::ExchangeTiming;
 use crate::hil::missions::{scenario_hil, HilOptions, NodeSite};
 use crate::link::qemu::{build_image, QemuLink};
+use crate::link::ExchangeTiming;
 use serde::Serialize;
 use std::path::Path;
 use std::time::Duration;

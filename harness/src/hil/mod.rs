@@ -21,8 +21,8 @@
 //! Tube violations are the node's own monitor (`|s| ≤ Φ`, `|ỹ| ≤ Ω` at every control
 //! step), read from its telemetry and fault frames. Disturbances here do not depend on `s`.
 
-use crate::sim::disturbance::Disturbance;
 use crate::link::{Direction, FaultConfig, FaultStats, FaultyLink, NodeLink};
+use crate::sim::disturbance::Disturbance;
 use crate::sim::plant::{hold_period, Plant};
 use crate::sim::sensor::AccelSensor;
 use firmware_core::model::OutputState;

@@ -17,7 +17,6 @@
 
 use crate::sim::disturbance::Disturbance;
 use crate::sim::plant::{hold_period, Plant};
-use host_planner::trajectory::{BandwidthProfile, Trajectory};
 use crate::sim::sensor::AccelSensor;
 use firmware_core::boundary_layer::{sliding_variable, SlidingGains};
 use firmware_core::control_period::{PeriodReference, Tracker};
@@ -26,6 +25,7 @@ use firmware_core::reference::{Reference, ReferenceBounds};
 use firmware_core::smid::{Identifier, Sample, Schedule, Smid, SmidStatus};
 use firmware_core::tube::{monitor, BandwidthLimits, TubeState};
 use firmware_core::Real;
+use host_planner::trajectory::{BandwidthProfile, Trajectory};
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
 

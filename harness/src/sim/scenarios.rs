@@ -7,7 +7,6 @@
 use crate::sim::closed_loop::{LoopConfig, Scenario};
 use crate::sim::disturbance::{Disturbance, DisturbanceKind};
 use crate::sim::plant::{Drag3dPlant, WingRockPlant};
-use host_planner::trajectory::{AlphaProfile, MinJerkSteps, SumOfSines};
 use crate::sim::sensor::{AccelSensor, NoiseMode};
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
@@ -15,6 +14,7 @@ use firmware_core::models::{Drag3d, WingRock};
 use firmware_core::reference::Reference;
 use firmware_core::tube::BandwidthLimits;
 use firmware_core::Real;
+use host_planner::trajectory::{AlphaProfile, MinJerkSteps, SumOfSines};
 use nalgebra::{SMatrix, SVector, Vector1, Vector3, Vector4};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
