@@ -42,6 +42,10 @@ impl core::fmt::Display for InputError {
     }
 }
 
+/// A standard error (`core::error::Error`, so `?` converts it into `Box<dyn Error>` on the
+/// host, and it composes with other error types).
+impl core::error::Error for InputError {}
+
 /// Checks that every element is finite.
 pub(crate) fn check_finite<'a, T: crate::Real + 'a>(
     name: &'static str,

@@ -165,13 +165,11 @@ fn a_user_model_is_planned_through_the_obstacles_and_flown_inside_its_tube() {
             model: FreeFlyer,
             plant: FreeFlyerPlant { theta: truth },
             true_theta: Vector3::from(truth),
-            uncertainty: Uncertainty::new(theta_box(), Vector3::repeat(sc.disturbance_bound))
-                .unwrap(),
-            gains: SlidingGains::new(Vector3::repeat(sc.lambda), Vector3::repeat(sc.eta)).unwrap(),
+            uncertainty: *problem.uncertainty(),
+            gains: *problem.gains(),
             reference: Box::new(reference.clone()),
             alpha: Box::new(alpha.clone()),
-            alpha_limits: BandwidthLimits::new(sc.alpha_lo, sc.alpha_hi, sc.alpha_rate_max)
-                .unwrap(),
+            alpha_limits: problem.limits().unwrap(),
             disturbance: Disturbance::new(
                 kind,
                 Vector3::repeat(sc.disturbance_bound),
@@ -180,7 +178,7 @@ fn a_user_model_is_planned_through_the_obstacles_and_flown_inside_its_tube() {
             ),
             sensor: AccelSensor::new(Vector3::zeros(), NoiseMode::Uniform, n as u64),
             x0: OutputState::new(r0.y + e0, r0.ydot + s0 - e0 * sc.lambda),
-            tube0: (Vector3::from(sc.phi0), Vector3::from(sc.omega0)),
+            tube0: problem.tube0(),
         };
         let mut u_max: f64 = 0.0;
         cfg.log_every = 1;

@@ -12,10 +12,8 @@ use crate::sim::disturbance::{Disturbance, DisturbanceKind};
 use crate::sim::plant::Drag3dPlant;
 use crate::sim::scenarios::{drag_timing, run_rng};
 use crate::sim::sensor::{AccelSensor, NoiseMode};
-use firmware_core::boundary_layer::SlidingGains;
-use firmware_core::model::{OutputState, ParamBox, Uncertainty};
+use firmware_core::model::OutputState;
 use firmware_core::models::Drag3d;
-use firmware_core::tube::BandwidthLimits;
 use host_planner::problems::collision::CollisionProblem;
 use host_planner::scenario::CollisionScenario;
 use host_planner::scp::ScpSettings;
@@ -119,12 +117,8 @@ fn fly(
     cfg: &LoopConfig,
     log: &mut dyn FnMut(&LogRow<3, 1>),
 ) -> Result<(f64, crate::sim::closed_loop::RunSummary), String> {
-    let theta =
-        ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi)).map_err(|e| e.to_string())?;
-    let unc = Uncertainty::new(theta, Vector3::repeat(sc.disturbance_bound))
-        .map_err(|e| e.to_string())?;
-    let gains = SlidingGains::new(Vector3::repeat(sc.lambda), Vector3::repeat(sc.eta))
-        .map_err(|e| e.to_string())?;
+    // The plan's own uncertainty, gains, limits and tube.
+    let problem = CollisionProblem::new(sc)?;
     let g = Vector3::from(sc.gravity);
     let r0 = host_planner::trajectory::Trajectory::sample(reference, 0.0);
     let scenario = Scenario {
@@ -135,16 +129,15 @@ fn fly(
             input_gain: Matrix3::identity(),
         },
         true_theta: Vector1::new(drag),
-        uncertainty: unc,
-        gains,
+        uncertainty: *problem.uncertainty(),
+        gains: *problem.gains(),
         reference: Box::new(reference.clone()),
         alpha,
-        alpha_limits: BandwidthLimits::new(sc.alpha_lo, sc.alpha_hi, sc.alpha_rate_max)
-            .map_err(|e| e.to_string())?,
+        alpha_limits: problem.limits()?,
         disturbance,
         sensor: AccelSensor::new(Vector3::repeat(noise), NoiseMode::Uniform, noise_seed),
         x0: OutputState::new(r0.y + offset.0, r0.ydot + offset.1),
-        tube0: (Vector3::from(sc.phi0), Vector3::from(sc.omega0)),
+        tube0: problem.tube0(),
     };
     let mut effort = 0.0;
     let h = cfg.control_dt;

@@ -47,6 +47,7 @@ use crate::trajectory::{CubicSpline, Trajectory};
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::models::Drag3d;
+use firmware_core::tube::BandwidthLimits;
 use nalgebra::{Vector1, Vector3};
 
 type V3 = Vector3<f64>;
@@ -504,6 +505,29 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
     /// The model.
     pub fn model(&self) -> &Mo {
         &self.model
+    }
+
+    /// The uncertainty the plan is made for (the box `Θ`, `D` on every axis): what the
+    /// closed loop and the node fly it with.
+    pub fn uncertainty(&self) -> &Uncertainty<f64, 3, P> {
+        &self.unc
+    }
+
+    /// The sliding gains (`λ`, `η` on every axis).
+    pub fn gains(&self) -> &SlidingGains<f64, 3> {
+        &self.gains
+    }
+
+    /// The bandwidth limits `[α_lo, α_hi]` and `v_max` the node enforces on a plan's `α`
+    /// (the same with `alpha_fixed`: a constant `α` inside them).
+    pub fn limits(&self) -> Result<BandwidthLimits<f64>, String> {
+        let sc = &self.sc;
+        BandwidthLimits::new(sc.alpha_lo, sc.alpha_hi, sc.alpha_rate_max).map_err(|e| e.to_string())
+    }
+
+    /// The tube at `t = 0`, `(Φ0, Ω0)`.
+    pub fn tube0(&self) -> (V3, V3) {
+        (V3::from(self.sc.phi0), V3::from(self.sc.omega0))
     }
 
     /// Fixes the bandwidth and the acceleration at the first knot: a re-plan that starts
