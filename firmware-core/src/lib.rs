@@ -20,7 +20,7 @@
 //! | [`plan_buffer`] | streamed plan segments, Hermite reference, sound step bounds | §3, §7 |
 //! | [`node`] | the controller node: validate, switch, control, monitor, identify, report | §7, DESIGN "The node" |
 //! | [`presets`] | node configurations of the thesis experiments (Tables 4.3/4.4, 6.1) | §8 |
-//! | [`workloads`] | deterministic kernel workloads for benchmarks and on-target counts | — |
+//! | `workloads` | deterministic kernel workloads for benchmarks and on-target counts (feature `workloads`; not part of a node) | — |
 //! | [`protocol`] | frames (postcard + CRC-32 + COBS) and messages | DESIGN "The wire", `docs/wire-format.md` |
 //!
 //! The corrected forms of SPEC §9 are implemented; where this crate deviates from the SPEC
@@ -53,6 +53,7 @@ pub mod real;
 pub mod reference;
 pub mod smid;
 pub mod tube;
+#[cfg(feature = "workloads")]
 pub mod workloads;
 
 pub use error::InputError;

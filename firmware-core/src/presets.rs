@@ -30,6 +30,12 @@ pub fn outward_box<T: Real, const P: usize>(
     )
 }
 
+/// The drag model of the shipped images and scenarios: `Drag3d` with Earth's gravity,
+/// `g = (0, 0, −9.8)` m/s² (thesis 4.1).
+pub fn drag3d_model<T: Real>() -> crate::models::Drag3d<T> {
+    crate::models::Drag3d::new(SVector::from([T::zero(), T::zero(), T::lit(-9.8)]))
+}
+
 /// ADTMPC collision avoidance, Table 6.1 (with Table 4.1's `λ`, `η`, `α` range): `λ = 2`,
 /// `η = 0.1`, `D = 0.5`, prior `C_d ∈ [0, 0.5]`, `α ∈ [0.5, 4]` with `v_max = 5`,
 /// accelerometer noise bound `noise`; 500 Hz control, SMID sampling at 100 Hz and updating

@@ -77,11 +77,6 @@ pub fn drag_control<T: Real>() -> Result<ControlCase<T, 3, 1>, InputError> {
     })
 }
 
-/// The drag model with Earth's gravity.
-pub fn drag_model<T: Real>() -> Drag3d<T> {
-    Drag3d::new(Vector3::new(T::zero(), T::zero(), T::lit(-9.8)))
-}
-
 /// A window of 32 wing-rock samples along a roll oscillation with the disturbance at `±D`
 /// (truth `a = [−31.2, 1.71, −6.1, 0.093]`, noise bound 0.1).
 pub fn wing_rock_window<T: Real>() -> Result<Smid<T, 1, 4, WINDOW>, InputError> {
@@ -110,7 +105,7 @@ pub fn wing_rock_window<T: Real>() -> Result<Smid<T, 1, 4, WINDOW>, InputError> 
 /// A window of 32 drag samples along a planar sweep with the disturbance at `±D`
 /// (truth `C_d = 0.15`, prior `[0, 0.5]`, noise bound 0.05).
 pub fn drag_window<T: Real>() -> Result<Smid<T, 3, 1, WINDOW>, InputError> {
-    let model = drag_model::<T>();
+    let model = crate::presets::drag3d_model::<T>();
     let b = ParamBox::new(Vector1::new(T::zero()), Vector1::new(T::lit(0.5)))?;
     let unc = Uncertainty::new(b, Vector3::repeat(T::lit(0.5)))?;
     let mut smid = Smid::new(b, Vector3::repeat(T::lit(0.05)))?;
@@ -183,7 +178,7 @@ pub fn drag_node_on_straight_plan<T: Real>(
         link_timeout_us: u32::MAX,
         ..crate::presets::drag3d_adtmpc(0.0)?
     };
-    let mut node = Node::new(cfg, drag_model())?;
+    let mut node = Node::new(cfg, crate::presets::drag3d_model())?;
     let mut out = Outbox::new();
     let model = ModelUpdate {
         plan: STRAIGHT_PLAN,

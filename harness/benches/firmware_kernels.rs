@@ -10,7 +10,7 @@ use firmware_core::boundary_layer::BoundaryLayerController;
 use firmware_core::model::Model;
 use firmware_core::models::WingRock;
 use firmware_core::workloads::{
-    drag_control, drag_model, drag_window, wing_rock_control, wing_rock_window, ControlCase,
+    drag_control, drag_window, wing_rock_control, wing_rock_window, ControlCase,
 };
 use firmware_core::Real;
 
@@ -45,7 +45,7 @@ fn kernels<T: Real>(c: &mut Criterion, name: &str) {
     control(
         c,
         &format!("controller_step/drag3d/{name}"),
-        &drag_model::<T>(),
+        &firmware_core::presets::drag3d_model::<T>(),
         drag_control::<T>().unwrap(),
     );
     let smid = wing_rock_window::<T>().unwrap();

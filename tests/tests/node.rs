@@ -647,7 +647,7 @@ fn a_user_model_cannot_pass_for_a_shipped_one_and_is_told_apart_by_its_id() {
         kind: ModelKind::WingRock,
         ..drag
     };
-    let model = firmware_core::workloads::drag_model();
+    let model = firmware_core::presets::drag3d_model();
     assert!(DragNode::new(as_wing_rock, model).is_err());
     let user = firmware_core::node::NodeConfig {
         kind: ModelKind::User,

@@ -20,8 +20,8 @@ use firmware_core::node::{Channel, Outbox};
 use firmware_core::plan_buffer::{PlanBuffer, Segment};
 use firmware_core::protocol::*;
 use firmware_core::workloads::{
-    drag_control, drag_model, drag_node_on_straight_plan, drag_window, frame_workloads,
-    straight_measurement, straight_segment, wing_rock_control, wing_rock_window,
+    drag_control, drag_node_on_straight_plan, drag_window, frame_workloads, straight_measurement,
+    straight_segment, wing_rock_control, wing_rock_window,
 };
 
 /// Instructions per SysTick tick under `-icount shift=0` on the mps2-an386 (25 MHz).
@@ -58,7 +58,7 @@ fn measure() -> Option<()> {
     });
     hprintln!("control_step_wing_rock={}", n);
     let dr = drag_control::<f32>().ok()?;
-    let model = drag_model::<f32>();
+    let model = firmware_core::presets::drag3d_model::<f32>();
     let ctrl = BoundaryLayerController::new(dr.gains);
     let n = count(100, || {
         let _ = black_box(ctrl.command(

@@ -10,5 +10,5 @@ use firmware_core::protocol::MAX_FRAME;
 dtmpc_firmware::node_image!(
     Endpoint<f32, Drag3d<f32>, 3, 1, 32, 8, MAX_FRAME>,
     firmware_core::presets::drag3d_adtmpc::<f32>(dtmpc_firmware::noise_bound())
-        .and_then(|cfg| Node::new(cfg, firmware_core::workloads::drag_model()))
+        .and_then(|cfg| Node::new(cfg, firmware_core::presets::drag3d_model()))
 );

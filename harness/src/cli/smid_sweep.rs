@@ -28,7 +28,7 @@ pub struct SweepReport {
 pub fn run(args: &Args) -> Outcome<SweepReport> {
     Ok(SweepReport {
         duration: args.duration,
-        rows: table_6_2(args.duration, args.float == FloatKind::F64),
+        rows: table_6_2(args.duration, args.float),
     })
 }
 

@@ -829,18 +829,21 @@ pub fn identification(sc: &CollisionScenario, seed: u64) -> Result<Vec<Identific
 }
 
 /// Table 6.2: `C_d` identification at `N = 0, D/2, D, 2D, 5D` over `duration` seconds
-/// ([`crate::sim::scenarios::smid_drag`]), firmware in `f32` or (`double`) `f64`.
-pub fn table_6_2(duration: f64, double: bool) -> Vec<NoiseRow> {
+/// ([`crate::sim::scenarios::smid_drag`]), firmware in `float`.
+pub fn table_6_2(duration: f64, float: montecarlo::FloatKind) -> Vec<NoiseRow> {
     use crate::sim::scenarios::smid_drag;
     TABLE_6_2_THESIS
         .into_iter()
         .map(|(factor, thesis_percent)| {
-            let s = if double {
-                let (sc, cfg) = smid_drag::<f64>(factor, duration);
-                run::<f64, 3, 1, _, _>(sc, &cfg, |_| {})
-            } else {
-                let (sc, cfg) = smid_drag::<f32>(factor, duration);
-                run::<f32, 3, 1, _, _>(sc, &cfg, |_| {})
+            let s = match float {
+                montecarlo::FloatKind::F64 => {
+                    let (sc, cfg) = smid_drag::<f64>(factor, duration);
+                    run::<f64, 3, 1, _, _>(sc, &cfg, |_| {})
+                }
+                montecarlo::FloatKind::F32 => {
+                    let (sc, cfg) = smid_drag::<f32>(factor, duration);
+                    run::<f32, 3, 1, _, _>(sc, &cfg, |_| {})
+                }
             };
             NoiseRow::of_run(factor, thesis_percent, &s)
         })

@@ -791,7 +791,7 @@ pub fn fly_collision(
     if matches!(site, NodeSite::External(_)) {
         let preset =
             firmware_core::presets::drag3d_adtmpc::<f32>(noise).map_err(|e| e.to_string())?;
-        if cfg != preset || model != firmware_core::workloads::drag_model() {
+        if cfg != preset || model != firmware_core::presets::drag3d_model() {
             return Err("the firmware image runs firmware_core::presets::drag3d_adtmpc; this scenario's node settings differ".into());
         }
     }
