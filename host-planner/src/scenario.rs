@@ -24,6 +24,59 @@ pub struct Scenario {
     /// ignores it.
     #[serde(default)]
     pub flight: Flight,
+    /// The simulated truth of the host-in-the-loop runs (`harness hil`, `harness run`,
+    /// `reproduce`); the planner ignores it.
+    pub truth: Option<Truth>,
+}
+
+/// The `[truth]` table: the true plant's parameters `θ*` of a simulated run (drag: `[C_d]`;
+/// wing rock: `[a1, a2, a3, a4]`), inside the problem's box — the truth the identification
+/// must never exclude.
+#[derive(Clone, Debug, Deserialize, PartialEq, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Truth {
+    /// `θ*`, one value per parameter of the problem's model.
+    pub theta: Vec<f64>,
+}
+
+impl Truth {
+    fn validate(&self, lo: &[f64], hi: &[f64]) -> Result<(), (String, String)> {
+        if self.theta.len() != lo.len() {
+            return Err((
+                "theta".into(),
+                format!(
+                    "{} values for a model with {} parameters",
+                    self.theta.len(),
+                    lo.len()
+                ),
+            ));
+        }
+        for (j, ((t, l), h)) in self.theta.iter().zip(lo).zip(hi).enumerate() {
+            finite(&format!("theta[{j}]"), *t)?;
+            if t < l || t > h {
+                return Err((
+                    format!("theta[{j}]"),
+                    format!("the truth {t} is outside the box [{l}, {h}]"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Scenario {
+    /// The simulated truth `θ*` (`[truth].theta`), or an error naming the missing table.
+    pub fn truth(&self) -> Result<&[f64], String> {
+        self.truth
+            .as_ref()
+            .map(|t| t.theta.as_slice())
+            .ok_or_else(|| {
+                format!(
+                "{}: no [truth] table (the simulated plant's parameters, e.g. `theta = [0.15]`)",
+                self.name
+            )
+            })
+    }
 }
 
 /// The `[flight]` table: the host-in-the-loop conditions of `harness run`.
@@ -372,17 +425,35 @@ impl Scenario {
             .validate()
             .map_err(|(k, r)| (format!("flight.{k}"), r))?;
         match (&self.wing_rock, &self.collision) {
-            (Some(w), None) => w.validate().map_err(|(k, r)| (format!("wing_rock.{k}"), r)),
-            (None, Some(c)) => c.validate().map_err(|(k, r)| (format!("collision.{k}"), r)),
-            (Some(_), Some(_)) => Err((
-                "collision".into(),
-                "one problem table per file: both [wing_rock] and [collision] given".into(),
-            )),
-            (None, None) => Err((
-                "wing_rock".into(),
-                "no problem table: expected [wing_rock] or [collision]".into(),
-            )),
+            (Some(w), None) => w
+                .validate()
+                .map_err(|(k, r)| (format!("wing_rock.{k}"), r))?,
+            (None, Some(c)) => c
+                .validate()
+                .map_err(|(k, r)| (format!("collision.{k}"), r))?,
+            (Some(_), Some(_)) => {
+                return Err((
+                    "collision".into(),
+                    "one problem table per file: both [wing_rock] and [collision] given".into(),
+                ))
+            }
+            (None, None) => {
+                return Err((
+                    "wing_rock".into(),
+                    "no problem table: expected [wing_rock] or [collision]".into(),
+                ))
+            }
         }
+        if let Some(t) = &self.truth {
+            let (lo, hi): (Vec<f64>, Vec<f64>) = match (&self.wing_rock, &self.collision) {
+                (Some(w), _) => (w.theta_lo.to_vec(), w.theta_hi.to_vec()),
+                (_, Some(c)) => (vec![c.cd_lo], vec![c.cd_hi]),
+                _ => (Vec::new(), Vec::new()),
+            };
+            t.validate(&lo, &hi)
+                .map_err(|(k, r)| (format!("truth.{k}"), r))?;
+        }
+        Ok(())
     }
 }
 
@@ -643,4 +714,52 @@ pub(crate) fn shipped(name: &str) -> Scenario {
         .join("../scenarios")
         .join(name);
     Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with_truth(file: &str, truth: &str) -> Result<Scenario, ScenarioError> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(file);
+        let text = std::fs::read_to_string(path).unwrap();
+        let base = text.split("\n[truth]").next().unwrap_or_default();
+        Scenario::parse(&format!("{base}\n[truth]\n{truth}\n"), file)
+    }
+
+    /// Every shipped scenario names its simulated truth, inside its box (its own or the one
+    /// it extends).
+    #[test]
+    fn every_shipped_scenario_has_a_truth_inside_its_box() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+        let mut n = 0;
+        for e in std::fs::read_dir(dir).unwrap() {
+            let path = e.unwrap().path();
+            if path.extension().is_some_and(|x| x == "toml") {
+                let sc = Scenario::load(&path).unwrap();
+                assert!(sc.truth().is_ok(), "{}", path.display());
+                n += 1;
+            }
+        }
+        assert!(n >= 13);
+    }
+
+    /// A truth outside the box, of the wrong length or missing is refused with its key.
+    #[test]
+    fn a_truth_outside_the_box_or_of_the_wrong_length_is_refused() {
+        let e = with_truth("collision-dtmpc.toml", "theta = [0.3]").unwrap_err();
+        assert_eq!(e.key, "truth.theta[0]");
+        assert!(e.reason.contains("outside the box [0, 0.2]"), "{e}");
+        let e = with_truth("wing-rock-dtmpc.toml", "theta = [-31.2, 1.71]").unwrap_err();
+        assert_eq!(e.key, "truth.theta");
+        let e = with_truth("collision-dtmpc.toml", "C_d = 0.15").unwrap_err();
+        assert!(e.reason.contains("unknown field"), "{e}");
+        let ok = with_truth("collision-dtmpc.toml", "theta = [0.2]").unwrap();
+        assert_eq!(ok.truth().unwrap(), &[0.2]);
+        let mut none = ok;
+        none.truth = None;
+        assert!(none.truth().unwrap_err().contains("no [truth] table"));
+    }
 }

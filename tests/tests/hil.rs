@@ -24,6 +24,7 @@ fn collision(noise_over_d: f64, faults: FaultConfig) -> HilSummary {
     };
     let s = collision_hil(
         sc.collision.as_ref().unwrap(),
+        sc.truth().unwrap(),
         &opts,
         NodeSite::InProcess,
         |l| eprintln!("{l}"),
@@ -127,6 +128,7 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
     };
     let run = wing_rock_hil(
         sc.wing_rock.as_ref().unwrap(),
+        sc.truth().unwrap(),
         &opts,
         NodeSite::InProcess,
         |l| eprintln!("{l}"),
@@ -221,7 +223,9 @@ impl<const M: usize, Mi: harness::hil::Mission<M>> harness::hil::Mission<M> for 
 #[test]
 fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_latency() {
     use harness::hil::missions::{fly_wing_rock, WingRockMission};
-    let sc = scenario("wing-rock-dtmpc.toml").wing_rock.unwrap();
+    let file = scenario("wing-rock-dtmpc.toml");
+    let truth = file.truth().unwrap().to_vec();
+    let sc = file.wing_rock.unwrap();
     let speed = 4.0;
     let opts = HilOptions {
         noise_over_d: 0.0,
@@ -235,7 +239,7 @@ fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_l
         inner: WingRockMission::new(&sc, Default::default()).unwrap(),
         delay,
     };
-    let s = fly_wing_rock(&mut mission, &sc, &opts, NodeSite::InProcess, |l| {
+    let s = fly_wing_rock(&mut mission, &sc, &truth, &opts, NodeSite::InProcess, |l| {
         eprintln!("{l}")
     })
     .unwrap();

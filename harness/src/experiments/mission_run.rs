@@ -164,9 +164,14 @@ pub fn run_scenario(
                 flight.noise_over_d,
                 flight.seed
             ));
-            let run = fixed_plan_hil(c, planned.plan.clone(), &opts, NodeSite::InProcess, |l| {
-                say(&format!("  {l}"))
-            })?;
+            let run = fixed_plan_hil(
+                c,
+                sc.truth()?,
+                planned.plan.clone(),
+                &opts,
+                NodeSite::InProcess,
+                |l| say(&format!("  {l}")),
+            )?;
             (planned, Some(run))
         } else {
             (planned, None)

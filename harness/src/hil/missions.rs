@@ -742,16 +742,17 @@ pub fn fly_mission<const M: usize, const P: usize, Mo: firmware_core::model::Mod
     )
 }
 
-/// Flies the ADTMPC collision mission: true `C_d = 0.15`, a 0.5 Hz sinusoidal disturbance
-/// reaching `±D` on every axis, noise `N = noise_over_d · D`.
+/// Flies the ADTMPC collision mission: true `C_d` `truth` (the scenario's `[truth]`), a
+/// 0.5 Hz sinusoidal disturbance reaching `±D` on every axis, noise `N = noise_over_d · D`.
 pub fn collision_hil(
     sc: &CollisionScenario,
+    truth: &[f64],
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, String> {
     let mut mission = CollisionMission::new(sc, ScpSettings::default())?;
-    let summary = fly_collision(&mut mission, sc, opts, site, log)?;
+    let summary = fly_collision(&mut mission, sc, truth, opts, site, log)?;
     Ok(MissionRun {
         summary,
         plans: mission.flown,
@@ -762,25 +763,27 @@ pub fn collision_hil(
 /// the plant, disturbance and noise of [`collision_hil`].
 pub fn fixed_plan_hil(
     sc: &CollisionScenario,
+    truth: &[f64],
     plan: Plan,
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, String> {
     let mut mission = FixedPlanMission::new(sc, plan)?;
-    let summary = fly_collision(&mut mission, sc, opts, site, log)?;
+    let summary = fly_collision(&mut mission, sc, truth, opts, site, log)?;
     Ok(MissionRun {
         summary,
         plans: mission.flown,
     })
 }
 
-/// Flies any collision mission (its plans and re-plans) on the drag plant (true
-/// `C_d = 0.15`) and the node of `site`, with the disturbance and noise of
+/// Flies any collision mission (its plans and re-plans) on the drag plant (true `C_d`
+/// `truth = [C_d]`) and the node of `site`, with the disturbance and noise of
 /// [`collision_hil`].
 pub fn fly_collision(
     mission: &mut impl Mission<3>,
     sc: &CollisionScenario,
+    truth: &[f64],
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
@@ -795,8 +798,11 @@ pub fn fly_collision(
             return Err("the firmware image runs firmware_core::presets::drag3d_adtmpc; this scenario's node settings differ".into());
         }
     }
+    let &[drag] = truth else {
+        return Err(format!("the drag truth is [C_d], not {truth:?}"));
+    };
     let plant = crate::sim::plant::Drag3dPlant {
-        drag: 0.15,
+        drag,
         gravity: SVector::from(sc.gravity),
         input_gain: nalgebra::SMatrix::identity(),
     };
@@ -806,37 +812,36 @@ pub fn fly_collision(
         || CollisionNode::new(cfg, model).map_err(|e| e.to_string()),
         &plant,
         (sc.disturbance_bound, sc.t_final + 5.0, noise),
-        &[0.15],
+        truth,
         2e-3,
         opts,
         log,
     )
 }
 
-/// The true wing-rock coefficients of the host-in-the-loop runs (inside Table 4.3's box).
-pub const WING_ROCK_TRUTH: [f64; 4] = [-31.2, 1.71, -6.1, 0.093];
-
-/// Flies the ADTMPC wing-rock mission: truth [`WING_ROCK_TRUTH`], a 0.5 Hz sinusoidal
-/// disturbance reaching `±D`, noise `N = noise_over_d · D`.
+/// Flies the ADTMPC wing-rock mission: the true coefficients `truth` (the scenario's
+/// `[truth]`), a 0.5 Hz sinusoidal disturbance reaching `±D`, noise `N = noise_over_d · D`.
 pub fn wing_rock_hil(
     sc: &WingRockScenario,
+    truth: &[f64],
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, String> {
     let mut mission = WingRockMission::new(sc, ScpSettings::default())?;
-    let summary = fly_wing_rock(&mut mission, sc, opts, site, log)?;
+    let summary = fly_wing_rock(&mut mission, sc, truth, opts, site, log)?;
     Ok(MissionRun {
         summary,
         plans: mission.flown,
     })
 }
 
-/// Flies any wing-rock mission on the wing-rock plant (truth [`WING_ROCK_TRUTH`]) and the
+/// Flies any wing-rock mission on the wing-rock plant (true coefficients `truth`) and the
 /// node of `site`, with the disturbance and noise of [`wing_rock_hil`].
 pub fn fly_wing_rock(
     mission: &mut impl Mission<1>,
     sc: &WingRockScenario,
+    truth: &[f64],
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
@@ -850,8 +855,11 @@ pub fn fly_wing_rock(
             return Err("the firmware image runs firmware_core::presets::wing_rock_adtmpc; this scenario's node settings differ".into());
         }
     }
+    let coefficients: [f64; 4] = truth
+        .try_into()
+        .map_err(|_| format!("the wing-rock truth is [a1, a2, a3, a4], not {truth:?}"))?;
     let plant = crate::sim::plant::WingRockPlant {
-        coefficients: WING_ROCK_TRUTH,
+        coefficients,
         input_gain: 1.0,
     };
     fly_mission(
@@ -860,7 +868,7 @@ pub fn fly_wing_rock(
         || WingRockNode::new(cfg, firmware_core::models::WingRock).map_err(|e| e.to_string()),
         &plant,
         (sc.disturbance_bound, sc.t_final + 5.0, noise),
-        &WING_ROCK_TRUTH,
+        truth,
         1e-3,
         opts,
         log,
@@ -875,10 +883,11 @@ pub fn scenario_hil(
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, String> {
+    let truth = sc.truth()?;
     if let Some(c) = &sc.collision {
-        collision_hil(c, opts, site, log)
+        collision_hil(c, truth, opts, site, log)
     } else if let Some(w) = &sc.wing_rock {
-        wing_rock_hil(w, opts, site, log)
+        wing_rock_hil(w, truth, opts, site, log)
     } else {
         Err("no problem table".into())
     }
