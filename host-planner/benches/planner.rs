@@ -24,7 +24,7 @@ fn load(name: &str) -> Scenario {
 }
 
 fn collision(c: &mut Criterion) {
-    let sc = load("collision-dtmpc.toml").collision.unwrap();
+    let sc = load("collision-dtmpc.toml").into_collision().unwrap();
     let settings = ScpSettings::default();
     let (plan, _) = CollisionProblem::new(&sc).unwrap().solve(&settings);
     println!(
@@ -46,7 +46,7 @@ fn wing_rock(c: &mut Criterion) {
     let mut g = c.benchmark_group("planner");
     g.sample_size(20);
     for name in ["wing-rock-dtmpc", "wing-rock-adtmpc"] {
-        let sc = load(&format!("{name}.toml")).wing_rock.unwrap();
+        let sc = load(&format!("{name}.toml")).into_wing_rock().unwrap();
         let problem = WingRockProblem::new(&sc).unwrap();
         let plan = problem.solve(&settings);
         println!(
@@ -68,7 +68,7 @@ fn minimum_time_search(c: &mut Criterion) {
     g.sample_size(10);
     let mut first = None;
     for name in ["adtmpc-min-time", "adtmpc-min-time-shrunk"] {
-        let sc = load(&format!("{name}.toml")).collision.unwrap();
+        let sc = load(&format!("{name}.toml")).into_collision().unwrap();
         let m = minimum_time(&sc, &settings).unwrap_or_else(|e| panic!("{e}"));
         println!(
             "{name}: t_f {:?} s, {} SCP iterations, {:?}",

@@ -6,7 +6,7 @@ use crate::problems::collision::{
     minimum_time, receding_horizon, stitch, CollisionProblem, Proximity, Segment,
 };
 use crate::problems::wing_rock::WingRockProblem;
-use crate::scenario::Scenario;
+use crate::scenario::{Problem, Scenario};
 use crate::scp::ScpSettings;
 use serde_json::{json, Map, Value};
 
@@ -43,7 +43,7 @@ impl Planned {
     /// The least certified obstacle margin `‖H(r* − p_c)‖ − r_o − ‖HΩ‖` (collision with
     /// obstacles only; `NaN` when the certificate has no obstacle entry).
     pub fn min_obstacle_margin(&self, sc: &Scenario) -> Option<f64> {
-        let c = sc.collision.as_ref()?;
+        let c = sc.collision()?;
         (!c.obstacles.is_empty()).then(|| {
             self.plan
                 .certificate
@@ -103,10 +103,10 @@ pub fn plan_scenario(
     mut log: impl FnMut(&str),
 ) -> Result<Planned, String> {
     let planned = Planned::of;
-    if let Some(w) = &sc.wing_rock {
-        return Ok(planned(WingRockProblem::new(w)?.solve(settings)));
-    }
-    let c = sc.collision.as_ref().ok_or("no problem table")?;
+    let c = match &sc.problem {
+        Problem::WingRock(w) => return Ok(planned(WingRockProblem::new(w)?.solve(settings))),
+        Problem::Collision(c) => c,
+    };
     if c.receding_horizon.is_some() {
         let segments = receding_horizon(c, settings)?;
         for s in &segments {

@@ -7,26 +7,46 @@
 use serde::Deserialize;
 use std::path::Path;
 
-/// A scenario file's content. Exactly one problem table must be present.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+/// A scenario file's content.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Scenario {
     /// Name.
     pub name: String,
     /// Free text.
-    #[serde(default)]
     pub description: String,
-    /// Wing-rock bandwidth optimisation (thesis Problems 7 and 10).
-    pub wing_rock: Option<WingRockScenario>,
-    /// Collision-avoidance DTMPC for the drag double integrator (thesis Problem 6).
-    pub collision: Option<CollisionScenario>,
+    /// The problem: the file's one problem table.
+    pub problem: Problem,
     /// How `harness run` flies the plan (sensor noise, seed, link faults); the planner
     /// ignores it.
-    #[serde(default)]
     pub flight: Flight,
     /// The simulated truth of the host-in-the-loop runs (`harness hil`, `harness run`,
     /// `reproduce`); the planner ignores it.
     pub truth: Option<Truth>,
+}
+
+/// A scenario's problem: exactly one of the file's problem tables.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Problem {
+    /// `[wing_rock]`: wing-rock bandwidth optimisation (thesis Problems 7 and 10).
+    WingRock(WingRockScenario),
+    /// `[collision]`: collision-avoidance DTMPC for the drag double integrator (thesis
+    /// Problems 6 and 9).
+    Collision(CollisionScenario),
+}
+
+/// The file format: the problem tables as keys of their own (exactly one must be given;
+/// [`Scenario::from_table`] checks it).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: String,
+    #[serde(default)]
+    description: String,
+    wing_rock: Option<WingRockScenario>,
+    collision: Option<CollisionScenario>,
+    #[serde(default)]
+    flight: Flight,
+    truth: Option<Truth>,
 }
 
 /// The `[truth]` table: the true plant's parameters `θ*` of a simulated run (drag: `[C_d]`;
@@ -65,6 +85,38 @@ impl Truth {
 }
 
 impl Scenario {
+    /// The collision problem, if that is the file's.
+    pub fn collision(&self) -> Option<&CollisionScenario> {
+        match &self.problem {
+            Problem::Collision(c) => Some(c),
+            Problem::WingRock(_) => None,
+        }
+    }
+
+    /// The wing-rock problem, if that is the file's.
+    pub fn wing_rock(&self) -> Option<&WingRockScenario> {
+        match &self.problem {
+            Problem::WingRock(w) => Some(w),
+            Problem::Collision(_) => None,
+        }
+    }
+
+    /// The collision problem, taken out of the scenario.
+    pub fn into_collision(self) -> Option<CollisionScenario> {
+        match self.problem {
+            Problem::Collision(c) => Some(c),
+            Problem::WingRock(_) => None,
+        }
+    }
+
+    /// The wing-rock problem, taken out of the scenario.
+    pub fn into_wing_rock(self) -> Option<WingRockScenario> {
+        match self.problem {
+            Problem::WingRock(w) => Some(w),
+            Problem::Collision(_) => None,
+        }
+    }
+
     /// The simulated truth `θ*` (`[truth].theta`), or an error naming the missing table.
     pub fn truth(&self) -> Result<&[f64], String> {
         self.truth
@@ -405,18 +457,38 @@ impl Scenario {
     }
 
     fn from_table(table: toml::Table, file: &str) -> Result<Self, ScenarioError> {
-        let sc: Scenario = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| ScenarioError {
-                file: file.into(),
-                key: String::new(),
-                reason: e.to_string(),
-            })?;
-        sc.validate().map_err(|(key, reason)| ScenarioError {
+        let err = |key: &str, reason: String| ScenarioError {
             file: file.into(),
-            key,
+            key: key.into(),
             reason,
-        })?;
+        };
+        let f: ScenarioFile = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| err("", e.to_string()))?;
+        let problem = match (f.wing_rock, f.collision) {
+            (Some(w), None) => Problem::WingRock(w),
+            (None, Some(c)) => Problem::Collision(c),
+            (Some(_), Some(_)) => {
+                return Err(err(
+                    "collision",
+                    "one problem table per file: both [wing_rock] and [collision] given".into(),
+                ))
+            }
+            (None, None) => {
+                return Err(err(
+                    "wing_rock",
+                    "no problem table: expected [wing_rock] or [collision]".into(),
+                ))
+            }
+        };
+        let sc = Scenario {
+            name: f.name,
+            description: f.description,
+            problem,
+            flight: f.flight,
+            truth: f.truth,
+        };
+        sc.validate().map_err(|(key, reason)| err(&key, reason))?;
         Ok(sc)
     }
 
@@ -424,32 +496,19 @@ impl Scenario {
         self.flight
             .validate()
             .map_err(|(k, r)| (format!("flight.{k}"), r))?;
-        match (&self.wing_rock, &self.collision) {
-            (Some(w), None) => w
-                .validate()
-                .map_err(|(k, r)| (format!("wing_rock.{k}"), r))?,
-            (None, Some(c)) => c
-                .validate()
-                .map_err(|(k, r)| (format!("collision.{k}"), r))?,
-            (Some(_), Some(_)) => {
-                return Err((
-                    "collision".into(),
-                    "one problem table per file: both [wing_rock] and [collision] given".into(),
-                ))
+        let (lo, hi) = match &self.problem {
+            Problem::WingRock(w) => {
+                w.validate()
+                    .map_err(|(k, r)| (format!("wing_rock.{k}"), r))?;
+                (w.theta_lo.to_vec(), w.theta_hi.to_vec())
             }
-            (None, None) => {
-                return Err((
-                    "wing_rock".into(),
-                    "no problem table: expected [wing_rock] or [collision]".into(),
-                ))
+            Problem::Collision(c) => {
+                c.validate()
+                    .map_err(|(k, r)| (format!("collision.{k}"), r))?;
+                (vec![c.cd_lo], vec![c.cd_hi])
             }
-        }
+        };
         if let Some(t) = &self.truth {
-            let (lo, hi): (Vec<f64>, Vec<f64>) = match (&self.wing_rock, &self.collision) {
-                (Some(w), _) => (w.theta_lo.to_vec(), w.theta_hi.to_vec()),
-                (_, Some(c)) => (vec![c.cd_lo], vec![c.cd_hi]),
-                _ => (Vec::new(), Vec::new()),
-            };
             t.validate(&lo, &hi)
                 .map_err(|(k, r)| (format!("truth.{k}"), r))?;
         }

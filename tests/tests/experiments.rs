@@ -8,7 +8,7 @@ use host_planner::scenario::Scenario;
 fn optimised_bandwidth_needs_less_effort_than_static_alpha_max() {
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/collision-dtmpc.toml");
-    let sc = Scenario::load(&path).unwrap().collision.unwrap();
+    let sc = Scenario::load(&path).unwrap().into_collision().unwrap();
     let t = harness::experiments::table_4_2(&sc, 24, 7).unwrap();
     assert_eq!(t.runs_with_violations, 0);
     assert_eq!(t.runs_optimised_lower, t.runs, "{:?}", t.per_run);
@@ -23,7 +23,7 @@ fn sharded_campaign_merges_into_the_whole_campaign() {
     use harness::experiments::{collision_campaign, PlanCampaign, Shard};
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/collision-dtmpc.toml");
-    let sc = Scenario::load(&path).unwrap().collision.unwrap();
+    let sc = Scenario::load(&path).unwrap().into_collision().unwrap();
     let whole = collision_campaign("c", &sc, 12, 5, Shard { index: 0, count: 1 }, &|| {}).unwrap();
     let parts: Vec<PlanCampaign> = (0..3)
         .map(|i| collision_campaign("c", &sc, 12, 5, Shard { index: i, count: 3 }, &|| {}).unwrap())
@@ -42,7 +42,7 @@ fn wing_rock_campaign_stays_in_the_tube_and_shards_merge() {
     use harness::experiments::{wing_rock_campaign, PlanCampaign, Shard};
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/wing-rock-dtmpc.toml");
-    let sc = Scenario::load(&path).unwrap().wing_rock.unwrap();
+    let sc = Scenario::load(&path).unwrap().into_wing_rock().unwrap();
     let whole = wing_rock_campaign("w", &sc, 40, 9, Shard { index: 0, count: 1 }, &|| {}).unwrap();
     assert_eq!(whole.runs_with_violations, 0, "{:?}", whole.per_run);
     assert!(whole.adversarial_runs > 0);

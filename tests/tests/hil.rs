@@ -23,7 +23,7 @@ fn collision(noise_over_d: f64, faults: FaultConfig) -> HilSummary {
         clock: harness::hil::Clock::LockStep,
     };
     let s = collision_hil(
-        sc.collision.as_ref().unwrap(),
+        sc.collision().unwrap(),
         sc.truth().unwrap(),
         &opts,
         NodeSite::InProcess,
@@ -127,7 +127,7 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
         clock: harness::hil::Clock::LockStep,
     };
     let run = wing_rock_hil(
-        sc.wing_rock.as_ref().unwrap(),
+        sc.wing_rock().unwrap(),
         sc.truth().unwrap(),
         &opts,
         NodeSite::InProcess,
@@ -158,7 +158,9 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
 fn a_box_not_exact_in_f32_is_planned_with_its_outward_rounding() {
     use harness::hil::missions::{with_f32_box, CollisionMission};
     use harness::hil::Mission;
-    let sc = scenario("adtmpc-min-time-shrunk.toml").collision.unwrap();
+    let sc = scenario("adtmpc-min-time-shrunk.toml")
+        .into_collision()
+        .unwrap();
     let f = with_f32_box(&sc);
     assert!(f.cd_lo <= sc.cd_lo && sc.cd_hi <= f.cd_hi);
     assert_eq!(f64::from(f.cd_lo as f32), f.cd_lo);
@@ -225,7 +227,7 @@ fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_l
     use harness::hil::missions::{fly_wing_rock, WingRockMission};
     let file = scenario("wing-rock-dtmpc.toml");
     let truth = file.truth().unwrap().to_vec();
-    let sc = file.wing_rock.unwrap();
+    let sc = file.into_wing_rock().unwrap();
     let speed = 4.0;
     let opts = HilOptions {
         noise_over_d: 0.0,

@@ -111,7 +111,7 @@ fn theta_box() -> ParamBox<f64, 3> {
 
 fn scenario() -> host_planner::scenario::CollisionScenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/collision-dtmpc.toml");
-    Scenario::load(&path).unwrap().collision.unwrap()
+    Scenario::load(&path).unwrap().into_collision().unwrap()
 }
 
 #[test]
@@ -275,7 +275,7 @@ fn the_user_model_flies_adtmpc_minimum_time_host_in_the_loop() {
     const PRIOR: ([f64; 3], [f64; 3]) = ([0.05; 3], [0.6; 3]);
     const TRUTH: [f64; 3] = [0.45, 0.3, 0.2];
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/adtmpc-min-time.toml");
-    let sc = Scenario::load(&path).unwrap().collision.unwrap();
+    let sc = Scenario::load(&path).unwrap().into_collision().unwrap();
     let prior = ParamBox::new(Vector3::from(PRIOR.0), Vector3::from(PRIOR.1)).unwrap();
     let mut mission = CollisionMission::with_model(
         (ModelKind::User, ID),
@@ -361,7 +361,7 @@ fn the_user_model_flies_adtmpc_minimum_time_host_in_the_loop() {
 fn the_user_model_re_plans_as_obstacles_are_sensed() {
     use host_planner::problems::collision::receding_horizon_of;
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/collision-receding.toml");
-    let sc = Scenario::load(&path).unwrap().collision.unwrap();
+    let sc = Scenario::load(&path).unwrap().into_collision().unwrap();
     let segments =
         receding_horizon_of(&FreeFlyer, theta_box(), &sc, &ScpSettings::default()).unwrap();
     for s in &segments {

@@ -15,7 +15,7 @@ fn scenarios_dir() -> PathBuf {
 fn load(name: &str) -> WingRockScenario {
     Scenario::load(&scenarios_dir().join(name))
         .unwrap()
-        .wing_rock
+        .into_wing_rock()
         .unwrap()
 }
 
@@ -49,8 +49,8 @@ fn every_shipped_wing_rock_scenario_plans_and_certifies() {
     for entry in std::fs::read_dir(scenarios_dir()).unwrap() {
         let path = entry.unwrap().path();
         let sc = Scenario::load(&path).unwrap();
-        if let Some(w) = sc.wing_rock {
-            let p = plan(&w);
+        if let Some(w) = sc.wing_rock() {
+            let p = plan(w);
             println!(
                 "{}: {:?}, {} SCP iterations, {:.1} ms, mean α {:.3}, max Ω {:.3}°",
                 sc.name,
@@ -60,7 +60,7 @@ fn every_shipped_wing_rock_scenario_plans_and_certifies() {
                 p.mean_alpha(),
                 p.max_omega().to_degrees()
             );
-            assert_certified(&w, &p);
+            assert_certified(w, &p);
             n += 1;
         }
     }
@@ -250,7 +250,7 @@ mod collision {
     fn scenario() -> CollisionScenario {
         Scenario::load(&scenarios_dir().join("collision-dtmpc.toml"))
             .unwrap()
-            .collision
+            .into_collision()
             .unwrap()
     }
 
@@ -330,7 +330,7 @@ mod collision {
     fn named(file: &str) -> CollisionScenario {
         Scenario::load(&scenarios_dir().join(file))
             .unwrap()
-            .collision
+            .into_collision()
             .unwrap()
     }
 
@@ -539,17 +539,20 @@ fn scenario_variants_extend_a_base_file_and_flight_settings_are_checked() {
     let dir = scenarios_dir();
     let base = Scenario::load(&dir.join("adtmpc-min-time.toml")).unwrap();
     let noisy = Scenario::load(&dir.join("adtmpc-noise-d.toml")).unwrap();
-    assert_eq!(noisy.collision, base.collision);
+    assert_eq!(noisy.collision(), base.collision());
     assert_eq!(noisy.flight.noise_over_d, 1.0);
     assert_eq!(base.flight, host_planner::scenario::Flight::default());
     let shrunk = Scenario::load(&dir.join("adtmpc-min-time-shrunk.toml")).unwrap();
-    let (b, s) = (base.collision.unwrap(), shrunk.collision.unwrap());
+    let (b, s) = (
+        base.into_collision().unwrap(),
+        shrunk.into_collision().unwrap(),
+    );
     assert_eq!((s.cd_lo, s.cd_hi), (0.1, 0.2));
     assert_eq!(s.obstacles, b.obstacles);
     assert_eq!(s.minimum_time, b.minimum_time);
     let wr = Scenario::load(&dir.join("wing-rock-adtmpc.toml")).unwrap();
     let wd = Scenario::load(&dir.join("wing-rock-dtmpc.toml")).unwrap();
-    let (wr, wd) = (wr.wing_rock.unwrap(), wd.wing_rock.unwrap());
+    let (wr, wd) = (wr.into_wing_rock().unwrap(), wd.into_wing_rock().unwrap());
     assert_ne!(wr.theta_lo, wd.theta_lo);
     assert_eq!(wr.reference, wd.reference);
 

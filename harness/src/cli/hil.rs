@@ -6,7 +6,7 @@
 use super::{load_scenario, write_file, Outcome, Report, Unusable};
 use crate::hil::missions::{scenario_hil, HilOptions, NodeSite};
 use crate::hil::{Clock, HilSummary};
-use host_planner::scenario::Scenario;
+use host_planner::scenario::{Problem, Scenario};
 use std::path::PathBuf;
 
 /// Where the node runs.
@@ -122,10 +122,9 @@ fn fly_qemu(
     opts: &HilOptions,
     log: impl FnMut(&str),
 ) -> Result<(HilSummary, serde_json::Value), String> {
-    let (bin, d) = match (&sc.collision, &sc.wing_rock) {
-        (Some(c), _) => ("node_drag3d", c.disturbance_bound),
-        (_, Some(w)) => ("node_wing_rock", w.disturbance_bound),
-        _ => return Err("no problem table".into()),
+    let (bin, d) = match &sc.problem {
+        Problem::Collision(c) => ("node_drag3d", c.disturbance_bound),
+        Problem::WingRock(w) => ("node_wing_rock", w.disturbance_bound),
     };
     let elf = crate::link::qemu::build_image(bin, opts.noise_over_d * d)?;
     let mut q = crate::link::qemu::QemuLink::start(&elf, &[], std::time::Duration::from_secs(10))?;

@@ -6,6 +6,7 @@
 use super::{load_scenario, Outcome, Report, Unusable};
 use crate::experiments::montecarlo::{campaign, CampaignSummary, FloatKind, ModelKind};
 use crate::experiments::{collision_campaign, wing_rock_campaign, PlanCampaign, Shard};
+use host_planner::scenario::Problem;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -92,10 +93,9 @@ fn scenario_campaign(path: &Path, args: &Args) -> Outcome<CampaignReport> {
     }
     let tick = || bar.inc(1);
     let (runs, seed) = (args.runs, args.seed);
-    let result = match (&sc.collision, &sc.wing_rock) {
-        (Some(c), _) => collision_campaign(&sc.name, c, runs, seed, shard, &tick),
-        (_, Some(w)) => wing_rock_campaign(&sc.name, w, runs, seed, shard, &tick),
-        _ => Err("no problem table".into()),
+    let result = match &sc.problem {
+        Problem::Collision(c) => collision_campaign(&sc.name, c, runs, seed, shard, &tick),
+        Problem::WingRock(w) => wing_rock_campaign(&sc.name, w, runs, seed, shard, &tick),
     };
     bar.finish_and_clear();
     let campaign = result.map_err(|e| format!("{}: {e}", path.display()))?;

@@ -41,7 +41,7 @@ pub struct RunReport {
 
 /// Output names of a scenario's problem.
 fn output_names(sc: &Scenario) -> Vec<&'static str> {
-    if sc.wing_rock.is_some() {
+    if sc.wing_rock().is_some() {
         vec!["roll"]
     } else {
         vec!["x", "y", "z"]
@@ -49,7 +49,7 @@ fn output_names(sc: &Scenario) -> Vec<&'static str> {
 }
 
 fn parameter_names(sc: &Scenario) -> Vec<&'static str> {
-    if sc.wing_rock.is_some() {
+    if sc.wing_rock().is_some() {
         vec!["a1", "a2", "a3", "a4"]
     } else {
         vec!["C_d"]
@@ -120,11 +120,8 @@ pub fn run_scenario(
         record_trace: true,
         clock: crate::hil::Clock::LockStep,
     };
-    let adaptive = sc.wing_rock.is_some()
-        || sc
-            .collision
-            .as_ref()
-            .is_some_and(|c| c.minimum_time.is_some());
+    let adaptive =
+        sc.wing_rock().is_some() || sc.collision().is_some_and(|c| c.minimum_time.is_some());
     let (planned, run) = if adaptive {
         say(&format!(
             "{}: ADTMPC mission, host in the loop (N = {} D, seed {})",
@@ -150,12 +147,14 @@ pub fn run_scenario(
         say(&format!("{}: planning", sc.name));
         // Planned with the box the node holds (f32, rounded outward).
         let mut flown = sc.clone();
-        flown.collision = sc
-            .collision
-            .as_ref()
-            .map(crate::hil::missions::with_f32_box);
+        if let Some(c) = sc.collision() {
+            flown.problem =
+                host_planner::scenario::Problem::Collision(crate::hil::missions::with_f32_box(c));
+        }
         let planned = plan_scenario(&flown, &ScpSettings::default(), |l| say(&format!("  {l}")))?;
-        let c = flown.collision.as_ref().ok_or("no problem table")?;
+        let c = flown
+            .collision()
+            .ok_or("a flight of a fixed plan needs a collision problem")?;
         if planned.certified() {
             say(&format!(
                 "  certified plan, {:.2} s, {} SCP iterations; flying it host in the loop (N = {} D, seed {})",
@@ -238,7 +237,7 @@ pub fn run_scenario(
     crate::report::csvlog::write_table(&bounds_csv, &header, &rows)?;
     files.push(bounds_csv);
     // Figures.
-    if let Some(c) = &sc.collision {
+    if let Some(c) = sc.collision() {
         files.extend(save(
             &mission_top_view(
                 &run,

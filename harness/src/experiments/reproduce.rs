@@ -75,7 +75,7 @@ impl Context {
 
     fn collision(&self, file: &str) -> Result<host_planner::scenario::CollisionScenario, String> {
         self.scenario(file)?
-            .collision
+            .into_collision()
             .ok_or_else(|| format!("{file} has no [collision]"))
     }
 
@@ -249,7 +249,7 @@ fn collision_plan_figure(
     say: &mut dyn FnMut(&str),
 ) -> Result<Outcome, String> {
     let sc = ctx.scenario(file)?;
-    let c = sc.collision.as_ref().ok_or("no [collision]")?;
+    let c = sc.collision().ok_or("no [collision]")?;
     let planned = host_planner::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {})?;
     if !planned.certified() {
         return Err(format!(
@@ -395,7 +395,7 @@ fn fig_4_2(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
 /// Fig. 4-3: receding horizon with obstacles revealed on the way.
 fn fig_4_3(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
     let sc = ctx.scenario("collision-receding.toml")?;
-    let c = sc.collision.as_ref().ok_or("no [collision]")?;
+    let c = sc.collision().ok_or("no [collision]")?;
     let planned = host_planner::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {})?;
     let letters = ["a", "b", "c", "d", "e", "f"];
     let panels: Vec<TopPanel> = planned
@@ -481,7 +481,7 @@ fn table_4_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcom
 fn wing_rock_plan(ctx: &Context) -> Result<(WingRockProblem, Plan), String> {
     let w = ctx
         .scenario("wing-rock-dtmpc.toml")?
-        .wing_rock
+        .into_wing_rock()
         .ok_or("wing-rock-dtmpc.toml has no [wing_rock]")?;
     let problem = WingRockProblem::new(&w)?;
     let plan = problem.solve(&ScpSettings::default());

@@ -884,11 +884,8 @@ pub fn scenario_hil(
     log: impl FnMut(&str),
 ) -> Result<MissionRun, String> {
     let truth = sc.truth()?;
-    if let Some(c) = &sc.collision {
-        collision_hil(c, truth, opts, site, log)
-    } else if let Some(w) = &sc.wing_rock {
-        wing_rock_hil(w, truth, opts, site, log)
-    } else {
-        Err("no problem table".into())
+    match &sc.problem {
+        host_planner::scenario::Problem::Collision(c) => collision_hil(c, truth, opts, site, log),
+        host_planner::scenario::Problem::WingRock(w) => wing_rock_hil(w, truth, opts, site, log),
     }
 }

@@ -964,7 +964,8 @@ mod tests {
     use crate::scenario::shipped;
 
     fn problem(name: &str) -> crate::problems::wing_rock::WingRockProblem {
-        crate::problems::wing_rock::WingRockProblem::new(&shipped(name).wing_rock.unwrap()).unwrap()
+        crate::problems::wing_rock::WingRockProblem::new(&shipped(name).into_wing_rock().unwrap())
+            .unwrap()
     }
 
     /// The initial guess keeps the fixed prefix, respects the bandwidth range and rate, and

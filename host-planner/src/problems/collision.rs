@@ -2140,7 +2140,7 @@ mod tests {
     use crate::scenario::shipped;
 
     fn problem(name: &str) -> CollisionProblem {
-        CollisionProblem::new(&shipped(name).collision.unwrap()).unwrap()
+        CollisionProblem::new(&shipped(name).into_collision().unwrap()).unwrap()
     }
 
     /// `ū_fb` bounds the controller's feedback: at sampled references (speeds 0–2.5 m/s,
