@@ -3,6 +3,49 @@
 
 use serde::Serialize;
 
+/// A family of constraints a certificate checks (its JSON name is the snake-case variant,
+/// e.g. `"omega_max"`; those names are an interface: `summary.json`'s
+/// `certificate_margins` and `binding_constraint`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Constraint {
+    /// Corollary 1: the tube clears every obstacle, `‖H(r* − p_c)‖ ≥ r_o + ‖HΩ‖`.
+    Obstacle,
+    /// Corollary 2: `|ṙ*_i| + Φ_i + λΩ_i ≤ ṙ_max`.
+    Velocity,
+    /// The actuator limit on the whole command over the tube (SPEC §4).
+    Actuator,
+    /// The bandwidth's range and rate (collision problem).
+    Bandwidth,
+    /// The requirement `Ω(t) ≤ Ω_max` (bandwidth problem).
+    OmegaMax,
+    /// `|dα/dt| ≤ v_max` (bandwidth problem).
+    AlphaRate,
+    /// `α ∈ [α_lo, α_hi]` (bandwidth problem).
+    AlphaRange,
+}
+
+impl Constraint {
+    /// The name used in files and messages (`"omega_max"`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Obstacle => "obstacle",
+            Self::Velocity => "velocity",
+            Self::Actuator => "actuator",
+            Self::Bandwidth => "bandwidth",
+            Self::OmegaMax => "omega_max",
+            Self::AlphaRate => "alpha_rate",
+            Self::AlphaRange => "alpha_range",
+        }
+    }
+}
+
+impl std::fmt::Display for Constraint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Outcome of a planning run.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -19,7 +62,7 @@ pub enum PlanStatus {
     /// The optimised plan failed certification: `constraint` exceeded its limit by `by`.
     CertificationFailed {
         /// The constraint.
-        constraint: String,
+        constraint: Constraint,
         /// By how much (in the constraint's units).
         by: f64,
     },
@@ -88,13 +131,13 @@ pub struct Certificate {
     pub fine_dt: f64,
     /// Fine-grid points checked.
     pub points: usize,
-    /// Per checked constraint: name, worst margin (limit − value; `≥ 0` holds).
-    pub margins: Vec<(String, f64)>,
+    /// Per checked constraint: its family, worst margin (limit − value; `≥ 0` holds).
+    pub margins: Vec<(Constraint, f64)>,
 }
 
 impl Certificate {
     /// The constraint with the smallest margin.
-    pub fn binding(&self) -> Option<&(String, f64)> {
+    pub fn binding(&self) -> Option<&(Constraint, f64)> {
         self.margins.iter().min_by(|a, b| a.1.total_cmp(&b.1))
     }
 }

@@ -1,7 +1,7 @@
 //! Plans a scenario file whatever its problem (thesis Problems 6, 7, 9 and the variants of
 //! Chapter 4): the front door of the planner (`harness plan`, `harness run` and `harness reproduce` use it).
 
-use crate::plan::Plan;
+use crate::plan::{Constraint, Plan};
 use crate::problems::collision::{
     minimum_time, receding_horizon, stitch, CollisionProblem, Proximity, Segment,
 };
@@ -49,7 +49,7 @@ impl Planned {
                 .certificate
                 .margins
                 .iter()
-                .find(|(n, _)| n == "obstacle")
+                .find(|(n, _)| *n == Constraint::Obstacle)
                 .map_or(f64::NAN, |(_, m)| *m)
         })
     }
@@ -67,7 +67,7 @@ impl Planned {
             "mean_alpha": plan.mean_alpha(),
             "max_omega": plan.max_omega(),
             "max_velocity_margin_violation": plan.certificate.margins.iter()
-                .find(|(n, _)| n == "velocity").map_or(0.0, |(_, m)| (-m).max(0.0)),
+                .find(|(n, _)| *n == Constraint::Velocity).map_or(0.0, |(_, m)| (-m).max(0.0)),
             "certificate_margins": plan.certificate.margins,
             "certify_dt": plan.certificate.fine_dt,
             "certified_points": plan.certificate.points,

@@ -21,7 +21,7 @@
 //! and resumes. The collision problem can also make the horizon a decision (minimum time,
 //! `CollisionProblem::free_final_time`).
 
-use crate::plan::PlanStatus;
+use crate::plan::{Constraint, PlanStatus};
 
 /// SCP settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -96,7 +96,7 @@ pub trait ScpProblem {
     fn certify(&self, it: &Self::Iterate) -> Option<Self::Certified>;
     /// `Ok` when every margin holds, else the constraint with the worst margin and by how
     /// much it is exceeded.
-    fn verdict(&self, cert: &Self::Certified) -> Result<(), (String, f64)>;
+    fn verdict(&self, cert: &Self::Certified) -> Result<(), (Constraint, f64)>;
     /// Tightens the constraints where `cert` failed, by 1.5× the excess; `false` when there
     /// is nothing to tighten (the run ends with the failed certificate).
     fn tighten(&mut self, cert: &Self::Certified) -> bool;

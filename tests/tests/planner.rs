@@ -145,7 +145,9 @@ fn an_unreachable_requirement_is_a_status_naming_it() {
     let p = plan(&sc);
     match &p.status {
         PlanStatus::Infeasible { binding } => assert!(binding.contains("omega_max"), "{binding}"),
-        PlanStatus::CertificationFailed { constraint, .. } => assert_eq!(constraint, "omega_max"),
+        PlanStatus::CertificationFailed { constraint, .. } => {
+            assert_eq!(*constraint, host_planner::plan::Constraint::OmegaMax)
+        }
         other => panic!("expected infeasible, got {other:?}"),
     }
     assert!(!p.status.is_usable() || !p.certificate.certified);
@@ -270,7 +272,7 @@ mod collision {
             .certificate
             .margins
             .iter()
-            .find(|(n, _)| n == "obstacle")
+            .find(|(n, _)| *n == host_planner::plan::Constraint::Obstacle)
             .unwrap()
             .1;
         assert!(obstacle >= 0.0);
@@ -450,7 +452,9 @@ mod collision {
         assert!(!constant.plan.certificate.certified);
         match &constant.plan.status {
             PlanStatus::Infeasible { binding } => assert!(!binding.is_empty()),
-            PlanStatus::CertificationFailed { constraint, .. } => assert!(!constraint.is_empty()),
+            PlanStatus::CertificationFailed { constraint, .. } => {
+                assert!(!constraint.name().is_empty())
+            }
             other => panic!("expected no plan, got {other:?}"),
         }
         // The state-dependent problem over the same horizon range is certified.

@@ -206,7 +206,7 @@ fn an_actuator_limit_binds_and_the_flown_commands_respect_it() {
         p.certificate
             .margins
             .iter()
-            .find(|(n, _)| n == "actuator")
+            .find(|(n, _)| *n == host_planner::plan::Constraint::Actuator)
             .map(|(_, m)| *m)
     };
     // The unconstrained plan's command bound, what a limit is checked against.

@@ -33,7 +33,7 @@
 
 use crate::actuator::command_bound;
 use crate::certify::{certify_tube, CertifiedTube};
-use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
+use crate::plan::{Certificate, Constraint, OutputPlan, Plan, PlanModel, PlanStatus};
 use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::Trajectory;
@@ -787,9 +787,12 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
             fine_dt: tube.fine_dt,
             points: tube.points,
             margins: vec![
-                ("omega_max".into(), omega_margin),
-                ("alpha_rate".into(), sc.alpha_rate_max * (1.0 + 1e-9) - rate),
-                ("alpha_range".into(), in_range),
+                (Constraint::OmegaMax, omega_margin),
+                (
+                    Constraint::AlphaRate,
+                    sc.alpha_rate_max * (1.0 + 1e-9) - rate,
+                ),
+                (Constraint::AlphaRange, in_range),
             ],
         };
         if let Some(u_max) = sc.u_max {
@@ -799,7 +802,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
                 margin = margin.min(limit - u);
                 Excess::keep(&mut excess.actuator, u - limit, *limit);
             }
-            certificate.margins.push(("actuator".into(), margin));
+            certificate.margins.push((Constraint::Actuator, margin));
         }
         certificate.certified = certificate.margins.iter().all(|(_, m)| *m >= 0.0);
         Some((tube, certificate, excess))
@@ -928,11 +931,14 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize> Scp
         self.problem.certificate(alpha)
     }
 
-    fn verdict(&self, (_, certificate, _): &Self::Certified) -> Result<(), (String, f64)> {
+    fn verdict(&self, (_, certificate, _): &Self::Certified) -> Result<(), (Constraint, f64)> {
         if certificate.certified {
             return Ok(());
         }
-        let (name, by) = certificate.binding().cloned().unwrap_or_default();
+        let (name, by) = certificate
+            .binding()
+            .copied()
+            .unwrap_or((Constraint::OmegaMax, 0.0));
         Err((name, -by))
     }
 

@@ -39,7 +39,7 @@
 
 use super::trajectory_model::TrajectoryModel;
 use crate::certify::certify_tube;
-use crate::plan::{Certificate, OutputPlan, Plan, PlanModel, PlanStatus};
+use crate::plan::{Certificate, Constraint, OutputPlan, Plan, PlanModel, PlanStatus};
 use crate::scenario::{CollisionScenario, Obstacle, UncertaintyKind};
 use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{Linear, SolveFailure, SolverCache, Subproblem};
@@ -223,21 +223,21 @@ impl<Mo: TrajectoryModel<P>, const P: usize> ScpProblem for CollisionRun<'_, Mo,
         self.problem.certify(it)
     }
 
-    fn verdict(&self, cert: &Certified) -> Result<(), (String, f64)> {
+    fn verdict(&self, cert: &Certified) -> Result<(), (Constraint, f64)> {
         let m = cert.margins;
         if m.hold() {
             return Ok(());
         }
         let worst = [
-            ("obstacle", m.obstacle),
-            ("velocity", m.velocity),
-            ("actuator", m.actuator),
-            ("bandwidth", m.bandwidth),
+            (Constraint::Obstacle, m.obstacle),
+            (Constraint::Velocity, m.velocity),
+            (Constraint::Actuator, m.actuator),
+            (Constraint::Bandwidth, m.bandwidth),
         ]
         .into_iter()
         .min_by(|a, b| a.1.total_cmp(&b.1))
-        .unwrap_or(("obstacle", 0.0));
-        Err((worst.0.into(), -worst.1))
+        .unwrap_or((Constraint::Obstacle, 0.0));
+        Err((worst.0, -worst.1))
     }
 
     /// What failed, where it failed ([`Tightening`]). A bandwidth failure is the plan's own
@@ -1755,11 +1755,13 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
             certificate.fine_dt = tube.fine_dt;
             certificate.points = *points;
             if !sc.obstacles.is_empty() {
-                certificate.margins.push(("obstacle".into(), m.obstacle));
+                certificate.margins.push((Constraint::Obstacle, m.obstacle));
             }
-            certificate.margins.push(("velocity".into(), m.velocity));
-            certificate.margins.push(("actuator".into(), m.actuator));
-            certificate.margins.push(("bandwidth".into(), m.bandwidth));
+            certificate.margins.push((Constraint::Velocity, m.velocity));
+            certificate.margins.push((Constraint::Actuator, m.actuator));
+            certificate
+                .margins
+                .push((Constraint::Bandwidth, m.bandwidth));
             certificate.certified = certificate.margins.iter().all(|(_, v)| *v >= 0.0);
         }
         Plan {
@@ -2124,7 +2126,7 @@ pub fn stitch(segments: &[Segment]) -> Option<Plan> {
         for (name, m) in &s.plan.certificate.margins {
             match out.certificate.margins.iter_mut().find(|(n, _)| n == name) {
                 Some(e) => e.1 = e.1.min(*m),
-                None => out.certificate.margins.push((name.clone(), *m)),
+                None => out.certificate.margins.push((*name, *m)),
             }
         }
         if !(s.plan.status.is_usable() && s.plan.certificate.certified) {
