@@ -84,53 +84,6 @@ impl Truth {
     }
 }
 
-impl Scenario {
-    /// The collision problem, if that is the file's.
-    pub fn collision(&self) -> Option<&CollisionScenario> {
-        match &self.problem {
-            Problem::Collision(c) => Some(c),
-            Problem::WingRock(_) => None,
-        }
-    }
-
-    /// The wing-rock problem, if that is the file's.
-    pub fn wing_rock(&self) -> Option<&WingRockScenario> {
-        match &self.problem {
-            Problem::WingRock(w) => Some(w),
-            Problem::Collision(_) => None,
-        }
-    }
-
-    /// The collision problem, taken out of the scenario.
-    pub fn into_collision(self) -> Option<CollisionScenario> {
-        match self.problem {
-            Problem::Collision(c) => Some(c),
-            Problem::WingRock(_) => None,
-        }
-    }
-
-    /// The wing-rock problem, taken out of the scenario.
-    pub fn into_wing_rock(self) -> Option<WingRockScenario> {
-        match self.problem {
-            Problem::WingRock(w) => Some(w),
-            Problem::Collision(_) => None,
-        }
-    }
-
-    /// The simulated truth `θ*` (`[truth].theta`), or an error naming the missing table.
-    pub fn truth(&self) -> Result<&[f64], String> {
-        self.truth
-            .as_ref()
-            .map(|t| t.theta.as_slice())
-            .ok_or_else(|| {
-                format!(
-                "{}: no [truth] table (the simulated plant's parameters, e.g. `theta = [0.15]`)",
-                self.name
-            )
-            })
-    }
-}
-
 /// The `[flight]` table: the host-in-the-loop conditions of `harness run`.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
@@ -393,6 +346,51 @@ impl std::fmt::Display for ScenarioError {
 impl std::error::Error for ScenarioError {}
 
 impl Scenario {
+    /// The collision problem, if that is the file's.
+    pub fn collision(&self) -> Option<&CollisionScenario> {
+        match &self.problem {
+            Problem::Collision(c) => Some(c),
+            Problem::WingRock(_) => None,
+        }
+    }
+
+    /// The wing-rock problem, if that is the file's.
+    pub fn wing_rock(&self) -> Option<&WingRockScenario> {
+        match &self.problem {
+            Problem::WingRock(w) => Some(w),
+            Problem::Collision(_) => None,
+        }
+    }
+
+    /// The collision problem, taken out of the scenario.
+    pub fn into_collision(self) -> Option<CollisionScenario> {
+        match self.problem {
+            Problem::Collision(c) => Some(c),
+            Problem::WingRock(_) => None,
+        }
+    }
+
+    /// The wing-rock problem, taken out of the scenario.
+    pub fn into_wing_rock(self) -> Option<WingRockScenario> {
+        match self.problem {
+            Problem::WingRock(w) => Some(w),
+            Problem::Collision(_) => None,
+        }
+    }
+
+    /// The simulated truth `θ*` (`[truth].theta`), or an error naming the missing table.
+    pub fn truth(&self) -> Result<&[f64], String> {
+        self.truth
+            .as_ref()
+            .map(|t| t.theta.as_slice())
+            .ok_or_else(|| {
+                format!(
+                "{}: no [truth] table (the simulated plant's parameters, e.g. `theta = [0.15]`)",
+                self.name
+            )
+            })
+    }
+
     /// Reads and validates a scenario file. A file may start from another one with
     /// `extends = "other.toml"` (a path relative to its own folder): its tables are merged
     /// key by key over the other file's (arrays such as obstacles are replaced whole), so a

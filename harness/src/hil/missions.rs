@@ -216,8 +216,7 @@ pub struct CollisionMission<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize
 impl CollisionMission {
     /// A mission for a minimum-time collision scenario of the drag model.
     pub fn new(sc: &CollisionScenario, settings: ScpSettings) -> Result<Self, String> {
-        // Planned with the box the node holds (f32, rounded outward).
-        let sc = with_f32_box(sc);
+        // `with_model` plans with the box the node holds (f32, rounded outward).
         let theta = ParamBox::new(
             nalgebra::Vector1::new(sc.cd_lo),
             nalgebra::Vector1::new(sc.cd_hi),
@@ -228,7 +227,7 @@ impl CollisionMission {
             (ModelKind::Drag3d, 0),
             Drag3d::new(gravity),
             theta,
-            &sc,
+            sc,
             settings,
         )
     }

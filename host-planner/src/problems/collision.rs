@@ -508,7 +508,9 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
     }
 
     /// The uncertainty the plan is made for (the box `Θ`, `D` on every axis): what the
-    /// closed loop and the node fly it with.
+    /// closed loop and the node fly it with. The box is this one, not the scenario's
+    /// `cd_lo`, `cd_hi` (those built the drag problem's first box in [`Self::new`]; a
+    /// re-plan on an identified box keeps the scenario as it was).
     pub fn uncertainty(&self) -> &Uncertainty<f64, 3, P> {
         &self.unc
     }
@@ -1905,20 +1907,9 @@ pub fn adaptive_replan(
     cd_hi: f64,
     settings: &ScpSettings,
 ) -> Result<MinimumTimePlan, String> {
-    let base = flown.problem.scenario();
-    if cd_lo < base.cd_lo || cd_hi > base.cd_hi || cd_lo > cd_hi {
-        return Err(format!(
-            "identified box [{cd_lo}, {cd_hi}] is not inside the plan's [{}, {}]",
-            base.cd_lo, base.cd_hi
-        ));
-    }
     let theta =
         ParamBox::new(Vector1::new(cd_lo), Vector1::new(cd_hi)).map_err(|e| e.to_string())?;
-    let mut re = adaptive_replan_of(flown, k, theta, settings)?;
-    // The scenario's C_d box is the drag model's box: it follows the identified one.
-    re.problem.sc.cd_lo = cd_lo;
-    re.problem.sc.cd_hi = cd_hi;
-    Ok(re)
+    adaptive_replan_of(flown, k, theta, settings)
 }
 
 /// [`adaptive_replan`] for a plan of any model, with the identified box `theta` (inside the
