@@ -3,6 +3,8 @@
 
 use serde::Serialize;
 
+use crate::subproblem::SolveFailure;
+
 /// A family of constraints a certificate checks (its JSON name is the snake-case variant,
 /// e.g. `"omega_max"`; those names are an interface: `summary.json`'s
 /// `certificate_margins` and `binding_constraint`).
@@ -54,10 +56,13 @@ pub enum PlanStatus {
     Solved,
     /// The SCP stopped at its iteration limit; the last iterate is certified.
     IterationLimit,
-    /// A convex subproblem was infeasible; `binding` names the constraint family.
+    /// A convex subproblem was infeasible, or the SCP ended outside the constraints;
+    /// `binding` says which constraint family could not be met and by how much
+    /// (serialised as its sentence, [`Infeasibility`]'s `Display`).
     Infeasible {
-        /// The constraint that could not be met.
-        binding: String,
+        /// What could not be met.
+        #[serde(serialize_with = "as_sentence")]
+        binding: Infeasibility,
     },
     /// The optimised plan failed certification: `constraint` exceeded its limit by `by`.
     CertificationFailed {
@@ -66,11 +71,135 @@ pub enum PlanStatus {
         /// By how much (in the constraint's units).
         by: f64,
     },
-    /// The solver failed for another reason.
+    /// The solver failed for another reason (serialised as `message`, the failure's
+    /// sentence).
     SolverError {
-        /// What it said.
-        message: String,
+        /// What failed, with the solver's own status where it gave one.
+        #[serde(rename = "message", serialize_with = "as_sentence")]
+        failure: SolverFailure,
     },
+}
+
+/// Why no plan satisfies the constraints (the payload of [`PlanStatus::Infeasible`]).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Infeasibility {
+    /// The SCP could not bring its iterate inside the tightened constraints (collision
+    /// problem): each family's violation summed over the knots of the last iterate; the
+    /// largest is binding.
+    LastIterate {
+        /// `(family, summed violation)`, in the order velocity, actuator, obstacle.
+        violations: Vec<(Constraint, f64)>,
+    },
+    /// The bandwidth subproblem is infeasible at its widest trust region: `Ω ≤ cap` cannot
+    /// be reached with `α ≤ α_hi` (SPEC §3, Problem 5), together with the command bound
+    /// when the problem carries one (linearised about the iterate).
+    OmegaUnreachable {
+        /// `Ω_max` per output.
+        omega_cap: Vec<f64>,
+        /// `α_hi`.
+        alpha_hi: f64,
+        /// The command bound per output, when it was imposed as well.
+        command_bound: Option<Vec<f64>>,
+    },
+}
+
+impl Infeasibility {
+    /// The constraint family that binds.
+    pub fn binding(&self) -> Constraint {
+        match self {
+            Self::LastIterate { violations } => violations
+                .iter()
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .map_or(Constraint::Velocity, |(c, _)| *c),
+            Self::OmegaUnreachable { .. } => Constraint::OmegaMax,
+        }
+    }
+}
+
+impl std::fmt::Display for Infeasibility {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let list = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.6}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        match self {
+            Self::LastIterate { violations } => {
+                let limit = |c: Constraint| match c {
+                    Constraint::Velocity => "velocity (speed_max)",
+                    Constraint::Actuator => "actuator (u_max)",
+                    other => other.name(),
+                };
+                let short = |c: Constraint| match c {
+                    Constraint::Velocity => "speed",
+                    Constraint::Obstacle => "obstacles",
+                    other => other.name(),
+                };
+                let binding = self.binding();
+                let worst = violations
+                    .iter()
+                    .find(|(c, _)| *c == binding)
+                    .map_or(0.0, |(_, v)| *v);
+                let each = violations
+                    .iter()
+                    .map(|(c, v)| format!("{} {v:.3}", short(*c)))
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                write!(
+                    f,
+                    "{} (summed violation at the last iterate {worst:.3}; {each})",
+                    limit(binding)
+                )
+            }
+            Self::OmegaUnreachable {
+                omega_cap,
+                alpha_hi,
+                command_bound: None,
+            } => write!(
+                f,
+                "omega_max: Omega <= {} is unreachable within alpha <= {alpha_hi}",
+                list(omega_cap)
+            ),
+            Self::OmegaUnreachable {
+                omega_cap,
+                alpha_hi,
+                command_bound: Some(u),
+            } => write!(
+                f,
+                "omega_max and u_max: Omega <= {} within alpha <= {alpha_hi} and the command bound <= {} do not hold together (linearised about the iterate)",
+                list(omega_cap),
+                list(u)
+            ),
+        }
+    }
+}
+
+/// Why the solver gave no plan, other than infeasibility (the payload of
+/// [`PlanStatus::SolverError`]).
+#[derive(Clone, Debug, PartialEq)]
+pub enum SolverFailure {
+    /// A convex subproblem failed: Clarabel's own status, or data it could not take.
+    Subproblem(SolveFailure),
+    /// Propagating the tube of a plan for its certificate gave no finite tube.
+    CertificationPropagation,
+}
+
+impl std::fmt::Display for SolverFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Subproblem(e) => write!(f, "{e}"),
+            Self::CertificationPropagation => f.write_str("certification propagation failed"),
+        }
+    }
+}
+
+/// Serialises a value as its `Display` sentence (the JSON form of the typed payloads).
+fn as_sentence<T: std::fmt::Display, S: serde::Serializer>(
+    value: &T,
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    s.collect_str(value)
 }
 
 impl PlanStatus {

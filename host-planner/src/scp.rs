@@ -21,7 +21,7 @@
 //! and resumes. The collision problem can also make the horizon a decision (minimum time,
 //! `CollisionProblem::free_final_time`).
 
-use crate::plan::{Constraint, PlanStatus};
+use crate::plan::{Constraint, PlanStatus, SolverFailure};
 
 /// SCP settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -137,7 +137,7 @@ pub fn solve<P: ScpProblem>(
         };
         let Some(cert) = problem.certify(&it) else {
             status = PlanStatus::SolverError {
-                message: "certification propagation failed".into(),
+                failure: SolverFailure::CertificationPropagation,
             };
             break;
         };

@@ -27,11 +27,24 @@ pub type Linear = Vec<(usize, f64)>;
 pub enum SolveFailure {
     /// Clarabel proved the subproblem infeasible.
     Infeasible,
-    /// Any other non-solved status (iteration limit, numerical trouble, …).
-    Solver(String),
-    /// The data could not be assembled (a malformed row).
+    /// Any other non-solved status, as Clarabel gave it (iteration limit, numerical
+    /// trouble, …).
+    Solver(SolverStatus),
+    /// The data could not be assembled (a malformed row) or Clarabel refused them.
     Setup(String),
 }
+
+impl std::fmt::Display for SolveFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Infeasible => f.write_str("Clarabel proved a subproblem infeasible"),
+            Self::Solver(status) => write!(f, "Clarabel stopped with status {status:?}"),
+            Self::Setup(why) => write!(f, "a subproblem could not be set up: {why}"),
+        }
+    }
+}
+
+impl std::error::Error for SolveFailure {}
 
 /// A subproblem under assembly.
 #[derive(Clone, Debug, Default)]
@@ -272,7 +285,7 @@ impl Subproblem {
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                 Err(SolveFailure::Infeasible)
             }
-            other => Err(SolveFailure::Solver(format!("{other:?}"))),
+            other => Err(SolveFailure::Solver(other)),
         }
     }
 }

@@ -144,7 +144,10 @@ fn an_unreachable_requirement_is_a_status_naming_it() {
     sc.omega_max = 0.02; // ~1.1°: impossible with α ≤ 10
     let p = plan(&sc);
     match &p.status {
-        PlanStatus::Infeasible { binding } => assert!(binding.contains("omega_max"), "{binding}"),
+        PlanStatus::Infeasible { binding } => {
+            assert_eq!(binding.binding(), host_planner::plan::Constraint::OmegaMax);
+            assert!(binding.to_string().contains("omega_max"), "{binding}")
+        }
         PlanStatus::CertificationFailed { constraint, .. } => {
             assert_eq!(*constraint, host_planner::plan::Constraint::OmegaMax)
         }
@@ -451,7 +454,7 @@ mod collision {
         assert!(constant.t_min_feasible.is_none());
         assert!(!constant.plan.certificate.certified);
         match &constant.plan.status {
-            PlanStatus::Infeasible { binding } => assert!(!binding.is_empty()),
+            PlanStatus::Infeasible { binding } => assert!(!binding.to_string().is_empty()),
             PlanStatus::CertificationFailed { constraint, .. } => {
                 assert!(!constraint.name().is_empty())
             }

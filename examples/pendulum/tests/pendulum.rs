@@ -252,7 +252,10 @@ fn an_actuator_limit_binds_and_the_flown_commands_respect_it() {
     assert!(largest > 0.0 && largest <= u_max, "{largest} > {u_max}");
     let hopeless = plan_with(Some(0.5 * unconstrained));
     match &hopeless.status {
-        PlanStatus::Infeasible { binding } => assert!(binding.contains("u_max"), "{binding}"),
+        PlanStatus::Infeasible { binding } => {
+            assert_eq!(binding.binding(), host_planner::plan::Constraint::OmegaMax);
+            assert!(binding.to_string().contains("u_max"), "{binding}")
+        }
         other => panic!("{other:?}"),
     }
     assert!(!hopeless.certificate.certified);

@@ -33,7 +33,9 @@
 
 use crate::actuator::command_bound;
 use crate::certify::{certify_tube, CertifiedTube};
-use crate::plan::{Certificate, Constraint, OutputPlan, Plan, PlanModel, PlanStatus};
+use crate::plan::{
+    Certificate, Constraint, Infeasibility, OutputPlan, Plan, PlanModel, PlanStatus, SolverFailure,
+};
 use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::Trajectory;
@@ -671,30 +673,17 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
                     continue;
                 }
                 Err(SolveFailure::Infeasible) => {
-                    let list = |v: &[f64; M]| {
-                        v.iter()
-                            .map(|x| format!("{x:.6}"))
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    };
-                    let binding = match u_cap {
-                        None => format!(
-                            "omega_max: Omega <= {} is unreachable within alpha <= {}",
-                            list(&cap),
-                            sc.alpha_hi
-                        ),
-                        Some(u) => format!(
-                            "omega_max and u_max: Omega <= {} within alpha <= {} and the command bound <= {} do not hold together (linearised about the iterate)",
-                            list(&cap),
-                            sc.alpha_hi,
-                            list(&u)
-                        ),
-                    };
-                    return Err(PlanStatus::Infeasible { binding });
+                    return Err(PlanStatus::Infeasible {
+                        binding: Infeasibility::OmegaUnreachable {
+                            omega_cap: cap.to_vec(),
+                            alpha_hi: sc.alpha_hi,
+                            command_bound: u_cap.map(|u| u.to_vec()),
+                        },
+                    });
                 }
                 Err(e) => {
                     return Err(PlanStatus::SolverError {
-                        message: format!("{e:?}"),
+                        failure: SolverFailure::Subproblem(e),
                     });
                 }
             };

@@ -39,7 +39,9 @@
 
 use super::trajectory_model::TrajectoryModel;
 use crate::certify::certify_tube;
-use crate::plan::{Certificate, Constraint, OutputPlan, Plan, PlanModel, PlanStatus};
+use crate::plan::{
+    Certificate, Constraint, Infeasibility, OutputPlan, Plan, PlanModel, PlanStatus, SolverFailure,
+};
 use crate::scenario::{CollisionScenario, Obstacle, UncertaintyKind};
 use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{Linear, SolveFailure, SolverCache, Subproblem};
@@ -1602,7 +1604,7 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
                 }
                 Err(e) => {
                     return Err(PlanStatus::SolverError {
-                        message: format!("{e:?}"),
+                        failure: SolverFailure::Subproblem(e),
                     })
                 }
             };
@@ -1683,8 +1685,9 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
         Ok(converged)
     }
 
-    /// The constraint kind with the largest total violation at an iterate.
-    fn binding_guess(&self, it: &Iterate, phi: &[V3], omega: &[V3]) -> String {
+    /// Each constraint family's violation summed over the knots of an iterate (the
+    /// largest is binding).
+    fn binding_guess(&self, it: &Iterate, phi: &[V3], omega: &[V3]) -> Infeasibility {
         let mut total = [0.0; 3];
         for k in 0..it.r.len() {
             for (t, v) in total
@@ -1694,16 +1697,14 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
                 *t += v;
             }
         }
-        let names = ["velocity (speed_max)", "actuator (u_max)", "obstacle"];
-        let (j, v) = total
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map_or((0, 0.0), |(j, v)| (j, *v));
-        format!(
-            "{} (summed violation at the last iterate {v:.3}; speed {:.3}, actuator {:.3}, obstacles {:.3})",
-            names[j], total[0], total[1], total[2]
-        )
+        let families = [
+            Constraint::Velocity,
+            Constraint::Actuator,
+            Constraint::Obstacle,
+        ];
+        Infeasibility::LastIterate {
+            violations: families.into_iter().zip(total).collect(),
+        }
     }
 
     fn plan(
