@@ -14,11 +14,13 @@
 //! | [`certify`] | sound re-propagation of a plan's tube on a fine grid | §3, §4 |
 //! | [`problems`] | the problems: trajectory and tube for any three-position-output model (collision avoidance, Problems 6, 9, receding horizon; `problems::trajectory_model`) and bandwidth for any model (Problems 7, 10; wing rock an instance) | §5 |
 //! | [`plan`] | the plan, its status and certificate | §7 |
+//! | [`error`] | why the planner refused its input (one error type) | — |
 //! | [`planning`] | the front door: plans any scenario file, whatever its problem | §5, §7 |
 #![deny(missing_docs)]
 
 pub mod actuator;
 pub mod certify;
+pub mod error;
 pub mod plan;
 pub mod planning;
 pub mod problems;
@@ -27,4 +29,5 @@ pub mod scp;
 pub mod subproblem;
 pub mod trajectory;
 
+pub use error::Error;
 pub use firmware_core;

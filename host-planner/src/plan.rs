@@ -323,13 +323,13 @@ impl Plan {
     /// output count.
     pub fn bandwidth_profile<const M: usize>(
         &self,
-    ) -> Result<crate::trajectory::PiecewiseLinearAlpha<M>, String> {
+    ) -> Result<crate::trajectory::PiecewiseLinearAlpha<M>, crate::Error> {
         if self.outputs.len() != M || self.outputs.iter().any(|o| o.alpha.len() != self.t.len()) {
-            return Err(format!(
+            return Err(crate::Error::InvalidInput(format!(
                 "the plan has {} outputs with {} knots; asked for {M}",
                 self.outputs.len(),
                 self.t.len()
-            ));
+            )));
         }
         let alpha = (0..self.t.len())
             .map(|k| nalgebra::SVector::from_fn(|i, _| self.outputs[i].alpha[k]))

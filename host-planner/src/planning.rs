@@ -8,6 +8,7 @@ use crate::problems::collision::{
 use crate::problems::wing_rock::WingRockProblem;
 use crate::scenario::{Problem, Scenario};
 use crate::scp::ScpSettings;
+use crate::Error;
 use serde_json::{json, Map, Value};
 
 /// A planned scenario.
@@ -101,7 +102,7 @@ pub fn plan_scenario(
     sc: &Scenario,
     settings: &ScpSettings,
     mut log: impl FnMut(&str),
-) -> Result<Planned, String> {
+) -> Result<Planned, Error> {
     let planned = Planned::of;
     let c = match &sc.problem {
         Problem::WingRock(w) => return Ok(planned(WingRockProblem::new(w)?.solve(settings))),
@@ -116,7 +117,10 @@ pub fn plan_scenario(
                 s.plan.scp_iterations, s.plan.solve_ms, s.switch_knot
             ));
         }
-        let mut p = planned(stitch(&segments).ok_or("no plan")?);
+        let mut p = planned(
+            stitch(&segments)
+                .ok_or_else(|| Error::Replan("the receding horizon planned no segment".into()))?,
+        );
         p.details
             .insert("replans".into(), json!(segments.len().saturating_sub(1)));
         p.details.insert(

@@ -379,15 +379,16 @@ impl Scenario {
     }
 
     /// The simulated truth `θ*` (`[truth].theta`), or an error naming the missing table.
-    pub fn truth(&self) -> Result<&[f64], String> {
+    pub fn truth(&self) -> Result<&[f64], ScenarioError> {
         self.truth
             .as_ref()
             .map(|t| t.theta.as_slice())
-            .ok_or_else(|| {
-                format!(
-                "{}: no [truth] table (the simulated plant's parameters, e.g. `theta = [0.15]`)",
-                self.name
-            )
+            .ok_or_else(|| ScenarioError {
+                file: self.name.clone(),
+                key: String::new(),
+                reason:
+                    "no [truth] table (the simulated plant's parameters, e.g. `theta = [0.15]`)"
+                        .into(),
             })
     }
 
@@ -817,6 +818,10 @@ mod tests {
         assert_eq!(ok.truth().unwrap(), &[0.2]);
         let mut none = ok;
         none.truth = None;
-        assert!(none.truth().unwrap_err().contains("no [truth] table"));
+        assert!(none
+            .truth()
+            .unwrap_err()
+            .reason
+            .contains("no [truth] table"));
     }
 }

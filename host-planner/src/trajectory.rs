@@ -5,6 +5,8 @@
 use firmware_core::reference::Reference;
 use nalgebra::SVector;
 
+use crate::Error;
+
 /// A smooth reference with a known bound on its third derivative.
 pub trait Trajectory<const M: usize>: Sync {
     /// `(y*, ẏ*, ÿ*)` at `t`.
@@ -38,17 +40,19 @@ pub struct MinJerkSteps<const M: usize> {
 impl<const M: usize> MinJerkSteps<M> {
     /// Moves must be sorted, non-overlapping, each `t1 > t0`, each starting where the
     /// previous ended.
-    pub fn new(start: SVector<f64, M>, moves: Vec<MinJerkMove<M>>) -> Result<Self, String> {
+    pub fn new(start: SVector<f64, M>, moves: Vec<MinJerkMove<M>>) -> Result<Self, Error> {
         let mut at = start;
         let mut time = f64::NEG_INFINITY;
         for (i, m) in moves.iter().enumerate() {
             if !(m.t0.is_finite() && m.t1.is_finite()) || m.t1 <= m.t0 || m.t0 < time {
-                return Err(format!(
+                return Err(Error::InvalidInput(format!(
                     "move {i}: times must satisfy t1 > t0 >= previous t1"
-                ));
+                )));
             }
             if (m.from - at).norm() > 1e-12 {
-                return Err(format!("move {i}: starts away from the previous end"));
+                return Err(Error::InvalidInput(format!(
+                    "move {i}: starts away from the previous end"
+                )));
             }
             at = m.to;
             time = m.t1;
@@ -167,12 +171,14 @@ pub struct PiecewiseLinearAlpha<const M: usize> {
 
 impl<const M: usize> PiecewiseLinearAlpha<M> {
     /// Knots `(t_k, α_k)`, `t` strictly increasing and as long as `alpha`.
-    pub fn new(t: Vec<f64>, alpha: Vec<SVector<f64, M>>) -> Result<Self, String> {
+    pub fn new(t: Vec<f64>, alpha: Vec<SVector<f64, M>>) -> Result<Self, Error> {
         if t.len() != alpha.len() || t.is_empty() {
-            return Err("need as many knot times as bandwidth values, at least one".into());
+            return Err(Error::InvalidInput(
+                "need as many knot times as bandwidth values, at least one".into(),
+            ));
         }
         if t.windows(2).any(|w| w[1] <= w[0]) {
-            return Err("knot times must increase".into());
+            return Err(Error::InvalidInput("knot times must increase".into()));
         }
         Ok(Self { t, alpha })
     }
@@ -311,15 +317,17 @@ impl<const M: usize> CubicSpline<M> {
         y: Vec<SVector<f64, M>>,
         ydot: Vec<SVector<f64, M>>,
         yddot: Vec<SVector<f64, M>>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, Error> {
         let n = t.len();
         if n < 2 || y.len() != n || ydot.len() != n || yddot.len() != n {
-            return Err("a spline needs at least two knots with y, ydot, yddot each".into());
+            return Err(Error::InvalidInput(
+                "a spline needs at least two knots with y, ydot, yddot each".into(),
+            ));
         }
         if t.windows(2)
             .any(|w| !w[0].is_finite() || !w[1].is_finite() || w[1] <= w[0])
         {
-            return Err("knot times must increase".into());
+            return Err(Error::InvalidInput("knot times must increase".into()));
         }
         let jerk = (0..n - 1).fold(SVector::zeros(), |acc: SVector<f64, M>, k| {
             acc.zip_map(

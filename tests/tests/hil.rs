@@ -183,7 +183,7 @@ impl<const M: usize, Mi: harness::hil::Mission<M>> harness::hil::Mission<M> for 
     fn kind(&self) -> firmware_core::protocol::ModelKind {
         self.inner.kind()
     }
-    fn first_plan(&mut self) -> Result<harness::hil::HostPlan<M>, String> {
+    fn first_plan(&mut self) -> Result<harness::hil::HostPlan<M>, harness::Error> {
         self.inner.first_plan()
     }
     fn replan_job(
@@ -191,7 +191,7 @@ impl<const M: usize, Mi: harness::hil::Mission<M>> harness::hil::Mission<M> for 
         t_earliest: f64,
         lo: &[f32],
         hi: &[f32],
-    ) -> Result<Option<harness::hil::ReplanJob<M, Mi::Candidate>>, String> {
+    ) -> Result<Option<harness::hil::ReplanJob<M, Mi::Candidate>>, harness::Error> {
         let delay = self.delay;
         Ok(self.inner.replan_job(t_earliest, lo, hi)?.map(|job| {
             Box::new(move || {

@@ -196,10 +196,7 @@ fn a_two_output_user_model_flies_adtmpc_host_in_the_loop() {
         let s = fly_mission(
             &mut mission,
             NodeSite::InProcess,
-            || {
-                Node::new(node_config(noise).map_err(|e| e.to_string())?, TwoPendulums)
-                    .map_err(|e| e.to_string())
-            },
+            || Ok(Node::new(node_config(noise)?, TwoPendulums)?),
             &Truth(TRUTH),
             (D, spec().t_final + 5.0, noise),
             &TRUTH,
@@ -224,8 +221,14 @@ fn a_two_output_user_model_flies_adtmpc_host_in_the_loop() {
     let (wrong, _) = fly(MODEL_ID + 1);
     let e = wrong.expect_err("a node running another model ends the run");
     eprintln!("{e}");
-    assert!(
-        e.contains("ModelMismatch") && e.contains("id 0x2202") && e.contains("id 0x2203"),
-        "{e}"
-    );
+    match &e {
+        harness::Error::ModelMismatch { node, mission } => {
+            assert!(
+                node.contains("id 0x2202") && mission.contains("id 0x2203"),
+                "{e}"
+            )
+        }
+        other => panic!("expected a model mismatch, got {other}"),
+    }
+    assert!(e.to_string().contains("ModelMismatch"), "{e}");
 }

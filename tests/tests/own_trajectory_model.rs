@@ -251,12 +251,18 @@ fn a_model_with_a_non_unit_input_gain_is_refused() {
         }
     }
     let err = CollisionProblem::with_model(Doubled, theta_box(), &scenario()).unwrap_err();
-    assert!(err.contains("unit input gain"), "{err}");
+    assert!(
+        matches!(&err, host_planner::Error::UnsupportedModel(why) if why.contains("unit input gain")),
+        "{err}"
+    );
     // Constant uncertainty needs the model's bound over the speed box, which it lacks.
     let mut sc = scenario();
     sc.uncertainty = host_planner::scenario::UncertaintyKind::Constant;
     let err = CollisionProblem::with_model(FreeFlyer, theta_box(), &sc).unwrap_err();
-    assert!(err.contains("speed box"), "{err}");
+    assert!(
+        matches!(&err, host_planner::Error::UnsupportedModel(why) if why.contains("speed box")),
+        "{err}"
+    );
 }
 
 /// ADTMPC for the user model, host in the loop (thesis Algorithm 3 with Problem 9): the
@@ -321,7 +327,7 @@ fn the_user_model_flies_adtmpc_minimum_time_host_in_the_loop() {
     let s = fly_mission(
         &mut mission,
         NodeSite::InProcess,
-        || Node::new(config().map_err(|e| e.to_string())?, FreeFlyer).map_err(|e| e.to_string()),
+        || Ok(Node::new(config()?, FreeFlyer)?),
         &FreeFlyerPlant { theta: TRUTH },
         (sc.disturbance_bound, sc.t_final + 5.0, noise),
         &TRUTH,

@@ -13,14 +13,20 @@ fn a_qemu_that_cannot_start_is_a_clear_error() {
     let Err(err) = QemuLink::start(missing, &[], Duration::from_secs(10)) else {
         panic!("no image, no link")
     };
-    assert!(err.contains("no firmware image"), "{err}");
+    assert!(
+        matches!(&err, harness::Error::Firmware(why) if why.contains("no firmware image")),
+        "{err}"
+    );
     // An image QEMU cannot boot (not an ELF): QEMU exits before connecting.
     let junk = std::env::temp_dir().join("dtmpc-not-an-image.elf");
     std::fs::write(&junk, b"not an image").unwrap();
     let Err(err) = QemuLink::start(&junk, &[], Duration::from_secs(10)) else {
         panic!("QEMU cannot boot it")
     };
-    assert!(err.contains("exited") || err.contains("connect"), "{err}");
+    assert!(
+        matches!(&err, harness::Error::Firmware(why) if why.contains("exited") || why.contains("connect")),
+        "{err}"
+    );
 }
 
 #[test]
@@ -35,7 +41,10 @@ fn a_node_that_stops_answering_times_out_instead_of_hanging() {
     let err = q
         .exchange_raw(&[100, 0])
         .expect_err("the node cannot answer");
-    assert!(err.contains("did not answer"), "{err}");
+    assert!(
+        matches!(&err, harness::Error::Link(why) if why.contains("did not answer")),
+        "{err}"
+    );
     assert!(start.elapsed() < Duration::from_secs(10));
 }
 
@@ -47,7 +56,8 @@ fn a_qemu_that_dies_is_reported() {
     q.kill();
     let err = q.exchange(&[], &[]).expect_err("dead QEMU");
     assert!(
-        err.contains("died") || err.contains("cannot write") || err.contains("did not answer"),
+        matches!(&err, harness::Error::Link(why)
+            if why.contains("died") || why.contains("cannot write") || why.contains("did not answer")),
         "{err}"
     );
 }

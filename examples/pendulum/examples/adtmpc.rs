@@ -7,7 +7,7 @@ use harness::hil::missions::{HilOptions, NodeSite};
 use harness::hil::Clock;
 use pendulum::host::{fly, mission};
 
-fn main() -> Result<(), String> {
+fn main() -> Result<(), harness::Error> {
     let opts = HilOptions {
         noise_over_d: 0.1,
         seed: 5,

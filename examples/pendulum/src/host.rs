@@ -101,14 +101,14 @@ pub fn fly(
     site: NodeSite<'_>,
     opts: &HilOptions,
     log: impl FnMut(&str),
-) -> Result<HilSummary, String> {
+) -> Result<HilSummary, harness::Error> {
     let noise = opts.noise_over_d * DISTURBANCE_BOUND;
     fly_mission(
         mission,
         site,
         || {
-            let cfg = crate::node_config::<f32>(noise).map_err(|e| e.to_string())?;
-            firmware_core::node::Node::new(cfg, Pendulum).map_err(|e| e.to_string())
+            let cfg = crate::node_config::<f32>(noise)?;
+            Ok(firmware_core::node::Node::new(cfg, Pendulum)?)
         },
         &PendulumPlant { a: TRUTH },
         (DISTURBANCE_BOUND, spec().t_final + 5.0, noise),

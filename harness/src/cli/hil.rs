@@ -112,7 +112,7 @@ fn fly_on(
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
-) -> Result<HilSummary, String> {
+) -> Result<HilSummary, crate::Error> {
     scenario_hil(sc, opts, site, log).map(|r| r.summary)
 }
 
@@ -121,7 +121,7 @@ fn fly_qemu(
     sc: &Scenario,
     opts: &HilOptions,
     log: impl FnMut(&str),
-) -> Result<(HilSummary, serde_json::Value), String> {
+) -> Result<(HilSummary, serde_json::Value), crate::Error> {
     let (bin, d) = match &sc.problem {
         Problem::Collision(c) => ("node_drag3d", c.disturbance_bound),
         Problem::WingRock(w) => ("node_wing_rock", w.disturbance_bound),

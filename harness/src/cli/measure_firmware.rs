@@ -82,7 +82,7 @@ const IMAGES: [(&str, &str, u64, u64, u64); 2] = [
 
 /// Runs the measurements, printing them as they come: whether every target is met, and the
 /// JSON with `json`.
-fn measure(json: bool) -> Result<(bool, Option<String>), String> {
+fn measure(json: bool) -> Result<(bool, Option<String>), crate::Error> {
     use crate::link::qemu::{build_image, run_measurement};
     let timeout = std::time::Duration::from_secs(120);
     let elf = build_image("measure", 0.0)?;

@@ -1,7 +1,7 @@
 //! `harness merge SHARD…`: combines the shard files of one scenario Monte Carlo campaign.
 
 use super::montecarlo::{print_campaign, summary_without_runs, write_campaign};
-use super::{Outcome, Report, Unusable};
+use super::{Outcome, Report};
 use crate::experiments::PlanCampaign;
 use std::path::PathBuf;
 
@@ -32,7 +32,7 @@ pub fn run(args: &Args) -> Outcome<MergeReport> {
             .map_err(|e| format!("{}: not a campaign shard: {e}", f.display()))?;
         parts.push(part);
     }
-    let merged = PlanCampaign::merge(parts).map_err(Unusable)?;
+    let merged = PlanCampaign::merge(parts)?;
     write_campaign(&merged, &args.out)?;
     Ok(MergeReport { merged })
 }

@@ -44,6 +44,12 @@ impl From<String> for Unusable {
     }
 }
 
+impl From<crate::Error> for Unusable {
+    fn from(e: crate::Error) -> Self {
+        Self(e.to_string())
+    }
+}
+
 impl From<&str> for Unusable {
     fn from(s: &str) -> Self {
         Self(s.into())

@@ -4,7 +4,9 @@
 //! ([`crate::experiments`]), sharded and merged by `harness merge`.
 
 use super::{load_scenario, Outcome, Report, Unusable};
-use crate::experiments::montecarlo::{campaign, CampaignSummary, FloatKind, ModelKind};
+use crate::experiments::montecarlo::{
+    campaign, shipped_model, CampaignSummary, FloatKind, ModelKind,
+};
 use crate::experiments::{collision_campaign, wing_rock_campaign, PlanCampaign, Shard};
 use host_planner::scenario::Problem;
 use std::path::{Path, PathBuf};
@@ -16,8 +18,8 @@ pub struct Args {
     /// A scenario file: fly its certified plan (random true parameters, disturbances,
     /// initial errors). Without it, `--model` flies random built-in scenarios.
     pub scenario: Option<PathBuf>,
-    /// Model to fly (random built-in scenarios).
-    #[arg(long, value_enum, required_unless_present = "scenario")]
+    /// Model to fly (random built-in scenarios): `drag3d` or `wing-rock`.
+    #[arg(long, value_parser = shipped_model, required_unless_present = "scenario")]
     pub model: Option<ModelKind>,
     /// Only the runs of shard I of K (`i mod K = I`), e.g. `--shard 0/4`; combine with
     /// `harness merge` (scenario campaigns).
@@ -78,7 +80,7 @@ pub fn run(args: &Args) -> Outcome<CampaignReport> {
     let model = args.model.unwrap_or(ModelKind::Drag3d);
     Ok(CampaignReport::BuiltIn(campaign(
         model, args.float, runs, args.seed, &progress,
-    )))
+    )?))
 }
 
 fn scenario_campaign(path: &Path, args: &Args) -> Outcome<CampaignReport> {
@@ -112,7 +114,7 @@ pub fn write_campaign(c: &PlanCampaign, json_path: &Path) -> Outcome<()> {
     let text = serde_json::to_string(c).map_err(|e| e.to_string())?;
     super::write_file(json_path, &text)?;
     crate::report::csvlog::write_rows(&json_path.with_extension("csv"), &c.per_run)
-        .map_err(Unusable)
+        .map_err(Unusable::from)
 }
 
 /// A campaign's summary lines.

@@ -21,6 +21,7 @@ use crate::experiments::reproduce::{bandwidth_panels, bounds_panels, mission_top
 use crate::hil::missions::{fixed_plan_hil, scenario_hil, HilOptions, MissionRun, NodeSite};
 use crate::hil::HilSummary;
 use crate::report::plots::{save, Chart, Line, Panel, PALETTE};
+use crate::Error;
 use host_planner::planning::{plan_scenario, Planned};
 use host_planner::scenario::{Flight, Scenario};
 use host_planner::scp::ScpSettings;
@@ -103,8 +104,8 @@ pub fn run_scenario(
     flight: &Flight,
     out: &Path,
     say: &mut dyn FnMut(&str),
-) -> Result<RunReport, String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+) -> Result<RunReport, Error> {
+    std::fs::create_dir_all(out).map_err(|e| Error::file(out, e))?;
     let mut files = Vec::new();
     let opts = HilOptions {
         noise_over_d: flight.noise_over_d,
@@ -132,13 +133,13 @@ pub fn run_scenario(
                 let first = run
                     .plans
                     .first()
-                    .ok_or("the node never took a plan")?
+                    .ok_or(Error::Invalid("the node never took a plan".into()))?
                     .plan
                     .clone();
                 (Planned::of(first), Some(run))
             }
             // No certified first plan: plan alone for the status and the binding constraint.
-            Err(e) if e.starts_with("no certified first plan") => {
+            Err(Error::NoCertifiedPlan { .. }) => {
                 (plan_scenario(sc, &ScpSettings::default(), |_| {})?, None)
             }
             Err(e) => return Err(e),
@@ -152,9 +153,9 @@ pub fn run_scenario(
                 host_planner::scenario::Problem::Collision(crate::hil::missions::with_f32_box(c));
         }
         let planned = plan_scenario(&flown, &ScpSettings::default(), |l| say(&format!("  {l}")))?;
-        let c = flown
-            .collision()
-            .ok_or("a flight of a fixed plan needs a collision problem")?;
+        let c = flown.collision().ok_or(Error::Invalid(
+            "a flight of a fixed plan needs a collision problem".into(),
+        ))?;
         if planned.certified() {
             say(&format!(
                 "  certified plan, {:.2} s, {} SCP iterations; flying it host in the loop (N = {} D, seed {})",
@@ -177,7 +178,7 @@ pub fn run_scenario(
         }
     };
     let plan_csv = out.join("plan.csv");
-    crate::report::csvlog::write_plan(&plan_csv, &planned.plan).map_err(|e| e.to_string())?;
+    crate::report::csvlog::write_plan(&plan_csv, &planned.plan)?;
     files.push(plan_csv);
     let plan_summary = planned.summary(sc);
     let Some(run) = run else {
@@ -193,7 +194,7 @@ pub fn run_scenario(
         let summary = json!({"scenario": sc.name, "plan": plan_summary, "flown": false,
             "flight_conditions": flight});
         let p = out.join("summary.json");
-        std::fs::write(&p, summary.to_string()).map_err(|e| format!("{}: {e}", p.display()))?;
+        std::fs::write(&p, summary.to_string()).map_err(|e| Error::file(&p, e))?;
         files.push(p);
         return Ok(RunReport {
             summary,
@@ -312,6 +313,6 @@ pub fn run_scenario(
         "files": files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
     });
     std::fs::write(&summary_path, summary.to_string())
-        .map_err(|e| format!("{}: {e}", summary_path.display()))?;
+        .map_err(|e| Error::file(&summary_path, e))?;
     Ok(RunReport { summary, ok, files })
 }

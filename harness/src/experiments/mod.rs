@@ -12,6 +12,7 @@ use crate::sim::disturbance::{Disturbance, DisturbanceKind};
 use crate::sim::plant::Drag3dPlant;
 use crate::sim::scenarios::{drag_timing, run_rng};
 use crate::sim::sensor::{AccelSensor, NoiseMode};
+use crate::Error;
 use firmware_core::model::OutputState;
 use firmware_core::models::Drag3d;
 use host_planner::problems::collision::CollisionProblem;
@@ -116,7 +117,7 @@ fn fly(
     (noise, noise_seed): (f64, u64),
     cfg: &LoopConfig,
     log: &mut dyn FnMut(&LogRow<3, 1>),
-) -> Result<(f64, crate::sim::closed_loop::RunSummary), String> {
+) -> Result<(f64, crate::sim::closed_loop::RunSummary), Error> {
     // The plan's own uncertainty, gains, limits and tube.
     let problem = CollisionProblem::new(sc)?;
     let g = Vector3::from(sc.gravity);
@@ -146,28 +147,31 @@ fn fly(
         log(&row);
     });
     if summary.firmware_errors > 0 {
-        return Err(summary.first_error.unwrap_or_default());
+        return Err(Error::Controller(summary.first_error.unwrap_or_default()));
     }
     Ok((effort, summary))
 }
 
 /// The plan of a collision scenario (the minimum-time plan when the scenario asks for one)
 /// as a flyable reference and bandwidth profile.
-fn flyable(sc: &CollisionScenario) -> Result<Flyable, String> {
+fn flyable(sc: &CollisionScenario) -> Result<Flyable, Error> {
     let (plan, reference) = if sc.minimum_time.is_some() {
         let m = host_planner::problems::collision::minimum_time(sc, &ScpSettings::default())?;
-        let it = m.iterate.as_ref().ok_or("no iterate")?;
+        let it = m
+            .iterate
+            .as_ref()
+            .ok_or(Error::Invalid("no iterate".into()))?;
         let reference = m.problem.spline(it)?;
         (m.plan, reference)
     } else {
         let mut problem = CollisionProblem::new(sc)?;
         let (plan, iterate) = problem.solve(&ScpSettings::default());
-        let it = iterate.ok_or("no iterate")?;
+        let it = iterate.ok_or(Error::Invalid("no iterate".into()))?;
         let reference = problem.spline(&it)?;
         (plan, reference)
     };
     if !(plan.status.is_usable() && plan.certificate.certified) {
-        return Err(format!("no certified plan: {:?}", plan.status));
+        return Err(Error::no_certified_plan("plan", &plan.status));
     }
     let alpha_knots: Vec<Vector3<f64>> = (0..plan.t.len())
         .map(|k| Vector3::from_fn(|i, _| plan.outputs[i].alpha[k]))
@@ -191,7 +195,7 @@ struct Flyable {
 }
 
 /// Table 4.2 on a collision scenario (module docs).
-pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<EffortTable, String> {
+pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<EffortTable, Error> {
     let start = std::time::Instant::now();
     let Flyable {
         reference,
@@ -202,7 +206,7 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
     let mut cfg = drag_timing(duration);
     cfg.smid_sample_every = 0;
     cfg.log_every = 1;
-    let per_run: Vec<Result<EffortRun, String>> = (0..runs)
+    let per_run: Vec<Result<EffortRun, Error>> = (0..runs)
         .into_par_iter()
         .map(|i| {
             let mut rng = run_rng(seed, i as u64);
@@ -367,7 +371,7 @@ fn fly_campaign_run(
         f64,
         crate::sim::closed_loop::RunSummary,
     ),
-    String,
+    Error,
 > {
     let (drag, kind, d, e0, edot0) = campaign_draw(sc, seed, i);
     let (effort, r) = fly(
@@ -408,7 +412,7 @@ pub fn tube_traces(
     runs: usize,
     seed: u64,
     every: usize,
-) -> Result<Vec<TubeTrace>, String> {
+) -> Result<Vec<TubeTrace>, Error> {
     let plan = flyable(sc)?;
     let cfg = campaign_timing(plan.duration, every);
     (0..runs)
@@ -444,20 +448,24 @@ pub struct Shard {
 }
 
 impl std::str::FromStr for Shard {
-    type Err = String;
+    type Err = Error;
     /// `I/K` with `I < K`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let (i, k) = s.split_once('/').ok_or("a shard is I/K, e.g. 0/4")?;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        let (i, k) = s
+            .split_once('/')
+            .ok_or(Error::Invalid("a shard is I/K, e.g. 0/4".into()))?;
         let (index, count): (usize, usize) = (
             i.trim()
                 .parse()
-                .map_err(|_| format!("bad shard index {i:?}"))?,
+                .map_err(|_| Error::Invalid(format!("bad shard index {i:?}")))?,
             k.trim()
                 .parse()
-                .map_err(|_| format!("bad shard count {k:?}"))?,
+                .map_err(|_| Error::Invalid(format!("bad shard count {k:?}")))?,
         );
         if count == 0 || index >= count {
-            return Err(format!("shard {index}/{count}: need 0 ≤ I < K"));
+            return Err(Error::Invalid(format!(
+                "shard {index}/{count}: need 0 ≤ I < K"
+            )));
         }
         Ok(Self { index, count })
     }
@@ -528,15 +536,15 @@ impl PlanCampaign {
             .count();
     }
     /// Combines shards of one campaign: same scenario, seed and size, no run twice.
-    pub fn merge(parts: Vec<PlanCampaign>) -> Result<PlanCampaign, String> {
+    pub fn merge(parts: Vec<PlanCampaign>) -> Result<PlanCampaign, Error> {
         let mut it = parts.into_iter();
-        let mut out = it.next().ok_or("nothing to merge")?;
+        let mut out = it.next().ok_or(Error::Invalid("nothing to merge".into()))?;
         for p in it {
             if p.scenario != out.scenario || p.seed != out.seed || p.runs != out.runs {
-                return Err(format!(
+                return Err(Error::Invalid(format!(
                     "shards of different campaigns: {}/{}/{} and {}/{}/{}",
                     out.scenario, out.seed, out.runs, p.scenario, p.seed, p.runs
-                ));
+                )));
             }
             out.shards.extend(p.shards);
             out.per_run.extend(p.per_run);
@@ -544,7 +552,7 @@ impl PlanCampaign {
         }
         out.summarise();
         if out.per_run.windows(2).any(|w| w[0].run == w[1].run) {
-            return Err("a run appears in two shards".into());
+            return Err(Error::Invalid("a run appears in two shards".into()));
         }
         Ok(out)
     }
@@ -566,7 +574,7 @@ pub fn collision_campaign(
     seed: u64,
     shard: Shard,
     progress: &(dyn Fn() + Sync),
-) -> Result<PlanCampaign, String> {
+) -> Result<PlanCampaign, Error> {
     let start = std::time::Instant::now();
     let plan = flyable(sc)?;
     let cfg = campaign_timing(plan.duration, 1);
@@ -592,12 +600,12 @@ fn sharded(
     seed: u64,
     shard: Shard,
     start: std::time::Instant,
-    fly_run: impl Fn(usize) -> Result<PlanRun, String> + Sync,
-) -> Result<PlanCampaign, String> {
+    fly_run: impl Fn(usize) -> Result<PlanRun, Error> + Sync,
+) -> Result<PlanCampaign, Error> {
     let mine: Vec<usize> = (0..runs)
         .filter(|i| i % shard.count == shard.index)
         .collect();
-    let per_run: Vec<Result<PlanRun, String>> = mine.into_par_iter().map(&fly_run).collect();
+    let per_run: Vec<Result<PlanRun, Error>> = mine.into_par_iter().map(&fly_run).collect();
     let mut c = PlanCampaign {
         scenario: name.to_string(),
         seed,
@@ -625,12 +633,12 @@ pub fn wing_rock_campaign(
     seed: u64,
     shard: Shard,
     progress: &(dyn Fn() + Sync),
-) -> Result<PlanCampaign, String> {
+) -> Result<PlanCampaign, Error> {
     let start = std::time::Instant::now();
     let problem = host_planner::problems::wing_rock::WingRockProblem::new(sc)?;
     let plan = problem.solve(&ScpSettings::default());
     if !(plan.status.is_usable() && plan.certificate.certified) {
-        return Err(format!("no certified plan: {:?}", plan.status));
+        return Err(Error::no_certified_plan("plan", &plan.status));
     }
     sharded(name, runs, seed, shard, start, |i| {
         let mut rng = run_rng(seed, i as u64);
@@ -660,7 +668,7 @@ pub fn wing_rock_campaign(
         cfg.smid_sample_every = 0;
         let r = run::<f32, 1, 4, _, _>(scenario, &cfg, |_| {});
         if r.firmware_errors > 0 {
-            return Err(r.first_error.unwrap_or_default());
+            return Err(Error::Controller(r.first_error.unwrap_or_default()));
         }
         progress();
         Ok(PlanRun {
@@ -779,7 +787,7 @@ pub struct Identification {
 /// (100 Hz samples, 25 Hz updates, box fed to the controller), true `C_d = 0.15`, a 0.5 Hz
 /// sinusoidal disturbance reaching `±D` on every axis (phases from `seed`), accelerometer
 /// noise uniform in `±N` for `N = 0, D/2, D, 2D, 5D`; firmware in `f32`.
-pub fn identification(sc: &CollisionScenario, seed: u64) -> Result<Vec<Identification>, String> {
+pub fn identification(sc: &CollisionScenario, seed: u64) -> Result<Vec<Identification>, Error> {
     let Flyable {
         reference,
         alpha,

@@ -7,14 +7,38 @@ use firmware_core::Real;
 use rayon::prelude::*;
 use serde::Serialize;
 
-/// Which model a campaign flies.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum ModelKind {
-    /// Wing rock (thesis 4.5).
-    WingRock,
-    /// Drag double integrator (thesis 4.1).
-    Drag3d,
+use crate::Error;
+
+/// The model a campaign flies: the protocol's own [`ModelKind`], one enum for the whole
+/// project. A campaign draws random scenarios of a shipped model (`Drag3d`, `WingRock`);
+/// `User` has none ([`campaign`] refuses it). In files it is named as on the command line
+/// ([`model_name`]).
+pub use firmware_core::protocol::ModelKind;
+
+/// The name of a shipped model in campaign files and on the command line (`"drag3d"`,
+/// `"wing-rock"`; `"user"` for a model of the user's own).
+pub fn model_name(model: ModelKind) -> &'static str {
+    match model {
+        ModelKind::Drag3d => "drag3d",
+        ModelKind::WingRock => "wing-rock",
+        ModelKind::User => "user",
+    }
+}
+
+/// The shipped model named `name` ([`model_name`]'s inverse; the command line's parser).
+pub fn shipped_model(name: &str) -> Result<ModelKind, Error> {
+    [ModelKind::Drag3d, ModelKind::WingRock]
+        .into_iter()
+        .find(|m| model_name(*m) == name)
+        .ok_or_else(|| {
+            Error::Invalid(format!(
+                "no random scenarios of model {name:?}: the shipped models are drag3d, wing-rock"
+            ))
+        })
+}
+
+fn serialize_model<S: serde::Serializer>(model: &ModelKind, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(model_name(*model))
 }
 
 /// Firmware float type.
@@ -31,6 +55,7 @@ pub enum FloatKind {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CampaignSummary {
     /// Model.
+    #[serde(serialize_with = "serialize_model")]
     pub model: ModelKind,
     /// Float type of the firmware.
     pub float: FloatKind,
@@ -72,7 +97,8 @@ pub struct CampaignSummary {
 
 fn run_one<T: Real>(model: ModelKind, seed: u64, i: u64) -> (RunSummary, RandomTraits) {
     match model {
-        ModelKind::WingRock => {
+        // `campaign` refuses `User` before any run; a wing-rock run stands in, never reached.
+        ModelKind::WingRock | ModelKind::User => {
             let (sc, mut cfg, traits) = random_wing_rock::<T>(seed, i);
             cfg.log_every = 0;
             (run::<T, 1, 4, _, _>(sc, &cfg, |_| {}), traits)
@@ -86,13 +112,15 @@ fn run_one<T: Real>(model: ModelKind, seed: u64, i: u64) -> (RunSummary, RandomT
 }
 
 /// Runs `runs` random scenarios of `model` from `seed`; `progress` is called after each run.
+/// A user's model has no random scenarios: `Err` for [`ModelKind::User`].
 pub fn campaign(
     model: ModelKind,
     float: FloatKind,
     runs: usize,
     seed: u64,
     progress: &(dyn Fn() + Sync),
-) -> CampaignSummary {
+) -> Result<CampaignSummary, Error> {
+    shipped_model(model_name(model))?;
     let start = std::time::Instant::now();
     let results: Vec<(RunSummary, RandomTraits)> = (0..runs as u64)
         .into_par_iter()
@@ -145,5 +173,5 @@ pub fn campaign(
         s.fine_points += r.fine_points;
     }
     s.wall_seconds = start.elapsed().as_secs_f64();
-    s
+    Ok(s)
 }

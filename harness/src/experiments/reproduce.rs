@@ -11,6 +11,7 @@ use crate::hil::missions::{scenario_hil, HilOptions, MissionRun, NodeSite};
 use crate::hil::HilSummary;
 use crate::report::csvlog::write_table;
 use crate::report::plots::{save, Band, Chart, Colouring, Line, Panel, TopPanel, TopView, PALETTE};
+use crate::Error;
 use host_planner::plan::Plan;
 use host_planner::problems::wing_rock::WingRockProblem;
 use host_planner::scenario::Scenario;
@@ -69,17 +70,17 @@ impl Context {
         }
     }
 
-    fn scenario(&self, file: &str) -> Result<Scenario, String> {
-        Scenario::load(&self.scenarios.join(file)).map_err(|e| e.to_string())
+    fn scenario(&self, file: &str) -> Result<Scenario, Error> {
+        Ok(Scenario::load(&self.scenarios.join(file))?)
     }
 
-    fn collision(&self, file: &str) -> Result<host_planner::scenario::CollisionScenario, String> {
+    fn collision(&self, file: &str) -> Result<host_planner::scenario::CollisionScenario, Error> {
         self.scenario(file)?
             .into_collision()
-            .ok_or_else(|| format!("{file} has no [collision]"))
+            .ok_or_else(|| Error::Invalid(format!("{file} has no [collision]")))
     }
 
-    fn hil(&self, file: &str, noise_over_d: f64) -> Result<MissionRun, String> {
+    fn hil(&self, file: &str, noise_over_d: f64) -> Result<MissionRun, Error> {
         let opts = HilOptions {
             noise_over_d,
             seed: HIL_SEED,
@@ -91,45 +92,53 @@ impl Context {
     }
 
     /// ADTMPC collision, host in the loop, `N = 0` (Figs. 6-1, 6-2).
-    fn collision_quiet(&mut self) -> Result<&MissionRun, String> {
+    fn collision_quiet(&mut self) -> Result<&MissionRun, Error> {
         if self.collision_quiet.is_none() {
             self.collision_quiet = Some(self.hil("adtmpc-min-time.toml", 0.0)?);
         }
-        self.collision_quiet.as_ref().ok_or_else(String::new)
+        self.collision_quiet
+            .as_ref()
+            .ok_or(Error::Invalid("a run that was just made is missing".into()))
     }
 
     /// ADTMPC collision, host in the loop, `N = D` (Fig. 6-8, as in the thesis).
-    fn collision_noisy(&mut self) -> Result<&MissionRun, String> {
+    fn collision_noisy(&mut self) -> Result<&MissionRun, Error> {
         if self.collision_noisy.is_none() {
             self.collision_noisy = Some(self.hil("adtmpc-min-time.toml", 1.0)?);
         }
-        self.collision_noisy.as_ref().ok_or_else(String::new)
+        self.collision_noisy
+            .as_ref()
+            .ok_or(Error::Invalid("a run that was just made is missing".into()))
     }
 
     /// ADTMPC wing rock, host in the loop, `N = 0` (Figs. 6-9 to 6-11, Table 6.4).
-    fn wing_rock(&mut self) -> Result<&MissionRun, String> {
+    fn wing_rock(&mut self) -> Result<&MissionRun, Error> {
         if self.wing_rock.is_none() {
             self.wing_rock = Some(self.hil("wing-rock-dtmpc.toml", 0.0)?);
         }
-        self.wing_rock.as_ref().ok_or_else(String::new)
+        self.wing_rock
+            .as_ref()
+            .ok_or(Error::Invalid("a run that was just made is missing".into()))
     }
 
     /// The initial ADTMPC plan tracked at each noise level (Figs. 6-3 to 6-7, Table 6.2).
-    fn identification(&mut self) -> Result<&[Identification], String> {
+    fn identification(&mut self) -> Result<&[Identification], Error> {
         if self.identification.is_none() {
             let sc = self.collision("adtmpc-min-time.toml")?;
             self.identification = Some(identification(&sc, HIL_SEED)?);
         }
-        self.identification.as_deref().ok_or_else(String::new)
+        self.identification
+            .as_deref()
+            .ok_or(Error::Invalid("a run that was just made is missing".into()))
     }
 
     fn path(&self, name: &str) -> PathBuf {
         self.out.join(name)
     }
 
-    fn write_json(&self, id: &str, v: &Value) -> Result<PathBuf, String> {
+    fn write_json(&self, id: &str, v: &Value) -> Result<PathBuf, Error> {
         let p = self.path(&format!("{id}.json"));
-        std::fs::write(&p, v.to_string()).map_err(|e| format!("{}: {e}", p.display()))?;
+        std::fs::write(&p, v.to_string()).map_err(|e| Error::file(&p, e))?;
         Ok(p)
     }
 }
@@ -149,7 +158,7 @@ fn thin<T: Clone>(v: &[T], step: usize) -> Vec<T> {
 }
 
 /// How an item is made: from the context, its id and the sink of human-readable lines.
-type Make = fn(&mut Context, &str, &mut dyn FnMut(&str)) -> Result<Outcome, String>;
+type Make = fn(&mut Context, &str, &mut dyn FnMut(&str)) -> Result<Outcome, Error>;
 
 /// Every item, in thesis order, with how it is made: the one registry of ids.
 const ITEMS: [(&str, Make); 20] = [
@@ -214,18 +223,14 @@ pub fn ids() -> impl Iterator<Item = &'static str> {
 
 /// Regenerates item `id` (one of [`ids`]) into `ctx.out`; `say` gets the human-readable
 /// lines.
-pub fn reproduce(
-    ctx: &mut Context,
-    id: &str,
-    say: &mut dyn FnMut(&str),
-) -> Result<Outcome, String> {
+pub fn reproduce(ctx: &mut Context, id: &str, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let Some((_, make)) = ITEMS.iter().find(|(i, _)| *i == id) else {
-        return Err(format!(
+        return Err(Error::Invalid(format!(
             "unknown id {id:?}; known: {} (or all)",
             ids().collect::<Vec<_>>().join(", ")
-        ));
+        )));
     };
-    std::fs::create_dir_all(&ctx.out).map_err(|e| format!("{}: {e}", ctx.out.display()))?;
+    std::fs::create_dir_all(&ctx.out).map_err(|e| Error::file(&ctx.out, e))?;
     let mut o = make(ctx, id, say)?;
     o.files.push(ctx.write_json(id, &o.summary)?);
     say(&format!(
@@ -247,21 +252,23 @@ fn collision_plan_figure(
     colouring: Colouring,
     title: &str,
     say: &mut dyn FnMut(&str),
-) -> Result<Outcome, String> {
+) -> Result<Outcome, Error> {
     let sc = ctx.scenario(file)?;
-    let c = sc.collision().ok_or("no [collision]")?;
+    let c = sc
+        .collision()
+        .ok_or(Error::Invalid("no [collision]".into()))?;
     let planned = host_planner::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {})?;
     if !planned.certified() {
-        return Err(format!(
-            "{file}: no certified plan: {:?}",
-            planned.plan.status
+        return Err(Error::no_certified_plan(
+            &format!("plan of {file}"),
+            &planned.plan.status,
         ));
     }
     let plan = &planned.plan;
     let mut files =
         crate::report::plots::plan_top_view(plan, &c.obstacles, colouring, title, &ctx.path(id))?;
     let csv = ctx.path(&format!("{id}.csv"));
-    crate::report::csvlog::write_plan(&csv, plan).map_err(|e| e.to_string())?;
+    crate::report::csvlog::write_plan(&csv, plan)?;
     files.push(csv);
     let px = planned.proximity;
     say(&format!(
@@ -317,7 +324,7 @@ fn collision_plan_figure(
 }
 
 /// Fig. 4-2: closed-loop runs of the Fig. 4-1 plan inside the time-varying tube.
-fn fig_4_2(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+fn fig_4_2(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let sc = ctx.collision("collision-dtmpc.toml")?;
     let n = ctx.runs.clamp(1, 50);
     let traces = tube_traces(&sc, n, ctx.seed, 5)?;
@@ -393,9 +400,11 @@ fn fig_4_2(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
 }
 
 /// Fig. 4-3: receding horizon with obstacles revealed on the way.
-fn fig_4_3(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+fn fig_4_3(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let sc = ctx.scenario("collision-receding.toml")?;
-    let c = sc.collision().ok_or("no [collision]")?;
+    let c = sc
+        .collision()
+        .ok_or(Error::Invalid("no [collision]".into()))?;
     let planned = host_planner::planning::plan_scenario(&sc, &ScpSettings::default(), |_| {})?;
     let letters = ["a", "b", "c", "d", "e", "f"];
     let panels: Vec<TopPanel> = planned
@@ -425,7 +434,7 @@ fn fig_4_3(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
     };
     let mut files = save(&view, &ctx.path("fig-4-3"))?;
     let csv = ctx.path("fig-4-3.csv");
-    crate::report::csvlog::write_plan(&csv, &planned.plan).map_err(|e| e.to_string())?;
+    crate::report::csvlog::write_plan(&csv, &planned.plan)?;
     files.push(csv);
     let certified = planned.certified();
     say(&format!(
@@ -447,7 +456,7 @@ fn fig_4_3(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
 }
 
 /// Table 4.2: closed-loop effort, optimised bandwidth versus static `α_max`.
-fn table_4_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+fn table_4_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let c = ctx.collision("collision-dtmpc.toml")?;
     let t = table_4_2(&c, ctx.runs, ctx.seed)?;
     say(&format!("Table 4.2: closed-loop effort ∫‖u + g‖² dt, {} paired runs (seed {}), white-noise disturbance, f32 firmware", t.runs, t.seed));
@@ -466,7 +475,7 @@ fn table_4_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcom
     say(&format!("  reduction {:.1} % (thesis {:.1} %); optimised lower in {} of {} runs; runs with a tube violation: {}; {:.1} s", t.reduction_percent, t.thesis_reduction_percent, t.runs_optimised_lower, t.runs, t.runs_with_violations, t.wall_seconds));
     let csv = ctx.path("table-4.2.csv");
     crate::report::csvlog::write_rows(&csv, &t.per_run)?;
-    let mut v = serde_json::to_value(&t).map_err(|e| e.to_string())?;
+    let mut v = serde_json::to_value(&t).map_err(|e| Error::Invalid(e.to_string()))?;
     if let Some(o) = v.as_object_mut() {
         o.remove("per_run");
     }
@@ -478,15 +487,17 @@ fn table_4_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcom
 }
 
 /// The wing-rock DTMPC plan (Problem 7) and its problem.
-fn wing_rock_plan(ctx: &Context) -> Result<(WingRockProblem, Plan), String> {
+fn wing_rock_plan(ctx: &Context) -> Result<(WingRockProblem, Plan), Error> {
     let w = ctx
         .scenario("wing-rock-dtmpc.toml")?
         .into_wing_rock()
-        .ok_or("wing-rock-dtmpc.toml has no [wing_rock]")?;
+        .ok_or(Error::Invalid(
+            "wing-rock-dtmpc.toml has no [wing_rock]".into(),
+        ))?;
     let problem = WingRockProblem::new(&w)?;
     let plan = problem.solve(&ScpSettings::default());
     if !usable(&plan) {
-        return Err(format!("wing rock: no certified plan: {:?}", plan.status));
+        return Err(Error::no_certified_plan("wing-rock plan", &plan.status));
     }
     Ok((problem, plan))
 }
@@ -538,7 +549,7 @@ pub fn bandwidth_panels(plans: &[(&str, &Plan)], marks: &[(f64, &str)]) -> Vec<P
 }
 
 /// Fig. 4-7: the wing-rock roll reference coloured by the optimised bandwidth.
-fn fig_4_7(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+fn fig_4_7(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let (_, plan) = wing_rock_plan(ctx)?;
     let chart = Chart {
         title: "Fig. 4-7: wing-rock DTMPC, bandwidth along the roll reference".into(),
@@ -546,7 +557,7 @@ fn fig_4_7(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
     };
     let mut files = save(&chart, &ctx.path("fig-4-7"))?;
     let csv = ctx.path("fig-4-7.csv");
-    crate::report::csvlog::write_plan(&csv, &plan).map_err(|e| e.to_string())?;
+    crate::report::csvlog::write_plan(&csv, &plan)?;
     files.push(csv);
     // Bandwidth at large roll angles versus near zero (the figure's claim).
     let o = &plan.outputs[0];
@@ -576,7 +587,7 @@ fn fig_4_7(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
 }
 
 /// Fig. 4-8: `Φ` and `Ω` for `α_lo`, `α_hi` and the optimum, against `Ω_max`.
-fn fig_4_8(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+fn fig_4_8(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let (problem, plan) = wing_rock_plan(ctx)?;
     let w = problem.spec().clone();
     let n = problem.grid().len();
@@ -594,7 +605,7 @@ fn fig_4_8(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Stri
     for (n, (name, tube)) in tubes.iter().enumerate() {
         let tube = tube
             .as_ref()
-            .ok_or_else(|| format!("{name}: propagation failed"))?;
+            .ok_or_else(|| Error::Invalid(format!("{name}: propagation failed")))?;
         let colour = [PALETTE[3], PALETTE[1], PALETTE[0]][n];
         phi.lines.push(Line::new(
             name,
@@ -674,7 +685,7 @@ fn disturbance_figure(
     unit: &str,
     title: &str,
     say: &mut dyn FnMut(&str),
-) -> Result<Outcome, String> {
+) -> Result<Outcome, Error> {
     let tr = thin(&run.trace, 10);
     let t: Vec<f64> = tr.iter().map(|r| r.t).collect();
     let mut p = Panel::new("disturbance d(t) per output", "t (s)", unit);
@@ -727,7 +738,7 @@ fn adaptive_collision_figure(
     run: &MissionRun,
     noise: &str,
     say: &mut dyn FnMut(&str),
-) -> Result<Outcome, String> {
+) -> Result<Outcome, Error> {
     let obstacles = ctx.collision("adtmpc-min-time.toml")?.obstacles;
     let n = run.plans.len();
     let s = &run.summary;
@@ -864,13 +875,16 @@ fn identification_figure(
     ctx: &mut Context,
     id: &str,
     say: &mut dyn FnMut(&str),
-) -> Result<Outcome, String> {
+) -> Result<Outcome, Error> {
     let level = ["fig-6-3", "fig-6-4", "fig-6-5", "fig-6-6", "fig-6-7"]
         .iter()
         .position(|x| *x == id)
-        .ok_or("not an identification figure")?;
+        .ok_or(Error::Invalid("not an identification figure".into()))?;
     let runs = ctx.identification()?;
-    let r = runs.get(level).ok_or("missing noise level")?.clone();
+    let r = runs
+        .get(level)
+        .ok_or(Error::Invalid("missing noise level".into()))?
+        .clone();
     let nd = noise_label(r.row.noise_over_d);
 
     let mut panels = Vec::new();
@@ -956,14 +970,14 @@ fn identification_figure(
         r.row.sound
     ));
     Ok(Outcome {
-        summary: serde_json::to_value(r.row).map_err(|e| e.to_string())?,
+        summary: serde_json::to_value(r.row).map_err(|e| Error::Invalid(e.to_string()))?,
         ok: r.row.sound,
         files,
     })
 }
 
 /// Table 6.2: the `C_d` box per noise level (the initial plan tracked).
-fn table_6_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+fn table_6_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let rows: Vec<NoiseRow> = ctx.identification()?.iter().map(|r| r.row).collect();
     say("Table 6.2: C_d identification, initial ADTMPC plan tracked, true C_d = 0.15");
     say(NoiseRow::HEADER);
@@ -973,7 +987,7 @@ fn table_6_2_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcom
     let csv = ctx.path("table-6.2.csv");
     crate::report::csvlog::write_rows(&csv, &rows)?;
     Ok(Outcome {
-        summary: serde_json::to_value(&rows).map_err(|e| e.to_string())?,
+        summary: serde_json::to_value(&rows).map_err(|e| Error::Invalid(e.to_string()))?,
         ok: rows.iter().all(|r| r.sound),
         files: vec![csv],
     })
@@ -1062,7 +1076,7 @@ pub fn bounds_panels(run: &MissionRun, names: &[&str], thesis: Option<&[f64]>) -
 }
 
 /// Fig. 6-10: the wing-rock coefficients' bounds over time against the truth.
-fn fig_6_10(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+fn fig_6_10(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let run = ctx.wing_rock()?.clone();
     let s = &run.summary;
     let hist = bounds_over_time(&run);
@@ -1124,11 +1138,15 @@ fn mean_from(t: &[f64], v: &[f64], from: f64) -> f64 {
 
 /// Fig. 6-11: the DTMPC bandwidth and the ADTMPC re-optimised one, and the factor between
 /// them after the switch.
-fn fig_6_11(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+fn fig_6_11(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let run = ctx.wing_rock()?.clone();
     let (first, last) = match (run.plans.first(), run.plans.last()) {
         (Some(f), Some(l)) if run.plans.len() > 1 => (f, l),
-        _ => return Err("the wing-rock run was never re-planned".into()),
+        _ => {
+            return Err(Error::Invalid(
+                "the wing-rock run was never re-planned".into(),
+            ))
+        }
     };
     let switch = last.from;
     let marks = [(switch, "last switch")];
@@ -1191,7 +1209,7 @@ fn fig_6_11(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Str
 }
 
 /// Table 6.4: wing-rock width reductions.
-fn table_6_4_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+fn table_6_4_item(ctx: &mut Context, say: &mut dyn FnMut(&str)) -> Result<Outcome, Error> {
     let s = ctx.wing_rock()?.summary.clone();
     #[derive(serde::Serialize)]
     struct Row {

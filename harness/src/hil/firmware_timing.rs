@@ -12,6 +12,7 @@
 use crate::hil::missions::{scenario_hil, HilOptions, NodeSite};
 use crate::link::qemu::{build_image, QemuLink};
 use crate::link::ExchangeTiming;
+use crate::Error;
 use serde::Serialize;
 use std::path::Path;
 use std::time::Duration;
@@ -119,8 +120,8 @@ pub fn summarise(scenario: &str, timings: &[ExchangeTiming]) -> SessionTiming {
 /// Flies `scenario`'s mission with the node image `bin` under QEMU with instruction counting
 /// (noise 0, seed 3, a clean link: the conditions of the processor-in-the-loop rows in README)
 /// and returns the node's timing of it.
-pub fn mission_session(bin: &str, scenario: &Path) -> Result<SessionTiming, String> {
-    let sc = host_planner::scenario::Scenario::load(scenario).map_err(|e| e.to_string())?;
+pub fn mission_session(bin: &str, scenario: &Path) -> Result<SessionTiming, Error> {
+    let sc = host_planner::scenario::Scenario::load(scenario)?;
     let elf = build_image(bin, 0.0)?;
     let mut q = QemuLink::start(&elf, &["-icount", "shift=0"], Duration::from_secs(30))?;
     let opts = HilOptions {

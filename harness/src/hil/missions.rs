@@ -3,6 +3,7 @@
 //! ADTMPC wing rock (Problem 10: the bandwidth re-optimised with the identified box).
 
 use crate::hil::{HostPlan, Mission, ReplanJob};
+use crate::Error;
 use firmware_core::model::Model;
 use firmware_core::model::ParamBox;
 use firmware_core::models::Drag3d;
@@ -108,9 +109,12 @@ pub struct FixedPlanMission {
 impl FixedPlanMission {
     /// A mission flying `plan` (planned with the scenario's box) among the scenario's
     /// obstacles. The plan's knots must be uniform (every planner here makes them so).
-    pub fn new(sc: &CollisionScenario, plan: Plan) -> Result<Self, String> {
+    pub fn new(sc: &CollisionScenario, plan: Plan) -> Result<Self, Error> {
         if !usable(&plan) {
-            return Err(format!("the plan is not certified: {:?}", plan.status));
+            return Err(Error::Invalid(format!(
+                "the plan is not certified: {:?}",
+                plan.status
+            )));
         }
         let dt = plan.t.get(1).zip(plan.t.first()).map(|(b, a)| b - a);
         if plan
@@ -118,9 +122,9 @@ impl FixedPlanMission {
             .windows(2)
             .any(|w| dt.is_none_or(|d| ((w[1] - w[0]) - d).abs() > 1e-9 * d.max(1.0)))
         {
-            return Err(
+            return Err(Error::Invalid(
                 "the plan's knots are not uniform; the node's segments need one step".into(),
-            );
+            ));
         }
         Ok(Self {
             plan,
@@ -136,10 +140,10 @@ impl Mission<3> for FixedPlanMission {
     fn kind(&self) -> ModelKind {
         ModelKind::Drag3d
     }
-    fn first_plan(&mut self) -> Result<HostPlan<3>, String> {
+    fn first_plan(&mut self) -> Result<HostPlan<3>, Error> {
         Ok(host_plan(&self.plan, 0, 0.0, &self.theta.0, &self.theta.1))
     }
-    fn replan_job(&self, _: f64, _: &[f32], _: &[f32]) -> Result<Option<ReplanJob<3, ()>>, String> {
+    fn replan_job(&self, _: f64, _: &[f32], _: &[f32]) -> Result<Option<ReplanJob<3, ()>>, Error> {
         Ok(None)
     }
     fn adopt(&mut self, (): ()) {}
@@ -215,13 +219,12 @@ pub struct CollisionMission<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize
 
 impl CollisionMission {
     /// A mission for a minimum-time collision scenario of the drag model.
-    pub fn new(sc: &CollisionScenario, settings: ScpSettings) -> Result<Self, String> {
+    pub fn new(sc: &CollisionScenario, settings: ScpSettings) -> Result<Self, Error> {
         // `with_model` plans with the box the node holds (f32, rounded outward).
         let theta = ParamBox::new(
             nalgebra::Vector1::new(sc.cd_lo),
             nalgebra::Vector1::new(sc.cd_hi),
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         let gravity = SVector::from(sc.gravity);
         Self::with_model(
             (ModelKind::Drag3d, 0),
@@ -244,16 +247,17 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionMission<Mo, P> {
         theta: ParamBox<f64, P>,
         sc: &CollisionScenario,
         settings: ScpSettings,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, Error> {
         if sc.minimum_time.is_none() {
-            return Err("an ADTMPC collision mission needs [collision.minimum_time]".into());
+            return Err(Error::Invalid(
+                "an ADTMPC collision mission needs [collision.minimum_time]".into(),
+            ));
         }
         let (lo, hi) = outward(theta.lo().as_slice(), theta.hi().as_slice());
         let theta = ParamBox::new(
             SVector::from_fn(|j, _| f64::from(lo[j])),
             SVector::from_fn(|j, _| f64::from(hi[j])),
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         Ok(Self {
             kind,
             model_id,
@@ -286,12 +290,12 @@ impl<Mo: TrajectoryModel<P> + Send + 'static, const P: usize> Mission<3>
     fn model_id(&self) -> u16 {
         self.model_id
     }
-    fn first_plan(&mut self) -> Result<HostPlan<3>, String> {
+    fn first_plan(&mut self) -> Result<HostPlan<3>, Error> {
         let clock = std::time::Instant::now();
         let problem = CollisionProblem::with_model(self.model.clone(), self.theta, &self.sc)?;
         let m = minimum_time_of(problem, None, None, &self.settings)?;
         if !usable(&m.plan) {
-            return Err(format!("no certified first plan: {:?}", m.plan.status));
+            return Err(Error::no_certified_plan("first plan", &m.plan.status));
         }
         // Exact: the box was rounded to f32 outward when the mission was made.
         let lo: Vec<f32> = self.theta.lo().iter().map(|v| *v as f32).collect();
@@ -306,23 +310,22 @@ impl<Mo: TrajectoryModel<P> + Send + 'static, const P: usize> Mission<3>
         t_earliest: f64,
         theta_lo: &[f32],
         theta_hi: &[f32],
-    ) -> Result<Option<ReplanJob<3, Self::Candidate>>, String> {
+    ) -> Result<Option<ReplanJob<3, Self::Candidate>>, Error> {
         let Some((cur, offset)) = &self.current else {
             return Ok(None);
         };
         if theta_lo.len() != P || theta_hi.len() != P {
-            return Err(format!(
+            return Err(Error::Invalid(format!(
                 "the identified box has {} and {} entries, the model {P}",
                 theta_lo.len(),
                 theta_hi.len()
-            ));
+            )));
         }
         let (lo, hi) = (theta_lo.to_vec(), theta_hi.to_vec());
         let theta = ParamBox::new(
             SVector::from_fn(|j, _| f64::from(lo[j])),
             SVector::from_fn(|j, _| f64::from(hi[j])),
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         let Some(k) = cur.plan.t.iter().position(|t| offset + t >= t_earliest) else {
             return Ok(None);
         };
@@ -395,7 +398,7 @@ pub type WingRockMission = BandwidthMission<WingRock, MinJerkSteps<1>, 4>;
 
 impl WingRockMission {
     /// A mission for a wing-rock scenario.
-    pub fn new(sc: &WingRockScenario, settings: ScpSettings) -> Result<Self, String> {
+    pub fn new(sc: &WingRockScenario, settings: ScpSettings) -> Result<Self, Error> {
         let problem = WingRockProblem::new(sc)?;
         Ok(Self::with_model(
             (ModelKind::WingRock, 0),
@@ -475,12 +478,12 @@ where
     fn model_id(&self) -> u16 {
         self.model_id
     }
-    fn first_plan(&mut self) -> Result<HostPlan<M>, String> {
+    fn first_plan(&mut self) -> Result<HostPlan<M>, Error> {
         let problem =
             BandwidthProblem::with_model(self.model.clone(), &self.spec, self.reference.clone())?;
         let plan = problem.solve(&self.settings);
         if !usable(&plan) {
-            return Err(format!("no certified first plan: {:?}", plan.status));
+            return Err(Error::no_certified_plan("first plan", &plan.status));
         }
         // The node's prior is the f32 box rounded outward; plan with that box.
         let (lo, hi) = outward(&self.spec.theta_lo, &self.spec.theta_hi);
@@ -493,7 +496,7 @@ where
         t_earliest: f64,
         theta_lo: &[f32],
         theta_hi: &[f32],
-    ) -> Result<Option<ReplanJob<M, Self::Candidate>>, String> {
+    ) -> Result<Option<ReplanJob<M, Self::Candidate>>, Error> {
         let Some(cur) = &self.current else {
             return Ok(None);
         };
@@ -618,22 +621,20 @@ fn f32v<const N: usize>(v: [f64; N]) -> SVector<f32, N> {
 pub fn collision_node_config(
     sc: &CollisionScenario,
     noise: f64,
-) -> Result<firmware_core::node::NodeConfig<f32, 3, 1>, String> {
+) -> Result<firmware_core::node::NodeConfig<f32, 3, 1>, Error> {
     use firmware_core::boundary_layer::SlidingGains;
     use firmware_core::model::Uncertainty;
     use firmware_core::tube::BandwidthLimits;
-    let e = |e: firmware_core::InputError| e.to_string();
-    let theta = firmware_core::presets::outward_box([sc.cd_lo], [sc.cd_hi]).map_err(e)?;
+    let theta = firmware_core::presets::outward_box([sc.cd_lo], [sc.cd_hi])?;
     Ok(firmware_core::node::NodeConfig {
-        gains: SlidingGains::new(f32v([sc.lambda; 3]), f32v([sc.eta; 3])).map_err(e)?,
-        prior: Uncertainty::new(theta, f32v([sc.disturbance_bound; 3])).map_err(e)?,
+        gains: SlidingGains::new(f32v([sc.lambda; 3]), f32v([sc.eta; 3]))?,
+        prior: Uncertainty::new(theta, f32v([sc.disturbance_bound; 3]))?,
         limits: BandwidthLimits::new(
             sc.alpha_lo as f32,
             sc.alpha_hi as f32,
             sc.alpha_rate_max as f32,
-        )
-        .map_err(e)?,
-        ..firmware_core::presets::drag3d_adtmpc(noise).map_err(e)?
+        )?,
+        ..firmware_core::presets::drag3d_adtmpc(noise)?
     })
 }
 
@@ -643,22 +644,20 @@ pub fn collision_node_config(
 pub fn wing_rock_node_config(
     sc: &WingRockScenario,
     noise: f64,
-) -> Result<firmware_core::node::NodeConfig<f32, 1, 4>, String> {
+) -> Result<firmware_core::node::NodeConfig<f32, 1, 4>, Error> {
     use firmware_core::boundary_layer::SlidingGains;
     use firmware_core::model::Uncertainty;
     use firmware_core::tube::BandwidthLimits;
-    let e = |e: firmware_core::InputError| e.to_string();
-    let theta = firmware_core::presets::outward_box(sc.theta_lo, sc.theta_hi).map_err(e)?;
+    let theta = firmware_core::presets::outward_box(sc.theta_lo, sc.theta_hi)?;
     Ok(firmware_core::node::NodeConfig {
-        gains: SlidingGains::new(f32v([sc.lambda]), f32v([sc.eta])).map_err(e)?,
-        prior: Uncertainty::new(theta, f32v([sc.disturbance_bound])).map_err(e)?,
+        gains: SlidingGains::new(f32v([sc.lambda]), f32v([sc.eta]))?,
+        prior: Uncertainty::new(theta, f32v([sc.disturbance_bound]))?,
         limits: BandwidthLimits::new(
             sc.alpha_lo as f32,
             sc.alpha_hi as f32,
             sc.alpha_rate_max as f32,
-        )
-        .map_err(e)?,
-        ..firmware_core::presets::wing_rock_adtmpc(noise).map_err(e)?
+        )?,
+        ..firmware_core::presets::wing_rock_adtmpc(noise)?
     })
 }
 
@@ -693,7 +692,7 @@ pub fn fly_mission<const M: usize, const P: usize, Mo: firmware_core::model::Mod
     site: NodeSite<'_>,
     node: impl FnOnce() -> Result<
         firmware_core::node::Node<f32, Mo, M, P, NODE_SMID_WINDOW, NODE_SEGMENTS>,
-        String,
+        Error,
     >,
     plant: &impl crate::sim::plant::Plant<M>,
     (disturbance_bound, horizon, noise): (f64, f64, f64),
@@ -701,7 +700,7 @@ pub fn fly_mission<const M: usize, const P: usize, Mo: firmware_core::model::Mod
     control_dt: f64,
     opts: &HilOptions,
     log: impl FnMut(&str),
-) -> Result<crate::hil::HilSummary, String> {
+) -> Result<crate::hil::HilSummary, Error> {
     use crate::sim::disturbance::{Disturbance, DisturbanceKind};
     use crate::sim::sensor::{AccelSensor, NoiseMode};
     let disturbance = Disturbance::new(
@@ -749,7 +748,7 @@ pub fn collision_hil(
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
-) -> Result<MissionRun, String> {
+) -> Result<MissionRun, Error> {
     let mut mission = CollisionMission::new(sc, ScpSettings::default())?;
     let summary = fly_collision(&mut mission, sc, truth, opts, site, log)?;
     Ok(MissionRun {
@@ -767,7 +766,7 @@ pub fn fixed_plan_hil(
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
-) -> Result<MissionRun, String> {
+) -> Result<MissionRun, Error> {
     let mut mission = FixedPlanMission::new(sc, plan)?;
     let summary = fly_collision(&mut mission, sc, truth, opts, site, log)?;
     Ok(MissionRun {
@@ -786,19 +785,20 @@ pub fn fly_collision(
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
-) -> Result<crate::hil::HilSummary, String> {
+) -> Result<crate::hil::HilSummary, Error> {
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = collision_node_config(sc, noise)?;
     let model = firmware_core::models::Drag3d::new(f32v(sc.gravity));
     if matches!(site, NodeSite::External(_)) {
-        let preset =
-            firmware_core::presets::drag3d_adtmpc::<f32>(noise).map_err(|e| e.to_string())?;
+        let preset = firmware_core::presets::drag3d_adtmpc::<f32>(noise)?;
         if cfg != preset || model != firmware_core::presets::drag3d_model() {
-            return Err("the firmware image runs firmware_core::presets::drag3d_adtmpc; this scenario's node settings differ".into());
+            return Err(Error::Invalid("the firmware image runs firmware_core::presets::drag3d_adtmpc; this scenario's node settings differ".into()));
         }
     }
     let &[drag] = truth else {
-        return Err(format!("the drag truth is [C_d], not {truth:?}"));
+        return Err(Error::Invalid(format!(
+            "the drag truth is [C_d], not {truth:?}"
+        )));
     };
     let plant = crate::sim::plant::Drag3dPlant {
         drag,
@@ -808,7 +808,7 @@ pub fn fly_collision(
     fly_mission(
         mission,
         site,
-        || CollisionNode::new(cfg, model).map_err(|e| e.to_string()),
+        || Ok(CollisionNode::new(cfg, model)?),
         &plant,
         (sc.disturbance_bound, sc.t_final + 5.0, noise),
         truth,
@@ -826,7 +826,7 @@ pub fn wing_rock_hil(
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
-) -> Result<MissionRun, String> {
+) -> Result<MissionRun, Error> {
     let mut mission = WingRockMission::new(sc, ScpSettings::default())?;
     let summary = fly_wing_rock(&mut mission, sc, truth, opts, site, log)?;
     Ok(MissionRun {
@@ -844,19 +844,20 @@ pub fn fly_wing_rock(
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
-) -> Result<crate::hil::HilSummary, String> {
+) -> Result<crate::hil::HilSummary, Error> {
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = wing_rock_node_config(sc, noise)?;
     if matches!(site, NodeSite::External(_)) {
-        let preset =
-            firmware_core::presets::wing_rock_adtmpc::<f32>(noise).map_err(|e| e.to_string())?;
+        let preset = firmware_core::presets::wing_rock_adtmpc::<f32>(noise)?;
         if cfg != preset {
-            return Err("the firmware image runs firmware_core::presets::wing_rock_adtmpc; this scenario's node settings differ".into());
+            return Err(Error::Invalid("the firmware image runs firmware_core::presets::wing_rock_adtmpc; this scenario's node settings differ".into()));
         }
     }
-    let coefficients: [f64; 4] = truth
-        .try_into()
-        .map_err(|_| format!("the wing-rock truth is [a1, a2, a3, a4], not {truth:?}"))?;
+    let coefficients: [f64; 4] = truth.try_into().map_err(|_| {
+        Error::Invalid(format!(
+            "the wing-rock truth is [a1, a2, a3, a4], not {truth:?}"
+        ))
+    })?;
     let plant = crate::sim::plant::WingRockPlant {
         coefficients,
         input_gain: 1.0,
@@ -864,7 +865,7 @@ pub fn fly_wing_rock(
     fly_mission(
         mission,
         site,
-        || WingRockNode::new(cfg, firmware_core::models::WingRock).map_err(|e| e.to_string()),
+        || Ok(WingRockNode::new(cfg, firmware_core::models::WingRock)?),
         &plant,
         (sc.disturbance_bound, sc.t_final + 5.0, noise),
         truth,
@@ -881,7 +882,7 @@ pub fn scenario_hil(
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
-) -> Result<MissionRun, String> {
+) -> Result<MissionRun, Error> {
     let truth = sc.truth()?;
     match &sc.problem {
         host_planner::scenario::Problem::Collision(c) => collision_hil(c, truth, opts, site, log),

@@ -25,6 +25,7 @@ use crate::link::{Direction, FaultConfig, FaultStats, FaultyLink, NodeLink};
 use crate::sim::disturbance::Disturbance;
 use crate::sim::plant::{hold_period, Plant};
 use crate::sim::sensor::AccelSensor;
+use crate::Error;
 use firmware_core::model::OutputState;
 use firmware_core::protocol::{
     encode_frame, values, FaultCode, Frame, FrameReceiver, Hello, Knot, Measurement, Message,
@@ -124,7 +125,7 @@ pub fn round_up(x: f64) -> f32 {
 
 /// A re-plan as computed: the plan to stream and the mission's own record of it
 /// (`Ok(None)`: no certified plan, keep flying the current one).
-pub type Replan<const M: usize, C> = Result<Option<(HostPlan<M>, C)>, String>;
+pub type Replan<const M: usize, C> = Result<Option<(HostPlan<M>, C)>, Error>;
 
 /// A re-plan that can run away from the loop, on the planner's own thread
 /// ([`Clock::Wall`]); it owns everything it needs.
@@ -146,7 +147,7 @@ pub trait Mission<const M: usize> {
         0
     }
     /// The first plan, with the prior box.
-    fn first_plan(&mut self) -> Result<HostPlan<M>, String>;
+    fn first_plan(&mut self) -> Result<HostPlan<M>, Error>;
     /// A re-plan with the identified box, starting at a knot no earlier than `t_earliest`,
     /// from the plan in flight (`Ok(None)`: nothing left to re-plan).
     fn replan_job(
@@ -154,7 +155,7 @@ pub trait Mission<const M: usize> {
         t_earliest: f64,
         theta_lo: &[f32],
         theta_hi: &[f32],
-    ) -> Result<Option<ReplanJob<M, Self::Candidate>>, String>;
+    ) -> Result<Option<ReplanJob<M, Self::Candidate>>, Error>;
     /// A finished job's plan becomes the candidate until [`Mission::confirm`] or
     /// [`Mission::reject`].
     fn adopt(&mut self, candidate: Self::Candidate);
@@ -642,7 +643,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
 
     /// An error when the node has refused this host's Hello: it runs another model (kind,
     /// id or dimensions), so nothing it does would be about this mission.
-    fn check_model(&self) -> Result<(), String> {
+    fn check_model(&self) -> Result<(), Error> {
         if !self.mismatch {
             return Ok(());
         }
@@ -657,14 +658,15 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
             _ => String::new(),
         };
         let node = self.node_hello.as_ref().map_or("?".into(), show);
-        Err(format!(
-            "the node runs another model: it announced {node}, this mission {mine} (Nack ModelMismatch)"
-        ))
+        Err(Error::ModelMismatch {
+            node,
+            mission: mine,
+        })
     }
 
     /// Re-plans on new bounds when no candidate and no job is in flight; takes back a
     /// finished job.
-    fn maybe_replan(&mut self, t: f64, log: &mut impl FnMut(&str)) -> Result<(), String> {
+    fn maybe_replan(&mut self, t: f64, log: &mut impl FnMut(&str)) -> Result<(), Error> {
         // A candidate the node never took (its Nack lost): give up a second after its start.
         if let (Some(c), Some(tel)) = (&self.candidate, &self.last_telemetry) {
             if c.id != 0 && t > c.plan.t0 + 1.0 && tel.plan != c.id {
@@ -678,7 +680,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                 let r = j
                     .handle
                     .join()
-                    .map_err(|_| "the planner thread panicked".to_string())?;
+                    .map_err(|_| Error::Invalid("the planner thread panicked".into()))?;
                 let asked = (j.bounds, j.replaced_end, j.requested_at);
                 self.take_replan(t, r, latency, asked, log)?;
             }
@@ -731,7 +733,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         latency: f64,
         ((lo, hi), replaced_end, requested_at): ((Vec<f32>, Vec<f32>), f64, f64),
         log: &mut impl FnMut(&str),
-    ) -> Result<(), String> {
+    ) -> Result<(), Error> {
         self.planning += latency;
         self.summary.replan_latency_ms.push(latency * 1e3);
         self.latency_estimate = self.latency_estimate.max(latency);
@@ -800,12 +802,12 @@ pub fn run<const M: usize>(
     true_theta: &[f64],
     cfg: &HilConfig,
     mut log: impl FnMut(&str),
-) -> Result<HilSummary, String> {
+) -> Result<HilSummary, Error> {
     if let Clock::Wall { speed } = cfg.clock {
         if !(speed.is_finite() && speed > 0.0) {
-            return Err(format!(
+            return Err(Error::Invalid(format!(
                 "the wall-clock speed must be a positive number, not {speed}"
-            ));
+            )));
         }
     }
     let mut link = FaultyLink::new(link, cfg.faults);
@@ -889,9 +891,9 @@ pub fn run<const M: usize>(
     while !on_node(&r) {
         ticks += 1;
         if ticks > PREFLIGHT_TICKS {
-            return Err(format!(
+            return Err(Error::Invalid(format!(
                 "the node did not take the first plan in {PREFLIGHT_TICKS} exchanges"
-            ));
+            )));
         }
         let down = r.pump_down(host_t, 0);
         let replies = link.exchange(&down, &[])?;

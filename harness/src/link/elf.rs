@@ -2,6 +2,7 @@
 //! table, `.text`, `.rodata`, the `.data` initialisers) and static RAM (`.data`, `.bss`,
 //! `.uninit`), and the symbols of the panic machinery that survived linking.
 
+use crate::Error;
 use object::{Object, ObjectSection, ObjectSymbol, SectionKind};
 use serde::Serialize;
 use std::path::Path;
@@ -26,9 +27,9 @@ pub struct Footprint {
 }
 
 /// Reads an ELF's footprint. RAM starts at `0x2000_0000` on the mps2-an386.
-pub fn footprint(path: &Path) -> Result<Footprint, String> {
-    let data = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let file = object::File::parse(&*data).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn footprint(path: &Path) -> Result<Footprint, Error> {
+    let data = std::fs::read(path).map_err(|e| Error::file(path, e))?;
+    let file = object::File::parse(&*data).map_err(|e| Error::file(path, e))?;
     let mut f = Footprint::default();
     for s in file.sections() {
         let name = s.name().unwrap_or("?").to_string();

@@ -14,6 +14,7 @@
 //! The sensor/actuator bus is not faulted: on hardware it is on-board wiring, and the tube
 //! guarantee assumes a command every control period.
 
+use crate::Error;
 use firmware_core::model::Model;
 use firmware_core::node::{Channel, Endpoint};
 use firmware_core::protocol::{decode_frame, encode_frame, Frame, MAX_FRAME};
@@ -61,7 +62,7 @@ pub struct Replies {
 pub trait NodeLink {
     /// Delivers `host` bytes, then `bus` bytes, to the node and returns what it answered
     /// once it has processed them all.
-    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String>;
+    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, Error>;
     /// Static memory of the node (bytes), when known.
     fn node_static_bytes(&self) -> Option<usize>;
 }
@@ -92,7 +93,7 @@ impl<
 {
     /// The host bytes, then the bus bytes, then the node's background work of the period
     /// ([`Endpoint::idle`]), exactly as the firmware image serves an exchange.
-    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String> {
+    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, Error> {
         let mut r = Replies::default();
         for (ch, bytes) in [(Channel::Host, host), (Channel::Bus, bus)] {
             let Replies {
@@ -239,7 +240,7 @@ impl FaultInjector {
 /// A link through a mutable reference is a link (so a [`FaultyLink`] can wrap a borrowed
 /// one).
 impl<L: NodeLink + ?Sized> NodeLink for &mut L {
-    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String> {
+    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, Error> {
         (**self).exchange(host, bus)
     }
     fn node_static_bytes(&self) -> Option<usize> {
@@ -311,7 +312,7 @@ impl<L: NodeLink> FaultyLink<L> {
 }
 
 impl<L: NodeLink> NodeLink for FaultyLink<L> {
-    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, String> {
+    fn exchange(&mut self, host: &[u8], bus: &[u8]) -> Result<Replies, Error> {
         self.record(Direction::Down, host);
         self.down.send_stream(host);
         let delivered = self.down.deliver();
@@ -334,7 +335,7 @@ mod tests {
     /// A node that answers every host-link frame with the same bytes.
     struct Echo;
     impl NodeLink for Echo {
-        fn exchange(&mut self, host: &[u8], _bus: &[u8]) -> Result<Replies, String> {
+        fn exchange(&mut self, host: &[u8], _bus: &[u8]) -> Result<Replies, Error> {
             Ok(Replies {
                 host: host.to_vec(),
                 ..Replies::default()

@@ -1,11 +1,19 @@
 //! CSV logging of a run: one row per logged control period.
 
 use crate::sim::closed_loop::LogRow;
+use crate::Error;
 use std::path::Path;
 
 /// Writes `rows` to `path` with header `t`, per output `y{i},ydot{i},yref{i},ydotref{i},u{i},s{i},Phi{i},Omega{i},alpha{i},d{i}`,
 /// then per parameter `theta_lo{j},theta_hi{j}`.
 pub fn write_log<const M: usize, const P: usize>(
+    path: &Path,
+    rows: &[LogRow<M, P>],
+) -> Result<(), Error> {
+    log_csv(path, rows).map_err(|e| Error::file(path, e))
+}
+
+fn log_csv<const M: usize, const P: usize>(
     path: &Path,
     rows: &[LogRow<M, P>],
 ) -> Result<(), csv::Error> {
@@ -52,7 +60,11 @@ pub fn write_log<const M: usize, const P: usize>(
 /// `y{i},ydot{i},yddot{i},u{i},alpha{i},Phi{i},Omega{i},Phimax{i},Omegamax{i}` — the last
 /// two the largest certified values from this grid point to the next (the certificate's
 /// interval maxima; on the last row, the last point's values).
-pub fn write_plan(path: &Path, plan: &host_planner::plan::Plan) -> Result<(), csv::Error> {
+pub fn write_plan(path: &Path, plan: &host_planner::plan::Plan) -> Result<(), Error> {
+    plan_csv(path, plan).map_err(|e| Error::file(path, e))
+}
+
+fn plan_csv(path: &Path, plan: &host_planner::plan::Plan) -> Result<(), csv::Error> {
     let mut w = csv::Writer::from_path(path)?;
     let mut header = vec!["t".to_string()];
     for i in 0..plan.outputs.len() {
@@ -90,23 +102,22 @@ pub fn write_table<H: AsRef<str>>(
     path: &Path,
     header: &[H],
     rows: &[Vec<f64>],
-) -> Result<(), String> {
-    let e = |e: csv::Error| format!("{}: {e}", path.display());
+) -> Result<(), Error> {
+    let e = |e: csv::Error| Error::file(path, e);
     let mut w = csv::Writer::from_path(path).map_err(e)?;
     w.write_record(header.iter().map(|h| h.as_ref()))
         .map_err(e)?;
     for r in rows {
         w.write_record(r.iter().map(|v| v.to_string())).map_err(e)?;
     }
-    w.flush().map_err(|e| format!("{}: {e}", path.display()))
+    w.flush().map_err(|e| Error::file(path, e))
 }
 
 /// Writes serialisable rows as CSV (a header from the field names, one line per row).
-pub fn write_rows<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<(), String> {
-    let mut w = csv::Writer::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn write_rows<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<(), Error> {
+    let mut w = csv::Writer::from_path(path).map_err(|e| Error::file(path, e))?;
     for r in rows {
-        w.serialize(r)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+        w.serialize(r).map_err(|e| Error::file(path, e))?;
     }
-    w.flush().map_err(|e| format!("{}: {e}", path.display()))
+    w.flush().map_err(|e| Error::file(path, e))
 }

@@ -11,6 +11,7 @@
 //! Text is drawn with DejaVu Sans, embedded in the binary (`harness/assets`, Bitstream Vera
 //! licence), so PNGs need no system fonts.
 
+use crate::Error;
 use host_planner::plan::Plan;
 use host_planner::scenario::Obstacle;
 use plotters::coord::Shift;
@@ -20,12 +21,12 @@ use std::path::{Path, PathBuf};
 
 const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
-fn register_font() -> Result<(), String> {
-    static REGISTERED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+fn register_font() -> Result<(), Error> {
+    static REGISTERED: std::sync::OnceLock<Result<(), Error>> = std::sync::OnceLock::new();
     REGISTERED
         .get_or_init(|| {
             plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
-                .map_err(|_| "the embedded font does not parse".to_string())
+                .map_err(|_| Error::Plot("the embedded font does not parse".into()))
         })
         .clone()
 }
@@ -35,33 +36,31 @@ pub trait Figure {
     /// Pixel size (width, height).
     fn size(&self) -> (u32, u32);
     /// Draws on `root` (already cleared to white).
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), Error>;
 }
 
-fn err(e: impl std::fmt::Display) -> String {
-    e.to_string()
+fn err(e: impl std::fmt::Display) -> Error {
+    Error::Plot(e.to_string())
 }
 
 /// Writes `stem.svg` and `stem.png`; returns both paths.
-pub fn save(figure: &impl Figure, stem: &Path) -> Result<Vec<PathBuf>, String> {
+pub fn save(figure: &impl Figure, stem: &Path) -> Result<Vec<PathBuf>, Error> {
     register_font()?;
     if let Some(dir) = stem.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
     }
     let (svg, png) = (stem.with_extension("svg"), stem.with_extension("png"));
     {
         let root = SVGBackend::new(&svg, figure.size()).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         figure.draw(&root)?;
-        root.present()
-            .map_err(|e| format!("{}: {e}", svg.display()))?;
+        root.present().map_err(|e| Error::file(&svg, e))?;
     }
     {
         let root = BitMapBackend::new(&png, figure.size()).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         figure.draw(&root)?;
-        root.present()
-            .map_err(|e| format!("{}: {e}", png.display()))?;
+        root.present().map_err(|e| Error::file(&png, e))?;
     }
     Ok(vec![svg, png])
 }
@@ -208,7 +207,7 @@ impl Figure for TopView {
             TOP_HEIGHT,
         )
     }
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), Error> {
         let (lo, hi) = range_of(self.panels.iter().flat_map(|p| p.value.iter().copied()));
         let title = format!(
             "{} — colour: {} {lo:.2} (blue) … {hi:.2} (red)",
@@ -401,7 +400,7 @@ impl Figure for Chart {
     fn size(&self) -> (u32, u32) {
         (900, 40 + 300 * self.panels.len().max(1) as u32)
     }
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), Error> {
         let root = root.titled(&self.title, ("sans-serif", 16)).map_err(err)?;
         let areas = root.split_evenly((self.panels.len().max(1), 1));
         for (panel, area) in self.panels.iter().zip(&areas) {
@@ -497,9 +496,9 @@ pub fn plan_top_view(
     colouring: Colouring,
     title: &str,
     stem: &Path,
-) -> Result<Vec<PathBuf>, String> {
+) -> Result<Vec<PathBuf>, Error> {
     if plan.outputs.len() < 2 {
-        return Err("a top view needs x and y".into());
+        return Err(Error::Plot("a top view needs x and y".into()));
     }
     let view = TopView {
         title: title.into(),

@@ -541,7 +541,7 @@ pub fn wing_rock_plan_flight(
     kind: DisturbanceKind,
     s0_frac: f64,
     seed: u64,
-) -> Result<(Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig), String> {
+) -> Result<(Scenario<1, 4, WingRock, WingRockPlant>, LoopConfig), crate::Error> {
     let sc = problem.spec();
     let alpha = plan.bandwidth_profile::<1>()?;
     let (unc, gains) = (sc.uncertainty()?, sc.gains()?);

@@ -39,10 +39,12 @@ use crate::plan::{
 use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::Trajectory;
+use crate::Error;
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{nominal_drift, Model, ParamBox, Uncertainty};
 use firmware_core::reference::ReferenceBounds;
 use firmware_core::tube::{forcing_bound, BandwidthLimits};
+use firmware_core::InputError;
 use nalgebra::SVector;
 
 /// The subproblem's index of `α_k,i` (`j = k·M + i`, the iterate's index). Its variables
@@ -106,31 +108,30 @@ pub struct BandwidthSpec<const P: usize, const M: usize = 1> {
 impl<const P: usize, const M: usize> BandwidthSpec<P, M> {
     /// The box and disturbance bound as the firmware's [`Uncertainty`] (for the closed
     /// loop and the node: the same values the plan used).
-    pub fn uncertainty(&self) -> Result<Uncertainty<f64, M, P>, String> {
-        let theta = ParamBox::new(SVector::from(self.theta_lo), SVector::from(self.theta_hi))
-            .map_err(|e| e.to_string())?;
-        Uncertainty::new(theta, SVector::from(self.disturbance_bound)).map_err(|e| e.to_string())
+    pub fn uncertainty(&self) -> Result<Uncertainty<f64, M, P>, InputError> {
+        let theta = ParamBox::new(SVector::from(self.theta_lo), SVector::from(self.theta_hi))?;
+        Uncertainty::new(theta, SVector::from(self.disturbance_bound))
     }
     /// `λ`, `η` as the firmware's [`SlidingGains`].
-    pub fn gains(&self) -> Result<SlidingGains<f64, M>, String> {
+    pub fn gains(&self) -> Result<SlidingGains<f64, M>, InputError> {
         SlidingGains::new(SVector::from(self.lambda), SVector::from(self.eta))
-            .map_err(|e| e.to_string())
     }
     /// The initial tube `(Φ0, Ω0)`.
     pub fn tube0(&self) -> (SVector<f64, M>, SVector<f64, M>) {
         (SVector::from(self.phi0), SVector::from(self.omega0))
     }
     /// The bandwidth limits `[α_lo, α_hi]`, `v_max` as the firmware's [`BandwidthLimits`].
-    pub fn limits(&self) -> Result<BandwidthLimits<f64>, String> {
+    pub fn limits(&self) -> Result<BandwidthLimits<f64>, InputError> {
         BandwidthLimits::new(self.alpha_lo, self.alpha_hi, self.alpha_rate_max)
-            .map_err(|e| e.to_string())
     }
 
     /// Checks every value is finite and in range (the scenario loader's rules for the
     /// wing-rock table); the error names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Error> {
         if M == 0 {
-            return Err("a bandwidth problem needs at least one output".into());
+            return Err(Error::InvalidInput(
+                "a bandwidth problem needs at least one output".into(),
+            ));
         }
         let per_output = |v: &[f64; M]| v.iter().fold(f64::INFINITY, |m, x| m.min(*x));
         let positive = [
@@ -146,7 +147,9 @@ impl<const P: usize, const M: usize> BandwidthSpec<P, M> {
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} must be a positive number, not {v}"));
+                return Err(Error::InvalidInput(format!(
+                    "{name} must be a positive number, not {v}"
+                )));
             }
         }
         let non_negative = [
@@ -156,7 +159,9 @@ impl<const P: usize, const M: usize> BandwidthSpec<P, M> {
         ];
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name} must be a non-negative number, not {v}"));
+                return Err(Error::InvalidInput(format!(
+                    "{name} must be a non-negative number, not {v}"
+                )));
             }
         }
         let finite = [
@@ -173,28 +178,36 @@ impl<const P: usize, const M: usize> BandwidthSpec<P, M> {
             .flat_map(|a| a.iter())
             .find(|v| !v.is_finite())
         {
-            return Err(format!("every per-output value must be finite, not {v}"));
+            return Err(Error::InvalidInput(format!(
+                "every per-output value must be finite, not {v}"
+            )));
         }
         if !(self.alpha_hi.is_finite() && self.alpha_hi >= self.alpha_lo) {
-            return Err(format!(
+            return Err(Error::InvalidInput(format!(
                 "alpha_hi ({}) must be at least alpha_lo ({})",
                 self.alpha_hi, self.alpha_lo
-            ));
+            )));
         }
         if let Some(a) = self
             .alpha0
             .iter()
             .find(|a| !(self.alpha_lo..=self.alpha_hi).contains(*a))
         {
-            return Err(format!("alpha0 ({a}) must lie in [alpha_lo, alpha_hi]"));
+            return Err(Error::InvalidInput(format!(
+                "alpha0 ({a}) must lie in [alpha_lo, alpha_hi]"
+            )));
         }
         if let Some(u) = self.u_max {
             if let Some(u) = u.iter().find(|u| !(u.is_finite() && **u > 0.0)) {
-                return Err(format!("u_max must be a positive number, not {u}"));
+                return Err(Error::InvalidInput(format!(
+                    "u_max must be a positive number, not {u}"
+                )));
             }
         }
         if self.certify_dt > self.dt || self.dt > self.t_final {
-            return Err("the steps must satisfy certify_dt <= dt <= t_final".into());
+            return Err(Error::InvalidInput(
+                "the steps must satisfy certify_dt <= dt <= t_final".into(),
+            ));
         }
         Ok(())
     }
@@ -223,7 +236,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
     /// (validated, [`BandwidthSpec::validate`]); the forcing bound `w̄` of every plan
     /// interval is computed here, from the model's magnitude bounds over the reference's
     /// box on the interval (SPEC §3).
-    pub fn with_model(model: Mo, spec: &BandwidthSpec<P, M>, reference: R) -> Result<Self, String> {
+    pub fn with_model(model: Mo, spec: &BandwidthSpec<P, M>, reference: R) -> Result<Self, Error> {
         spec.validate()?;
         let sc = spec;
         let (unc, gains) = (sc.uncertainty()?, sc.gains()?);
@@ -240,7 +253,6 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
                     p[1] - p[0],
                     &reference.jerk_bound(),
                 )
-                .map_err(|e| e.to_string())
             })
             .collect::<Result<Vec<_>, _>>()?;
         // The forcing bound of each interval over the reference's bounds there
@@ -266,7 +278,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
                 .command_bound_with(&problem.knot_bounds(0), &one, &[0.0; M], &one)
                 .is_none()
         {
-            return Err("u_max: the model gives no bound of |B̂(x)⁻¹| (Model::input_inverse_bound), which an actuator constraint needs".into());
+            return Err(Error::UnsupportedModel("u_max: the model gives no bound of |B̂(x)⁻¹| (Model::input_inverse_bound), which an actuator constraint needs".into()));
         }
         Ok(problem)
     }

@@ -46,10 +46,12 @@ use crate::scenario::{CollisionScenario, Obstacle, UncertaintyKind};
 use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{Linear, SolveFailure, SolverCache, Subproblem};
 use crate::trajectory::{CubicSpline, Trajectory};
+use crate::Error;
 use firmware_core::boundary_layer::SlidingGains;
 use firmware_core::model::{OutputState, ParamBox, Uncertainty};
 use firmware_core::models::Drag3d;
 use firmware_core::tube::BandwidthLimits;
+use firmware_core::InputError;
 use nalgebra::{Vector1, Vector3};
 
 type V3 = Vector3<f64>;
@@ -432,9 +434,8 @@ pub struct Proximity {
 impl CollisionProblem {
     /// Builds the problem of the drag model ([`Drag3d`] with the scenario's gravity and `C_d`
     /// box).
-    pub fn new(sc: &CollisionScenario) -> Result<Self, String> {
-        let theta = ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi))
-            .map_err(|e| e.to_string())?;
+    pub fn new(sc: &CollisionScenario) -> Result<Self, Error> {
+        let theta = ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi))?;
         Self::with_model(Drag3d::new(V3::from(sc.gravity)), theta, sc)
     }
 }
@@ -475,20 +476,20 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
         model: Mo,
         theta: ParamBox<f64, P>,
         sc: &CollisionScenario,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, Error> {
         let start = OutputState::new(V3::from(sc.r0), V3::from(sc.v0));
         if model.input_matrix(&start) != nalgebra::Matrix3::identity() {
-            return Err("the trajectory planner needs a unit input gain (B = I)".into());
+            return Err(Error::UnsupportedModel(
+                "the trajectory planner needs a unit input gain (B = I)".into(),
+            ));
         }
-        let unc =
-            Uncertainty::new(theta, V3::repeat(sc.disturbance_bound)).map_err(|e| e.to_string())?;
-        let gains = SlidingGains::new(V3::repeat(sc.lambda), V3::repeat(sc.eta))
-            .map_err(|e| e.to_string())?;
+        let unc = Uncertainty::new(theta, V3::repeat(sc.disturbance_bound))?;
+        let gains = SlidingGains::new(V3::repeat(sc.lambda), V3::repeat(sc.eta))?;
         let model_error_bound = match sc.uncertainty {
             UncertaintyKind::Constant => Some(
                 model
                     .model_error_over_speeds(&unc.theta, sc.speed_max)
-                    .ok_or("the model gives no model-error bound over the speed box (constant uncertainty)")?,
+                    .ok_or(Error::UnsupportedModel("the model gives no model-error bound over the speed box (constant uncertainty)".into()))?,
             ),
             UncertaintyKind::StateDependent => None,
         };
@@ -524,9 +525,9 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
 
     /// The bandwidth limits `[α_lo, α_hi]` and `v_max` the node enforces on a plan's `α`
     /// (the same with `alpha_fixed`: a constant `α` inside them).
-    pub fn limits(&self) -> Result<BandwidthLimits<f64>, String> {
+    pub fn limits(&self) -> Result<BandwidthLimits<f64>, InputError> {
         let sc = &self.sc;
-        BandwidthLimits::new(sc.alpha_lo, sc.alpha_hi, sc.alpha_rate_max).map_err(|e| e.to_string())
+        BandwidthLimits::new(sc.alpha_lo, sc.alpha_hi, sc.alpha_rate_max)
     }
 
     /// The tube at `t = 0`, `(Φ0, Ω0)`.
@@ -1440,7 +1441,7 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
     }
 
     /// The spline through an iterate's knots.
-    pub fn spline(&self, it: &Iterate) -> Result<CubicSpline<3>, String> {
+    pub fn spline(&self, it: &Iterate) -> Result<CubicSpline<3>, Error> {
         CubicSpline::new(it.times(), it.r.clone(), it.v.clone(), it.a.clone())
     }
 
@@ -1831,7 +1832,7 @@ pub struct MinimumTimePlan<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize 
 pub fn minimum_time(
     sc: &CollisionScenario,
     settings: &ScpSettings,
-) -> Result<MinimumTimePlan, String> {
+) -> Result<MinimumTimePlan, Error> {
     minimum_time_from(sc, None, None, settings)
 }
 
@@ -1844,7 +1845,7 @@ pub fn minimum_time_from(
     start: Option<(V3, V3)>,
     warm: Option<Iterate>,
     settings: &ScpSettings,
-) -> Result<MinimumTimePlan, String> {
+) -> Result<MinimumTimePlan, Error> {
     minimum_time_of(CollisionProblem::new(sc)?, start, warm, settings)
 }
 
@@ -1855,21 +1856,21 @@ pub fn minimum_time_of<Mo: TrajectoryModel<P>, const P: usize>(
     start: Option<(V3, V3)>,
     warm: Option<Iterate>,
     settings: &ScpSettings,
-) -> Result<MinimumTimePlan<Mo, P>, String> {
+) -> Result<MinimumTimePlan<Mo, P>, Error> {
     let sc = problem.scenario().clone();
     let mt = sc
         .minimum_time
-        .ok_or_else(|| "the scenario has no [collision.minimum_time] table".to_string())?;
+        .ok_or(Error::MissingTable("[collision.minimum_time]"))?;
     if let Some((alpha, accel)) = start {
         problem.continue_from(alpha, accel);
     }
     if let Some(w) = &warm {
         if w.r.len() != sc.intervals + 1 {
-            return Err(format!(
+            return Err(Error::InvalidInput(format!(
                 "the warm start has {} knots, the problem {}",
                 w.r.len(),
                 sc.intervals + 1
-            ));
+            )));
         }
     }
     problem.free_final_time(mt.t_min, sc.t_final, mt.tolerance);
@@ -1907,9 +1908,8 @@ pub fn adaptive_replan(
     cd_lo: f64,
     cd_hi: f64,
     settings: &ScpSettings,
-) -> Result<MinimumTimePlan, String> {
-    let theta =
-        ParamBox::new(Vector1::new(cd_lo), Vector1::new(cd_hi)).map_err(|e| e.to_string())?;
+) -> Result<MinimumTimePlan, Error> {
+    let theta = ParamBox::new(Vector1::new(cd_lo), Vector1::new(cd_hi))?;
     adaptive_replan_of(flown, k, theta, settings)
 }
 
@@ -1920,31 +1920,33 @@ pub fn adaptive_replan_of<Mo: TrajectoryModel<P>, const P: usize>(
     k: usize,
     theta: ParamBox<f64, P>,
     settings: &ScpSettings,
-) -> Result<MinimumTimePlan<Mo, P>, String> {
+) -> Result<MinimumTimePlan<Mo, P>, Error> {
     let it = flown
         .iterate
         .as_ref()
-        .ok_or_else(|| "the flown plan has no iterate".to_string())?;
+        .ok_or_else(|| Error::Replan("the flown plan has no iterate".into()))?;
     let p = &flown.plan;
     let n1 = p.t.len();
     if k + 2 >= n1 || it.r.len() != n1 {
-        return Err(format!(
+        return Err(Error::Replan(format!(
             "knot {k} leaves fewer than two intervals of {}",
             n1 - 1
-        ));
+        )));
     }
     if p.outputs
         .iter()
         .any(|o| o.phi.len() != n1 || o.omega.len() != n1)
     {
-        return Err("the flown plan has no certified tube to start from".into());
+        return Err(Error::Replan(
+            "the flown plan has no certified tube to start from".into(),
+        ));
     }
     if !theta.is_subset_of(&flown.problem.unc.theta) {
-        return Err(format!(
+        return Err(Error::Replan(format!(
             "identified box [{:?}, {:?}] is not inside the plan's",
             theta.lo().as_slice(),
             theta.hi().as_slice()
-        ));
+        )));
     }
     let base = flown.problem.scenario();
     let mut s = base.clone();
@@ -2000,9 +2002,8 @@ fn sensed(o: &Obstacle, r: &V3, range: f64) -> bool {
 pub fn receding_horizon(
     sc: &CollisionScenario,
     settings: &ScpSettings,
-) -> Result<Vec<Segment>, String> {
-    let theta =
-        ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi)).map_err(|e| e.to_string())?;
+) -> Result<Vec<Segment>, Error> {
+    let theta = ParamBox::new(Vector1::new(sc.cd_lo), Vector1::new(sc.cd_hi))?;
     receding_horizon_of(&Drag3d::new(V3::from(sc.gravity)), theta, sc, settings)
 }
 
@@ -2013,10 +2014,10 @@ pub fn receding_horizon_of<Mo: TrajectoryModel<P>, const P: usize>(
     theta: ParamBox<f64, P>,
     sc: &CollisionScenario,
     settings: &ScpSettings,
-) -> Result<Vec<Segment>, String> {
+) -> Result<Vec<Segment>, Error> {
     let range = sc
         .receding_horizon
-        .ok_or_else(|| "the scenario has no [collision.receding_horizon] table".to_string())?
+        .ok_or(Error::MissingTable("[collision.receding_horizon]"))?
         .sensing_range;
     let mut known: Vec<usize> = (0..sc.obstacles.len())
         .filter(|&j| sensed(&sc.obstacles[j], &V3::from(sc.r0), range))

@@ -4,6 +4,7 @@
 use super::bandwidth::{BandwidthProblem, BandwidthSpec};
 use crate::scenario::WingRockScenario;
 use crate::trajectory::{MinJerkMove, MinJerkSteps};
+use crate::Error;
 use firmware_core::models::WingRock;
 use nalgebra::Vector1;
 
@@ -38,7 +39,7 @@ impl From<&WingRockScenario> for BandwidthSpec<4> {
 impl WingRockProblem {
     /// Builds the problem from a validated scenario: its box and bounds, its roll moves as
     /// the reference.
-    pub fn new(sc: &WingRockScenario) -> Result<Self, String> {
+    pub fn new(sc: &WingRockScenario) -> Result<Self, Error> {
         let moves = sc
             .reference
             .iter()
