@@ -553,6 +553,26 @@ fn nonnegative(key: &str, v: f64) -> Result<(), (String, String)> {
     }
 }
 
+/// The tube parameters both problems share, validated once: `D ≥ 0`, `η > 0`, `λ > 0`
+/// (SPEC §2), and the bandwidth limits `0 < α_lo ≤ α_hi`, `v_max ≥ 0` (SPEC §3).
+fn tube_parameters(
+    (disturbance_bound, eta, lambda): (f64, f64, f64),
+    (alpha_lo, alpha_hi, alpha_rate_max): (f64, f64, f64),
+) -> Result<(), (String, String)> {
+    nonnegative("disturbance_bound", disturbance_bound)?;
+    positive("eta", eta)?;
+    positive("lambda", lambda)?;
+    positive("alpha_lo", alpha_lo)?;
+    positive("alpha_hi", alpha_hi)?;
+    if alpha_lo > alpha_hi {
+        return Err((
+            "alpha_lo".into(),
+            format!("alpha_lo = {alpha_lo} is above alpha_hi = {alpha_hi}"),
+        ));
+    }
+    nonnegative("alpha_rate_max", alpha_rate_max)
+}
+
 impl WingRockScenario {
     fn validate(&self) -> Result<(), (String, String)> {
         for j in 0..4 {
@@ -568,21 +588,10 @@ impl WingRockScenario {
                 ));
             }
         }
-        nonnegative("disturbance_bound", self.disturbance_bound)?;
-        positive("eta", self.eta)?;
-        positive("lambda", self.lambda)?;
-        positive("alpha_lo", self.alpha_lo)?;
-        positive("alpha_hi", self.alpha_hi)?;
-        if self.alpha_lo > self.alpha_hi {
-            return Err((
-                "alpha_lo".into(),
-                format!(
-                    "alpha_lo = {} is above alpha_hi = {}",
-                    self.alpha_lo, self.alpha_hi
-                ),
-            ));
-        }
-        nonnegative("alpha_rate_max", self.alpha_rate_max)?;
+        tube_parameters(
+            (self.disturbance_bound, self.eta, self.lambda),
+            (self.alpha_lo, self.alpha_hi, self.alpha_rate_max),
+        )?;
         finite("alpha0", self.alpha0)?;
         if self.alpha0 < self.alpha_lo || self.alpha0 > self.alpha_hi {
             return Err((
@@ -671,21 +680,10 @@ impl CollisionScenario {
                 format!("cd_lo = {} is above cd_hi = {}", self.cd_lo, self.cd_hi),
             ));
         }
-        nonnegative("disturbance_bound", self.disturbance_bound)?;
-        positive("eta", self.eta)?;
-        positive("lambda", self.lambda)?;
-        positive("alpha_lo", self.alpha_lo)?;
-        positive("alpha_hi", self.alpha_hi)?;
-        if self.alpha_lo > self.alpha_hi {
-            return Err((
-                "alpha_lo".into(),
-                format!(
-                    "alpha_lo = {} is above alpha_hi = {}",
-                    self.alpha_lo, self.alpha_hi
-                ),
-            ));
-        }
-        nonnegative("alpha_rate_max", self.alpha_rate_max)?;
+        tube_parameters(
+            (self.disturbance_bound, self.eta, self.lambda),
+            (self.alpha_lo, self.alpha_hi, self.alpha_rate_max),
+        )?;
         if let Some(a) = self.alpha_fixed {
             positive("alpha_fixed", a)?;
             if a < self.alpha_lo || a > self.alpha_hi {

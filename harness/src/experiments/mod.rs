@@ -223,30 +223,25 @@ pub fn table_4_2(sc: &CollisionScenario, runs: usize, seed: u64) -> Result<Effor
                     noise_seed,
                 )
             };
-            let none = (Vector3::zeros(), Vector3::zeros());
-            let (e_opt, r_opt) = fly(
-                sc,
-                &reference,
-                Box::new(optimised.clone()),
-                drag,
-                disturbance(),
-                none,
-                (0.0, 0),
-                &cfg,
-                &mut |_| {},
-            )?;
+            // The same flight (drag, disturbance, no initial error, no noise) with `alpha`.
+            let flight = |alpha: Box<dyn BandwidthProfile<3>>| {
+                let none = (Vector3::zeros(), Vector3::zeros());
+                let (d, cfg) = (disturbance(), &cfg);
+                fly(
+                    sc,
+                    &reference,
+                    alpha,
+                    drag,
+                    d,
+                    none,
+                    (0.0, 0),
+                    cfg,
+                    &mut |_| {},
+                )
+            };
+            let (e_opt, r_opt) = flight(Box::new(optimised.clone()))?;
             let fixed = AlphaProfile::constant(Vector3::repeat(sc.alpha_hi));
-            let (e_max, r_max) = fly(
-                sc,
-                &reference,
-                Box::new(fixed),
-                drag,
-                disturbance(),
-                none,
-                (0.0, 0),
-                &cfg,
-                &mut |_| {},
-            )?;
+            let (e_max, r_max) = flight(Box::new(fixed))?;
             Ok(EffortRun {
                 run: i,
                 drag,

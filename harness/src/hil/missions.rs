@@ -740,6 +740,56 @@ pub fn fly_mission<const M: usize, const P: usize, Mo: firmware_core::model::Mod
     )
 }
 
+/// A mission that records the plans the node flew (each mission here keeps them in order).
+trait RecordsFlights {
+    fn into_flown(self) -> Vec<FlownPlan>;
+}
+
+impl RecordsFlights for FixedPlanMission {
+    fn into_flown(self) -> Vec<FlownPlan> {
+        self.flown
+    }
+}
+
+impl<Mo: TrajectoryModel<P>, const P: usize> RecordsFlights for CollisionMission<Mo, P> {
+    fn into_flown(self) -> Vec<FlownPlan> {
+        self.flown
+    }
+}
+
+impl<Mo, R, const P: usize, const M: usize> RecordsFlights for BandwidthMission<Mo, R, P, M> {
+    fn into_flown(self) -> Vec<FlownPlan> {
+        self.flown
+    }
+}
+
+/// Flies `mission` with `fly` and keeps the plans it flew.
+fn run_mission<Mi: RecordsFlights>(
+    mut mission: Mi,
+    fly: impl FnOnce(&mut Mi) -> Result<crate::hil::HilSummary, Error>,
+) -> Result<MissionRun, Error> {
+    let summary = fly(&mut mission)?;
+    Ok(MissionRun {
+        summary,
+        plans: mission.into_flown(),
+    })
+}
+
+/// A node image runs a compiled-in preset: an external node (`site`) refuses a scenario
+/// whose node settings are not that preset's (`same`, asked only for an external node).
+fn require_preset(
+    site: &NodeSite<'_>,
+    same: impl FnOnce() -> Result<bool, Error>,
+    preset: &str,
+) -> Result<(), Error> {
+    if matches!(site, NodeSite::External(_)) && !same()? {
+        return Err(Error::Invalid(format!(
+            "the firmware image runs firmware_core::presets::{preset}; this scenario's node settings differ"
+        )));
+    }
+    Ok(())
+}
+
 /// Flies the ADTMPC collision mission: true `C_d` `truth` (the scenario's `[truth]`), a
 /// 0.5 Hz sinusoidal disturbance reaching `±D` on every axis, noise `N = noise_over_d · D`.
 pub fn collision_hil(
@@ -749,11 +799,8 @@ pub fn collision_hil(
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, Error> {
-    let mut mission = CollisionMission::new(sc, ScpSettings::default())?;
-    let summary = fly_collision(&mut mission, sc, truth, opts, site, log)?;
-    Ok(MissionRun {
-        summary,
-        plans: mission.flown,
+    run_mission(CollisionMission::new(sc, ScpSettings::default())?, |m| {
+        fly_collision(m, sc, truth, opts, site, log)
     })
 }
 
@@ -767,11 +814,8 @@ pub fn fixed_plan_hil(
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, Error> {
-    let mut mission = FixedPlanMission::new(sc, plan)?;
-    let summary = fly_collision(&mut mission, sc, truth, opts, site, log)?;
-    Ok(MissionRun {
-        summary,
-        plans: mission.flown,
+    run_mission(FixedPlanMission::new(sc, plan)?, |m| {
+        fly_collision(m, sc, truth, opts, site, log)
     })
 }
 
@@ -789,12 +833,14 @@ pub fn fly_collision(
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = collision_node_config(sc, noise)?;
     let model = firmware_core::models::Drag3d::new(f32v(sc.gravity));
-    if matches!(site, NodeSite::External(_)) {
-        let preset = firmware_core::presets::drag3d_adtmpc::<f32>(noise)?;
-        if cfg != preset || model != firmware_core::presets::drag3d_model() {
-            return Err(Error::Invalid("the firmware image runs firmware_core::presets::drag3d_adtmpc; this scenario's node settings differ".into()));
-        }
-    }
+    require_preset(
+        &site,
+        || {
+            Ok(cfg == firmware_core::presets::drag3d_adtmpc::<f32>(noise)?
+                && model == firmware_core::presets::drag3d_model())
+        },
+        "drag3d_adtmpc",
+    )?;
     let &[drag] = truth else {
         return Err(Error::Invalid(format!(
             "the drag truth is [C_d], not {truth:?}"
@@ -827,11 +873,8 @@ pub fn wing_rock_hil(
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, Error> {
-    let mut mission = WingRockMission::new(sc, ScpSettings::default())?;
-    let summary = fly_wing_rock(&mut mission, sc, truth, opts, site, log)?;
-    Ok(MissionRun {
-        summary,
-        plans: mission.flown,
+    run_mission(WingRockMission::new(sc, ScpSettings::default())?, |m| {
+        fly_wing_rock(m, sc, truth, opts, site, log)
     })
 }
 
@@ -847,12 +890,11 @@ pub fn fly_wing_rock(
 ) -> Result<crate::hil::HilSummary, Error> {
     let noise = opts.noise_over_d * sc.disturbance_bound;
     let cfg = wing_rock_node_config(sc, noise)?;
-    if matches!(site, NodeSite::External(_)) {
-        let preset = firmware_core::presets::wing_rock_adtmpc::<f32>(noise)?;
-        if cfg != preset {
-            return Err(Error::Invalid("the firmware image runs firmware_core::presets::wing_rock_adtmpc; this scenario's node settings differ".into()));
-        }
-    }
+    require_preset(
+        &site,
+        || Ok(cfg == firmware_core::presets::wing_rock_adtmpc::<f32>(noise)?),
+        "wing_rock_adtmpc",
+    )?;
     let coefficients: [f64; 4] = truth.try_into().map_err(|_| {
         Error::Invalid(format!(
             "the wing-rock truth is [a1, a2, a3, a4], not {truth:?}"

@@ -172,6 +172,14 @@ pub fn run_rng(seed: u64, run: u64) -> ChaCha8Rng {
 }
 
 impl Draw {
+    /// What a scenario from this draw with disturbance `kind` is like (campaign coverage).
+    fn traits(&self, kind: DisturbanceKind) -> RandomTraits {
+        RandomTraits {
+            disturbance: kind,
+            input_gain_uncertain: self.input_gain.is_some(),
+        }
+    }
+
     /// Draws every choice; a third of the disturbances are adversarial, a quarter of the
     /// runs have an uncertain input gain (half of those with the true gain at a bound).
     pub fn from_rng(rng: &mut impl Rng) -> Self {
@@ -387,14 +395,7 @@ pub fn wing_rock_from_draw<T: Real>(
         x0,
         tube0,
     };
-    (
-        sc,
-        cfg,
-        RandomTraits {
-            disturbance: kind,
-            input_gain_uncertain: draw.input_gain.is_some(),
-        },
-    )
+    (sc, cfg, draw.traits(kind))
 }
 
 /// A drag scenario from a draw, 6 s long: `C_d` box of Table 4.1 (`[0, 0.2]`) or Table 6.1
@@ -449,14 +450,7 @@ pub fn drag3d_from_draw<T: Real>(
         x0,
         tube0,
     };
-    (
-        sc,
-        cfg,
-        RandomTraits {
-            disturbance: kind,
-            input_gain_uncertain: draw.input_gain.is_some(),
-        },
-    )
+    (sc, cfg, draw.traits(kind))
 }
 
 /// Run `run` of a wing-rock campaign with seed `seed`.
