@@ -5,7 +5,7 @@
 
 use clap::{Parser, Subcommand};
 use harness::cli::{
-    conclude, demo, hil, measure_firmware, merge, montecarlo, plan, reproduce, run, smid_sweep,
+    conclude, demo, fly, hil, measure_firmware, merge, montecarlo, plan, reproduce, run, smid_sweep,
 };
 use std::process::ExitCode;
 
@@ -30,6 +30,9 @@ enum Command {
     Merge(merge::Args),
     /// Plan a scenario file (DTMPC/ADTMPC by SCP on Clarabel) and certify its tube.
     Plan(plan::Args),
+    /// Plan a scenario file and fly its certified plan once, closed loop, with the firmware
+    /// core in f32 or f64 (disturbance, noise, seed); writes the full-precision trace.
+    Fly(fly::Args),
     /// Plan, fly host-in-the-loop, plot and summarise one scenario file (ADTMPC scenarios
     /// re-plan with the node's identified boxes; others fly their certified plan).
     Run(run::Args),
@@ -53,6 +56,7 @@ fn main() -> ExitCode {
         Command::Montecarlo(a) => conclude(montecarlo::run(&a), a.json),
         Command::Merge(a) => conclude(merge::run(&a), a.json),
         Command::Plan(a) => conclude(plan::run(&a), a.json),
+        Command::Fly(a) => conclude(fly::run(&a), a.json),
         Command::Run(a) => conclude(run::run(&a), a.json),
         Command::Hil(a) => conclude(hil::run(&a), a.json),
         Command::Reproduce(a) => conclude(reproduce::run(&a), a.json),

@@ -79,3 +79,51 @@ fn bad_input_and_usage_exit_2_with_a_message() {
     let (code, _, _) = harness(&["no-such-command"]);
     assert_eq!(code, 2);
 }
+
+#[test]
+fn a_flight_of_a_certified_plan_exits_0_and_writes_a_full_precision_trace() {
+    let out = scratch("fly");
+    let (code, stdout, err) = harness(&[
+        "fly",
+        "scenarios/wing-rock-dtmpc.toml",
+        "--float",
+        "f64",
+        "--disturbance",
+        "sign-of-s",
+        "--noise",
+        "0.5",
+        "--seed",
+        "4",
+        "--out",
+        &out,
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stdout}{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(stdout.lines().last().unwrap_or_default()).expect("JSON");
+    assert_eq!(v["run"]["violations"], 0);
+    assert_eq!(v["flight"]["float"], "f64");
+    assert_eq!(v["flight"]["disturbance"]["kind"], "sign_of_s");
+    let trace = std::fs::read_to_string(Path::new(&out).join("trace.csv")).unwrap();
+    let mut lines = trace.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 1 + 10 + 2 * 4, "{header:?}");
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    // Every logged period is in the trace, each |s| inside its Φ.
+    assert_eq!(rows.len(), 1200);
+    let (s, phi) = (
+        header.iter().position(|h| *h == "s0").unwrap(),
+        header.iter().position(|h| *h == "Phi0").unwrap(),
+    );
+    assert!(rows.iter().all(|r| r[s].abs() <= r[phi]));
+    let (code, _, err) = harness(&[
+        "fly",
+        "scenarios/wing-rock-dtmpc.toml",
+        "--disturbance",
+        "gusts",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("sign-of-s"), "{err}");
+}

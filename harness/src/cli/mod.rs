@@ -12,6 +12,7 @@
 //! | 2 | the command could not run: bad input or usage (a scenario file with a bad key, an unknown id, conflicting options), or a file it could not read or write, or a build or measurement that could not be made |
 
 pub mod demo;
+pub mod fly;
 pub mod hil;
 pub mod measure_firmware;
 pub mod merge;

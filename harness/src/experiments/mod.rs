@@ -24,6 +24,7 @@ use rand::Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
+pub mod flight;
 pub mod mission_run;
 pub mod montecarlo;
 pub mod reproduce;

@@ -52,6 +52,44 @@ impl DisturbanceKind {
     }
 }
 
+/// The names of the kinds on the command line, each with its default parameters
+/// ([`DisturbanceKind::named`]).
+pub const DISTURBANCE_NAMES: [&str; 7] = [
+    "zero",
+    "constant",
+    "sinusoid",
+    "uniform",
+    "white-noise",
+    "bang-bang",
+    "sign-of-s",
+];
+
+impl DisturbanceKind {
+    /// The kind called `name` ([`DISTURBANCE_NAMES`]) with its default parameters: a 0.5 Hz
+    /// sinusoid (thesis Figs. 6-1, 6-9), uniform values held 0.05 s, white noise held
+    /// 0.05 s with `σ = 0.5 D`, bang-bang switching every 0.5 s on average.
+    pub fn named(name: &str) -> Result<Self, crate::Error> {
+        Ok(match name {
+            "zero" => Self::Zero,
+            "constant" => Self::Constant,
+            "sinusoid" => Self::Sinusoid { frequency_hz: 0.5 },
+            "uniform" => Self::UniformRandom { hold_s: 0.05 },
+            "white-noise" => Self::WhiteNoise {
+                hold_s: 0.05,
+                sigma: 0.5,
+            },
+            "bang-bang" => Self::BangBang { mean_switch_s: 0.5 },
+            "sign-of-s" => Self::SignOfS,
+            other => {
+                return Err(crate::Error::Invalid(format!(
+                    "no disturbance {other:?}: the kinds are {}",
+                    DISTURBANCE_NAMES.join(", ")
+                )))
+            }
+        })
+    }
+}
+
 /// A realised disturbance over `[0, horizon]`.
 #[derive(Clone, Debug)]
 pub struct Disturbance<const M: usize> {

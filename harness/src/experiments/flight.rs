@@ -1,0 +1,328 @@
+//! One closed-loop flight of a scenario file's plan (`harness fly`, and the Python
+//! package's `fly`): the plan's reference and `α(t)` flown by the firmware core in `f32` or
+//! `f64` against the true plant, with a chosen disturbance, sensor noise and seed, the
+//! tube checked on the fine grid ([`crate::sim::closed_loop`], SPEC §3) and SMID running on
+//! the node's schedule. The result is the run's summary and its trace, one row per logged
+//! control period.
+
+use crate::experiments::montecarlo::FloatKind;
+use crate::sim::closed_loop::{run, LogRow, LoopConfig, RunSummary, Scenario};
+use crate::sim::disturbance::{Disturbance, DisturbanceKind};
+use crate::sim::plant::Drag3dPlant;
+use crate::sim::scenarios::{drag_timing, wing_rock_plan_flight};
+use crate::sim::sensor::{AccelSensor, NoiseMode};
+use crate::Error;
+use firmware_core::model::OutputState;
+use firmware_core::models::Drag3d;
+use firmware_core::Real;
+use host_planner::plan::Plan;
+use host_planner::problems::collision::CollisionProblem;
+use host_planner::problems::wing_rock::WingRockProblem;
+use host_planner::scenario::{CollisionScenario, Problem, WingRockScenario};
+use host_planner::trajectory::{CubicSpline, Trajectory};
+use nalgebra::{Matrix3, Vector1, Vector3};
+use serde::Serialize;
+
+/// The conditions of a flight.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FlightSpec {
+    /// The firmware core's float type.
+    pub float: FloatKind,
+    /// The disturbance (each output its own realisation, bound `D` of the scenario).
+    pub disturbance: DisturbanceKind,
+    /// Accelerometer noise bound as a multiple of `D` (uniform in `±N`).
+    pub noise_over_d: f64,
+    /// Seed of the disturbance and the sensor noise.
+    pub seed: u64,
+    /// The true parameters `θ*` (`None`: the scenario's `[truth]`).
+    pub truth: Option<Vec<f64>>,
+    /// Log every control period (`false`: the problem's default logging rate).
+    pub every_period: bool,
+}
+
+impl Default for FlightSpec {
+    /// `f32`, a 0.5 Hz sinusoid reaching `±D` (thesis Figs. 6-1, 6-9), no noise, seed 0, the
+    /// scenario's truth, the default logging rate.
+    fn default() -> Self {
+        Self {
+            float: FloatKind::F32,
+            disturbance: DisturbanceKind::Sinusoid { frequency_hz: 0.5 },
+            noise_over_d: 0.0,
+            seed: 0,
+            truth: None,
+            every_period: false,
+        }
+    }
+}
+
+/// A flight's trace: per logged control period, each quantity as a row-major
+/// `rows × outputs` (or `rows × params`) table.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Trace {
+    /// Logged periods.
+    pub rows: usize,
+    /// Outputs `m`.
+    pub outputs: usize,
+    /// Parameters `p`.
+    pub params: usize,
+    /// Times (s).
+    pub t: Vec<f64>,
+    /// `y`.
+    pub y: Vec<f64>,
+    /// `ẏ`.
+    pub ydot: Vec<f64>,
+    /// The reference `y*`.
+    pub yref: Vec<f64>,
+    /// The reference `ẏ*`.
+    pub ydotref: Vec<f64>,
+    /// The command `u`.
+    pub u: Vec<f64>,
+    /// The sliding variable `s` (SPEC §2).
+    pub s: Vec<f64>,
+    /// `Φ` (the firmware's tube, SPEC §3).
+    pub phi: Vec<f64>,
+    /// `Ω`.
+    pub omega: Vec<f64>,
+    /// `α`.
+    pub alpha: Vec<f64>,
+    /// The disturbance `d`.
+    pub d: Vec<f64>,
+    /// SMID box lower corner (`rows × params`).
+    pub theta_lo: Vec<f64>,
+    /// SMID box upper corner (`rows × params`).
+    pub theta_hi: Vec<f64>,
+}
+
+impl Trace {
+    fn push<const M: usize, const P: usize>(&mut self, r: &LogRow<M, P>) {
+        self.rows += 1;
+        self.outputs = M;
+        self.params = P;
+        self.t.push(r.t);
+        let per_output = [
+            (&mut self.y, &r.x.y),
+            (&mut self.ydot, &r.x.ydot),
+            (&mut self.yref, &r.r.y),
+            (&mut self.ydotref, &r.r.ydot),
+            (&mut self.u, &r.u),
+            (&mut self.s, &r.s),
+            (&mut self.phi, &r.phi),
+            (&mut self.omega, &r.omega),
+            (&mut self.alpha, &r.alpha),
+            (&mut self.d, &r.d),
+        ];
+        for (column, v) in per_output {
+            column.extend(v.iter());
+        }
+        self.theta_lo.extend(r.theta_lo.iter());
+        self.theta_hi.extend(r.theta_hi.iter());
+    }
+}
+
+/// What a flight showed: the runner's summary (fine-grid violations, worst ratios, SMID)
+/// and the trace.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FlightRecord {
+    /// The run's summary.
+    pub summary: RunSummary,
+    /// The trace.
+    pub trace: Trace,
+}
+
+/// Flies `plan` (a certified plan of `sc`'s problem, [`host_planner::planning::plan_scenario`])
+/// closed loop under `spec`.
+pub fn fly_plan(
+    sc: &host_planner::scenario::Scenario,
+    plan: &Plan,
+    spec: &FlightSpec,
+) -> Result<FlightRecord, Error> {
+    if !(plan.status.is_usable() && plan.certificate.certified) {
+        return Err(Error::no_certified_plan("plan to fly", &plan.status));
+    }
+    let truth = match &spec.truth {
+        Some(t) => t.clone(),
+        None => sc.truth()?.to_vec(),
+    };
+    if !(spec.noise_over_d.is_finite() && spec.noise_over_d >= 0.0) {
+        return Err(Error::Invalid(format!(
+            "noise_over_d must be a finite number >= 0, not {}",
+            spec.noise_over_d
+        )));
+    }
+    match &sc.problem {
+        Problem::Collision(c) => fly_collision(c, plan, &truth, spec),
+        Problem::WingRock(w) => fly_wing_rock(w, plan, &truth, spec),
+    }
+}
+
+fn fly_collision(
+    sc: &CollisionScenario,
+    plan: &Plan,
+    truth: &[f64],
+    spec: &FlightSpec,
+) -> Result<FlightRecord, Error> {
+    let &[drag] = truth else {
+        return Err(Error::Invalid(format!(
+            "the drag truth is [C_d], not {truth:?}"
+        )));
+    };
+    let problem = CollisionProblem::new(sc)?;
+    let knots = |f: fn(&host_planner::plan::OutputPlan) -> &Vec<f64>| {
+        (0..plan.t.len())
+            .map(|k| Vector3::from_fn(|i, _| f(&plan.outputs[i])[k]))
+            .collect::<Vec<_>>()
+    };
+    let reference = CubicSpline::new(
+        plan.t.clone(),
+        knots(|o| &o.y),
+        knots(|o| &o.ydot),
+        knots(|o| &o.yddot),
+    )?;
+    let horizon = plan.t.last().copied().unwrap_or(0.0);
+    let mut cfg = drag_timing(horizon);
+    if spec.every_period {
+        cfg.log_every = 1;
+    }
+    let (alpha, limits) = (plan.bandwidth_profile::<3>()?, problem.limits()?);
+    let g = Vector3::from(sc.gravity);
+    let r0 = Trajectory::sample(&reference, 0.0);
+    let d = Vector3::repeat(sc.disturbance_bound);
+    // Everything but the firmware's model, whose float type is the flight's.
+    let base = Scenario {
+        model: (),
+        plant: Drag3dPlant {
+            drag,
+            gravity: g,
+            input_gain: Matrix3::identity(),
+        },
+        true_theta: Vector1::new(drag),
+        uncertainty: *problem.uncertainty(),
+        gains: *problem.gains(),
+        reference: Box::new(reference.clone()),
+        alpha: Box::new(alpha.clone()),
+        alpha_limits: limits,
+        disturbance: Disturbance::new(spec.disturbance, d, horizon + 1.0, spec.seed),
+        sensor: AccelSensor::new(d * spec.noise_over_d, NoiseMode::Uniform, spec.seed),
+        x0: OutputState::new(r0.y, r0.ydot),
+        tube0: problem.tube0(),
+    };
+    Ok(match spec.float {
+        FloatKind::F32 => {
+            let model = |()| Drag3d::<f32>::new(g.map(|v| v as f32));
+            record::<f32, 3, 1, _, _>(swap_model(base, model), &cfg)
+        }
+        FloatKind::F64 => record::<f64, 3, 1, _, _>(swap_model(base, |()| Drag3d::new(g)), &cfg),
+    })
+}
+
+/// The same scenario with its firmware model replaced (the model's float type is the
+/// flight's).
+fn swap_model<const M: usize, const P: usize, A, B, Pl>(
+    sc: Scenario<M, P, A, Pl>,
+    model: impl FnOnce(A) -> B,
+) -> Scenario<M, P, B, Pl> {
+    Scenario {
+        model: model(sc.model),
+        plant: sc.plant,
+        true_theta: sc.true_theta,
+        uncertainty: sc.uncertainty,
+        gains: sc.gains,
+        reference: sc.reference,
+        alpha: sc.alpha,
+        alpha_limits: sc.alpha_limits,
+        disturbance: sc.disturbance,
+        sensor: sc.sensor,
+        x0: sc.x0,
+        tube0: sc.tube0,
+    }
+}
+
+fn fly_wing_rock(
+    sc: &WingRockScenario,
+    plan: &Plan,
+    truth: &[f64],
+    spec: &FlightSpec,
+) -> Result<FlightRecord, Error> {
+    let coefficients: [f64; 4] = truth.try_into().map_err(|_| {
+        Error::Invalid(format!(
+            "the wing-rock truth is [a1, a2, a3, a4], not {truth:?}"
+        ))
+    })?;
+    let problem = WingRockProblem::new(sc)?;
+    let (mut scenario, mut cfg) = wing_rock_plan_flight(
+        &problem,
+        plan,
+        coefficients,
+        spec.disturbance,
+        0.0,
+        spec.seed,
+    )?;
+    let d = Vector1::new(sc.disturbance_bound);
+    scenario.sensor = AccelSensor::new(d * spec.noise_over_d, NoiseMode::Uniform, spec.seed);
+    if spec.every_period {
+        cfg.log_every = 1;
+    }
+    Ok(match spec.float {
+        FloatKind::F32 => record::<f32, 1, 4, _, _>(scenario, &cfg),
+        FloatKind::F64 => record::<f64, 1, 4, _, _>(scenario, &cfg),
+    })
+}
+
+fn record<T: Real, const M: usize, const P: usize, Mo, Pl>(
+    scenario: Scenario<M, P, Mo, Pl>,
+    cfg: &LoopConfig,
+) -> FlightRecord
+where
+    Mo: firmware_core::model::Model<T, M, P>,
+    Pl: crate::sim::plant::Plant<M>,
+{
+    let mut trace = Trace::default();
+    let summary = run::<T, M, P, _, _>(scenario, cfg, |row| trace.push(&row));
+    trace.outputs = M;
+    trace.params = P;
+    FlightRecord { summary, trace }
+}
+
+/// The trace as the rows of `trace.csv` ([`crate::report::csvlog::write_log`]'s columns
+/// `t`, then per output `y, ydot, yref, ydotref, u, s, Phi, Omega, alpha, d`, then per
+/// parameter `theta_lo, theta_hi`).
+pub fn trace_rows(trace: &Trace) -> (Vec<String>, Vec<Vec<f64>>) {
+    let (m, p) = (trace.outputs, trace.params);
+    let mut header = vec!["t".to_string()];
+    let names = [
+        "y", "ydot", "yref", "ydotref", "u", "s", "Phi", "Omega", "alpha", "d",
+    ];
+    for i in 0..m {
+        header.extend(names.iter().map(|n| format!("{n}{i}")));
+    }
+    for j in 0..p {
+        header.push(format!("theta_lo{j}"));
+        header.push(format!("theta_hi{j}"));
+    }
+    let columns = [
+        &trace.y,
+        &trace.ydot,
+        &trace.yref,
+        &trace.ydotref,
+        &trace.u,
+        &trace.s,
+        &trace.phi,
+        &trace.omega,
+        &trace.alpha,
+        &trace.d,
+    ];
+    let rows = (0..trace.rows)
+        .map(|k| {
+            let mut row = vec![trace.t[k]];
+            for i in 0..m {
+                row.extend(columns.iter().map(|c| c[k * m + i]));
+            }
+            for j in 0..p {
+                row.push(trace.theta_lo[k * p + j]);
+                row.push(trace.theta_hi[k * p + j]);
+            }
+            row
+        })
+        .collect();
+    (header, rows)
+}
