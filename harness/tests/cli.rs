@@ -107,7 +107,7 @@ fn a_flight_of_a_certified_plan_exits_0_and_writes_a_full_precision_trace() {
     let trace = std::fs::read_to_string(Path::new(&out).join("trace.csv")).unwrap();
     let mut lines = trace.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 1 + 10 + 2 * 4, "{header:?}");
+    assert_eq!(header.len(), 1 + 11 + 2 * 4, "{header:?}");
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
         .collect();

@@ -87,6 +87,9 @@ pub struct Trace {
     pub alpha: Vec<f64>,
     /// The disturbance `d`.
     pub d: Vec<f64>,
+    /// The accelerometer's reading at `t` (with the previous period's command; what SMID
+    /// got).
+    pub accel: Vec<f64>,
     /// SMID box lower corner (`rows × params`).
     pub theta_lo: Vec<f64>,
     /// SMID box upper corner (`rows × params`).
@@ -110,6 +113,7 @@ impl Trace {
             (&mut self.omega, &r.omega),
             (&mut self.alpha, &r.alpha),
             (&mut self.d, &r.d),
+            (&mut self.accel, &r.accel_measured),
         ];
         for (column, v) in per_output {
             column.extend(v.iter());
@@ -283,14 +287,14 @@ where
     FlightRecord { summary, trace }
 }
 
-/// The trace as the rows of `trace.csv` ([`crate::report::csvlog::write_log`]'s columns
-/// `t`, then per output `y, ydot, yref, ydotref, u, s, Phi, Omega, alpha, d`, then per
-/// parameter `theta_lo, theta_hi`).
+/// The trace as the rows of `harness fly`'s `trace.csv` (full precision): the columns `t`,
+/// then per output `y, ydot, yref, ydotref, u, s, Phi, Omega, alpha, d` and the measured
+/// acceleration `accel`, then per parameter `theta_lo, theta_hi`.
 pub fn trace_rows(trace: &Trace) -> (Vec<String>, Vec<Vec<f64>>) {
     let (m, p) = (trace.outputs, trace.params);
     let mut header = vec!["t".to_string()];
     let names = [
-        "y", "ydot", "yref", "ydotref", "u", "s", "Phi", "Omega", "alpha", "d",
+        "y", "ydot", "yref", "ydotref", "u", "s", "Phi", "Omega", "alpha", "d", "accel",
     ];
     for i in 0..m {
         header.extend(names.iter().map(|n| format!("{n}{i}")));
@@ -310,6 +314,7 @@ pub fn trace_rows(trace: &Trace) -> (Vec<String>, Vec<Vec<f64>>) {
         &trace.omega,
         &trace.alpha,
         &trace.d,
+        &trace.accel,
     ];
     let rows = (0..trace.rows)
         .map(|k| {
