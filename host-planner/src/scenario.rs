@@ -134,7 +134,7 @@ impl Flight {
 }
 
 /// A cylinder-like obstacle `‖H(r − c)‖ ≥ radius` with `H = diag(shape)`.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, serde::Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Obstacle {
     /// Centre `p_c` (m).
@@ -167,7 +167,7 @@ fn vertical_cylinder() -> [f64; 3] {
 }
 
 /// How the planner bounds the drag model error along the nominal trajectory.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, Deserialize, serde::Serialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum UncertaintyKind {
     /// `Δ_F(x*) = θ̃ ‖ṙ*‖ |ṙ*_i|` (the thesis's state-dependent bound).
@@ -178,7 +178,7 @@ pub enum UncertaintyKind {
 }
 
 /// Collision avoidance with the drag model (thesis Problem 6, Table 4.1; SPEC §8).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, serde::Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct CollisionScenario {
     /// Start position.
@@ -211,6 +211,7 @@ pub struct CollisionScenario {
     /// `v_max` of `α̇`.
     pub alpha_rate_max: f64,
     /// Fix `α` to this constant instead of optimising it (thesis Fig. 4-4).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub alpha_fixed: Option<f64>,
     /// Actuator limit `u_max` on `‖u + g‖` (SPEC §9.5).
     pub u_max: f64,
@@ -236,13 +237,15 @@ pub struct CollisionScenario {
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
     /// Minimum time (thesis Problem 9): the horizon is a decision in `[t_min, t_final]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub minimum_time: Option<MinimumTime>,
     /// Receding horizon (thesis Fig. 4-3): obstacles are revealed within a sensing range.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub receding_horizon: Option<RecedingHorizon>,
 }
 
 /// Receding-horizon settings (thesis Fig. 4-3).
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, serde::Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RecedingHorizon {
     /// An obstacle becomes known when its surface is within this distance of the reference
@@ -254,7 +257,7 @@ pub struct RecedingHorizon {
 /// for a relaxed final time t_f which was then iteratively reduced until a solution no longer
 /// existed"); here the horizon is a decision of one SCP run in `[t_min, t_final]` (SPEC §5,
 /// [`crate::problems::collision::minimum_time`]).
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, serde::Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct MinimumTime {
     /// Least horizon considered (s).
@@ -264,7 +267,7 @@ pub struct MinimumTime {
 }
 
 /// One minimum-jerk roll move.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, serde::Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RollMove {
     /// Start time (s).
@@ -279,7 +282,7 @@ pub struct RollMove {
 
 /// Wing rock, Problem 7 (DTMPC) / Problem 10 (ADTMPC with a shrunk box): optimise `α(t)`
 /// for a given roll reference subject to `Ω(t) ≤ omega_max`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, serde::Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct WingRockScenario {
     /// Lower corner of the `a1..a4` box.
@@ -317,6 +320,7 @@ pub struct WingRockScenario {
     /// Actuator limit `|u| ≤ u_max` on the whole command over the tube (rad/s²; absent:
     /// none), [`crate::actuator`].
     #[serde(default)]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub u_max: Option<f64>,
     /// The roll reference: minimum-jerk moves (rest before, hold after).
     pub reference: Vec<RollMove>,
@@ -377,6 +381,31 @@ impl Scenario {
             Problem::Collision(_) => None,
         }
     }
+
+    /// The scenario as the tables of its file (`name`, `description`, the problem table,
+    /// `flight`, `truth`), `extends` resolved: what [`Scenario::parse`] reads back into the
+    /// same scenario (a value the file left out is given its default).
+    pub fn tables(&self) -> Result<toml::Table, ScenarioError> {
+        let err = |e: toml::ser::Error| ScenarioError {
+            file: self.name.clone(),
+            key: String::new(),
+            reason: format!("not representable as TOML: {e}"),
+        };
+        let mut t = toml::Table::new();
+        t.insert("name".into(), self.name.clone().into());
+        t.insert("description".into(), self.description.clone().into());
+        let (key, problem) = match &self.problem {
+            Problem::Collision(c) => ("collision", toml::Value::try_from(c)),
+            Problem::WingRock(w) => ("wing_rock", toml::Value::try_from(w)),
+        };
+        t.insert(key.into(), problem.map_err(err)?);
+        t.insert("flight".into(), toml::Value::try_from(self.flight).map_err(err)?);
+        if let Some(truth) = &self.truth {
+            t.insert("truth".into(), toml::Value::try_from(truth).map_err(err)?);
+        }
+        Ok(t)
+    }
+
 
     /// The simulated truth `θ*` (`[truth].theta`), or an error naming the missing table.
     pub fn truth(&self) -> Result<&[f64], ScenarioError> {
@@ -775,6 +804,23 @@ pub(crate) fn shipped(name: &str) -> Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_shipped_scenario_reads_back_from_its_tables_unchanged() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+        let mut files = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_none_or(|x| x != "toml") {
+                continue;
+            }
+            let sc = Scenario::load(&path).unwrap();
+            let text = toml::to_string(&sc.tables().unwrap()).unwrap();
+            assert_eq!(Scenario::parse(&text, &sc.name).unwrap(), sc, "{text}");
+            files += 1;
+        }
+        assert!(files >= 13, "{files}");
+    }
 
     fn with_truth(file: &str, truth: &str) -> Result<Scenario, ScenarioError> {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))

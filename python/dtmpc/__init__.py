@@ -16,7 +16,10 @@ one row per grid point or logged period and one column per output (or parameter)
 from __future__ import annotations
 
 import sys
-from typing import Any, Callable, Union
+from typing import Any, Callable, Optional, Sequence, Union
+
+import numpy as np
+import numpy.typing as npt
 
 from ._core import (
     DtmpcError,
@@ -30,9 +33,9 @@ from ._core import (
     plan,
     scenario_from_dict,
     scenario_from_toml,
-    smid,
 )
 from ._core import montecarlo as _montecarlo
+from ._core import smid as _smid
 
 __all__ = [
     "DtmpcError",
@@ -79,3 +82,35 @@ def montecarlo(
     callable `progress(done, runs)`. Returns the summary (`harness montecarlo --json`)."""
     callback = _text_bar() if progress is True else (progress or None)
     return _montecarlo(model, runs, seed, float, callback)
+
+
+def smid(
+    model: str,
+    y: npt.ArrayLike,
+    ydot: npt.ArrayLike,
+    u: npt.ArrayLike,
+    accel: npt.ArrayLike,
+    theta_lo: npt.ArrayLike,
+    theta_hi: npt.ArrayLike,
+    disturbance_bound: npt.ArrayLike,
+    noise_bound: npt.ArrayLike,
+    update_every: int = 1,
+    float: str = "f64",
+    gravity: Optional[Sequence[float]] = None,
+) -> dict[str, Any]:
+    """Set-membership identification (SPEC §6) on samples of shape (n, m) — e.g. a flight's
+    `Flight.samples` — for "drag3d" (m = 3, p = 1; `gravity`, default [0, 0, -9.81]) or
+    "wing_rock" (m = 1, p = 4), from the prior box [theta_lo, theta_hi] with disturbance
+    bound D and noise bound N per output; an update after every `update_every` samples.
+    Returns {"theta_lo": (k+1, p), "theta_hi": (k+1, p), "sample": (k+1,), "status": [k]}:
+    the prior, then the box after each update and the last sample it saw. Any array-like
+    is accepted (converted to float64)."""
+
+    def table(a: npt.ArrayLike) -> np.ndarray:
+        return np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+
+    return _smid(
+        model, table(y), table(ydot), table(u), table(accel), table(theta_lo),
+        table(theta_hi), table(disturbance_bound), table(noise_bound), update_every, float,
+        None if gravity is None else [*map(np.float64, gravity)],
+    )

@@ -32,6 +32,10 @@ class Scenario:
     @property
     def truth(self) -> Optional[list[float]]:
         """The simulated truth θ* (`[truth].theta`)."""
+    @property
+    def tables(self) -> dict[str, Any]:
+        """The file's tables (`extends` resolved, defaults filled in); `scenario_from_dict`
+        reads them back into the same scenario."""
 
 class Plan:
     """A planned scenario: `harness plan`'s summary.json and plan.csv as Python values.
@@ -119,6 +123,11 @@ class Flight:
     @property
     def accel(self) -> FloatArray:
         """The accelerometer's reading at t (with the previous period's command; what SMID got)."""
+    @property
+    def samples(self) -> dict[str, FloatArray]:
+        """SMID's samples (SPEC §6) for `smid`: {"y", "ydot", "u", "accel"} of shape (n − 1, m),
+        the state and measured acceleration at t_k with the command held since t_{k−1}.
+        Needs `fly(..., every_period=True)`; raises DtmpcError otherwise."""
     @property
     def theta_lo(self) -> FloatArray: ...
     @property

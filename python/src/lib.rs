@@ -136,6 +136,14 @@ impl Scenario {
     fn truth(&self) -> Option<Vec<f64>> {
         self.inner.truth().ok().map(<[f64]>::to_vec)
     }
+    /// The scenario as the tables of its file (`extends` resolved, defaults filled in): a
+    /// dict that [`scenario_from_dict`] reads back into the same scenario; change a value and
+    /// read it back to vary a scenario.
+    #[getter]
+    fn tables(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        let t = self.inner.tables().map_err(|e| scenario_err(py, &e))?;
+        to_python(py, &t)
+    }
     fn __repr__(&self) -> String {
         format!(
             "Scenario(name={:?}, problem={:?})",
@@ -326,6 +334,7 @@ fn plan(py: Python<'_>, scenario: &Scenario) -> PyResult<Plan> {
 #[pyclass(module = "dtmpc._core", frozen)]
 pub struct Flight {
     record: FlightRecord,
+    every_period: bool,
 }
 
 impl Flight {
@@ -416,6 +425,27 @@ impl Flight {
     fn accel<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         self.outputs(py, &self.trace().accel)
     }
+    /// SMID's samples of the flight (SPEC §6), for [`smid`]: for each logged period
+    /// `k ≥ 1` the state and the measured acceleration at `t_k` with the command held since
+    /// `t_{k−1}`, as `{"y", "ydot", "u", "accel"}` of shape `(n − 1, m)`. Needs a flight
+    /// logged with `every_period=True` (otherwise the held command is not in the trace).
+    #[getter]
+    fn samples<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        if !self.every_period {
+            return Err(DtmpcError::new_err(
+                "samples need every control period: fly with every_period=True",
+            ));
+        }
+        let tr = self.trace();
+        let (n, m) = (tr.rows.saturating_sub(1), tr.outputs);
+        let out = PyDict::new(py);
+        let later = |v: &[f64]| v.get(m..).unwrap_or_default().to_vec();
+        out.set_item("y", table(py, n, m, later(&tr.y))?)?;
+        out.set_item("ydot", table(py, n, m, later(&tr.ydot))?)?;
+        out.set_item("u", table(py, n, m, tr.u[..n * m].to_vec())?)?;
+        out.set_item("accel", table(py, n, m, later(&tr.accel))?)?;
+        Ok(out)
+    }
     /// SMID box lower corner, shape `(n, p)`.
     #[getter]
     fn theta_lo<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -476,7 +506,10 @@ fn fly(
     let record = py
         .detach(|| fly_plan(sc, p, &spec))
         .map_err(|e| harness_err(py, e))?;
-    Ok(Flight { record })
+    Ok(Flight {
+        record,
+        every_period,
+    })
 }
 
 /// A Monte Carlo campaign of `runs` random scenarios of a shipped model (`"drag3d"`,

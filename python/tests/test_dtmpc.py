@@ -130,8 +130,12 @@ def test_smid_on_a_flight_shrinks_the_box_and_never_excludes_the_truth() -> None
     truth = sc.truth[0]
     # Sample k: the state and the measured acceleration at t_k, the command held since t_{k-1}.
     k = slice(1, 2001)
+    manual = dict(y=f.y[k], ydot=f.ydot[k], u=f.u[0:2000], accel=f.accel[k])
+    samples = f.samples
+    for name, array in manual.items():
+        assert np.array_equal(samples[name][:2000], array), name
     h = dtmpc.smid(
-        "drag3d", f.y[k], f.ydot[k], f.u[0:2000], f.accel[k],
+        "drag3d", **manual,
         theta_lo=np.array(d), theta_hi=np.array(f.summary["theta_hi0"]),
         disturbance_bound=np.full(3, 0.5), noise_bound=np.full(3, 0.25),
         update_every=20, gravity=[0.0, 0.0, -9.8],
@@ -143,6 +147,8 @@ def test_smid_on_a_flight_shrinks_the_box_and_never_excludes_the_truth() -> None
     assert np.all(np.diff(hi - lo) <= 0), "the box never grows"
     assert hi[-1] - lo[-1] < 0.2 * (hi[0] - lo[0])
     assert "inconsistent" not in h["status"]
+    with pytest.raises(dtmpc.DtmpcError, match="every_period"):
+        dtmpc.fly(sc, dtmpc.plan(sc)).samples
 
 
 def test_a_campaign_reports_no_violation_and_calls_back_its_progress() -> None:
@@ -206,3 +212,17 @@ def test_a_scenario_from_a_dict_plans_like_its_file() -> None:
     from_file = dtmpc.plan(dtmpc.load_scenario(SCENARIOS / "wing-rock-dtmpc.toml"))
     assert np.array_equal(from_dict.phi, from_file.phi)
     assert without_timings(from_dict.summary) == without_timings(from_file.summary)
+
+
+def test_a_scenarios_tables_read_back_into_it_and_a_changed_value_changes_the_plan() -> None:
+    sc = dtmpc.load_scenario(SCENARIOS / "adtmpc-min-time.toml")  # extends a base file
+    tables = sc.tables
+    assert tables["collision"]["minimum_time"]["t_min"] > 0
+    again = dtmpc.scenario_from_dict(tables, sc.name)
+    assert without_timings(dtmpc.plan(again).summary) == without_timings(dtmpc.plan(sc).summary)
+    base = dtmpc.load_scenario(SCENARIOS / "collision-dtmpc.toml")
+    tables = base.tables
+    tables["collision"]["disturbance_bound"] *= 1.5
+    bigger = dtmpc.plan(dtmpc.scenario_from_dict(tables, "more-d"))
+    assert bigger.certified
+    assert bigger.summary["max_omega"] > dtmpc.plan(base).summary["max_omega"]
