@@ -60,6 +60,14 @@ pub struct Truth {
 }
 
 impl Truth {
+    /// Checks the truth as the loader checks a `[truth]` table: one finite value per
+    /// parameter, inside the problem's box `[lo, hi]` (a truth outside it is outside every
+    /// guarantee); the error names the component.
+    pub fn check(&self, lo: &[f64], hi: &[f64]) -> Result<(), crate::Error> {
+        self.validate(lo, hi)
+            .map_err(|(key, reason)| crate::Error::InvalidInput(format!("truth {key}: {reason}")))
+    }
+
     fn validate(&self, lo: &[f64], hi: &[f64]) -> Result<(), (String, String)> {
         if self.theta.len() != lo.len() {
             return Err((
@@ -116,6 +124,13 @@ impl Default for Flight {
 }
 
 impl Flight {
+    /// Checks the conditions as the loader checks a `[flight]` table: `N/D` finite and
+    /// `≥ 0`, every probability in `[0, 1]`; the error names the field.
+    pub fn check(&self) -> Result<(), crate::Error> {
+        self.validate()
+            .map_err(|(key, reason)| crate::Error::InvalidInput(format!("{key}: {reason}")))
+    }
+
     fn validate(&self) -> Result<(), (String, String)> {
         nonnegative("noise_over_d", self.noise_over_d)?;
         for (key, p) in [
@@ -399,13 +414,15 @@ impl Scenario {
             Problem::WingRock(w) => ("wing_rock", toml::Value::try_from(w)),
         };
         t.insert(key.into(), problem.map_err(err)?);
-        t.insert("flight".into(), toml::Value::try_from(self.flight).map_err(err)?);
+        t.insert(
+            "flight".into(),
+            toml::Value::try_from(self.flight).map_err(err)?,
+        );
         if let Some(truth) = &self.truth {
             t.insert("truth".into(), toml::Value::try_from(truth).map_err(err)?);
         }
         Ok(t)
     }
-
 
     /// The simulated truth `θ*` (`[truth].theta`), or an error naming the missing table.
     pub fn truth(&self) -> Result<&[f64], ScenarioError> {

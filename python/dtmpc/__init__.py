@@ -106,11 +106,22 @@ def smid(
     the prior, then the box after each update and the last sample it saw. Any array-like
     is accepted (converted to float64)."""
 
-    def table(a: npt.ArrayLike) -> np.ndarray:
-        return np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    def array(name: str, a: npt.ArrayLike, ndim: int) -> np.ndarray:
+        out = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+        if out.ndim != ndim:
+            shape = "(n, m)" if ndim == 2 else "(k,)"
+            raise ValueError(f"{name} must have shape {shape}, not {out.shape}")
+        return out
 
-    return _smid(
-        model, table(y), table(ydot), table(u), table(accel), table(theta_lo),
-        table(theta_hi), table(disturbance_bound), table(noise_bound), update_every, float,
-        None if gravity is None else [*map(np.float64, gravity)],
-    )
+    samples = [array(n, a, 2) for n, a in (("y", y), ("ydot", ydot), ("u", u), ("accel", accel))]
+    bounds = [
+        array(n, a, 1)
+        for n, a in (
+            ("theta_lo", theta_lo),
+            ("theta_hi", theta_hi),
+            ("disturbance_bound", disturbance_bound),
+            ("noise_bound", noise_bound),
+        )
+    ]
+    g = None if gravity is None else [np.float64(v) for v in gravity]
+    return _smid(model, *samples, *bounds, update_every, float, g)

@@ -197,6 +197,16 @@ def test_errors_raise_with_the_rust_messages(tmp_path: Path) -> None:
         dtmpc.plan("scenarios/wing-rock-dtmpc.toml")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="shipped"):
         dtmpc.montecarlo("user", runs=1, progress=False)
+    with pytest.raises(dtmpc.DtmpcError, match="finite"):
+        dtmpc.fly(sc, p, truth=[float("nan")] * 4)
+    with pytest.raises(dtmpc.DtmpcError, match="outside the box"):
+        dtmpc.fly(sc, p, truth=[1e300] * 4)
+    with pytest.raises(dtmpc.DtmpcError, match="drop"):
+        dtmpc.hil(dtmpc.load_scenario(SCENARIOS / "wing-rock-adtmpc.toml"), drop=2.0)
+    with pytest.raises(ValueError, match=r"shape \(n, m\)"):
+        dtmpc.smid("drag3d", *[np.zeros(3)] * 4, [0], [1], [1] * 3, [1] * 3)
+    with pytest.raises(ValueError, match="lower bound above upper bound"):
+        dtmpc.smid("drag3d", *[np.zeros((2, 3))] * 4, [1], [0], [1] * 3, [1] * 3)
     impossible = dtmpc.load_scenario(SCENARIOS / "collision-constant-bound.toml")
     q = dtmpc.plan(impossible)
     assert not q.certified and q.status["kind"] != "solved"

@@ -171,6 +171,11 @@ fn fly_collision(
         )));
     };
     let problem = CollisionProblem::new(sc)?;
+    let theta = &problem.uncertainty().theta;
+    host_planner::scenario::Truth {
+        theta: truth.to_vec(),
+    }
+    .check(theta.lo().as_slice(), theta.hi().as_slice())?;
     let knots = |f: fn(&host_planner::plan::OutputPlan) -> &Vec<f64>| {
         (0..plan.t.len())
             .map(|k| Vector3::from_fn(|i, _| f(&plan.outputs[i])[k]))
@@ -253,6 +258,10 @@ fn fly_wing_rock(
         ))
     })?;
     let problem = WingRockProblem::new(sc)?;
+    host_planner::scenario::Truth {
+        theta: truth.to_vec(),
+    }
+    .check(&sc.theta_lo, &sc.theta_hi)?;
     let (mut scenario, mut cfg) = wing_rock_plan_flight(
         &problem,
         plan,

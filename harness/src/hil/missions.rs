@@ -917,6 +917,24 @@ pub fn fly_wing_rock(
     )
 }
 
+impl HilOptions {
+    /// Checks the conditions as a scenario's `[flight]` table is checked: `N/D` finite and
+    /// `≥ 0`, every fault probability in `[0, 1]`.
+    pub fn check(&self) -> Result<(), Error> {
+        let f = &self.faults;
+        host_planner::scenario::Flight {
+            noise_over_d: self.noise_over_d,
+            seed: self.seed,
+            drop: f.drop,
+            corrupt: f.corrupt,
+            duplicate: f.duplicate,
+            delay: f.delay,
+        }
+        .check()?;
+        Ok(())
+    }
+}
+
 /// Flies a scenario file's mission host-in-the-loop: [`collision_hil`] for a minimum-time
 /// collision scenario, [`wing_rock_hil`] for a wing-rock one.
 pub fn scenario_hil(
@@ -926,6 +944,7 @@ pub fn scenario_hil(
     log: impl FnMut(&str),
 ) -> Result<MissionRun, Error> {
     let truth = sc.truth()?;
+    opts.check()?;
     match &sc.problem {
         host_planner::scenario::Problem::Collision(c) => collision_hil(c, truth, opts, site, log),
         host_planner::scenario::Problem::WingRock(w) => wing_rock_hil(w, truth, opts, site, log),
