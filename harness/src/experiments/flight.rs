@@ -19,7 +19,7 @@ use host_planner::plan::Plan;
 use host_planner::problems::collision::CollisionProblem;
 use host_planner::problems::wing_rock::WingRockProblem;
 use host_planner::scenario::{CollisionScenario, Problem, WingRockScenario};
-use host_planner::trajectory::{CubicSpline, Trajectory};
+use host_planner::trajectory::{BandwidthProfile, CubicSpline, Trajectory};
 use nalgebra::{Matrix3, Vector1, Vector3};
 use serde::Serialize;
 
@@ -192,29 +192,17 @@ fn fly_collision(
     if spec.every_period {
         cfg.log_every = 1;
     }
-    let (alpha, limits) = (plan.bandwidth_profile::<3>()?, problem.limits()?);
     let g = Vector3::from(sc.gravity);
     let r0 = Trajectory::sample(&reference, 0.0);
     let d = Vector3::repeat(sc.disturbance_bound);
-    // Everything but the firmware's model, whose float type is the flight's.
-    let base = Scenario {
-        model: (),
-        plant: Drag3dPlant {
-            drag,
-            gravity: g,
-            input_gain: Matrix3::identity(),
-        },
-        true_theta: Vector1::new(drag),
-        uncertainty: *problem.uncertainty(),
-        gains: *problem.gains(),
-        reference: Box::new(reference.clone()),
-        alpha: Box::new(alpha.clone()),
-        alpha_limits: limits,
-        disturbance: Disturbance::new(spec.disturbance, d, horizon + 1.0, spec.seed),
-        sensor: AccelSensor::new(d * spec.noise_over_d, NoiseMode::Uniform, spec.seed),
-        x0: OutputState::new(r0.y, r0.ydot),
-        tube0: problem.tube0(),
-    };
+    let base = drag_flight(
+        &problem,
+        (reference, Box::new(plan.bandwidth_profile::<3>()?)),
+        drag,
+        Disturbance::new(spec.disturbance, d, horizon + 1.0, spec.seed),
+        AccelSensor::new(d * spec.noise_over_d, NoiseMode::Uniform, spec.seed),
+        OutputState::new(r0.y, r0.ydot),
+    )?;
     Ok(match spec.float {
         FloatKind::F32 => {
             let model = |()| Drag3d::<f32>::new(g.map(|v| v as f32));
@@ -224,9 +212,40 @@ fn fly_collision(
     })
 }
 
+/// The closed loop of the drag plant (true `C_d` `drag`) flying `(reference, alpha)` from
+/// `x0`, with the problem's own uncertainty, gains, bandwidth limits and initial tube. The
+/// firmware's model is left out (`()`): its float type is the caller's ([`swap_model`]).
+pub(crate) fn drag_flight(
+    problem: &CollisionProblem,
+    (reference, alpha): (CubicSpline<3>, Box<dyn BandwidthProfile<3>>),
+    drag: f64,
+    disturbance: Disturbance<3>,
+    sensor: AccelSensor<3>,
+    x0: OutputState<f64, 3>,
+) -> Result<Scenario<3, 1, (), Drag3dPlant>, Error> {
+    Ok(Scenario {
+        model: (),
+        plant: Drag3dPlant {
+            drag,
+            gravity: Vector3::from(problem.scenario().gravity),
+            input_gain: Matrix3::identity(),
+        },
+        true_theta: Vector1::new(drag),
+        uncertainty: *problem.uncertainty(),
+        gains: *problem.gains(),
+        reference: Box::new(reference),
+        alpha,
+        alpha_limits: problem.limits()?,
+        disturbance,
+        sensor,
+        x0,
+        tube0: problem.tube0(),
+    })
+}
+
 /// The same scenario with its firmware model replaced (the model's float type is the
 /// flight's).
-fn swap_model<const M: usize, const P: usize, A, B, Pl>(
+pub(crate) fn swap_model<const M: usize, const P: usize, A, B, Pl>(
     sc: Scenario<M, P, A, Pl>,
     model: impl FnOnce(A) -> B,
 ) -> Scenario<M, P, B, Pl> {

@@ -7,9 +7,8 @@
 //! `∫ ‖u + g‖² dt`, the commanded acceleration beyond gravity compensation (SPEC §9.5; the
 //! hover thrust would otherwise dominate both). The thesis reports a 21.4 % reduction.
 
-use crate::sim::closed_loop::{run, LogRow, LoopConfig, Scenario};
+use crate::sim::closed_loop::{run, LogRow, LoopConfig};
 use crate::sim::disturbance::{Disturbance, DisturbanceKind};
-use crate::sim::plant::Drag3dPlant;
 use crate::sim::scenarios::{drag_timing, run_rng};
 use crate::sim::sensor::{AccelSensor, NoiseMode};
 use crate::Error;
@@ -19,7 +18,7 @@ use host_planner::problems::collision::CollisionProblem;
 use host_planner::scenario::CollisionScenario;
 use host_planner::scp::ScpSettings;
 use host_planner::trajectory::{AlphaProfile, BandwidthProfile, PiecewiseLinearAlpha};
-use nalgebra::{Matrix3, Vector1, Vector3};
+use nalgebra::Vector3;
 use rand::Rng;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -123,24 +122,15 @@ fn fly(
     let problem = CollisionProblem::new(sc)?;
     let g = Vector3::from(sc.gravity);
     let r0 = host_planner::trajectory::Trajectory::sample(reference, 0.0);
-    let scenario = Scenario {
-        model: Drag3d::<f32>::new(g.map(|v| v as f32)),
-        plant: Drag3dPlant {
-            drag,
-            gravity: g,
-            input_gain: Matrix3::identity(),
-        },
-        true_theta: Vector1::new(drag),
-        uncertainty: *problem.uncertainty(),
-        gains: *problem.gains(),
-        reference: Box::new(reference.clone()),
-        alpha,
-        alpha_limits: problem.limits()?,
+    let base = flight::drag_flight(
+        &problem,
+        (reference.clone(), alpha),
+        drag,
         disturbance,
-        sensor: AccelSensor::new(Vector3::repeat(noise), NoiseMode::Uniform, noise_seed),
-        x0: OutputState::new(r0.y + offset.0, r0.ydot + offset.1),
-        tube0: problem.tube0(),
-    };
+        AccelSensor::new(Vector3::repeat(noise), NoiseMode::Uniform, noise_seed),
+        OutputState::new(r0.y + offset.0, r0.ydot + offset.1),
+    )?;
+    let scenario = flight::swap_model(base, |()| Drag3d::<f32>::new(g.map(|v| v as f32)));
     let mut effort = 0.0;
     let h = cfg.control_dt;
     let summary = run::<f32, 3, 1, _, _>(scenario, cfg, |row| {
