@@ -507,9 +507,13 @@ impl Scenario {
             key: key.into(),
             reason,
         };
-        let f: ScenarioFile = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| err("", e.to_string()))?;
+        let f: ScenarioFile =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| {
+                    let (key, reason) = keyed(&e.to_string());
+                    err(&key, reason)
+                })?;
         let problem = match (f.wing_rock, f.collision) {
             (Some(w), None) => Problem::WingRock(w),
             (None, Some(c)) => Problem::Collision(c),
@@ -571,6 +575,18 @@ fn merge_into(base: &mut toml::Table, over: toml::Table) {
             }
         }
     }
+}
+
+/// A deserialisation message as `(dotted key, reason)`: the toml crate ends it with the
+/// table's path, `in `collision.minimum_time``, which becomes the key (empty when absent).
+fn keyed(message: &str) -> (String, String) {
+    let message = message.trim_end();
+    message
+        .rsplit_once("\nin `")
+        .and_then(|(reason, tail)| Some((tail.strip_suffix('`')?, reason)))
+        .map_or((String::new(), message.to_string()), |(key, reason)| {
+            (key.to_string(), reason.trim_end().to_string())
+        })
 }
 
 fn finite(key: &str, v: f64) -> Result<(), (String, String)> {
@@ -874,7 +890,8 @@ mod tests {
         let e = with_truth("wing-rock-dtmpc.toml", "theta = [-31.2, 1.71]").unwrap_err();
         assert_eq!(e.key, "truth.theta");
         let e = with_truth("collision-dtmpc.toml", "C_d = 0.15").unwrap_err();
-        assert!(e.reason.contains("unknown field"), "{e}");
+        assert!(e.reason.starts_with("unknown field `C_d`"), "{e}");
+        assert_eq!(e.key, "truth", "the table is the key");
         let ok = with_truth("collision-dtmpc.toml", "theta = [0.2]").unwrap();
         assert_eq!(ok.truth().unwrap(), &[0.2]);
         let mut none = ok;

@@ -1,4 +1,12 @@
-"""Type stubs of the extension module `dtmpc._core` (re-exported by `dtmpc`)."""
+"""Type stubs of the extension module `dtmpc._core` (re-exported by `dtmpc`; `dtmpc.montecarlo`
+and `dtmpc.smid` are thin wrappers with friendlier defaults, typed in `dtmpc/__init__.py`).
+
+Errors: `ScenarioError` (a `ValueError`) for a scenario the loader rejects; `DtmpcError` for a
+request the core refuses (an uncertified plan to fly, a truth outside the box, link
+conditions out of range, a node that never took a plan); a plain `ValueError` for a bad
+argument value (a float name other than "f32"/"f64", an unknown disturbance or model name,
+mismatched array shapes); `TypeError` for an argument of the wrong type; `OverflowError`
+for a negative count or seed. Messages are the Rust ones, naming the field."""
 
 from __future__ import annotations
 
@@ -14,11 +22,14 @@ class DtmpcError(Exception):
     """The DTMPC core refused a request (its message names the reason)."""
 
 class ScenarioError(ValueError):
-    """A scenario was rejected."""
+    """A scenario was rejected; `str(e)` is "file: `key`: reason"."""
 
     file: str
+    """The file, or the name given to `scenario_from_toml` / `scenario_from_dict`."""
     key: str
-    """The dotted key (empty for a parse error)."""
+    """The dotted key of the offending value ("wing_rock.lambda"); for an unknown field, a
+    missing field or a value of the wrong type, the table's path ("wing_rock"), the field
+    being named in `reason`; empty for a TOML syntax error."""
     reason: str
 
 class Scenario:
@@ -34,8 +45,11 @@ class Scenario:
         """The simulated truth θ* (`[truth].theta`)."""
     @property
     def tables(self) -> dict[str, Any]:
-        """The file's tables (`extends` resolved, defaults filled in); `scenario_from_dict`
-        reads them back into the same scenario."""
+        """The file's tables (`extends` resolved, defaults filled in) as a **new** dict on each
+        access: bind it (`t = sc.tables`), change it (`t["collision"]["cd_hi"] = 0.3`) and read
+        it back with `scenario_from_dict(t)`. Scalars keep the file's units and shapes (D is a
+        scalar per table; the drag model's `gravity` and `C_d` box and the wing-rock
+        coefficient box are the shipped model families' parameters)."""
 
 class Plan:
     """A planned scenario: `harness plan`'s summary.json and plan.csv as Python values.
@@ -83,14 +97,22 @@ class Plan:
         """Certified Ω at the grid points (SPEC §3)."""
     @property
     def phi_max(self) -> FloatArray:
-        """Largest certified Φ from each grid point to the next."""
+        """(n, m): row k the largest certified Φ on [t_k, t_k+1] (what the certificate checks);
+        the last row is Φ at the last point."""
     @property
     def omega_max(self) -> FloatArray:
-        """Largest certified Ω from each grid point to the next."""
+        """(n, m): row k the largest certified Ω on [t_k, t_k+1]; the last row is the last Ω."""
 
 class Flight:
-    """One closed-loop flight. Arrays: (n,) for `t`, (n, m) per output, (n, p) per parameter;
-    n logged control periods."""
+    """One closed-loop flight. Arrays: (n,) for `t`, (n, m) per output, (n, p) per parameter.
+
+    Rows are control periods k at t_k = k·h (h = 2 ms for the drag model, 1 ms for wing
+    rock; the last period ends at the plan's horizon, so t stops one period short of it):
+    every period with `fly(..., every_period=True)`, otherwise every 5th (drag) or 10th
+    (wing rock). The tube is checked after each of the 4 RK4 sub-steps of every period
+    (`summary["fine_points"]`), so `violations` covers more than the logged rows. The
+    flight runs the node's SMID on its schedule and the controller adapts to its box:
+    `theta_lo`/`theta_hi` are that box, `summary["theta_lo0"]` its prior."""
 
     @property
     def summary(self) -> dict[str, Any]: ...
@@ -149,10 +171,24 @@ def fly(
     truth: Optional[Sequence[float]] = None,
     every_period: bool = False,
 ) -> Flight:
-    """One closed-loop flight with the firmware core in `float` ("f32" or "f64").
-    `disturbance`: "zero", "constant", "sinusoid" (default, 0.5 Hz), "uniform",
-    "white-noise", "bang-bang", "sign-of-s", or a dict such as
-    {"kind": "sinusoid", "frequency_hz": 0.2}."""
+    """One closed-loop flight with the firmware core in `float` ("f32" or "f64") against the
+    true plant `truth` (default: the scenario's `[truth]`; it must lie in the scenario's box).
+
+    `disturbance` (each output its own realisation, |d_i| ≤ D of the scenario): a name with
+    default parameters, or a dict with `kind` and every field of that kind (unknown fields
+    are refused):
+      "zero"                                     {"kind": "zero"}
+      "constant"  (a fixed c·D, c drawn from the seed)  {"kind": "constant"}
+      "sinusoid"  (None, the default: 0.5 Hz)    {"kind": "sinusoid", "frequency_hz": f}
+      "uniform"   (held 0.05 s)                  {"kind": "uniform_random", "hold_s": s}
+      "white-noise" (held 0.05 s, σ = 0.5·D)     {"kind": "white_noise", "hold_s": s, "sigma": σ/D}
+      "bang-bang" (±D, mean switch 0.5 s)        {"kind": "bang_bang", "mean_switch_s": s}
+      "sign-of-s" (the adversary D·sign(s))      {"kind": "sign_of_s"}
+    The dict's `kind` names are accepted as names too.
+
+    `noise_over_d`: accelerometer noise, uniform in ±N with N = noise_over_d·D per output, in
+    D's units; it corrupts the acceleration samples SMID gets (pass N to `smid` as
+    `noise_bound`). `seed` draws the disturbance and the noise."""
 
 def montecarlo(
     model: str = "drag3d",
@@ -160,7 +196,9 @@ def montecarlo(
     seed: int = 1,
     float: str = "f32",
     progress: Optional[Callable[[int, int], Any]] = None,
-) -> dict[str, Any]: ...
+) -> dict[str, Any]:
+    """The raw campaign: `progress(done, runs)` about ten times a second, none by default.
+    `dtmpc.montecarlo` wraps it with `progress=True` (a text bar on stderr)."""
 def smid(
     model: str,
     y: FloatArray,
@@ -175,10 +213,18 @@ def smid(
     float: str = "f64",
     gravity: Optional[Sequence[float]] = None,
 ) -> dict[str, Any]:
-    """Set-membership identification (SPEC §6) on samples of shape (n, m) for "drag3d"
-    (m = 3, p = 1; `gravity`, default [0, 0, -9.81]) or "wing_rock" (m = 1, p = 4).
+    """Set-membership identification (SPEC §6) on samples of shape (n, m) — e.g.
+    `Flight.samples` — for "drag3d" (m = 3, p = 1; `gravity`, default [0, 0, -9.81]) or
+    "wing_rock" (m = 1, p = 4), from the prior box [theta_lo, theta_hi] (p,), with the
+    disturbance bound D and the noise bound N per output (m,); an update (2p LPs over the
+    window of the last 32 samples) after every `update_every` samples.
+
     Returns {"theta_lo": (k+1, p), "theta_hi": (k+1, p), "sample": (k+1,) int64,
-    "status": list[str]}: the prior, then the box after each update."""
+    "status": list of k str}: row 0 is the prior (`sample` −1), row j the box after update j
+    and the index of the last sample it saw; `status[j-1]` is that update's outcome:
+    "shrunk", "unchanged", "nothing_to_do" (no sample could cut the box), "solver_limit" (an
+    LP stopped early; a sound, looser bound was kept) or "inconsistent" (the samples and the
+    box provably disagree: D, N or the model was violated; the box is kept)."""
 
 def hil(
     scenario: Scenario,
@@ -190,5 +236,10 @@ def hil(
     delay: float = 0.0,
     record_trace: bool = True,
 ) -> dict[str, Any]:
-    """ADTMPC host in the loop (SPEC §7) over a faulty link: `harness hil`'s summary.json,
-    with "trace" ({"t": (n,), "y", "ydot", "u", "d": (n, m)}) when `record_trace`."""
+    """ADTMPC host in the loop (SPEC §7) over a faulty link (each probability in [0, 1]; the
+    seed also draws the faults): `harness hil`'s summary.json as a dict — among its keys
+    `violations`, `collisions`, `replans`, `truth_always_inside`, `final_theta_lo`/`_hi`,
+    `reduction_percent`, `arrivals`, `plans`, `link_down`/`link_up` (frames dropped,
+    corrupted, duplicated, delayed), `accepted_corrupt_frames`, `missing_commands`, `nacks`
+    (README, `harness hil`) — with "trace" ({"t": (n,), "y", "ydot", "u", "d": (n, m)}: every
+    control period) when `record_trace`."""

@@ -191,6 +191,17 @@ def test_errors_raise_with_the_rust_messages(tmp_path: Path) -> None:
         dtmpc.fly(sc, p, float="f16")
     with pytest.raises(ValueError, match="sign-of-s"):
         dtmpc.fly(sc, p, disturbance="gusts")
+    with pytest.raises(ValueError, match="unknown field"):
+        dtmpc.fly(sc, p, disturbance={"kind": "sinusoid", "frequency_hz": 0.5, "frequncy": 2})
+    by_kind = dtmpc.fly(sc, p, disturbance="uniform_random")
+    by_name = dtmpc.fly(sc, p, disturbance="uniform")
+    by_dict = dtmpc.fly(sc, p, disturbance={"kind": "uniform_random", "hold_s": 0.05})
+    assert np.array_equal(by_kind.d, by_name.d) and np.array_equal(by_dict.d, by_name.d)
+    tables = sc.tables
+    tables["wing_rock"]["bogus_key"] = 1
+    with pytest.raises(dtmpc.ScenarioError) as e:
+        dtmpc.scenario_from_dict(tables, "bogus")
+    assert e.value.key == "wing_rock" and e.value.reason.startswith("unknown field `bogus_key`")
     with pytest.raises(dtmpc.DtmpcError, match="wing-rock truth"):
         dtmpc.fly(sc, p, truth=[0.1])
     with pytest.raises(TypeError):

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 /// The kind of disturbance (each output gets its own realisation).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum DisturbanceKind {
     /// `d = 0`.
     Zero,
@@ -65,21 +65,22 @@ pub const DISTURBANCE_NAMES: [&str; 7] = [
 ];
 
 impl DisturbanceKind {
-    /// The kind called `name` ([`DISTURBANCE_NAMES`]) with its default parameters: a 0.5 Hz
-    /// sinusoid (thesis Figs. 6-1, 6-9), uniform values held 0.05 s, white noise held
-    /// 0.05 s with `σ = 0.5 D`, bang-bang switching every 0.5 s on average.
+    /// The kind called `name` ([`DISTURBANCE_NAMES`], or its JSON `kind`, e.g.
+    /// `uniform_random`) with its default parameters: a 0.5 Hz sinusoid (thesis Figs. 6-1,
+    /// 6-9), uniform values held 0.05 s, white noise held 0.05 s with `σ = 0.5 D`, bang-bang
+    /// switching every 0.5 s on average.
     pub fn named(name: &str) -> Result<Self, crate::Error> {
         Ok(match name {
             "zero" => Self::Zero,
             "constant" => Self::Constant,
             "sinusoid" => Self::Sinusoid { frequency_hz: 0.5 },
-            "uniform" => Self::UniformRandom { hold_s: 0.05 },
-            "white-noise" => Self::WhiteNoise {
+            "uniform" | "uniform_random" => Self::UniformRandom { hold_s: 0.05 },
+            "white-noise" | "white_noise" => Self::WhiteNoise {
                 hold_s: 0.05,
                 sigma: 0.5,
             },
-            "bang-bang" => Self::BangBang { mean_switch_s: 0.5 },
-            "sign-of-s" => Self::SignOfS,
+            "bang-bang" | "bang_bang" => Self::BangBang { mean_switch_s: 0.5 },
+            "sign-of-s" | "sign_of_s" => Self::SignOfS,
             other => {
                 return Err(crate::Error::Invalid(format!(
                     "no disturbance {other:?}: the kinds are {}",
