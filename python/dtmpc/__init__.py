@@ -113,15 +113,18 @@ def smid(
             raise ValueError(f"{name} must have shape {shape}, not {out.shape}")
         return out
 
-    samples = [array(n, a, 2) for n, a in (("y", y), ("ydot", ydot), ("u", u), ("accel", accel))]
-    bounds = [
-        array(n, a, 1)
-        for n, a in (
-            ("theta_lo", theta_lo),
-            ("theta_hi", theta_hi),
-            ("disturbance_bound", disturbance_bound),
-            ("noise_bound", noise_bound),
-        )
-    ]
     g = None if gravity is None else [np.float64(v) for v in gravity]
-    return _smid(model, *samples, *bounds, update_every, float, g)
+    return _smid(
+        model,
+        array("y", y, 2),
+        array("ydot", ydot, 2),
+        array("u", u, 2),
+        array("accel", accel, 2),
+        array("theta_lo", theta_lo, 1),
+        array("theta_hi", theta_hi, 1),
+        array("disturbance_bound", disturbance_bound, 1),
+        array("noise_bound", noise_bound, 1),
+        update_every,
+        float,
+        g,
+    )

@@ -16,6 +16,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 import dtmpc  # noqa: E402
 
@@ -37,12 +38,12 @@ def main() -> None:
 
     fig, ax = plt.subplots(figsize=(5, 8))
     for o in sc.tables["collision"]["obstacles"]:
-        ax.add_patch(plt.Circle(o["center"][:2], o["radius"], color="0.6"))
+        ax.add_patch(Circle(o["center"][:2], o["radius"], color="0.6"))
     x, y = p.y[:, 0], p.y[:, 1]
     # The tube: a box of half-widths Ω_x, Ω_y around every knot (the interval's largest).
     for k in range(len(p.t)):
         wx, wy = p.omega_max[k, 0], p.omega_max[k, 1]
-        ax.add_patch(plt.Rectangle((x[k] - wx, y[k] - wy), 2 * wx, 2 * wy,
+        ax.add_patch(Rectangle((x[k] - wx, y[k] - wy), 2 * wx, 2 * wy,
                                    color="tab:blue", alpha=0.15, lw=0))
     sc_ = ax.scatter(x, y, c=np.mean(p.alpha[:, :2], axis=1), cmap="viridis", s=12, zorder=3)
     ax.plot(x, y, color="k", lw=0.8)

@@ -33,14 +33,16 @@ def main() -> None:
     c = sc.tables["collision"]
     f = dtmpc.fly(sc, dtmpc.plan(sc), noise_over_d=0.5, seed=2, every_period=True)
     d = c["disturbance_bound"]
+    s = f.samples  # the state and acceleration at t_k, the command held since t_k-1
     h = dtmpc.smid(
-        "drag3d", **f.samples,
+        "drag3d", s["y"], s["ydot"], s["u"], s["accel"],
         theta_lo=np.array([c["cd_lo"]]), theta_hi=np.array([c["cd_hi"]]),
         disturbance_bound=np.full(3, d), noise_bound=np.full(3, 0.5 * d),
         update_every=10, gravity=c["gravity"],
     )
     t = np.where(h["sample"] < 0, 0.0, f.t[1:][np.maximum(h["sample"], 0)])
     lo, hi = h["theta_lo"][:, 0], h["theta_hi"][:, 0]
+    assert sc.truth is not None, "the scenario has a [truth] table"
     truth = sc.truth[0]
     assert np.all(lo <= truth) and np.all(truth <= hi), "SMID excluded the truth"
     print(f"C_d box [{lo[0]:.3f}, {hi[0]:.3f}] -> [{lo[-1]:.5f}, {hi[-1]:.5f}] "

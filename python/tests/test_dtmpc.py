@@ -127,6 +127,7 @@ def test_smid_on_a_flight_shrinks_the_box_and_never_excludes_the_truth() -> None
     sc = dtmpc.load_scenario(SCENARIOS / "collision-dtmpc.toml")
     f = dtmpc.fly(sc, dtmpc.plan(sc), noise_over_d=0.5, seed=2, every_period=True)
     d = f.summary["theta_lo0"]  # the prior, [C_d lo]
+    assert sc.truth is not None
     truth = sc.truth[0]
     # Sample k: the state and the measured acceleration at t_k, the command held since t_{k-1}.
     k = slice(1, 2001)
@@ -135,7 +136,7 @@ def test_smid_on_a_flight_shrinks_the_box_and_never_excludes_the_truth() -> None
     for name, array in manual.items():
         assert np.array_equal(samples[name][:2000], array), name
     h = dtmpc.smid(
-        "drag3d", **manual,
+        "drag3d", manual["y"], manual["ydot"], manual["u"], manual["accel"],
         theta_lo=np.array(d), theta_hi=np.array(f.summary["theta_hi0"]),
         disturbance_bound=np.full(3, 0.5), noise_bound=np.full(3, 0.25),
         update_every=20, gravity=[0.0, 0.0, -9.8],
@@ -215,9 +216,11 @@ def test_errors_raise_with_the_rust_messages(tmp_path: Path) -> None:
     with pytest.raises(dtmpc.DtmpcError, match="drop"):
         dtmpc.hil(dtmpc.load_scenario(SCENARIOS / "wing-rock-adtmpc.toml"), drop=2.0)
     with pytest.raises(ValueError, match=r"shape \(n, m\)"):
-        dtmpc.smid("drag3d", *[np.zeros(3)] * 4, [0], [1], [1] * 3, [1] * 3)
+        z = np.zeros(3)
+        dtmpc.smid("drag3d", z, z, z, z, [0], [1], [1] * 3, [1] * 3)
     with pytest.raises(ValueError, match="lower bound above upper bound"):
-        dtmpc.smid("drag3d", *[np.zeros((2, 3))] * 4, [1], [0], [1] * 3, [1] * 3)
+        z = np.zeros((2, 3))
+        dtmpc.smid("drag3d", z, z, z, z, [1], [0], [1] * 3, [1] * 3)
     impossible = dtmpc.load_scenario(SCENARIOS / "collision-constant-bound.toml")
     q = dtmpc.plan(impossible)
     assert not q.certified and q.status["kind"] != "solved"
