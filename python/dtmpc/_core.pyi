@@ -54,7 +54,9 @@ class Scenario:
 class Plan:
     """A planned scenario: `harness plan`'s summary.json and plan.csv as Python values.
 
-    Arrays have shape (n,) for `t` and (n, m) otherwise: n grid points, m outputs."""
+    Arrays have shape (n,) for `t` and (n, m) otherwise: n grid points, m outputs. A plan
+    without a certified tube (not `certified`) has NaN in `phi`, `omega`, `phi_max` and
+    `omega_max`, as plan.csv does."""
 
     @property
     def summary(self) -> dict[str, Any]: ...

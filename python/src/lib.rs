@@ -203,8 +203,13 @@ impl Plan {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = &self.planned.plan;
         let (n, m) = (p.t.len(), p.outputs.len());
+        // A plan without a certified tube has no Φ, Ω: NaN there, as in plan.csv.
         let flat = (0..n)
-            .flat_map(|k| p.outputs.iter().map(move |o| field(o)[k]))
+            .flat_map(|k| {
+                p.outputs
+                    .iter()
+                    .map(move |o| field(o).get(k).copied().unwrap_or(f64::NAN))
+            })
             .collect();
         table(py, n, m, flat)
     }

@@ -205,6 +205,9 @@ def test_errors_raise_with_the_rust_messages(tmp_path: Path) -> None:
     assert e.value.key == "wing_rock" and e.value.reason.startswith("unknown field `bogus_key`")
     with pytest.raises(dtmpc.DtmpcError, match="wing-rock truth"):
         dtmpc.fly(sc, p, truth=[0.1])
+    collision = dtmpc.load_scenario(SCENARIOS / "collision-dtmpc.toml")
+    with pytest.raises(dtmpc.DtmpcError, match="outputs"):
+        dtmpc.fly(collision, p)  # a wing-rock plan for a collision scenario
     with pytest.raises(TypeError):
         dtmpc.plan("scenarios/wing-rock-dtmpc.toml")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="shipped"):
@@ -224,6 +227,7 @@ def test_errors_raise_with_the_rust_messages(tmp_path: Path) -> None:
     impossible = dtmpc.load_scenario(SCENARIOS / "collision-constant-bound.toml")
     q = dtmpc.plan(impossible)
     assert not q.certified and q.status["kind"] != "solved"
+    assert q.y.shape == q.omega_max.shape and np.isnan(q.omega_max).all()
     with pytest.raises(dtmpc.DtmpcError, match="no certified plan"):
         dtmpc.fly(impossible, q)
 

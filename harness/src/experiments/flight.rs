@@ -176,6 +176,17 @@ fn fly_collision(
         theta: truth.to_vec(),
     }
     .check(theta.lo().as_slice(), theta.hi().as_slice())?;
+    // Checks the plan has three outputs with a value at every knot before reading them.
+    let alpha = plan.bandwidth_profile::<3>()?;
+    if plan.outputs.iter().any(|o| {
+        [&o.y, &o.ydot, &o.yddot]
+            .iter()
+            .any(|v| v.len() != plan.t.len())
+    }) {
+        return Err(Error::Invalid(
+            "the plan lacks y, ydot or yddot at some knot".into(),
+        ));
+    }
     let knots = |f: fn(&host_planner::plan::OutputPlan) -> &Vec<f64>| {
         (0..plan.t.len())
             .map(|k| Vector3::from_fn(|i, _| f(&plan.outputs[i])[k]))
@@ -197,7 +208,7 @@ fn fly_collision(
     let d = Vector3::repeat(sc.disturbance_bound);
     let base = drag_flight(
         &problem,
-        (reference, Box::new(plan.bandwidth_profile::<3>()?)),
+        (reference, Box::new(alpha)),
         drag,
         Disturbance::new(spec.disturbance, d, horizon + 1.0, spec.seed),
         AccelSensor::new(d * spec.noise_over_d, NoiseMode::Uniform, spec.seed),
