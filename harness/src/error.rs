@@ -75,7 +75,7 @@ impl std::fmt::Display for Error {
             Self::Planner(e) => write!(f, "{e}"),
             Self::Core(e) => write!(f, "{e}"),
             Self::NoCertifiedPlan { what, status } => {
-                write!(f, "no certified {what}: {status:?}")
+                write!(f, "no certified {what}: {status}")
             }
             Self::ModelMismatch { node, mission } => write!(
                 f,

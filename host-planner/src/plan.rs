@@ -202,6 +202,21 @@ fn as_sentence<T: std::fmt::Display, S: serde::Serializer>(
     s.collect_str(value)
 }
 
+impl std::fmt::Display for PlanStatus {
+    /// The status as a sentence (`infeasible: velocity (speed_max) (summed violation …)`).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Solved => f.write_str("solved"),
+            Self::IterationLimit => f.write_str("iteration limit"),
+            Self::Infeasible { binding } => write!(f, "infeasible: {binding}"),
+            Self::CertificationFailed { constraint, by } => {
+                write!(f, "certification failed: {constraint} exceeded by {by}")
+            }
+            Self::SolverError { failure } => write!(f, "solver error: {failure}"),
+        }
+    }
+}
+
 impl PlanStatus {
     /// `true` for a plan that can be flown (solved or iteration-limited, and certified).
     pub fn is_usable(&self) -> bool {
@@ -335,5 +350,52 @@ impl Plan {
             .map(|k| nalgebra::SVector::from_fn(|i, _| self.outputs[i].alpha[k]))
             .collect();
         crate::trajectory::PiecewiseLinearAlpha::new(self.t.clone(), alpha)
+    }
+}
+
+#[cfg(test)]
+mod status_json {
+    use super::*;
+
+    /// `summary.json` shows typed statuses by their sentences; these pin them.
+    #[test]
+    fn statuses_serialise_as_their_sentences() {
+        let infeasible = PlanStatus::Infeasible {
+            binding: Infeasibility::LastIterate {
+                violations: vec![
+                    (Constraint::Velocity, 0.25),
+                    (Constraint::Actuator, 1.5),
+                    (Constraint::Obstacle, 0.0),
+                ],
+            },
+        };
+        assert_eq!(
+            serde_json::to_string(&infeasible).unwrap(),
+            r#"{"kind":"infeasible","binding":"actuator (u_max) (summed violation at the last iterate 1.500; speed 0.250, actuator 1.500, obstacles 0.000)"}"#
+        );
+        let unreachable = PlanStatus::Infeasible {
+            binding: Infeasibility::OmegaUnreachable {
+                omega_cap: vec![0.02],
+                alpha_hi: 10.0,
+                command_bound: None,
+            },
+        };
+        assert_eq!(
+            serde_json::to_value(&unreachable).unwrap()["binding"],
+            "omega_max: Omega <= 0.020000 is unreachable within alpha <= 10"
+        );
+        let solver = PlanStatus::SolverError {
+            failure: SolverFailure::Subproblem(SolveFailure::Solver(
+                clarabel::solver::SolverStatus::MaxIterations,
+            )),
+        };
+        assert_eq!(
+            serde_json::to_string(&solver).unwrap(),
+            r#"{"kind":"solver_error","message":"Clarabel stopped with status MaxIterations"}"#
+        );
+        assert_eq!(
+            solver.to_string(),
+            "solver error: Clarabel stopped with status MaxIterations"
+        );
     }
 }

@@ -69,7 +69,7 @@ impl Truth {
     }
 
     fn validate(&self, lo: &[f64], hi: &[f64]) -> Result<(), (String, String)> {
-        if self.theta.len() != lo.len() {
+        if self.theta.len() != lo.len() || lo.len() != hi.len() {
             return Err((
                 "theta".into(),
                 format!(

@@ -27,9 +27,10 @@ class ScenarioError(ValueError):
     file: str
     """The file, or the name given to `scenario_from_toml` / `scenario_from_dict`."""
     key: str
-    """The dotted key of the offending value ("wing_rock.lambda"); for an unknown field, a
-    missing field or a value of the wrong type, the table's path ("wing_rock"), the field
-    being named in `reason`; empty for a TOML syntax error."""
+    """The dotted key of the offending value ("wing_rock.lambda", also for a value of the
+    wrong type); for an unknown or missing field, the table's path ("wing_rock"), the field
+    being named in `reason`; empty for a TOML syntax error and for a missing `[truth]`
+    table (which `fly` and `hil` need)."""
     reason: str
 
 class Scenario:
@@ -108,8 +109,9 @@ class Plan:
 class Flight:
     """One closed-loop flight. Arrays: (n,) for `t`, (n, m) per output, (n, p) per parameter.
 
-    Rows are control periods k at t_k = k·h (h = 2 ms for the drag model, 1 ms for wing
-    rock; the last period ends at the plan's horizon, so t stops one period short of it):
+    Rows are control periods k at t_k = k·h (h = 2 ms for the drag model, the scenario's
+    `certify_dt` for wing rock — 1 ms in the shipped files; the last period ends at the plan's
+    horizon, so t stops one period short of it):
     every period with `fly(..., every_period=True)`, otherwise every 5th (drag) or 10th
     (wing rock). The tube is checked after each of the 4 RK4 sub-steps of every period
     (`summary["fine_points"]`), so `violations` covers more than the logged rows. The
@@ -149,9 +151,11 @@ class Flight:
         """The accelerometer's reading at t (with the previous period's command; what SMID got)."""
     @property
     def samples(self) -> dict[str, FloatArray]:
-        """SMID's samples (SPEC §6) for `smid`: {"y", "ydot", "u", "accel"} of shape (n − 1, m),
-        the state and measured acceleration at t_k with the command held since t_{k−1}.
-        Needs `fly(..., every_period=True)`; raises DtmpcError otherwise."""
+        """Identification samples (SPEC §6) of every period, for `smid`: {"y", "ydot", "u",
+        "accel"} of shape (n − 1, m), the state and measured acceleration at t_k with the
+        command held since t_{k−1} (the flight's own SMID took every 5th (drag) or 10th
+        (wing rock) of them). Needs `fly(..., every_period=True)`; raises DtmpcError
+        otherwise."""
     @property
     def theta_lo(self) -> FloatArray: ...
     @property
@@ -159,7 +163,9 @@ class Flight:
 
 def load_scenario(path: Union[str, os.PathLike[str]]) -> Scenario: ...
 def scenario_from_toml(text: str, name: str = "<string>") -> Scenario: ...
-def scenario_from_dict(tables: Mapping[str, Any], name: str = "<dict>") -> Scenario: ...
+def scenario_from_dict(tables: dict[str, Any], name: str = "<dict>") -> Scenario:
+    """A scenario from a dict of the file's tables (a `dict`, e.g. `Scenario.tables`);
+    floats read back exactly."""
 def plan(scenario: Scenario) -> Plan:
     """Plan and certify (SPEC §3–§5, §7). An uncertified plan is returned, not raised."""
 
@@ -186,7 +192,9 @@ def fly(
       "white-noise" (held 0.05 s, σ = 0.5·D)     {"kind": "white_noise", "hold_s": s, "sigma": σ/D}
       "bang-bang" (±D, mean switch 0.5 s)        {"kind": "bang_bang", "mean_switch_s": s}
       "sign-of-s" (the adversary D·sign(s))      {"kind": "sign_of_s"}
-    The dict's `kind` names are accepted as names too.
+    The dict's `kind` names are accepted as names too; a parameter that is not finite, or a
+    hold or switch time ≤ 0, is refused (ValueError). The plan must be one planned for this
+    very scenario (DtmpcError otherwise).
 
     `noise_over_d`: accelerometer noise, uniform in ±N with N = noise_over_d·D per output, in
     D's units; it corrupts the acceleration samples SMID gets (pass N to `smid` as
@@ -200,7 +208,9 @@ def montecarlo(
     progress: Optional[Callable[[int, int], Any]] = None,
 ) -> dict[str, Any]:
     """The raw campaign: `progress(done, runs)` about ten times a second, none by default.
-    `dtmpc.montecarlo` wraps it with `progress=True` (a text bar on stderr)."""
+    `dtmpc.montecarlo` wraps it with `progress=True` (a text bar on stderr). Ctrl-C, or an
+    exception raised by `progress`, stops the campaign (runs not yet started are skipped)
+    and is raised."""
 def smid(
     model: str,
     y: FloatArray,
@@ -219,7 +229,8 @@ def smid(
     `Flight.samples` — for "drag3d" (m = 3, p = 1; `gravity`, default [0, 0, -9.81]) or
     "wing_rock" (m = 1, p = 4), from the prior box [theta_lo, theta_hi] (p,), with the
     disturbance bound D and the noise bound N per output (m,); an update (2p LPs over the
-    window of the last 32 samples) after every `update_every` samples.
+    window of the last 32 samples) after every `update_every` samples (0 is taken as 1).
+    `model` may also be spelt "wing-rock".
 
     Returns {"theta_lo": (k+1, p), "theta_hi": (k+1, p), "sample": (k+1,) int64,
     "status": list of k str}: row 0 is the prior (`sample` −1), row j the box after update j

@@ -18,14 +18,14 @@
 //! scenario, `DtmpcError` for everything else the core refuses; a bad argument type is a
 //! `TypeError`, a bad value a `ValueError`.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use firmware_core::model::{Model, OutputState, ParamBox, Uncertainty};
 use firmware_core::models::{Drag3d, WingRock};
 use firmware_core::smid::{Sample, Smid, SmidStatus};
 use firmware_core::Real;
 use harness::experiments::flight::{fly_plan, FlightRecord, FlightSpec, Trace};
-use harness::experiments::montecarlo::{campaign, shipped_model, FloatKind};
+use harness::experiments::montecarlo::{campaign_until, shipped_model, FloatKind};
 use harness::hil::missions::{scenario_hil, HilOptions, NodeSite};
 use harness::sim::disturbance::DisturbanceKind;
 use host_planner::planning::{plan_scenario, Planned};
@@ -88,6 +88,23 @@ fn to_json(obj: &Bound<'_, PyAny>) -> PyResult<String> {
         .extract()
 }
 
+/// A disturbance from its JSON form. serde ignores extra keys of a unit variant
+/// (`{"kind": "zero", "x": 1}`) even with `deny_unknown_fields`, so the keys are compared with
+/// the kind's own.
+fn disturbance_of(json: &str) -> PyResult<DisturbanceKind> {
+    let bad = |e: String| PyValueError::new_err(format!("disturbance: {e}"));
+    let kind: DisturbanceKind = serde_json::from_str(json).map_err(|e| bad(e.to_string()))?;
+    let given: serde_json::Value = serde_json::from_str(json).map_err(|e| bad(e.to_string()))?;
+    let own = serde_json::to_value(kind).map_err(|e| bad(e.to_string()))?;
+    if let (Some(given), Some(own)) = (given.as_object(), own.as_object()) {
+        if let Some(extra) = given.keys().find(|k| !own.contains_key(*k)) {
+            return Err(bad(format!("unknown field `{extra}` for this kind")));
+        }
+    }
+    kind.check().map_err(|e| bad(e.to_string()))?;
+    Ok(kind)
+}
+
 fn float_kind(name: &str) -> PyResult<FloatKind> {
     match name {
         "f32" => Ok(FloatKind::F32),
@@ -118,7 +135,7 @@ pub struct Scenario {
 
 #[pymethods]
 impl Scenario {
-    /// The scenario's name (its file stem).
+    /// The scenario's name (its file's `name` key).
     #[getter]
     fn name(&self) -> &str {
         &self.inner.name
@@ -193,6 +210,8 @@ fn scenario_from_dict(
 pub struct Plan {
     planned: Planned,
     summary: serde_json::Value,
+    /// The scenario it was planned for (a flight checks it flies that one).
+    scenario: host_planner::scenario::Scenario,
 }
 
 impl Plan {
@@ -332,7 +351,11 @@ fn plan(py: Python<'_>, scenario: &Scenario) -> PyResult<Plan> {
         .detach(|| plan_scenario(sc, &ScpSettings::default(), |_| {}))
         .map_err(|e| planner_err(py, e))?;
     let summary = planned.summary(sc);
-    Ok(Plan { planned, summary })
+    Ok(Plan {
+        planned,
+        summary,
+        scenario: sc.clone(),
+    })
 }
 
 /// One closed-loop flight: its summary and trace.
@@ -495,8 +518,7 @@ fn fly(
             Ok(name) => {
                 DisturbanceKind::named(&name).map_err(|e| PyValueError::new_err(e.to_string()))?
             }
-            Err(_) => serde_json::from_str(&to_json(d)?)
-                .map_err(|e| PyValueError::new_err(format!("disturbance: {e}")))?,
+            Err(_) => disturbance_of(&to_json(d)?)?,
         },
     };
     let spec = FlightSpec {
@@ -507,6 +529,12 @@ fn fly(
         truth,
         every_period,
     };
+    if plan.scenario != scenario.inner {
+        return Err(DtmpcError::new_err(format!(
+            "the plan was planned for another scenario ({:?}), not this {:?}",
+            plan.scenario.name, scenario.inner.name
+        )));
+    }
     let (sc, p) = (&scenario.inner, &plan.planned.plan);
     let record = py
         .detach(|| fly_plan(sc, p, &spec))
@@ -534,26 +562,40 @@ fn montecarlo(
 ) -> PyResult<Py<PyAny>> {
     let model = shipped_model(model).map_err(|e| PyValueError::new_err(e.to_string()))?;
     let float = float_kind(float)?;
-    let done = AtomicUsize::new(0);
+    let (done, stop) = (AtomicUsize::new(0), AtomicBool::new(false));
     let summary = std::thread::scope(|s| -> PyResult<_> {
         let tick = || {
             done.fetch_add(1, Ordering::Relaxed);
         };
-        let job = s.spawn(move || campaign(model, float, runs, seed, &tick));
+        let stop = &stop;
+        let job = s.spawn(move || campaign_until(model, float, runs, seed, &tick, stop));
+        // The calling thread reports progress and listens for Ctrl-C; on either's error it
+        // stops the campaign (runs not yet started are skipped) and waits with the GIL
+        // released.
+        let mut failure = None;
         loop {
             let finished = py.detach(|| {
                 std::thread::sleep(std::time::Duration::from_millis(100));
                 job.is_finished()
             });
-            if let Some(cb) = &progress {
-                cb.call1(py, (done.load(Ordering::Relaxed), runs))?;
+            let report = py.check_signals().and_then(|()| match &progress {
+                Some(cb) => cb.call1(py, (done.load(Ordering::Relaxed), runs)).map(drop),
+                None => Ok(()),
+            });
+            if let Err(e) = report {
+                stop.store(true, Ordering::Relaxed);
+                failure = Some(e);
+                break;
             }
             if finished {
                 break;
             }
         }
-        job.join()
-            .map_err(|_| DtmpcError::new_err("the campaign thread panicked"))
+        let result = py.detach(|| job.join());
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        result.map_err(|_| DtmpcError::new_err("the campaign thread panicked"))
     })?
     .map_err(|e| harness_err(py, e))?;
     to_python(py, &summary)
@@ -604,7 +646,7 @@ fn smid<'py>(
         theta: (theta_lo.as_array().to_vec(), theta_hi.as_array().to_vec()),
         disturbance: disturbance_bound.as_array().to_vec(),
         noise: noise_bound.as_array().to_vec(),
-        update_every: update_every.max(1),
+        update_every: update_every.max(1), // 0 is taken as 1
     };
     let float = float_kind(float)?;
     let history = py.detach(|| match (model, float) {
@@ -614,8 +656,8 @@ fn smid<'py>(
         ("drag3d", FloatKind::F64) => samples.identify::<f64, 3, 1, _>(&Drag3d::<f64>::new(
             SVector::from(gravity.unwrap_or([0.0, 0.0, -9.81])),
         )),
-        ("wing_rock", FloatKind::F32) => samples.identify::<f32, 1, 4, _>(&WingRock),
-        ("wing_rock", FloatKind::F64) => samples.identify::<f64, 1, 4, _>(&WingRock),
+        ("wing_rock" | "wing-rock", FloatKind::F32) => samples.identify::<f32, 1, 4, _>(&WingRock),
+        ("wing_rock" | "wing-rock", FloatKind::F64) => samples.identify::<f64, 1, 4, _>(&WingRock),
         (other, _) => Err(format!(
             "no shipped model {other:?} for SMID: \"drag3d\" or \"wing_rock\""
         )),

@@ -152,6 +152,22 @@ def test_smid_on_a_flight_shrinks_the_box_and_never_excludes_the_truth() -> None
         dtmpc.fly(sc, dtmpc.plan(sc)).samples
 
 
+def test_a_campaign_stops_when_its_progress_callback_raises() -> None:
+    def fail(done: int, runs: int) -> None:
+        raise RuntimeError(f"stop at {done}/{runs}")
+
+    with pytest.raises(RuntimeError, match="stop at"):
+        dtmpc.montecarlo("drag3d", runs=2000, seed=1, progress=fail)
+
+
+def test_a_dict_float_reads_back_exactly() -> None:
+    sc = dtmpc.load_scenario(SCENARIOS / "collision-dtmpc.toml")
+    tables = sc.tables
+    tables["collision"]["disturbance_bound"] = 0.1 * 3  # 0.30000000000000004
+    back = dtmpc.scenario_from_dict(tables, "exact").tables
+    assert back["collision"]["disturbance_bound"] == 0.1 * 3
+
+
 def test_a_campaign_reports_no_violation_and_calls_back_its_progress() -> None:
     seen: list[tuple[int, int]] = []
     c = dtmpc.montecarlo("wing-rock", runs=16, seed=5, progress=lambda d, n: seen.append((d, n)))
@@ -194,6 +210,13 @@ def test_errors_raise_with_the_rust_messages(tmp_path: Path) -> None:
         dtmpc.fly(sc, p, disturbance="gusts")
     with pytest.raises(ValueError, match="unknown field"):
         dtmpc.fly(sc, p, disturbance={"kind": "sinusoid", "frequency_hz": 0.5, "frequncy": 2})
+    with pytest.raises(ValueError, match="unknown field `bound`"):
+        dtmpc.fly(sc, p, disturbance={"kind": "sign_of_s", "bound": 2})
+    with pytest.raises(ValueError, match="hold_s"):
+        dtmpc.fly(sc, p, disturbance={"kind": "uniform_random", "hold_s": 0.0})
+    other = dtmpc.scenario_from_dict(sc.tables | {"description": "a variant"}, "variant")
+    with pytest.raises(dtmpc.DtmpcError, match="another scenario"):
+        dtmpc.fly(other, p)
     by_kind = dtmpc.fly(sc, p, disturbance="uniform_random")
     by_name = dtmpc.fly(sc, p, disturbance="uniform")
     by_dict = dtmpc.fly(sc, p, disturbance={"kind": "uniform_random", "hold_s": 0.05})
@@ -206,7 +229,7 @@ def test_errors_raise_with_the_rust_messages(tmp_path: Path) -> None:
     with pytest.raises(dtmpc.DtmpcError, match="wing-rock truth"):
         dtmpc.fly(sc, p, truth=[0.1])
     collision = dtmpc.load_scenario(SCENARIOS / "collision-dtmpc.toml")
-    with pytest.raises(dtmpc.DtmpcError, match="outputs"):
+    with pytest.raises(dtmpc.DtmpcError, match="another scenario"):
         dtmpc.fly(collision, p)  # a wing-rock plan for a collision scenario
     with pytest.raises(TypeError):
         dtmpc.plan("scenarios/wing-rock-dtmpc.toml")  # type: ignore[arg-type]

@@ -40,10 +40,12 @@ pub struct Args {
     pub json: bool,
 }
 
-/// A flight and where it was written.
+/// A flight and where it was written (`record` is `None` when the plan was not certified:
+/// nothing is flown, exit 1).
 pub struct FlyReport {
     name: String,
-    record: FlightRecord,
+    status: host_planner::plan::PlanStatus,
+    record: Option<FlightRecord>,
     json: String,
     out: PathBuf,
 }
@@ -61,21 +63,28 @@ pub fn run(args: &Args) -> Outcome<FlyReport> {
         truth: None,
         every_period: args.every_period,
     };
-    let record = fly_plan(&sc, &planned.plan, &spec)?;
-    let (header, rows) = trace_rows(&record.trace);
     std::fs::create_dir_all(&args.out)
         .map_err(|e| format!("cannot create {}: {e}", args.out.display()))?;
-    crate::report::csvlog::write_table(&args.out.join("trace.csv"), &header, &rows)?;
+    let record = if planned.certified() {
+        let record = fly_plan(&sc, &planned.plan, &spec)?;
+        let (header, rows) = trace_rows(&record.trace);
+        crate::report::csvlog::write_table(&args.out.join("trace.csv"), &header, &rows)?;
+        Some(record)
+    } else {
+        None
+    };
     let json = json!({
         "scenario": sc.name,
         "flight": spec,
         "plan": planned.summary(&sc),
-        "run": record.summary,
+        "flown": record.is_some(),
+        "run": record.as_ref().map(|r| &r.summary),
     })
     .to_string();
     write_file(&args.out.join("summary.json"), &json)?;
     Ok(FlyReport {
         name: sc.name,
+        status: planned.plan.status.clone(),
         record,
         json,
         out: args.out.clone(),
@@ -83,16 +92,27 @@ pub fn run(args: &Args) -> Outcome<FlyReport> {
 }
 
 impl Report for FlyReport {
-    /// No fine-grid tube violation, no firmware error, and SMID never excluded the truth.
+    /// A certified plan was flown with no fine-grid tube violation, no firmware error, and
+    /// SMID never excluded the truth.
     fn passed(&self) -> bool {
-        let s = &self.record.summary;
-        s.violations == 0 && s.firmware_errors == 0 && s.smid_truth_excluded == 0
+        self.record.as_ref().is_some_and(|r| {
+            let s = &r.summary;
+            s.violations == 0 && s.firmware_errors == 0 && s.smid_truth_excluded == 0
+        })
     }
     fn print(&self) {
-        let s = &self.record.summary;
+        let Some(record) = &self.record else {
+            println!(
+                "fly {}: no certified plan ({}); nothing flown",
+                self.name, self.status
+            );
+            println!("  wrote {}/summary.json", self.out.display());
+            return;
+        };
+        let s = &record.summary;
         println!(
             "fly {}: {} logged periods, {} fine-grid points, violations {}",
-            self.name, self.record.trace.rows, s.fine_points, s.violations
+            self.name, record.trace.rows, s.fine_points, s.violations
         );
         println!(
             "  max |s|/Phi {:.4}, max |e|/Omega {:.4}, max rate ratio {:.4}",

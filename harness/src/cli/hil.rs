@@ -83,7 +83,7 @@ impl Args {
                 speed: speed.unwrap_or(1.0),
             },
         };
-        Ok(HilOptions {
+        let opts = HilOptions {
             noise_over_d: self.noise,
             seed: self.seed,
             faults: crate::link::FaultConfig {
@@ -96,7 +96,10 @@ impl Args {
             },
             record_trace: self.link == LinkArg::Qemu,
             clock,
-        })
+        };
+        // Checked before anything is built (a QEMU image, say).
+        opts.check()?;
+        Ok(opts)
     }
 }
 

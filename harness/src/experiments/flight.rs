@@ -147,6 +147,7 @@ pub fn fly_plan(
         Some(t) => t.clone(),
         None => sc.truth()?.to_vec(),
     };
+    spec.disturbance.check()?;
     if !(spec.noise_over_d.is_finite() && spec.noise_over_d >= 0.0) {
         return Err(Error::Invalid(format!(
             "noise_over_d must be a finite number >= 0, not {}",
@@ -369,4 +370,50 @@ pub fn trace_rows(trace: &Trace) -> (Vec<String>, Vec<Vec<f64>>) {
         })
         .collect();
     (header, rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use host_planner::planning::plan_scenario;
+    use host_planner::scp::ScpSettings;
+
+    fn shipped(name: &str) -> host_planner::scenario::Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(name);
+        host_planner::scenario::Scenario::load(&path).unwrap()
+    }
+
+    #[test]
+    fn a_plan_of_another_problem_or_a_bad_condition_is_refused_not_flown() {
+        let wing_rock = shipped("wing-rock-dtmpc.toml");
+        let plan = plan_scenario(&wing_rock, &ScpSettings::default(), |_| {})
+            .unwrap()
+            .plan;
+        let collision = shipped("collision-dtmpc.toml");
+        let spec = FlightSpec::default();
+        let e = fly_plan(&collision, &plan, &spec).unwrap_err();
+        assert!(e.to_string().contains("outputs"), "{e}");
+        let bad = [
+            FlightSpec {
+                noise_over_d: f64::NAN,
+                ..FlightSpec::default()
+            },
+            FlightSpec {
+                truth: Some(vec![0.0; 4]),
+                ..FlightSpec::default()
+            },
+            FlightSpec {
+                disturbance: DisturbanceKind::BangBang { mean_switch_s: 0.0 },
+                ..FlightSpec::default()
+            },
+        ];
+        for spec in bad {
+            assert!(fly_plan(&wing_rock, &plan, &spec).is_err(), "{spec:?}");
+        }
+        let ok = fly_plan(&wing_rock, &plan, &FlightSpec::default()).unwrap();
+        assert_eq!(ok.summary.violations, 0);
+        assert_eq!(ok.trace.rows * ok.trace.outputs, ok.trace.y.len());
+    }
 }

@@ -188,7 +188,7 @@ pub fn run_scenario(
             .binding()
             .map_or(String::new(), |(n, m)| format!(", binding {n} by {m:.4}"));
         say(&format!(
-            "  no certified plan: {:?}{binding}; nothing flown",
+            "  no certified plan: {}{binding}; nothing flown",
             planned.plan.status
         ));
         let summary = json!({"scenario": sc.name, "plan": plan_summary, "flown": false,

@@ -120,10 +120,26 @@ pub fn campaign(
     seed: u64,
     progress: &(dyn Fn() + Sync),
 ) -> Result<CampaignSummary, Error> {
+    let never = std::sync::atomic::AtomicBool::new(false);
+    campaign_until(model, float, runs, seed, progress, &never)
+}
+
+/// [`campaign`], stopping early once `stop` is set: runs not yet started are skipped, and
+/// the result is then `Err` (a cancelled campaign has no summary).
+pub fn campaign_until(
+    model: ModelKind,
+    float: FloatKind,
+    runs: usize,
+    seed: u64,
+    progress: &(dyn Fn() + Sync),
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<CampaignSummary, Error> {
+    use std::sync::atomic::Ordering;
     shipped_model(model_name(model))?;
     let start = std::time::Instant::now();
     let results: Vec<(RunSummary, RandomTraits)> = (0..runs as u64)
         .into_par_iter()
+        .filter(|_| !stop.load(Ordering::Relaxed))
         .map(|i| {
             let r = match float {
                 FloatKind::F32 => run_one::<f32>(model, seed, i),
@@ -133,6 +149,12 @@ pub fn campaign(
             r
         })
         .collect();
+    if stop.load(Ordering::Relaxed) {
+        return Err(Error::Invalid(format!(
+            "the campaign was stopped after {} of {runs} runs",
+            results.len()
+        )));
+    }
     let mut s = CampaignSummary {
         model,
         float,

@@ -65,6 +65,33 @@ pub const DISTURBANCE_NAMES: [&str; 7] = [
 ];
 
 impl DisturbanceKind {
+    /// Checks the parameters: a frequency finite and `≥ 0`, hold and switch times finite
+    /// and `> 0`, `σ` finite and `> 0`; the error names the field.
+    pub fn check(&self) -> Result<(), crate::Error> {
+        let (name, v, positive) = match *self {
+            Self::Sinusoid { frequency_hz } => ("frequency_hz", frequency_hz, false),
+            Self::UniformRandom { hold_s } => ("hold_s", hold_s, true),
+            Self::WhiteNoise { hold_s, sigma } => {
+                if !(sigma.is_finite() && sigma > 0.0) {
+                    return Err(crate::Error::Invalid(format!(
+                        "disturbance sigma must be a finite number > 0, not {sigma}"
+                    )));
+                }
+                ("hold_s", hold_s, true)
+            }
+            Self::BangBang { mean_switch_s } => ("mean_switch_s", mean_switch_s, true),
+            Self::Zero | Self::Constant | Self::SignOfS => return Ok(()),
+        };
+        if v.is_finite() && (v > 0.0 || (!positive && v == 0.0)) {
+            Ok(())
+        } else {
+            Err(crate::Error::Invalid(format!(
+                "disturbance {name} must be a finite number {} 0, not {v}",
+                if positive { ">" } else { ">=" }
+            )))
+        }
+    }
+
     /// The kind called `name` ([`DISTURBANCE_NAMES`], or its JSON `kind`, e.g.
     /// `uniform_random`) with its default parameters: a 0.5 Hz sinusoid (thesis Figs. 6-1,
     /// 6-9), uniform values held 0.05 s, white noise held 0.05 s with `σ = 0.5 D`, bang-bang
