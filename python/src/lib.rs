@@ -88,23 +88,6 @@ fn to_json(obj: &Bound<'_, PyAny>) -> PyResult<String> {
         .extract()
 }
 
-/// A disturbance from its JSON form. serde ignores extra keys of a unit variant
-/// (`{"kind": "zero", "x": 1}`) even with `deny_unknown_fields`, so the keys are compared with
-/// the kind's own.
-fn disturbance_of(json: &str) -> PyResult<DisturbanceKind> {
-    let bad = |e: String| PyValueError::new_err(format!("disturbance: {e}"));
-    let kind: DisturbanceKind = serde_json::from_str(json).map_err(|e| bad(e.to_string()))?;
-    let given: serde_json::Value = serde_json::from_str(json).map_err(|e| bad(e.to_string()))?;
-    let own = serde_json::to_value(kind).map_err(|e| bad(e.to_string()))?;
-    if let (Some(given), Some(own)) = (given.as_object(), own.as_object()) {
-        if let Some(extra) = given.keys().find(|k| !own.contains_key(*k)) {
-            return Err(bad(format!("unknown field `{extra}` for this kind")));
-        }
-    }
-    kind.check().map_err(|e| bad(e.to_string()))?;
-    Ok(kind)
-}
-
 fn float_kind(name: &str) -> PyResult<FloatKind> {
     match name {
         "f32" => Ok(FloatKind::F32),
@@ -518,7 +501,8 @@ fn fly(
             Ok(name) => {
                 DisturbanceKind::named(&name).map_err(|e| PyValueError::new_err(e.to_string()))?
             }
-            Err(_) => disturbance_of(&to_json(d)?)?,
+            Err(_) => DisturbanceKind::from_json(&to_json(d)?)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?,
         },
     };
     let spec = FlightSpec {

@@ -204,42 +204,43 @@ fn fly_collision(
     if spec.every_period {
         cfg.log_every = 1;
     }
-    let g = Vector3::from(sc.gravity);
     let r0 = Trajectory::sample(&reference, 0.0);
     let d = Vector3::repeat(sc.disturbance_bound);
-    let base = drag_flight(
-        &problem,
-        (reference, Box::new(alpha)),
-        drag,
+    let (disturbance, sensor, x0) = (
         Disturbance::new(spec.disturbance, d, horizon + 1.0, spec.seed),
         AccelSensor::new(d * spec.noise_over_d, NoiseMode::Uniform, spec.seed),
         OutputState::new(r0.y, r0.ydot),
-    )?;
+    );
+    let path = (reference, Box::new(alpha) as Box<dyn BandwidthProfile<3>>);
     Ok(match spec.float {
-        FloatKind::F32 => {
-            let model = |()| Drag3d::<f32>::new(g.map(|v| v as f32));
-            record::<f32, 3, 1, _, _>(swap_model(base, model), &cfg)
-        }
-        FloatKind::F64 => record::<f64, 3, 1, _, _>(swap_model(base, |()| Drag3d::new(g)), &cfg),
+        FloatKind::F32 => record::<f32, 3, 1, _, _>(
+            drag_flight(&problem, path, drag, disturbance, sensor, x0)?,
+            &cfg,
+        ),
+        FloatKind::F64 => record::<f64, 3, 1, _, _>(
+            drag_flight(&problem, path, drag, disturbance, sensor, x0)?,
+            &cfg,
+        ),
     })
 }
 
 /// The closed loop of the drag plant (true `C_d` `drag`) flying `(reference, alpha)` from
-/// `x0`, with the problem's own uncertainty, gains, bandwidth limits and initial tube. The
-/// firmware's model is left out (`()`): its float type is the caller's ([`swap_model`]).
-pub(crate) fn drag_flight(
+/// `x0`, with the problem's own uncertainty, gains, bandwidth limits and initial tube, and
+/// the firmware's drag model in `T` (the flight's float type).
+pub(crate) fn drag_flight<T: Real>(
     problem: &CollisionProblem,
     (reference, alpha): (CubicSpline<3>, Box<dyn BandwidthProfile<3>>),
     drag: f64,
     disturbance: Disturbance<3>,
     sensor: AccelSensor<3>,
     x0: OutputState<f64, 3>,
-) -> Result<Scenario<3, 1, (), Drag3dPlant>, Error> {
+) -> Result<Scenario<3, 1, Drag3d<T>, Drag3dPlant>, Error> {
+    let gravity = Vector3::from(problem.scenario().gravity);
     Ok(Scenario {
-        model: (),
+        model: Drag3d::new(gravity.map(T::lit)),
         plant: Drag3dPlant {
             drag,
-            gravity: Vector3::from(problem.scenario().gravity),
+            gravity,
             input_gain: Matrix3::identity(),
         },
         true_theta: Vector1::new(drag),
@@ -253,28 +254,6 @@ pub(crate) fn drag_flight(
         x0,
         tube0: problem.tube0(),
     })
-}
-
-/// The same scenario with its firmware model replaced (the model's float type is the
-/// flight's).
-pub(crate) fn swap_model<const M: usize, const P: usize, A, B, Pl>(
-    sc: Scenario<M, P, A, Pl>,
-    model: impl FnOnce(A) -> B,
-) -> Scenario<M, P, B, Pl> {
-    Scenario {
-        model: model(sc.model),
-        plant: sc.plant,
-        true_theta: sc.true_theta,
-        uncertainty: sc.uncertainty,
-        gains: sc.gains,
-        reference: sc.reference,
-        alpha: sc.alpha,
-        alpha_limits: sc.alpha_limits,
-        disturbance: sc.disturbance,
-        sensor: sc.sensor,
-        x0: sc.x0,
-        tube0: sc.tube0,
-    }
 }
 
 fn fly_wing_rock(

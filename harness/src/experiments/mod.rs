@@ -13,7 +13,6 @@ use crate::sim::scenarios::{drag_timing, run_rng};
 use crate::sim::sensor::{AccelSensor, NoiseMode};
 use crate::Error;
 use firmware_core::model::OutputState;
-use firmware_core::models::Drag3d;
 use host_planner::problems::collision::CollisionProblem;
 use host_planner::scenario::CollisionScenario;
 use host_planner::scp::ScpSettings;
@@ -122,7 +121,7 @@ fn fly(
     let problem = CollisionProblem::new(sc)?;
     let g = Vector3::from(sc.gravity);
     let r0 = host_planner::trajectory::Trajectory::sample(reference, 0.0);
-    let base = flight::drag_flight(
+    let scenario = flight::drag_flight::<f32>(
         &problem,
         (reference.clone(), alpha),
         drag,
@@ -130,7 +129,6 @@ fn fly(
         AccelSensor::new(Vector3::repeat(noise), NoiseMode::Uniform, noise_seed),
         OutputState::new(r0.y + offset.0, r0.ydot + offset.1),
     )?;
-    let scenario = flight::swap_model(base, |()| Drag3d::<f32>::new(g.map(|v| v as f32)));
     let mut effort = 0.0;
     let h = cfg.control_dt;
     let summary = run::<f32, 3, 1, _, _>(scenario, cfg, |row| {

@@ -65,6 +65,25 @@ pub const DISTURBANCE_NAMES: [&str; 7] = [
 ];
 
 impl DisturbanceKind {
+    /// The kind from its JSON form (`{"kind": "sinusoid", "frequency_hz": 0.5}`), its
+    /// parameters checked ([`DisturbanceKind::check`]). Every key must be the kind's own:
+    /// serde ignores extra keys of a unit kind (`{"kind": "zero", "x": 1}`) even with
+    /// `deny_unknown_fields`, so they are compared here.
+    pub fn from_json(text: &str) -> Result<Self, crate::Error> {
+        let bad = |e: String| crate::Error::Invalid(format!("disturbance: {e}"));
+        let given: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
+        let kind: Self = serde_json::from_value(given.clone()).map_err(|e| bad(e.to_string()))?;
+        let own = serde_json::to_value(kind).map_err(|e| bad(e.to_string()))?;
+        if let (Some(given), Some(own)) = (given.as_object(), own.as_object()) {
+            if let Some(extra) = given.keys().find(|k| !own.contains_key(*k)) {
+                return Err(bad(format!("unknown field `{extra}` for this kind")));
+            }
+        }
+        kind.check()?;
+        Ok(kind)
+    }
+
     /// Checks the parameters: a frequency finite and `≥ 0`, hold and switch times finite
     /// and `> 0`, `σ` finite and `> 0`; the error names the field.
     pub fn check(&self) -> Result<(), crate::Error> {
