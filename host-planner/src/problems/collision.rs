@@ -181,7 +181,10 @@ impl<Mo: TrajectoryModel<P>, const P: usize> ScpProblem for CollisionRun<'_, Mo,
             &mut self.caches[0],
             false,
         )?;
-        if let Some(ft) = p.free_time {
+        let polish = p
+            .free_time
+            .filter(|&ft| !(converged && p.polish_would_stop(it, ft, settings)));
+        if let Some(ft) = polish {
             // The polish at the horizon found: the knot spacing pinned (an equality row),
             // so the dynamics rows are exact. Every free-horizon candidate is re-timed,
             // so the iterate normally has no defect; if it has one (a failed re-timing),
@@ -1022,6 +1025,37 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
         out
     }
 
+    /// Whether the polish after a free-horizon descent ([`CollisionRun`]'s `descend`) would
+    /// stop at its first solve without a step, so that the solve can be skipped: `it` is
+    /// consistent (no projection step) and violates by at most `0.1 feasibility_tol` (the
+    /// descent's "not violating"), and the most the polish could gain is below half its
+    /// stop tolerance. With the spacing pinned the polish's model merit is at least the
+    /// horizon `NΔt` (the effort and the slacks are non-negative), and the true merit is the
+    /// horizon + [`EFFORT_REGULARISATION`] × the scenario's cost + [`PENALTY`] × the
+    /// violation, so it can gain at most the last two terms; half the tolerance leaves room
+    /// for the solver's accuracy on the pinned spacing.
+    fn polish_would_stop(&self, it: &Iterate, ft: FreeTime, settings: &ScpSettings) -> bool {
+        if Self::dynamics_defect(it) > 1e-9 {
+            return false;
+        }
+        let ev = self.evaluate(it);
+        ev.violation <= 0.1 * settings.feasibility_tol
+            && EFFORT_REGULARISATION * self.scenario_cost(it) + PENALTY * ev.violation
+                <= 0.5 * ft.tolerance
+    }
+
+    /// Whether `it` meets the subproblem's linear rows, so that a line search between it and
+    /// a subproblem solution stays on them: the dynamics (defect ≤ `1e-9`) and, for a
+    /// continued plan, the fixed first acceleration and bandwidth. The straight line of a
+    /// continued plan does not meet the latter; the rest of the flown plan
+    /// ([`Iterate::from_knot`]) does.
+    fn on_rows(&self, it: &Iterate) -> bool {
+        let started = self.start.is_none_or(|(alpha, accel)| {
+            (it.a[0] - accel).abs().max() <= 1e-9 && (it.alpha[0] - alpha).abs().max() <= 1e-9
+        });
+        started && Self::dynamics_defect(it) <= 1e-9
+    }
+
     /// `Σ |r_{k+1} − r_k − Δt v_k − Δt²(2a_k + a_{k+1})/6| + |v_{k+1} − v_k − Δt(a_k + a_{k+1})/2|`
     /// (componentwise): zero for a subproblem solution at a fixed horizon (the rows are
     /// linear); with a free horizon the rows are linearised in `Δt`, and what the step leaves
@@ -1527,11 +1561,9 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
     pub fn solve_from(&mut self, it: Iterate, settings: &ScpSettings) -> (Plan, Option<Iterate>) {
         let start = std::time::Instant::now();
         let st = Descent {
-            // Whether `it` meets the subproblem's linear rows (dynamics, boundary, fixed first
-            // knot): the straight line of a continued plan does not fix its first
-            // acceleration, so a line search from it would not either. After a full step it
-            // does.
-            on_rows: self.start.is_none() && Self::dynamics_defect(&it) <= 1e-9,
+            // Whether a line search from `it` stays on the subproblem's linear rows (after
+            // a full step it does).
+            on_rows: self.on_rows(&it),
             // The trust region carries over between certification rounds: the tightened
             // problem is close to the last one.
             rho: settings.trust_region,
@@ -2344,5 +2376,70 @@ mod tests {
                 "{name}: model {model} against true merit {truth}"
             );
         }
+    }
+
+    /// The polish is skipped only when it would not have stepped: for the minimum-time plans
+    /// of both shipped boxes and a warm re-plan, `polish_would_stop` holds at the descent's
+    /// result, and the polish run anyway (a fresh solver, the horizon pinned) stops at its
+    /// first solve with the iterate unchanged, bit for bit.
+    #[test]
+    fn a_skipped_polish_would_have_stopped_without_a_step() {
+        let settings = ScpSettings::default();
+        let sc = shipped("adtmpc-min-time.toml").into_collision().unwrap();
+        let flown = minimum_time(&sc, &settings).unwrap();
+        let shrunk = shipped("adtmpc-min-time-shrunk.toml")
+            .into_collision()
+            .unwrap();
+        let replan = adaptive_replan(&flown, 4, 0.1, 0.2, &settings).unwrap();
+        for m in [minimum_time(&shrunk, &settings).unwrap(), flown, replan] {
+            let it = m.iterate.clone().unwrap();
+            let mut p = m.problem;
+            let ft = p.free_time.unwrap();
+            assert!(p.polish_would_stop(&it, ft, &settings));
+            p.free_time = Some(FreeTime {
+                dt_lo: it.dt,
+                dt_hi: it.dt,
+                ..ft
+            });
+            let mut polished = it.clone();
+            let mut st = Descent {
+                rho: settings.trust_region,
+                on_rows: true,
+            };
+            let mut iterations = 0;
+            let converged = p.descend(
+                &mut polished,
+                &mut iterations,
+                &mut st,
+                &settings,
+                &mut SolverCache::default(),
+                false,
+            );
+            assert_eq!(converged, Ok(true));
+            assert_eq!(iterations, 1);
+            assert_eq!((polished.r, polished.v, polished.a), (it.r, it.v, it.a));
+            assert_eq!(polished.dt.to_bits(), it.dt.to_bits());
+        }
+    }
+
+    /// A warm re-plan starts on its subproblem's rows (the rest of the flown plan meets the
+    /// dynamics and the fixed first acceleration and bandwidth), so its first rejected step
+    /// is line-searched; the straight line of the same continued plan is not on them.
+    #[test]
+    fn the_rest_of_a_flown_plan_is_on_the_rows_of_its_replan() {
+        let settings = ScpSettings::default();
+        let sc = shipped("adtmpc-min-time.toml").into_collision().unwrap();
+        let flown = minimum_time(&sc, &settings).unwrap();
+        let it = flown.iterate.as_ref().unwrap();
+        let replan = adaptive_replan(&flown, 4, 0.1, 0.2, &settings).unwrap();
+        let mut p = replan.problem;
+        assert!(p.on_rows(&it.from_knot(4)));
+        assert!(!p.on_rows(&p.initial_guess()));
+        // A first acceleration other than the fixed one is off the rows.
+        let mut off = it.from_knot(4);
+        off.a[0].x += 1e-6;
+        assert!(!p.on_rows(&off));
+        p.start = None;
+        assert!(p.on_rows(&it.from_knot(4)));
     }
 }
