@@ -4,8 +4,10 @@
 //! knot), of the wing-rock scenarios (Problems 7/10: 241 knots), the minimum-time plans of
 //! `adtmpc-min-time.toml` and its shrunk box (Problem 9: one SCP run with the horizon a
 //! decision), and a warm ADTMPC re-plan (from knot 4 of the first, with the box [0.1, 0.2]) —
-//! what bounds the host-in-the-loop collision runs. Each benchmark prints the SCP iterations
-//! of its solve once.
+//! what bounds the host-in-the-loop collision runs — with the scenario's re-plan budget
+//! (`replan_iterations`, `adtmpc_warm_replan`) and run to convergence
+//! (`adtmpc_warm_replan_converged`). Each benchmark prints the SCP iterations of its solve
+//! once.
 //!
 //! Run: `cargo bench -p host-planner --bench planner`.
 
@@ -80,14 +82,27 @@ fn minimum_time_search(c: &mut Criterion) {
         first.get_or_insert(m);
     }
     if let Some(flown) = first {
-        let re = adaptive_replan(&flown, 4, 0.1, 0.2, &settings).unwrap_or_else(|e| panic!("{e}"));
-        println!(
-            "warm re-plan from knot 4 with [0.1, 0.2]: t_f {:?} s, {} SCP iterations",
-            re.t_min_feasible, re.plan.scp_iterations
-        );
-        g.bench_function("adtmpc_warm_replan", |b| {
-            b.iter(|| adaptive_replan(&flown, 4, 0.1, 0.2, &settings))
-        });
+        // The scenario's re-plan (its `replan_iterations` budget) and the same re-plan run to
+        // convergence.
+        let mut sc = load("adtmpc-min-time.toml").into_collision().unwrap();
+        if let Some(m) = sc.minimum_time.as_mut() {
+            m.replan_iterations = None;
+        }
+        let converging = minimum_time(&sc, &settings).unwrap_or_else(|e| panic!("{e}"));
+        for (name, flown) in [
+            ("adtmpc_warm_replan", &flown),
+            ("adtmpc_warm_replan_converged", &converging),
+        ] {
+            let re =
+                adaptive_replan(flown, 4, 0.1, 0.2, &settings).unwrap_or_else(|e| panic!("{e}"));
+            println!(
+                "{name} from knot 4 with [0.1, 0.2]: t_f {:?} s, {} SCP iterations, {:?}",
+                re.t_min_feasible, re.plan.scp_iterations, re.plan.status
+            );
+            g.bench_function(name, |b| {
+                b.iter(|| adaptive_replan(flown, 4, 0.1, 0.2, &settings))
+            });
+        }
     }
     g.finish();
 }

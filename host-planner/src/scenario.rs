@@ -279,6 +279,14 @@ pub struct MinimumTime {
     pub t_min: f64,
     /// The SCP stops when its convex model promises a horizon shorter by less than this (s).
     pub tolerance: f64,
+    /// The SCP iteration budget of an ADTMPC re-plan
+    /// ([`crate::problems::collision::adaptive_replan`]): at most this many subproblem
+    /// solves, so that a re-plan's latency is bounded by about that many solves (a
+    /// real-time iteration: the re-plan starts from the plan in flight, which is feasible
+    /// for the smaller box, and a host in the loop refines a plan stopped by the budget with
+    /// further re-plans). Absent: a re-plan runs to convergence like a first plan.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replan_iterations: Option<usize>,
 }
 
 /// One minimum-jerk roll move.
@@ -777,6 +785,12 @@ impl CollisionScenario {
         if let Some(m) = self.minimum_time {
             positive("minimum_time.t_min", m.t_min)?;
             positive("minimum_time.tolerance", m.tolerance)?;
+            if m.replan_iterations == Some(0) {
+                return Err((
+                    "minimum_time.replan_iterations".into(),
+                    "a re-plan needs at least one iteration".into(),
+                ));
+            }
             if m.t_min >= self.t_final {
                 return Err((
                     "minimum_time.t_min".into(),

@@ -70,6 +70,18 @@ fn adtmpc_collision_without_noise_shrinks_the_box_and_arrives_sooner() {
     assert_safe(&s);
     assert_replans_speed_up(&s);
     assert!(s.reduction_percent[0] > 95.0, "{:?}", s.reduction_percent);
+    // The scenario's re-plans are real-time iterations (`replan_iterations = 1`): a plan the
+    // budget stopped is refined on the same box, without new bounds.
+    let refinements: Vec<_> = (1..s.plans.len()).filter(|&i| s.plans[i].refines).collect();
+    assert!(!refinements.is_empty(), "{:?}", s.plans);
+    for i in refinements {
+        let (p, before) = (&s.plans[i], &s.plans[i - 1]);
+        assert_eq!(
+            (&p.theta_lo, &p.theta_hi),
+            (&before.theta_lo, &before.theta_hi)
+        );
+        assert_eq!(p.outcome, "flown");
+    }
 }
 
 #[test]
@@ -214,6 +226,9 @@ impl<const M: usize, Mi: harness::hil::Mission<M>> harness::hil::Mission<M> for 
     }
     fn describe_candidate(&self) -> String {
         self.inner.describe_candidate()
+    }
+    fn refinable(&self) -> bool {
+        self.inner.refinable()
     }
 }
 

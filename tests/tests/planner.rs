@@ -531,6 +531,11 @@ mod collision {
                 "weight_alpha_final = 2.0\n[collision.minimum_time]\nt_min = 30.0\ntolerance = 0.5",
                 "collision.minimum_time.t_min",
             ),
+            (
+                "weight_alpha_final = 2.0",
+                "weight_alpha_final = 2.0\n[collision.minimum_time]\nt_min = 10.0\ntolerance = 0.5\nreplan_iterations = 0",
+                "collision.minimum_time.replan_iterations",
+            ),
         ];
         for (find, replace, key) in cases {
             let err = Scenario::parse(&text.replacen(find, replace, 1), "bad.toml").unwrap_err();

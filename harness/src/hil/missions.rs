@@ -9,7 +9,7 @@ use firmware_core::model::ParamBox;
 use firmware_core::models::Drag3d;
 use firmware_core::models::WingRock;
 use firmware_core::protocol::ModelKind;
-use host_planner::plan::Plan;
+use host_planner::plan::{Plan, PlanStatus};
 use host_planner::problems::bandwidth::{BandwidthProblem, BandwidthSpec};
 use host_planner::problems::collision::{
     adaptive_replan_of, minimum_time_of, CollisionProblem, MinimumTimePlan,
@@ -362,6 +362,13 @@ impl<Mo: TrajectoryModel<P> + Send + 'static, const P: usize> Mission<3>
     }
     fn penetration(&self, y: &SVector<f64, 3>) -> Option<f64> {
         penetration(self.obstacles(), y)
+    }
+    /// The plan in flight stopped at its iteration budget (the scenario's
+    /// `replan_iterations`), certified.
+    fn refinable(&self) -> bool {
+        self.current
+            .as_ref()
+            .is_some_and(|(c, _)| c.plan.status == PlanStatus::IterationLimit)
     }
     fn describe_candidate(&self) -> String {
         match (&self.candidate, &self.current) {

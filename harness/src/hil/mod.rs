@@ -167,6 +167,13 @@ pub trait Mission<const M: usize> {
     fn penetration(&self, y: &SVector<f64, M>) -> Option<f64>;
     /// A one-line description of the candidate's improvement, for the log.
     fn describe_candidate(&self) -> String;
+    /// Whether the plan in flight stopped at its iteration budget rather than converging
+    /// (a real-time re-plan, the scenario's `replan_iterations`), so that a re-plan with the
+    /// same box can still improve it: the host then re-plans without new bounds. `false`
+    /// (the default) for a mission whose plans always run to convergence.
+    fn refinable(&self) -> bool {
+        false
+    }
 }
 
 /// How the loop's time relates to the planner's.
@@ -269,6 +276,9 @@ pub struct PlanRecord {
     pub theta_hi: Vec<f32>,
     /// Planner wall time (ms).
     pub solve_ms: f64,
+    /// Whether it refines the plan it replaces on the same box ([`Mission::refinable`])
+    /// rather than answering new bounds.
+    pub refines: bool,
     /// `flown`, `rejected: …` or `pending`.
     pub outcome: String,
 }
@@ -453,6 +463,8 @@ struct Runner<'a, const M: usize, Mi: Mission<M>> {
     candidate: Option<Streamed<M>>,
     next_id: u16,
     latest_bounds: Option<(Vec<f32>, Vec<f32>)>,
+    /// A refinement came back without a plan in time: no further one until new bounds.
+    refinement_failed: bool,
     last_heartbeat: f64,
     end: f64,
     last_telemetry: Option<Telemetry>,
@@ -472,9 +484,19 @@ struct Runner<'a, const M: usize, Mi: Mission<M>> {
 struct InFlight<const M: usize, C> {
     handle: std::thread::JoinHandle<Replan<M, C>>,
     started: std::time::Instant,
+    request: Request,
+}
+
+/// What a re-plan was asked for.
+struct Request {
+    /// The box.
     bounds: (Vec<f32>, Vec<f32>),
+    /// The end of the plan in flight when it was asked (s).
     replaced_end: f64,
+    /// Mission time it was asked (s).
     requested_at: f64,
+    /// A refinement on the same box ([`Mission::refinable`]).
+    refines: bool,
 }
 
 /// Drops every outstanding frame of plan `p`.
@@ -591,6 +613,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                 if self.candidate.as_ref().is_some_and(|c| c.id == tel.plan) {
                     if let Some(c) = self.candidate.take() {
                         self.mission.confirm();
+                        self.refinement_failed = false;
                         self.end = c.plan.t_end();
                         if let Some(r) = self.summary.plans.iter_mut().find(|r| r.plan == c.id) {
                             r.outcome = "flown".into();
@@ -681,19 +704,27 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                     .handle
                     .join()
                     .map_err(|_| Error::Invalid("the planner thread panicked".into()))?;
-                let asked = (j.bounds, j.replaced_end, j.requested_at);
-                self.take_replan(t, r, latency, asked, log)?;
+                self.take_replan(t, r, latency, j.request, log)?;
             }
         }
         if self.candidate.is_some() || self.job.is_some() {
             return Ok(());
         }
-        let (Some((lo, hi)), Some(a)) = (self.latest_bounds.take(), &self.active) else {
+        let Some(a) = &self.active else {
             return Ok(());
         };
-        if lo == a.plan.theta_lo && hi == a.plan.theta_hi {
+        // New bounds, or else a refinement of a plan stopped by its iteration budget.
+        let fresh = self
+            .latest_bounds
+            .take()
+            .filter(|(lo, hi)| *lo != a.plan.theta_lo || *hi != a.plan.theta_hi);
+        let refines = fresh.is_none();
+        let Some((lo, hi)) = fresh.or_else(|| {
+            (!self.refinement_failed && self.mission.refinable())
+                .then(|| (a.plan.theta_lo.clone(), a.plan.theta_hi.clone()))
+        }) else {
             return Ok(());
-        }
+        };
         let replaced_end = a.plan.t_end();
         let lead = match self.cfg.clock {
             Clock::LockStep => self.cfg.replan_lead,
@@ -702,22 +733,27 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
             ),
         };
         let Some(job) = self.mission.replan_job(t + lead, &lo, &hi)? else {
+            self.refinement_failed = refines;
             return Ok(());
+        };
+        let request = Request {
+            bounds: (lo, hi),
+            replaced_end,
+            requested_at: t,
+            refines,
         };
         let started = std::time::Instant::now();
         match self.cfg.clock {
             Clock::LockStep => {
                 let r = job();
                 let latency = started.elapsed().as_secs_f64();
-                self.take_replan(t, r, latency, ((lo, hi), replaced_end, t), log)
+                self.take_replan(t, r, latency, request, log)
             }
             Clock::Wall { .. } => {
                 self.job = Some(InFlight {
                     handle: std::thread::spawn(job),
                     started,
-                    bounds: (lo, hi),
-                    replaced_end,
-                    requested_at: t,
+                    request,
                 });
                 Ok(())
             }
@@ -731,12 +767,22 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         t: f64,
         r: Replan<M, Mi::Candidate>,
         latency: f64,
-        ((lo, hi), replaced_end, requested_at): ((Vec<f32>, Vec<f32>), f64, f64),
+        request: Request,
         log: &mut impl FnMut(&str),
     ) -> Result<(), Error> {
+        let Request {
+            bounds: (lo, hi),
+            replaced_end,
+            requested_at,
+            refines,
+        } = request;
         self.planning += latency;
         self.summary.replan_latency_ms.push(latency * 1e3);
         self.latency_estimate = self.latency_estimate.max(latency);
+        // A refinement is not repeated until the node takes one (or new bounds arrive):
+        // one that brings nothing — no certified plan, one too late, one refused — would
+        // bring nothing again.
+        self.refinement_failed = refines;
         let Some((p, c)) = r? else {
             return Ok(());
         };
@@ -752,6 +798,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
             theta_lo: lo,
             theta_hi: hi,
             solve_ms: p.solve_ms,
+            refines,
             outcome: "pending".into(),
         };
         if matches!(self.cfg.clock, Clock::Wall { .. }) && p.t0 - t < self.cfg.send_window {
@@ -767,7 +814,8 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         }
         self.mission.adopt(c);
         log(&format!(
-            "t = {t:.3} s: bounds {:?}..{:?}: plan {id} from {:.3} s, {}",
+            "t = {t:.3} s: {} {:?}..{:?}: plan {id} from {:.3} s, {}",
+            if refines { "refining" } else { "bounds" },
             record.theta_lo,
             record.theta_hi,
             p.t0,
@@ -846,6 +894,7 @@ pub fn run<const M: usize>(
         candidate: None,
         next_id: 1,
         latest_bounds: None,
+        refinement_failed: false,
         last_heartbeat: f64::NEG_INFINITY,
         end: first.t_end(),
         last_telemetry: None,
@@ -868,6 +917,7 @@ pub fn run<const M: usize>(
         theta_lo: first.theta_lo.clone(),
         theta_hi: first.theta_hi.clone(),
         solve_ms: first.solve_ms,
+        refines: false,
         outcome: "pending".into(),
     });
     r.host.send(

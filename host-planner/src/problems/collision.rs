@@ -1933,7 +1933,9 @@ pub fn minimum_time_of<Mo: TrajectoryModel<P>, const P: usize>(
 /// velocity, acceleration and bandwidth with `Φ0`, `Ω0` the flown plan's certified tube
 /// there, keeps the remaining number of intervals, and its search starts from the flown
 /// plan's remaining time (feasible for the smaller box: recursive feasibility) down to the
-/// scenario's `t_min` share of it. The drag model; any model by [`adaptive_replan_of`].
+/// scenario's `t_min` share of it. With the scenario's `replan_iterations` the SCP stops
+/// after that many iterations (status [`PlanStatus::IterationLimit`], certified or not, the
+/// budget of a real-time re-plan). The drag model; any model by [`adaptive_replan_of`].
 pub fn adaptive_replan(
     flown: &MinimumTimePlan,
     k: usize,
@@ -1992,16 +1994,22 @@ pub fn adaptive_replan_of<Mo: TrajectoryModel<P>, const P: usize>(
         .minimum_time
         .map_or(0.5, |m| (m.t_min / base.t_final).clamp(0.05, 1.0));
     let tolerance = base.minimum_time.map_or(0.25, |m| m.tolerance);
+    let budget = base.minimum_time.and_then(|m| m.replan_iterations);
     s.t_final = remaining;
     s.minimum_time = Some(crate::scenario::MinimumTime {
         t_min: share * remaining,
         tolerance,
+        replan_iterations: budget,
     });
+    let settings = ScpSettings {
+        max_iterations: budget.map_or(settings.max_iterations, |b| b.min(settings.max_iterations)),
+        ..*settings
+    };
     minimum_time_of(
         CollisionProblem::with_model(flown.problem.model.clone(), theta, &s)?,
         Some((it.alpha[k], it.a[k])),
         Some(it.from_knot(k)),
-        settings,
+        &settings,
     )
 }
 
@@ -2441,5 +2449,37 @@ mod tests {
         assert!(!p.on_rows(&off));
         p.start = None;
         assert!(p.on_rows(&it.from_knot(4)));
+    }
+
+    /// A re-plan with a budget (`replan_iterations = 1`, the shipped ADTMPC scenario) takes
+    /// exactly one SCP iteration, reports the budget as its status, and is certified and no
+    /// longer than the rest of the flown plan (which is feasible for the smaller box); run to
+    /// convergence the same re-plan is at least as short, within the horizon tolerance.
+    #[test]
+    fn a_budgeted_replan_is_one_certified_iteration_no_longer_than_the_flown_rest() {
+        let settings = ScpSettings::default();
+        let sc = shipped("adtmpc-min-time.toml").into_collision().unwrap();
+        assert_eq!(sc.minimum_time.unwrap().replan_iterations, Some(1));
+        let flown = minimum_time(&sc, &settings).unwrap();
+        let rest = flown.plan.t.last().unwrap() - flown.plan.t[4];
+        let budgeted = adaptive_replan(&flown, 4, 0.1, 0.2, &settings).unwrap();
+        assert_eq!(budgeted.plan.scp_iterations, 1);
+        assert_eq!(budgeted.plan.status, PlanStatus::IterationLimit);
+        assert!(budgeted.plan.certificate.certified);
+        let t_budgeted = budgeted.t_min_feasible.unwrap();
+        assert!(t_budgeted <= rest, "{t_budgeted} > {rest}");
+        let mut free = sc.clone();
+        free.minimum_time.as_mut().unwrap().replan_iterations = None;
+        let converging = minimum_time(&free, &settings).unwrap();
+        let full = adaptive_replan(&converging, 4, 0.1, 0.2, &settings).unwrap();
+        assert_eq!(full.plan.status, PlanStatus::Solved);
+        assert!(full.plan.scp_iterations > 1);
+        let t_full = full.t_min_feasible.unwrap();
+        let tolerance = sc.minimum_time.unwrap().tolerance;
+        assert!(
+            t_full <= t_budgeted + tolerance,
+            "{t_full} against {t_budgeted}"
+        );
+        println!("rest {rest}, budgeted {t_budgeted}, converged {t_full}");
     }
 }
