@@ -71,16 +71,39 @@ fn adtmpc_collision_without_noise_shrinks_the_box_and_arrives_sooner() {
     assert_replans_speed_up(&s);
     assert!(s.reduction_percent[0] > 95.0, "{:?}", s.reduction_percent);
     // The scenario's re-plans are real-time iterations (`replan_iterations = 1`): a plan the
-    // budget stopped is refined on the same box, without new bounds.
+    // budget stopped is refined on its own box, without new bounds; a refinement is flown
+    // only if it arrives sooner, and one that does not ends the refinements until new
+    // bounds come.
+    assert_refinements_gain_or_stop(&s);
+}
+
+fn assert_refinements_gain_or_stop(s: &HilSummary) {
     let refinements: Vec<_> = (1..s.plans.len()).filter(|&i| s.plans[i].refines).collect();
     assert!(!refinements.is_empty(), "{:?}", s.plans);
     for i in refinements {
-        let (p, before) = (&s.plans[i], &s.plans[i - 1]);
+        let p = &s.plans[i];
+        let in_flight = s.plans[..i]
+            .iter()
+            .rev()
+            .find(|q| q.outcome == "flown")
+            .unwrap();
         assert_eq!(
             (&p.theta_lo, &p.theta_hi),
-            (&before.theta_lo, &before.theta_hi)
+            (&in_flight.theta_lo, &in_flight.theta_hi)
         );
-        assert_eq!(p.outcome, "flown");
+        assert_eq!(p.replaced_end, in_flight.t_end, "{p:?}");
+        if p.outcome == "flown" {
+            assert!(p.t_end < p.replaced_end - harness::hil::NO_GAIN, "{p:?}");
+        } else {
+            assert!(p.outcome.starts_with("no gain"), "{p:?}");
+            assert!(p.t_end >= p.replaced_end - harness::hil::NO_GAIN, "{p:?}");
+            // No refinement follows before a plan on new bounds.
+            assert!(
+                s.plans.get(i + 1).is_none_or(|q| !q.refines),
+                "{:?}",
+                s.plans
+            );
+        }
     }
 }
 
@@ -103,6 +126,7 @@ fn adtmpc_collision_over_a_lossy_corrupting_link_completes_safely() {
     let s = collision(1.0, faults);
     assert_safe(&s);
     assert_replans_speed_up(&s);
+    assert_refinements_gain_or_stop(&s);
     // Every corrupted frame was rejected (a corruption that creates a delimiter splits the
     // frame: both halves are rejected).
     let corrupted = s.link_down.corrupted + s.link_up.corrupted;

@@ -363,8 +363,8 @@ impl<Mo: TrajectoryModel<P> + Send + 'static, const P: usize> Mission<3>
     fn penetration(&self, y: &SVector<f64, 3>) -> Option<f64> {
         penetration(self.obstacles(), y)
     }
-    /// The plan in flight stopped at its iteration budget (the scenario's
-    /// `replan_iterations`), certified.
+    /// The plan in flight stopped at an iteration budget (the scenario's
+    /// `replan_iterations`, or `max_iterations`), certified: status `IterationLimit`.
     fn refinable(&self) -> bool {
         self.current
             .as_ref()

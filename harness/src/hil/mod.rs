@@ -167,10 +167,11 @@ pub trait Mission<const M: usize> {
     fn penetration(&self, y: &SVector<f64, M>) -> Option<f64>;
     /// A one-line description of the candidate's improvement, for the log.
     fn describe_candidate(&self) -> String;
-    /// Whether the plan in flight stopped at its iteration budget rather than converging
-    /// (a real-time re-plan, the scenario's `replan_iterations`), so that a re-plan with the
-    /// same box can still improve it: the host then re-plans without new bounds. `false`
-    /// (the default) for a mission whose plans always run to convergence.
+    /// Whether the plan in flight stopped at an iteration budget rather than converging
+    /// (a real-time re-plan, the scenario's `replan_iterations`, or any plan that hit
+    /// `max_iterations`), so that a re-plan with the same box may still improve it: the
+    /// host then re-plans without new bounds, and streams the result only if it arrives
+    /// sooner. `false` (the default): plans are never refined.
     fn refinable(&self) -> bool {
         false
     }
@@ -276,10 +277,13 @@ pub struct PlanRecord {
     pub theta_hi: Vec<f32>,
     /// Planner wall time (ms).
     pub solve_ms: f64,
-    /// Whether it refines the plan it replaces on the same box ([`Mission::refinable`])
-    /// rather than answering new bounds.
+    /// Whether it refines the plan in flight on the same box ([`Mission::refinable`])
+    /// rather than answering new bounds (streamed only if it arrives sooner, else its
+    /// outcome is `no gain: …`).
     pub refines: bool,
-    /// `flown`, `rejected: …` or `pending`.
+    /// `flown`, `rejected: …`, `missed: …` (wall clock: back too late for its first knot,
+    /// counted in `missed_switches`, a refinement too), `no gain: …` (a refinement not
+    /// streamed) or `pending`.
     pub outcome: String,
 }
 
@@ -463,7 +467,9 @@ struct Runner<'a, const M: usize, Mi: Mission<M>> {
     candidate: Option<Streamed<M>>,
     next_id: u16,
     latest_bounds: Option<(Vec<f32>, Vec<f32>)>,
-    /// A refinement came back without a plan in time: no further one until new bounds.
+    /// A refinement came back and the node has not taken it (yet, or at all: no certified
+    /// plan, no gain, too late, refused): no further refinement until the node takes a plan
+    /// or a re-plan on new bounds comes back.
     refinement_failed: bool,
     last_heartbeat: f64,
     end: f64,
@@ -779,9 +785,9 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         self.planning += latency;
         self.summary.replan_latency_ms.push(latency * 1e3);
         self.latency_estimate = self.latency_estimate.max(latency);
-        // A refinement is not repeated until the node takes one (or new bounds arrive):
-        // one that brings nothing — no certified plan, one too late, one refused — would
-        // bring nothing again.
+        // After a refinement comes back, no further one until the node takes it (or new
+        // bounds arrive): one that brings nothing — no certified plan, no gain, one too
+        // late, one refused — would bring nothing again.
         self.refinement_failed = refines;
         let Some((p, c)) = r? else {
             return Ok(());
@@ -801,6 +807,17 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
             refines,
             outcome: "pending".into(),
         };
+        // A refinement that does not arrive sooner than the plan it would replace is not
+        // streamed (it would be a switch for nothing) and ends the refinements.
+        if refines && p.t_end() >= replaced_end - NO_GAIN {
+            record.outcome = format!(
+                "no gain: arrives at {:.6} s, the plan in flight at {replaced_end:.6} s",
+                p.t_end()
+            );
+            log(&format!("t = {t:.3} s: refinement {id} {}", record.outcome));
+            self.summary.plans.push(record);
+            return Ok(());
+        }
         if matches!(self.cfg.clock, Clock::Wall { .. }) && p.t0 - t < self.cfg.send_window {
             self.summary.missed_switches += 1;
             record.outcome = format!(
@@ -831,6 +848,10 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         Ok(())
     }
 }
+
+/// A refinement must arrive at least this much sooner than the plan it would replace to be
+/// streamed (s; the node's clock counts whole microseconds).
+pub const NO_GAIN: f64 = 1e-6;
 
 /// Pre-flight exchanges allowed before the first plan's model and first segment are on
 /// the node (each one control period of host time; the plant clock has not started).

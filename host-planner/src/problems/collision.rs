@@ -165,7 +165,10 @@ impl<Mo: TrajectoryModel<P>, const P: usize> ScpProblem for CollisionRun<'_, Mo,
     type Certified = Certified;
 
     /// A round: one descent; with a free horizon ([`CollisionProblem::free_final_time`])
-    /// then the polish at the horizon found; the knots made exactly consistent.
+    /// then the polish at the horizon found — skipped after a converged descent when it
+    /// could not step ([`CollisionProblem::polish_would_stop`]) or when the iteration budget
+    /// is spent (it could not solve; the round counts as converged, the certificate
+    /// decides); the knots made exactly consistent.
     fn descend(
         &mut self,
         it: &mut Iterate,
@@ -181,9 +184,10 @@ impl<Mo: TrajectoryModel<P>, const P: usize> ScpProblem for CollisionRun<'_, Mo,
             &mut self.caches[0],
             false,
         )?;
+        let spent = *iterations >= settings.max_iterations;
         let polish = p
             .free_time
-            .filter(|&ft| !(converged && p.polish_would_stop(it, ft, settings)));
+            .filter(|&ft| !(converged && (spent || p.polish_would_stop(it, ft, settings))));
         if let Some(ft) = polish {
             // The polish at the horizon found: the knot spacing pinned (an equality row),
             // so the dynamics rows are exact. Every free-horizon candidate is re-timed,
@@ -1032,8 +1036,11 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
     /// stop tolerance. With the spacing pinned the polish's model merit is at least the
     /// horizon `NΔt` (the effort and the slacks are non-negative), and the true merit is the
     /// horizon + [`EFFORT_REGULARISATION`] × the scenario's cost + [`PENALTY`] × the
-    /// violation, so it can gain at most the last two terms; half the tolerance leaves room
-    /// for the solver's accuracy on the pinned spacing.
+    /// violation, so it can gain at most the last two terms (the model's spacing is clamped
+    /// to the pinned one, as [`Self::read`] does); half the tolerance leaves room for the
+    /// solver's accuracy in the effort. The plan is then the same as with the polish; the
+    /// iteration count is one lower, which changes a plan only when a later certification
+    /// round would have hit the budget.
     fn polish_would_stop(&self, it: &Iterate, ft: FreeTime, settings: &ScpSettings) -> bool {
         if Self::dynamics_defect(it) > 1e-9 {
             return false;
@@ -1044,16 +1051,29 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
                 <= 0.5 * ft.tolerance
     }
 
-    /// Whether `it` meets the subproblem's linear rows, so that a line search between it and
-    /// a subproblem solution stays on them: the dynamics (defect ≤ `1e-9`) and, for a
-    /// continued plan, the fixed first acceleration and bandwidth. The straight line of a
-    /// continued plan does not meet the latter; the rest of the flown plan
+    /// Whether `it` meets the subproblem's linear equality rows, so that a line search
+    /// between it and a subproblem solution stays on them: the dynamics (defect ≤ `1e-9`),
+    /// the boundary positions and velocities, a fixed bandwidth, and for a continued plan
+    /// the fixed first acceleration and bandwidth (within `1e-6`: a subproblem solution
+    /// meets its equality rows to the solver's accuracy, not exactly). The straight line of a
+    /// continued plan does not meet the last; the rest of the flown plan
     /// ([`Iterate::from_knot`]) does.
     fn on_rows(&self, it: &Iterate) -> bool {
-        let started = self.start.is_none_or(|(alpha, accel)| {
-            (it.a[0] - accel).abs().max() <= 1e-9 && (it.alpha[0] - alpha).abs().max() <= 1e-9
-        });
-        started && Self::dynamics_defect(it) <= 1e-9
+        let (sc, last) = (&self.sc, it.r.len() - 1);
+        let near = |x: &V3, y: &V3| (x - y).abs().max() <= 1e-6;
+        let started = self
+            .start
+            .is_none_or(|(alpha, accel)| near(&it.a[0], &accel) && near(&it.alpha[0], &alpha));
+        let fixed = sc
+            .alpha_fixed
+            .is_none_or(|a| it.alpha.iter().all(|x| near(x, &V3::repeat(a))));
+        started
+            && fixed
+            && near(&it.r[0], &V3::from(sc.r0))
+            && near(&it.v[0], &V3::from(sc.v0))
+            && near(&it.r[last], &V3::from(sc.rf))
+            && near(&it.v[last], &V3::from(sc.vf))
+            && Self::dynamics_defect(it) <= 1e-9
     }
 
     /// `Σ |r_{k+1} − r_k − Δt v_k − Δt²(2a_k + a_{k+1})/6| + |v_{k+1} − v_k − Δt(a_k + a_{k+1})/2|`
@@ -1468,7 +1488,10 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
             }
         }
         let cost = match self.free_time {
-            Some(_) => (n1 - 1) as f64 * x[self.time_column(0)] + EFFORT_REGULARISATION * m,
+            Some(ft) => {
+                (n1 - 1) as f64 * x[self.time_column(0)].clamp(ft.dt_lo, ft.dt_hi)
+                    + EFFORT_REGULARISATION * m
+            }
             None => m,
         };
         cost + PENALTY * self.model_violation(x)
@@ -1933,9 +1956,12 @@ pub fn minimum_time_of<Mo: TrajectoryModel<P>, const P: usize>(
 /// velocity, acceleration and bandwidth with `Φ0`, `Ω0` the flown plan's certified tube
 /// there, keeps the remaining number of intervals, and its search starts from the flown
 /// plan's remaining time (feasible for the smaller box: recursive feasibility) down to the
-/// scenario's `t_min` share of it. With the scenario's `replan_iterations` the SCP stops
-/// after that many iterations (status [`PlanStatus::IterationLimit`], certified or not, the
-/// budget of a real-time re-plan). The drag model; any model by [`adaptive_replan_of`].
+/// scenario's `t_min` share of it. With the scenario's `replan_iterations` the SCP runs at
+/// most that many iterations (the budget of a real-time re-plan): a certified plan that
+/// converged within them is [`PlanStatus::Solved`], one the budget stopped
+/// [`PlanStatus::IterationLimit`]; a failed certificate cannot be repaired without
+/// iterations left and ends as [`PlanStatus::CertificationFailed`] (not usable: the plan in
+/// flight stays). The drag model; any model by [`adaptive_replan_of`].
 pub fn adaptive_replan(
     flown: &MinimumTimePlan,
     k: usize,
@@ -2481,5 +2507,25 @@ mod tests {
             "{t_full} against {t_budgeted}"
         );
         println!("rest {rest}, budgeted {t_budgeted}, converged {t_full}");
+        // Refined on the same box from its next knot, again and again, the budgeted plans
+        // arrive no later each time, and the SCP converges within its one iteration before
+        // long: Solved (a descent that converged as the budget ran out is not left to a
+        // polish that could not solve), so a host in the loop stops refining.
+        let (mut plan, mut arrival) = (budgeted, flown.plan.t[4] + t_budgeted);
+        let mut statuses = vec![];
+        for _ in 0..8 {
+            let start = arrival - plan.plan.t.last().unwrap() + plan.plan.t[1];
+            plan = adaptive_replan(&plan, 1, 0.1, 0.2, &settings).unwrap();
+            assert!(plan.plan.certificate.certified && plan.plan.scp_iterations == 1);
+            let next = start + plan.t_min_feasible.unwrap();
+            assert!(next <= arrival + 1e-9, "{next} after {arrival}");
+            arrival = next;
+            statuses.push(plan.plan.status.clone());
+            if plan.plan.status == PlanStatus::Solved {
+                break;
+            }
+        }
+        println!("refinements: {statuses:?}, arrival {arrival}");
+        assert_eq!(statuses.last(), Some(&PlanStatus::Solved), "{statuses:?}");
     }
 }
