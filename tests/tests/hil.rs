@@ -92,10 +92,7 @@ fn assert_refinements_gain_or_stop(s: &HilSummary) {
             (&in_flight.theta_lo, &in_flight.theta_hi)
         );
         assert_eq!(p.replaced_end, in_flight.t_end, "{p:?}");
-        if p.outcome == "flown" {
-            assert!(p.t_end < p.replaced_end - harness::hil::NO_GAIN, "{p:?}");
-        } else {
-            assert!(p.outcome.starts_with("no gain"), "{p:?}");
+        if p.outcome.starts_with("no gain") {
             assert!(p.t_end >= p.replaced_end - harness::hil::NO_GAIN, "{p:?}");
             // No refinement follows before a plan on new bounds.
             assert!(
@@ -103,6 +100,9 @@ fn assert_refinements_gain_or_stop(s: &HilSummary) {
                 "{:?}",
                 s.plans
             );
+        } else {
+            // Streamed (flown, or refused or missed as any plan may be): it gains.
+            assert!(p.t_end < p.replaced_end - harness::hil::NO_GAIN, "{p:?}");
         }
     }
 }

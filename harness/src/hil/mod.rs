@@ -309,7 +309,8 @@ pub struct HilSummary {
     pub truth_always_inside: bool,
     /// Plans flown after the first.
     pub replans: usize,
-    /// Every plan computed.
+    /// Every plan computed and certified (a re-plan without a certified plan has a
+    /// `replan_latency_ms` entry but no record).
     pub plans: Vec<PlanRecord>,
     /// Frames sent on the host link (both directions) and on the bus.
     pub frames_sent: u64,

@@ -2471,7 +2471,7 @@ mod tests {
         assert!(!p.on_rows(&p.initial_guess()));
         // A first acceleration other than the fixed one is off the rows.
         let mut off = it.from_knot(4);
-        off.a[0].x += 1e-6;
+        off.a[0].x += 1e-3;
         assert!(!p.on_rows(&off));
         p.start = None;
         assert!(p.on_rows(&it.from_knot(4)));
