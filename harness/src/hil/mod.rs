@@ -471,7 +471,7 @@ struct Runner<'a, const M: usize, Mi: Mission<M>> {
     /// A refinement came back and the node has not taken it (yet, or at all: no certified
     /// plan, no gain, too late, refused): no further refinement until the node takes a plan
     /// or a re-plan on new bounds comes back.
-    refinement_failed: bool,
+    refinement_blocked: bool,
     last_heartbeat: f64,
     end: f64,
     last_telemetry: Option<Telemetry>,
@@ -620,7 +620,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                 if self.candidate.as_ref().is_some_and(|c| c.id == tel.plan) {
                     if let Some(c) = self.candidate.take() {
                         self.mission.confirm();
-                        self.refinement_failed = false;
+                        self.refinement_blocked = false;
                         self.end = c.plan.t_end();
                         if let Some(r) = self.summary.plans.iter_mut().find(|r| r.plan == c.id) {
                             r.outcome = "flown".into();
@@ -727,7 +727,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
             .filter(|(lo, hi)| *lo != a.plan.theta_lo || *hi != a.plan.theta_hi);
         let refines = fresh.is_none();
         let Some((lo, hi)) = fresh.or_else(|| {
-            (!self.refinement_failed && self.mission.refinable())
+            (!self.refinement_blocked && self.mission.refinable())
                 .then(|| (a.plan.theta_lo.clone(), a.plan.theta_hi.clone()))
         }) else {
             return Ok(());
@@ -740,7 +740,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
             ),
         };
         let Some(job) = self.mission.replan_job(t + lead, &lo, &hi)? else {
-            self.refinement_failed = refines;
+            self.refinement_blocked = refines;
             return Ok(());
         };
         let request = Request {
@@ -789,7 +789,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         // After a refinement comes back, no further one until the node takes it (or new
         // bounds arrive): one that brings nothing — no certified plan, no gain, one too
         // late, one refused — would bring nothing again.
-        self.refinement_failed = refines;
+        self.refinement_blocked = refines;
         let Some((p, c)) = r? else {
             return Ok(());
         };
@@ -916,7 +916,7 @@ pub fn run<const M: usize>(
         candidate: None,
         next_id: 1,
         latest_bounds: None,
-        refinement_failed: false,
+        refinement_blocked: false,
         last_heartbeat: f64::NEG_INFINITY,
         end: first.t_end(),
         last_telemetry: None,

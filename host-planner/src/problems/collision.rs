@@ -185,9 +185,10 @@ impl<Mo: TrajectoryModel<P>, const P: usize> ScpProblem for CollisionRun<'_, Mo,
             false,
         )?;
         let spent = *iterations >= settings.max_iterations;
-        let polish = p
-            .free_time
-            .filter(|&ft| !(converged && (spent || p.polish_would_stop(it, ft, settings))));
+        let project = CollisionProblem::<Mo, P>::dynamics_defect(it) > 1e-9;
+        let polish = p.free_time.filter(|&ft| {
+            !(converged && (spent || (!project && p.polish_would_stop(it, ft, settings))))
+        });
         if let Some(ft) = polish {
             // The polish at the horizon found: the knot spacing pinned (an equality row),
             // so the dynamics rows are exact. Every free-horizon candidate is re-timed,
@@ -203,7 +204,6 @@ impl<Mo: TrajectoryModel<P>, const P: usize> ScpProblem for CollisionRun<'_, Mo,
                 dt_hi: it.dt,
                 ..ft
             });
-            let project = CollisionProblem::<Mo, P>::dynamics_defect(it) > 1e-9;
             let polished = p.descend(
                 it,
                 iterations,
@@ -1029,9 +1029,10 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
         out
     }
 
-    /// Whether the polish after a free-horizon descent ([`CollisionRun`]'s `descend`) would
-    /// stop at its first solve without a step, so that the solve can be skipped: `it` is
-    /// consistent (no projection step) and violates by at most `0.1 feasibility_tol` (the
+    /// Whether the polish after a free-horizon descent ([`CollisionRun`]'s `descend`) from a
+    /// consistent `it` (no projection step; the caller checks) would stop at its first solve
+    /// without a step, so that the solve can be skipped: `it` violates by at most
+    /// `0.1 feasibility_tol` (the
     /// descent's "not violating"), and the most the polish could gain is below half its
     /// stop tolerance. With the spacing pinned the polish's model merit is at least the
     /// horizon `NΔt` (the effort and the slacks are non-negative), and the true merit is the
@@ -1042,9 +1043,6 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
     /// iteration count is one lower, which changes a plan only when a later certification
     /// round would have hit the budget.
     fn polish_would_stop(&self, it: &Iterate, ft: FreeTime, settings: &ScpSettings) -> bool {
-        if Self::dynamics_defect(it) > 1e-9 {
-            return false;
-        }
         let ev = self.evaluate(it);
         ev.violation <= 0.1 * settings.feasibility_tol
             && EFFORT_REGULARISATION * self.scenario_cost(it) + PENALTY * ev.violation
