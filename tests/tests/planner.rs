@@ -368,6 +368,34 @@ mod collision {
         }
     }
 
+    /// Issue 14 item 3, local certification on finer grids: `collision-dtmpc` at 80 and 100
+    /// intervals is certified in at most 8 SCP iterations at a cost within 1 % of the exact
+    /// plan-grid optimum of the same problem (6.0429 at 81 knots, 5.9267 at 101: the issue's
+    /// IPOPT solutions of an NLP written apart from the project). The certificate checks
+    /// every control-rate point, so a plan below the plan-grid optimum is allowed (this one's
+    /// `ū_fb` is tighter, item 4).
+    #[test]
+    fn finer_grids_certify_in_few_iterations_near_the_exact_optimum() {
+        for (intervals, optimum) in [(80, 6.0429), (100, 5.9267)] {
+            let mut sc = scenario();
+            sc.intervals = intervals;
+            let (p, _) = CollisionProblem::new(&sc)
+                .unwrap()
+                .solve(&ScpSettings::default());
+            println!(
+                "{intervals} intervals: {:?}, {} SCP iterations, cost {:.4} ({:+.2} %)",
+                p.status,
+                p.scp_iterations,
+                p.cost,
+                100.0 * (p.cost / optimum - 1.0)
+            );
+            assert_eq!(p.status, PlanStatus::Solved, "{intervals} intervals");
+            assert!(p.certificate.certified, "{intervals} intervals");
+            assert!(p.scp_iterations <= 8, "{intervals}: {}", p.scp_iterations);
+            assert!(p.cost <= 1.01 * optimum, "{intervals}: cost {}", p.cost);
+        }
+    }
+
     /// Minimum time in one SCP run (the horizon a decision, SPEC §5), as the files ship.
     fn min_time(file: &str) -> host_planner::problems::collision::MinimumTimePlan {
         use host_planner::problems::collision::minimum_time;

@@ -310,6 +310,15 @@ pub struct CollisionProblem<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize
     free_time: Option<FreeTime>,
 }
 
+/// How far a chord of length `chord` whose ends lie outside a circle of radius `rho` can
+/// come inside it: `ρ − √(ρ² − L²/4)`, and `ρ` (to its centre) once `L ≥ 2ρ`. The chord
+/// nearest the centre for its length has both ends on the circle (a chord whose foot of the
+/// perpendicular from the centre lies at distance `d` has ends at `√(d² + s²)` with
+/// `s ≤ L/2` on one side, so `d ≥ √(ρ² − L²/4)`).
+fn chord_dip(rho: f64, chord: f64) -> f64 {
+    rho - (rho * rho - chord * chord / 4.0).max(0.0).sqrt()
+}
+
 /// Local tightening after failed certifications (issue 14): per knot, what the plan-grid
 /// rows of that knot subtract from their limits. A certificate that fails on the interval
 /// `[t_k, t_{k+1}]` tightens knots `k` and `k + 1` only, by 1.5× that interval's excess (a
@@ -866,10 +875,21 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
             .fold(0.0, f64::max)
     }
 
-    /// Chord sag near obstacle `o` at knot `k`: a chord of length `L` in a circle of radius
-    /// `R` dips into it by about `L²/8R`; `L = ‖Hṙ‖Δt` at the iterate.
-    fn chord_sag(&self, it: &Iterate, k: usize, o: &Obstacle) -> f64 {
-        (V3::from(o.shape).component_mul(&it.v[k]).norm() * it.dt).powi(2) / (8.0 * o.radius)
+    /// Chord sag near obstacle `o` at knot `k`, what the knot's obstacle row adds to the
+    /// clearance so that the path between knots keeps it too. The row keeps the knot's tube
+    /// outside the obstacle: the knot at distance `ρ = r_o + ‖HΩ_k‖` or more from the axis
+    /// (plus any tightening), i.e. outside the circle of radius `ρ` (in the `H` metric). A
+    /// chord of length `L` whose ends are outside a circle of radius `ρ` dips into it by at
+    /// most `ρ − √(ρ² − L²/4)` (`≈ L²/8ρ`; `ρ` once `L ≥ 2ρ`); with `L = ‖Hṙ_k‖Δt` at the
+    /// iterate (and `Ω_k` of the iterate's tube), that is the sag. The circle to use is the tube's, `ρ`, not
+    /// the obstacle's `r_o`: a sag with `r_o` (as before stop 25) is `ρ/r_o` too large,
+    /// ≈ 1.4 on `collision-dtmpc`, and its plans cost 3.7 % more at 40 intervals and 0.8 %
+    /// more at 80. The certificate checks every control-rate point against the interval's
+    /// largest `Ω`; the local tightening covers what remains.
+    fn chord_sag(&self, it: &Iterate, k: usize, o: &Obstacle, omega_k: &V3) -> f64 {
+        let h = V3::from(o.shape);
+        let rho = o.radius + h.component_mul(omega_k).norm();
+        chord_dip(rho, h.component_mul(&it.v[k]).norm() * it.dt)
     }
 
     /// The knots whose tube is paired with knot `k`'s velocity: certification pairs every
@@ -917,7 +937,7 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
             .iter()
             .map(|o| {
                 (self.tightening.clearance[k]
-                    + self.chord_sag(it, k, o)
+                    + self.chord_sag(it, k, o, &omega[k])
                     + V3::from(o.shape).component_mul(&omega[k]).norm()
                     - o.surface_distance(it.r[k].into()))
                 .max(0.0)
@@ -1312,7 +1332,7 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
                     -nh.dot(&c)
                         - o.radius
                         - self.tightening.clearance[k]
-                        - self.chord_sag(it, k, o),
+                        - self.chord_sag(it, k, o, &omega[k]),
                 )];
                 for j in 0..3 {
                     if h[j] != 0.0 {
@@ -2200,6 +2220,50 @@ mod tests {
 
     fn problem(name: &str) -> CollisionProblem {
         CollisionProblem::new(&shipped(name).into_collision().unwrap()).unwrap()
+    }
+
+    /// The chord lemma behind the obstacle rows' sag ([`chord_dip`]): sampled chords (fixed
+    /// seed) with both ends outside a circle never come nearer its centre than
+    /// `ρ − chord_dip(ρ, L)`, and chords with both ends on the circle, symmetric about a
+    /// diameter, reach that bound (it is the least).
+    #[test]
+    fn a_chord_with_ends_outside_a_circle_dips_in_no_deeper_than_the_chord_dip() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(25);
+        let nearest = |a: V3, b: V3| {
+            // Least distance of the segment [a, b] to the origin.
+            let d = b - a;
+            let s = (-a.dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
+            (a + d * s).norm()
+        };
+        for _ in 0..20_000 {
+            let rho = rng.random_range(0.5..2.0);
+            let end = |rng: &mut rand_chacha::ChaCha8Rng| {
+                let (ang, r) = (
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                    rng.random_range(0.0..0.3),
+                );
+                V3::new(ang.cos(), ang.sin(), 0.0) * (rho + r * r)
+            };
+            let a = end(&mut rng);
+            // The other end within a few chord lengths typical of a knot interval.
+            let b = loop {
+                let b = end(&mut rng);
+                if (b - a).norm() < 1.5 {
+                    break b;
+                }
+            };
+            let l = (b - a).norm();
+            let gap = nearest(a, b) - (rho - chord_dip(rho, l));
+            assert!(gap >= -1e-12, "ρ {rho}, L {l}: nearer by {}", -gap);
+        }
+        // Symmetric chords on the circle meet the bound exactly (a diameter: `ρ`).
+        for (rho, l) in [(1.2_f64, 0.65_f64), (0.8, 0.3), (1.0, 2.0)] {
+            let half = l / 2.0;
+            let y = (rho * rho - half * half).max(0.0).sqrt();
+            let (a, b) = (V3::new(-half, y, 0.0), V3::new(half, y, 0.0));
+            assert!((nearest(a, b) - (rho - chord_dip(rho, l))).abs() < 1e-12);
+        }
     }
 
     /// `ū_fb` bounds the controller's feedback: at sampled references (speeds 0–2.5 m/s,
