@@ -116,7 +116,8 @@ pub struct ScpOutcome<I, C> {
 }
 
 /// The SCP driver: descend, certify; on a failed certificate tighten and resume from the
-/// iterate, at most `settings.certification_rounds` times. A round that fails (a
+/// iterate, at most `settings.certification_rounds` times and while the iteration budget
+/// lasts. A round that fails (a
 /// subproblem, or an iterate left violating) returns to the last certified iterate with its
 /// certificate, so a plan never pairs one iterate's tube with another's trajectory.
 pub fn solve<P: ScpProblem>(
@@ -155,7 +156,9 @@ pub fn solve<P: ScpProblem>(
             }
             Err((constraint, by)) => {
                 status = PlanStatus::CertificationFailed { constraint, by };
-                if !tightened {
+                // Nothing to tighten, or no iteration left to descend on the tightened
+                // problem (another round would certify the same iterate again).
+                if !tightened || iterations >= settings.max_iterations {
                     break;
                 }
             }
@@ -185,6 +188,53 @@ pub fn exponential_step(x: f64, a: f64, w: f64, dt: f64) -> (f64, f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A problem whose certificate always fails and can always be tightened, each descent
+    /// one iteration: the driver certifies once per round while the budget lasts, and not
+    /// again once it is spent (a round without a descent would certify the same iterate).
+    #[test]
+    fn a_failed_certificate_is_not_re_certified_once_the_budget_is_spent() {
+        struct Failing {
+            certificates: usize,
+        }
+        impl ScpProblem for Failing {
+            type Iterate = usize;
+            type Certified = ();
+            fn descend(
+                &mut self,
+                it: &mut usize,
+                iterations: &mut usize,
+                settings: &ScpSettings,
+            ) -> Result<bool, PlanStatus> {
+                if *iterations < settings.max_iterations {
+                    *iterations += 1;
+                    *it += 1;
+                }
+                Ok(true)
+            }
+            fn certify(&self, _: &usize) -> Option<()> {
+                Some(())
+            }
+            fn verdict(&self, _: &()) -> Result<(), (Constraint, f64)> {
+                Err((Constraint::Velocity, 0.1))
+            }
+            fn tighten(&mut self, _: &()) -> bool {
+                self.certificates += 1;
+                true
+            }
+        }
+        for (budget, rounds) in [(1, 1), (3, 3), (20, 5)] {
+            let mut p = Failing { certificates: 0 };
+            let settings = ScpSettings {
+                max_iterations: budget,
+                ..ScpSettings::default()
+            };
+            let out = solve(&mut p, 0, &settings);
+            assert_eq!(p.certificates, rounds, "budget {budget}");
+            assert_eq!(out.iterate, rounds, "budget {budget}");
+            assert!(matches!(out.status, PlanStatus::CertificationFailed { .. }));
+        }
+    }
 
     #[test]
     fn exponential_step_derivatives_match_finite_differences() {
