@@ -7,9 +7,10 @@
 //!                            a pending plan whose start has come, after |s| ≤ Φ0, |ỹ| ≤ Ω0 ─▶
 //!                            link timeout ─▶ reference and α ─▶ u (control_period step 1)
 //!                            ─▶ Command                                  (the latency path)
-//! finish_period()            monitor, forcing bound with the held-command excess, tube step
-//!                            (control_period steps 2–4) ─▶ Telemetry (every `telemetry_every`
-//!                            periods with a plan) ─▶ SMID sample (x_k, u_{k−1}, a_k)
+//! finish_period()            free the flown segments ─▶ monitor, forcing bound with the
+//!                            held-command excess, tube step (control_period steps 2–4)
+//!                            ─▶ Telemetry (every `telemetry_every` periods with a plan)
+//!                            ─▶ SMID sample (x_k, u_{k−1}, a_k)
 //! identify()                 SMID update work within its budget ─▶ ParameterBounds when a
 //!                            width has dropped by `report_fraction`, Fault when inconsistent
 //! ```
@@ -656,7 +657,7 @@ impl<
             return SVector::zeros();
         };
         let (id, unc) = (plan.id, plan.unc);
-        self.plans.consume(id, t);
+        // (Flown segments are freed in `finish_period`, outside the command's latency.)
         let Some(r) = self.plans.sample(id, t) else {
             self.fault(t, FaultCode::ControllerError, out);
             self.period = Some(pending);
@@ -704,6 +705,10 @@ impl<
             return;
         };
         let t = p.t_us;
+        // Free the flown plan's segments that ended before this period.
+        if let Some(id) = self.active.as_ref().map(|a| a.id) {
+            self.plans.consume(id, t);
+        }
         if let (Some((mut period, command)), Some(plan)) = (p.flown, self.active.as_ref()) {
             let (id, unc) = (plan.id, plan.unc);
             let h = T::lit(f64::from(self.cfg.control_period_us) * 1e-6);

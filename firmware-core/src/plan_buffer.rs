@@ -301,45 +301,59 @@ impl<T: Real, const M: usize, const S: usize> PlanBuffer<T, M, S> {
     }
     /// Drops every segment of `plan`.
     pub fn drop_plan(&mut self, plan: u16) {
-        // A plan's segments are contiguous at an end (the flown plan's first, then the
-        // pending one's): pop them there without copying the rest; rebuild only otherwise.
+        // A plan's segments are mostly contiguous at an end (the flown plan's first, then
+        // the pending one's; the flown plan's later ones may follow the pending plan's):
+        // pop them there without copying the rest; rebuild only otherwise.
         while self.segments.front().is_some_and(|s| s.plan == plan) {
             self.segments.pop_front();
         }
         while self.segments.back().is_some_and(|s| s.plan == plan) {
             self.segments.pop_back();
         }
-        if !self.segments.iter().any(|s| s.plan == plan) {
+        self.retain(&|s| s.plan != plan);
+    }
+    /// Keeps the segments `keep` accepts, in order, in place: each is popped at the front and
+    /// pushed back if kept, through one segment on the stack (`black_box`: a pop and a push
+    /// on the same buffer otherwise compile to `memmove`, 1.6 KB of flash; a copy of the
+    /// buffer made the drag node's peak stack 2.4 KB larger). One instance for both callers.
+    #[inline(never)]
+    fn retain(&mut self, keep: &dyn Fn(&Segment<T, M>) -> bool) {
+        if self.segments.iter().all(keep) {
             return;
         }
-        let mut kept = Deque::<Segment<T, M>, S>::new();
+        let mut left = self.segments.len();
         while let Some(s) = self.segments.pop_front() {
-            if s.plan != plan {
-                // Cannot fail: `kept` holds at most what `segments` held.
-                let _ = kept.push_back(s);
+            let s = core::hint::black_box(s);
+            if keep(&s) {
+                // Cannot fail: one was popped first.
+                let _ = self.segments.push_back(s);
+            }
+            left -= 1;
+            if left == 0 {
+                break;
             }
         }
-        self.segments = kept;
     }
     /// Drops segments of `plan` that end at or before `t` when a later one of the same plan
-    /// is stored (the last one is kept: it is what the node holds when the plan runs out).
+    /// is stored (the last one is kept: it is what the node holds when the plan runs out),
+    /// wherever they are stored. While a pending plan waits for its first knot, the flown
+    /// plan's later segments are stored behind the pending plan's, so its earlier ones are
+    /// followed by another plan's: popping at the front only while the next segment is of
+    /// the same plan (as before stop 25) never freed them, the buffer filled with them, the
+    /// flown plan's next segments were refused (`BufferFull`) and it ran out (found with a
+    /// wing-rock re-plan led by 2.8 s: the node held its last knot for 0.65 s and left its
+    /// tube).
     pub fn consume(&mut self, plan: u16, t_us: u32) {
-        loop {
-            let Some(front) = self.segments.front() else {
-                return;
-            };
-            let done = front.plan == plan
-                && front.end_us().is_some_and(|e| e <= t_us)
-                && self
-                    .segments
-                    .iter()
-                    .nth(1)
-                    .is_some_and(|next| next.plan == plan);
-            if !done {
-                return;
-            }
+        let Some(last) = self.last_of(plan).map(|s| s.index) else {
+            return;
+        };
+        let spent = |s: &Segment<T, M>| {
+            s.plan == plan && s.index != last && s.end_us().is_some_and(|e| e <= t_us)
+        };
+        while self.segments.front().is_some_and(spent) {
             self.segments.pop_front();
         }
+        self.retain(&|s| !spent(s));
     }
     /// The segment of `plan` whose `[t0, end)` holds `t`, else one that ends exactly at `t`.
     fn covering(&self, plan: u16, t_us: u32) -> Option<&Segment<T, M>> {
@@ -561,5 +575,43 @@ mod tests {
         // Consuming keeps the plan's last segment.
         buf.consume(1, 5_000_000);
         assert_eq!(buf.len(), 1);
+    }
+
+    /// The flown plan's segments stored behind a pending plan's (the pending plan arrived
+    /// first, the flown plan kept streaming) are freed once flown: the flown plan can keep
+    /// streaming into a full buffer for as long as the pending plan waits.
+    #[test]
+    fn flown_segments_behind_a_pending_plan_are_freed() {
+        let mut buf = PlanBuffer::<f64, 1, 4>::new();
+        let push = |buf: &mut PlanBuffer<f64, 1, 4>, plan: u16, index: u16| {
+            let seg = cubic_segment(
+                plan,
+                index,
+                f64::from(index) + f64::from(plan - 1) * 50.0,
+                3,
+                0.5,
+            );
+            buf.push(Segment::from_wire(&seg, &limits()).unwrap())
+        };
+        push(&mut buf, 1, 0).unwrap();
+        // Plan 2 is pending from t = 50 s: two segments stored early.
+        push(&mut buf, 2, 0).unwrap();
+        push(&mut buf, 2, 1).unwrap();
+        // Plan 1 streams on, one segment per second, consumed as it is flown.
+        for index in 1..40u16 {
+            buf.consume(1, u32::from(index) * 1_000_000);
+            push(&mut buf, 1, index).unwrap_or_else(|e| panic!("segment {index}: {e:?}"));
+            let sample = buf
+                .sample(1, u32::from(index) * 1_000_000 + 500_000)
+                .unwrap();
+            assert!(!sample.holding, "segment {index}");
+            assert_eq!(buf.len(), 4);
+        }
+        // Plan 2's segments are untouched, and the flown plan's last one is kept.
+        assert_eq!(buf.first_of(2).map(|s| s.index), Some(0));
+        assert_eq!(buf.last_of(2).map(|s| s.index), Some(1));
+        buf.consume(1, 100_000_000);
+        assert_eq!(buf.len(), 3);
+        assert_eq!(buf.last_of(1).map(|s| s.index), Some(39));
     }
 }

@@ -208,10 +208,12 @@ fn a_box_not_exact_in_f32_is_planned_with_its_outward_rounding() {
     assert_eq!(first.theta_hi, vec![f.cd_hi as f32]);
 }
 
-/// A mission whose planner takes at least `delay` of wall time per re-plan.
+/// A mission whose planner takes at least `delay` of wall time for each of its next
+/// `slow` re-plans (then its own time).
 struct SlowPlanner<Mi> {
     inner: Mi,
     delay: std::time::Duration,
+    slow: std::cell::Cell<usize>,
 }
 
 impl<const M: usize, Mi: harness::hil::Mission<M>> harness::hil::Mission<M> for SlowPlanner<Mi> {
@@ -228,7 +230,13 @@ impl<const M: usize, Mi: harness::hil::Mission<M>> harness::hil::Mission<M> for 
         lo: &[f32],
         hi: &[f32],
     ) -> Result<Option<harness::hil::ReplanJob<M, Mi::Candidate>>, harness::Error> {
-        let delay = self.delay;
+        let left = self.slow.get();
+        self.slow.set(left.saturating_sub(1));
+        let delay = if left > 0 {
+            self.delay
+        } else {
+            std::time::Duration::ZERO
+        };
         Ok(self.inner.replan_job(t_earliest, lo, hi)?.map(|job| {
             Box::new(move || {
                 std::thread::sleep(delay);
@@ -279,6 +287,7 @@ fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_l
     let mut mission = SlowPlanner {
         inner: WingRockMission::new(&sc, Default::default()).unwrap(),
         delay,
+        slow: usize::MAX.into(),
     };
     let s = fly_wing_rock(&mut mission, &sc, &truth, &opts, NodeSite::InProcess, |l| {
         eprintln!("{l}")
@@ -309,4 +318,55 @@ fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_l
         .iter()
         .all(|p| p.ready_at + send_window <= p.t_start && p.requested_at < p.ready_at));
     assert_eq!(s.arrivals.len(), s.replans + 1);
+}
+
+/// Wall clock: a re-plan on new bounds that misses its knot is asked again, once, from a
+/// later knot, when no newer bounds have come (the node reports bounds only when they
+/// shrink). Here only the first re-plan is slow (0.4 s of wall time at 4×, 1.6 s of mission
+/// time against a first knot 1.1 s ahead): it is missed, and the same box is re-planned at
+/// once, from a knot led by the measured latency (2.8 s), and flown. Such a lead keeps a
+/// pending plan's segments in the node's buffer while the flown plan streams 8 more behind
+/// them: before stop 25 the node never freed the flown ones (`PlanBuffer::consume`), the
+/// flown plan ran out, and this run left its tube in 386 periods (1428 with the retry).
+#[test]
+fn on_the_wall_clock_missed_bounds_are_re_planned_once_more() {
+    use harness::hil::missions::{fly_wing_rock, WingRockMission};
+    let file = scenario("wing-rock-dtmpc.toml");
+    let truth = file.truth().unwrap().to_vec();
+    let sc = file.into_wing_rock().unwrap();
+    let opts = HilOptions {
+        noise_over_d: 0.0,
+        seed: 5,
+        faults: FaultConfig::default(),
+        record_trace: false,
+        clock: harness::hil::Clock::Wall { speed: 4.0 },
+    };
+    let mut mission = SlowPlanner {
+        inner: WingRockMission::new(&sc, Default::default()).unwrap(),
+        delay: std::time::Duration::from_millis(400),
+        slow: 1.into(),
+    };
+    let s = fly_wing_rock(&mut mission, &sc, &truth, &opts, NodeSite::InProcess, |l| {
+        eprintln!("{l}")
+    })
+    .unwrap();
+    assert_safe(&s);
+    let plans = &s.plans;
+    assert!(plans[1].outcome.starts_with("missed"), "{plans:?}");
+    // The next re-plan asks the same box (no newer bounds came during the slow one) and is
+    // flown; no box is asked a third time after a miss.
+    let next = &plans[2];
+    assert_eq!(
+        (&next.theta_lo, &next.theta_hi, next.refines),
+        (&plans[1].theta_lo, &plans[1].theta_hi, false),
+        "{plans:?}"
+    );
+    assert_eq!(next.outcome, "flown", "{plans:?}");
+    assert!(next.requested_at >= plans[1].ready_at);
+    for (j, p) in plans.iter().enumerate() {
+        let same = |q: &&harness::hil::PlanRecord| {
+            !q.refines && q.theta_lo == p.theta_lo && q.theta_hi == p.theta_hi
+        };
+        assert!(plans[j..].iter().filter(same).count() <= 2, "{plans:?}");
+    }
 }

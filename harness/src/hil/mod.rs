@@ -468,6 +468,12 @@ struct Runner<'a, const M: usize, Mi: Mission<M>> {
     candidate: Option<Streamed<M>>,
     next_id: u16,
     latest_bounds: Option<(Vec<f32>, Vec<f32>)>,
+    /// New bounds whose re-plan was not flown (no certified plan, missed, refused): asked
+    /// once more, from a later knot, unless newer bounds arrive first.
+    retry_bounds: Option<(Vec<f32>, Vec<f32>)>,
+    /// The last bounds asked again ([`Runner::retry_bounds`]): a second failure on them is
+    /// not retried.
+    retried: Option<(Vec<f32>, Vec<f32>)>,
     /// A refinement came back and the node has not taken it (yet, or at all: no certified
     /// plan, no gain, too late, refused): no further refinement until the node takes a plan
     /// or a re-plan on new bounds comes back.
@@ -552,9 +558,21 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         self.mission.reject();
         if let Some(r) = self.summary.plans.iter_mut().find(|r| r.plan == c.id) {
             r.outcome = format!("rejected: {why}");
+            let (bounds, refines) = ((r.theta_lo.clone(), r.theta_hi.clone()), r.refines);
+            self.retry_later(bounds, refines);
         }
         log(&format!("t = {t:.3} s: plan {} dropped: {why}", c.id));
         forget(&mut self.host, c.id);
+    }
+
+    /// A re-plan on `bounds` was not flown: unless it refined the plan in flight, newer
+    /// bounds are waiting, or these bounds were asked again already, ask them once more
+    /// (the node reports bounds only when they shrink, so without a retry the box would
+    /// wait for the next report, or for ever once identification has converged).
+    fn retry_later(&mut self, bounds: (Vec<f32>, Vec<f32>), refines: bool) {
+        if !refines && self.latest_bounds.is_none() && self.retried.as_ref() != Some(&bounds) {
+            self.retry_bounds = Some(bounds);
+        }
     }
 
     /// Node → host traffic (the node's host-link bytes as `link` delivered them).
@@ -655,6 +673,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                     hi: self.summary.final_theta_hi.clone(),
                 });
                 self.latest_bounds = Some((pb.theta_lo.to_vec(), pb.theta_hi.to_vec()));
+                self.retry_bounds = None;
             }
             Message::Fault(fc) => {
                 *self
@@ -720,11 +739,16 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         let Some(a) = &self.active else {
             return Ok(());
         };
-        // New bounds, or else a refinement of a plan stopped by its iteration budget.
-        let fresh = self
-            .latest_bounds
-            .take()
-            .filter(|(lo, hi)| *lo != a.plan.theta_lo || *hi != a.plan.theta_hi);
+        // New bounds (or bounds whose re-plan was not flown, once more), or else a
+        // refinement of a plan stopped by its iteration budget.
+        let fresh = match self.latest_bounds.take() {
+            Some(b) => Some(b),
+            None => self
+                .retry_bounds
+                .take()
+                .inspect(|b| self.retried = Some(b.clone())),
+        }
+        .filter(|(lo, hi)| *lo != a.plan.theta_lo || *hi != a.plan.theta_hi);
         let refines = fresh.is_none();
         let Some((lo, hi)) = fresh.or_else(|| {
             (!self.refinement_blocked && self.mission.refinable())
@@ -791,6 +815,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         // late, one refused — would bring nothing again.
         self.refinement_blocked = refines;
         let Some((p, c)) = r? else {
+            self.retry_later((lo, hi), refines);
             return Ok(());
         };
         let id = self.next_id;
@@ -827,7 +852,9 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                 p.t0
             );
             log(&format!("t = {t:.3} s: plan {id} {}", record.outcome));
+            let bounds = (record.theta_lo.clone(), record.theta_hi.clone());
             self.summary.plans.push(record);
+            self.retry_later(bounds, refines);
             return Ok(());
         }
         self.mission.adopt(c);
@@ -916,6 +943,8 @@ pub fn run<const M: usize>(
         candidate: None,
         next_id: 1,
         latest_bounds: None,
+        retry_bounds: None,
+        retried: None,
         refinement_blocked: false,
         last_heartbeat: f64::NEG_INFINITY,
         end: first.t_end(),
