@@ -237,8 +237,9 @@ pub struct ReferenceSample<T: Real, const M: usize> {
     pub holding: bool,
 }
 
-/// A bounded buffer of segments of at most two plans (the active one, then the pending
-/// one), in time order.
+/// A bounded buffer of segments of at most two plans (the active one and the pending one),
+/// each plan's in index order (the active plan's later segments may be stored after the
+/// pending plan's).
 #[derive(Clone, Debug)]
 pub struct PlanBuffer<T: Real, const M: usize, const S: usize> {
     segments: Deque<Segment<T, M>, S>,

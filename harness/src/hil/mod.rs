@@ -551,24 +551,29 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         std::mem::take(&mut self.host.pending)
     }
 
-    fn reject_candidate(&mut self, t: f64, why: String, log: &mut impl FnMut(&str)) {
+    fn reject_candidate(&mut self, t: f64, why: String, retry: bool, log: &mut impl FnMut(&str)) {
         let Some(c) = self.candidate.take() else {
             return;
         };
         self.mission.reject();
         if let Some(r) = self.summary.plans.iter_mut().find(|r| r.plan == c.id) {
             r.outcome = format!("rejected: {why}");
-            let (bounds, refines) = ((r.theta_lo.clone(), r.theta_hi.clone()), r.refines);
-            self.retry_later(bounds, refines);
+            if retry {
+                let (bounds, refines) = ((r.theta_lo.clone(), r.theta_hi.clone()), r.refines);
+                self.retry_later(bounds, refines);
+            }
         }
         log(&format!("t = {t:.3} s: plan {} dropped: {why}", c.id));
         forget(&mut self.host, c.id);
     }
 
-    /// A re-plan on `bounds` was not flown: unless it refined the plan in flight, newer
-    /// bounds are waiting, or these bounds were asked again already, ask them once more
-    /// (the node reports bounds only when they shrink, so without a retry the box would
-    /// wait for the next report, or for ever once identification has converged).
+    /// A re-plan on `bounds` was not flown (no certified plan, back too late, refused as
+    /// `Stale` or `TubeCheckFailed`, never taken): unless it refined the plan in flight,
+    /// newer bounds are waiting, or these bounds were asked again already, ask them once
+    /// more (the node reports bounds only when they shrink, so without a retry the box would
+    /// wait for the next report, or for ever once identification has converged). Bounds
+    /// with no re-plan to make (no knot left ahead: `Mission::replan_job` gives none) are
+    /// not retried.
     fn retry_later(&mut self, bounds: (Vec<f32>, Vec<f32>), refines: bool) {
         if !refines && self.latest_bounds.is_none() && self.retried.as_ref() != Some(&bounds) {
             self.retry_bounds = Some(bounds);
@@ -628,7 +633,12 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
                     }
                     reason if plan.is_some() && plan == self.candidate.as_ref().map(|c| c.id) => {
                         self.summary.missed_switches += u32::from(reason == NackReason::Stale);
-                        self.reject_candidate(t, format!("{reason:?}"), log);
+                        // A refusal that a later start can cure (too late, or the state
+                        // outside the plan's first tube at the switch) is worth a retry;
+                        // one about the plan itself (its box, its content) would recur.
+                        let retry =
+                            matches!(reason, NackReason::Stale | NackReason::TubeCheckFailed);
+                        self.reject_candidate(t, format!("{reason:?}"), retry, log);
                     }
                     _ => {}
                 }
@@ -720,7 +730,7 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         if let (Some(c), Some(tel)) = (&self.candidate, &self.last_telemetry) {
             if c.id != 0 && t > c.plan.t0 + 1.0 && tel.plan != c.id {
                 self.summary.missed_switches += 1;
-                self.reject_candidate(t, "not taken".into(), log);
+                self.reject_candidate(t, "not taken".into(), true, log);
             }
         }
         if self.job.as_ref().is_some_and(|j| j.handle.is_finished()) {

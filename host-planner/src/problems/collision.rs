@@ -310,13 +310,14 @@ pub struct CollisionProblem<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize
     free_time: Option<FreeTime>,
 }
 
-/// How far a chord of length `chord` whose ends lie outside a circle of radius `rho` can
-/// come inside it: `ρ − √(ρ² − L²/4)`, and `ρ` (to its centre) once `L ≥ 2ρ`. The chord
-/// nearest the centre for its length has both ends on the circle (a chord whose foot of the
-/// perpendicular from the centre lies at distance `d` has ends at `√(d² + s²)` with
-/// `s ≤ L/2` on one side, so `d ≥ √(ρ² − L²/4)`).
-fn chord_dip(rho: f64, chord: f64) -> f64 {
-    rho - (rho * rho - chord * chord / 4.0).max(0.0).sqrt()
+/// How far outside a circle of radius `rho` both ends of a chord of length `chord` must lie
+/// for the whole chord to stay outside it: `s = √(ρ² + L²/4) − ρ` (`≈ L²/8ρ`). If the foot
+/// of the perpendicular from the centre lies on the chord, at distance `d`, one end is
+/// within `L/2` of it, so `(ρ + s)² ≤ d² + L²/4`, i.e. `d ≥ ρ`; otherwise the nearest point
+/// is an end, at `ρ + s` or more. A chord with both ends at exactly `ρ + s`, symmetric
+/// about a diameter, touches the circle: the bound is the least.
+fn chord_clearance(rho: f64, chord: f64) -> f64 {
+    (rho * rho + chord * chord / 4.0).sqrt() - rho
 }
 
 /// Local tightening after failed certifications (issue 14): per knot, what the plan-grid
@@ -876,20 +877,20 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionProblem<Mo, P> {
     }
 
     /// Chord sag near obstacle `o` at knot `k`, what the knot's obstacle row adds to the
-    /// clearance so that the path between knots keeps it too. The row keeps the knot's tube
-    /// outside the obstacle: the knot at distance `ρ = r_o + ‖HΩ_k‖` or more from the axis
-    /// (plus any tightening), i.e. outside the circle of radius `ρ` (in the `H` metric). A
-    /// chord of length `L` whose ends are outside a circle of radius `ρ` dips into it by at
-    /// most `ρ − √(ρ² − L²/4)` (`≈ L²/8ρ`; `ρ` once `L ≥ 2ρ`); with `L = ‖Hṙ_k‖Δt` at the
-    /// iterate (and `Ω_k` of the iterate's tube), that is the sag. The circle to use is the tube's, `ρ`, not
-    /// the obstacle's `r_o`: a sag with `r_o` (as before stop 25) is `ρ/r_o` too large,
-    /// ≈ 1.4 on `collision-dtmpc`, and its plans cost 3.7 % more at 40 intervals and 0.8 %
-    /// more at 80. The certificate checks every control-rate point against the interval's
-    /// largest `Ω`; the local tightening covers what remains.
+    /// clearance so that the path between knots keeps it too. The row keeps the tube's
+    /// circle clear, `‖H(r − p_c)‖ ≥ ρ = r_o + ‖HΩ_k‖` (plus any tightening); a chord of
+    /// length `L` between two knots stays outside that circle when both knots are at least
+    /// [`chord_clearance`]`(ρ, L) = √(ρ² + L²/4) − ρ ≈ L²/8ρ` further out. `L = ‖Hṙ_k‖Δt`
+    /// and `Ω_k` are the iterate's (the spline is not its chord and `Ω` varies between
+    /// knots: the certificate checks every control-rate point against the interval's
+    /// largest `Ω`, and the local tightening covers what remains). Before stop 25 the sag
+    /// was `L²/8r_o`, the obstacle's circle instead of the tube's: `ρ/r_o ≈ 1.4` times too
+    /// large on `collision-dtmpc`, whose plans cost 3.7 % more at 40 intervals and 0.8 %
+    /// more at 80.
     fn chord_sag(&self, it: &Iterate, k: usize, o: &Obstacle, omega_k: &V3) -> f64 {
         let h = V3::from(o.shape);
         let rho = o.radius + h.component_mul(omega_k).norm();
-        chord_dip(rho, h.component_mul(&it.v[k]).norm() * it.dt)
+        chord_clearance(rho, h.component_mul(&it.v[k]).norm() * it.dt)
     }
 
     /// The knots whose tube is paired with knot `k`'s velocity: certification pairs every
@@ -2222,12 +2223,12 @@ mod tests {
         CollisionProblem::new(&shipped(name).into_collision().unwrap()).unwrap()
     }
 
-    /// The chord lemma behind the obstacle rows' sag ([`chord_dip`]): sampled chords (fixed
-    /// seed) with both ends outside a circle never come nearer its centre than
-    /// `ρ − chord_dip(ρ, L)`, and chords with both ends on the circle, symmetric about a
-    /// diameter, reach that bound (it is the least).
+    /// The chord lemma behind the obstacle rows' sag ([`chord_clearance`]): sampled chords
+    /// (fixed seed) whose ends are both at least `chord_clearance(ρ, L)` outside a circle
+    /// never come inside it, and chords with both ends at exactly that distance, symmetric
+    /// about a diameter, touch it (the bound is the least).
     #[test]
-    fn a_chord_with_ends_outside_a_circle_dips_in_no_deeper_than_the_chord_dip() {
+    fn a_chord_with_ends_outside_by_the_chord_clearance_stays_outside_the_circle() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(25);
         let nearest = |a: V3, b: V3| {
@@ -2236,33 +2237,32 @@ mod tests {
             let s = (-a.dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
             (a + d * s).norm()
         };
-        for _ in 0..20_000 {
+        let mut checked = 0;
+        while checked < 20_000 {
             let rho = rng.random_range(0.5..2.0);
-            let end = |rng: &mut rand_chacha::ChaCha8Rng| {
-                let (ang, r) = (
-                    rng.random_range(0.0..std::f64::consts::TAU),
-                    rng.random_range(0.0..0.3),
-                );
+            let mut end = || {
+                let ang: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                let r: f64 = rng.random_range(0.0..0.6);
                 V3::new(ang.cos(), ang.sin(), 0.0) * (rho + r * r)
             };
-            let a = end(&mut rng);
-            // The other end within a few chord lengths typical of a knot interval.
-            let b = loop {
-                let b = end(&mut rng);
-                if (b - a).norm() < 1.5 {
-                    break b;
-                }
-            };
+            let (a, b) = (end(), end());
             let l = (b - a).norm();
-            let gap = nearest(a, b) - (rho - chord_dip(rho, l));
-            assert!(gap >= -1e-12, "ρ {rho}, L {l}: nearer by {}", -gap);
+            let out = rho + chord_clearance(rho, l);
+            if a.norm() < out || b.norm() < out {
+                continue;
+            }
+            checked += 1;
+            assert!(
+                nearest(a, b) >= rho - 1e-12,
+                "ρ {rho}, L {l}: {}",
+                nearest(a, b)
+            );
         }
-        // Symmetric chords on the circle meet the bound exactly (a diameter: `ρ`).
-        for (rho, l) in [(1.2_f64, 0.65_f64), (0.8, 0.3), (1.0, 2.0)] {
-            let half = l / 2.0;
-            let y = (rho * rho - half * half).max(0.0).sqrt();
-            let (a, b) = (V3::new(-half, y, 0.0), V3::new(half, y, 0.0));
-            assert!((nearest(a, b) - (rho - chord_dip(rho, l))).abs() < 1e-12);
+        for (rho, l) in [(1.2_f64, 0.65_f64), (0.8, 0.3), (1.0, 3.0)] {
+            let r = rho + chord_clearance(rho, l);
+            let y = (r * r - l * l / 4.0).sqrt();
+            let (a, b) = (V3::new(-l / 2.0, y, 0.0), V3::new(l / 2.0, y, 0.0));
+            assert!((nearest(a, b) - rho).abs() < 1e-12);
         }
     }
 
