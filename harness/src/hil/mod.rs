@@ -751,14 +751,15 @@ impl<const M: usize, Mi: Mission<M>> Runner<'_, M, Mi> {
         };
         // New bounds (or bounds whose re-plan was not flown, once more), or else a
         // refinement of a plan stopped by its iteration budget.
-        let fresh = match self.latest_bounds.take() {
-            Some(b) => Some(b),
-            None => self
-                .retry_bounds
-                .take()
-                .inspect(|b| self.retried = Some(b.clone())),
-        }
-        .filter(|(lo, hi)| *lo != a.plan.theta_lo || *hi != a.plan.theta_hi);
+        let fresh = self
+            .latest_bounds
+            .take()
+            .or_else(|| {
+                let b = self.retry_bounds.take()?;
+                self.retried = Some(b.clone());
+                Some(b)
+            })
+            .filter(|(lo, hi)| *lo != a.plan.theta_lo || *hi != a.plan.theta_hi);
         let refines = fresh.is_none();
         let Some((lo, hi)) = fresh.or_else(|| {
             (!self.refinement_blocked && self.mission.refinable())
