@@ -42,9 +42,28 @@ pub fn drag3d_model<T: Real>() -> crate::models::Drag3d<T> {
 /// at 25 Hz, bounds reported when a width has dropped by 30 %, telemetry at 20 Hz, link
 /// timeout 2 s.
 pub fn drag3d_adtmpc<T: Real>(noise: f64) -> Result<NodeConfig<T, 3, 1>, InputError> {
+    drag_adtmpc(noise)
+}
+
+/// The user-model id a drag node with `M ≠ 3` outputs announces (as [`ModelKind::User`]:
+/// the wire's shipped kind [`ModelKind::Drag3d`] is the three-output model only):
+/// `0xD000 + M`, so the planar vehicle of `scenarios/planar-drag-*.toml` is `0xD002`.
+pub const fn drag_model_id(outputs: usize) -> u16 {
+    0xD000 + outputs as u16
+}
+
+/// [`drag3d_adtmpc`] for the drag model in `M` position outputs (the same values on every
+/// output): announced as [`ModelKind::Drag3d`] with three outputs, else as a
+/// [`ModelKind::User`] model with id [`drag_model_id`]`(M)`.
+pub fn drag_adtmpc<T: Real, const M: usize>(noise: f64) -> Result<NodeConfig<T, M, 1>, InputError> {
+    let (kind, model_id) = if M == 3 {
+        (ModelKind::Drag3d, 0)
+    } else {
+        (ModelKind::User, drag_model_id(M))
+    };
     Ok(NodeConfig {
-        kind: ModelKind::Drag3d,
-        model_id: 0,
+        kind,
+        model_id,
         gains: SlidingGains::new(v(2.0), v(0.1))?,
         prior: Uncertainty::new(outward_box([0.0], [0.5])?, v(0.5))?,
         noise_bound: v(noise),

@@ -264,6 +264,9 @@ pub struct PlanModel {
     pub eta: Vec<f64>,
     /// `λ` per output.
     pub lambda: Vec<f64>,
+    /// `Δ_B`, the input-gain uncertainty bound (row `i` is output `i`'s; all zero for a
+    /// known gain): what the tube's forcing and `ū_fb` were computed with (SPEC §2).
+    pub input_gain: Vec<Vec<f64>>,
 }
 
 /// What certification checked, on a grid at least as fine as the control rate.

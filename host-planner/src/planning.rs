@@ -3,13 +3,28 @@
 
 use crate::plan::{Constraint, Plan};
 use crate::problems::collision::{
-    minimum_time, receding_horizon, stitch, CollisionProblem, Proximity, Segment,
+    minimum_time_of, receding_horizon_of, stitch, CollisionProblem, Proximity,
 };
 use crate::problems::wing_rock::WingRockProblem;
+use crate::scenario::CollisionScenario;
 use crate::scenario::{Problem, Scenario};
 use crate::scp::ScpSettings;
 use crate::Error;
 use serde_json::{json, Map, Value};
+
+/// One plan of a receding-horizon run
+/// ([`crate::problems::collision::Segment`] without its iterate).
+#[derive(Clone, Debug)]
+pub struct PlannedSegment {
+    /// Start time of the plan on the mission clock (s).
+    pub t_start: f64,
+    /// Indices (into the scenario's list) of the obstacles known to this plan.
+    pub known: Vec<usize>,
+    /// The plan (its own clock starts at 0).
+    pub plan: Plan,
+    /// The knot at which the next plan took over (the last knot if none did).
+    pub switch_knot: usize,
+}
 
 /// A planned scenario.
 #[derive(Clone, Debug)]
@@ -17,7 +32,7 @@ pub struct Planned {
     /// The plan (receding horizon: the flown parts of every plan, stitched).
     pub plan: Plan,
     /// Receding horizon: every plan, in order (empty otherwise).
-    pub segments: Vec<Segment>,
+    pub segments: Vec<PlannedSegment>,
     /// Collision: bandwidth and speed near obstacles versus in the open (thesis Figs. 4-1,
     /// 4-4).
     pub proximity: Option<Proximity>,
@@ -103,13 +118,30 @@ pub fn plan_scenario(
     settings: &ScpSettings,
     mut log: impl FnMut(&str),
 ) -> Result<Planned, Error> {
-    let planned = Planned::of;
     let c = match &sc.problem {
-        Problem::WingRock(w) => return Ok(planned(WingRockProblem::new(w)?.solve(settings))),
+        Problem::WingRock(w) => return Ok(Planned::of(WingRockProblem::new(w)?.solve(settings))),
         Problem::Collision(c) => c,
     };
+    match c.outputs() {
+        1 => plan_collision::<1>(c, settings, &mut log),
+        2 => plan_collision::<2>(c, settings, &mut log),
+        3 => plan_collision::<3>(c, settings, &mut log),
+        m => Err(Error::InvalidInput(format!(
+            "1, 2 or 3 position outputs are planned, not {m}"
+        ))),
+    }
+}
+
+/// [`plan_scenario`] for a collision scenario of the drag model in `M` position outputs.
+fn plan_collision<const M: usize>(
+    c: &CollisionScenario,
+    settings: &ScpSettings,
+    log: &mut dyn FnMut(&str),
+) -> Result<Planned, Error> {
+    let planned = Planned::of;
     if c.receding_horizon.is_some() {
-        let segments = receding_horizon(c, settings)?;
+        let p = CollisionProblem::<_, M, 1>::drag(c)?;
+        let segments = receding_horizon_of(p.model(), p.uncertainty().theta, c, settings)?;
         for s in &segments {
             log(&format!(
                 "t = {:6.2} s: plan with obstacles {:?}: {:?}, certified {} ({} SCP iterations, {:.0} ms), flown to knot {}",
@@ -134,11 +166,19 @@ pub fn plan_scenario(
                 }))
                 .collect::<Vec<_>>()),
         );
-        p.segments = segments;
+        p.segments = segments
+            .into_iter()
+            .map(|s| PlannedSegment {
+                t_start: s.t_start,
+                known: s.known,
+                plan: s.plan,
+                switch_knot: s.switch_knot,
+            })
+            .collect();
         return Ok(p);
     }
     if c.minimum_time.is_some() {
-        let m = minimum_time(c, settings)?;
+        let m = minimum_time_of(CollisionProblem::<_, M, 1>::drag(c)?, None, None, settings)?;
         for a in &m.attempts {
             log(&format!(
                 "t_f = {:7.3} s: {} ({} SCP iterations, {:.0} ms)",
@@ -169,7 +209,7 @@ pub fn plan_scenario(
         );
         return Ok(p);
     }
-    let mut problem = CollisionProblem::new(c)?;
+    let mut problem = CollisionProblem::<_, M, 1>::drag(c)?;
     let (plan, it) = problem.solve(settings);
     let mut p = planned(plan);
     p.proximity = it.as_ref().map(|it| problem.proximity(it, 1.0));

@@ -57,6 +57,10 @@ struct ScenarioFile {
 pub struct Truth {
     /// `θ*`, one value per parameter of the problem's model.
     pub theta: Vec<f64>,
+    /// The true input gain `b` on every output (`B = b B̂`, so `B̃ = (b − 1) I`), within the
+    /// problem's `input_gain_bound` of 1; absent: `b = 1`, the gain is as modelled.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_gain: Option<f64>,
 }
 
 impl Truth {
@@ -66,6 +70,23 @@ impl Truth {
     pub fn check(&self, lo: &[f64], hi: &[f64]) -> Result<(), crate::Error> {
         self.validate(lo, hi)
             .map_err(|(key, reason)| crate::Error::InvalidInput(format!("truth {key}: {reason}")))
+    }
+
+    /// Checks the true input gain against the problem's bound `Δ_B`: `|b − 1| ≤ Δ_B`.
+    fn validate_gain(&self, delta_b: f64) -> Result<(), (String, String)> {
+        let Some(b) = self.input_gain else {
+            return Ok(());
+        };
+        finite("input_gain", b)?;
+        if (b - 1.0).abs() > delta_b {
+            return Err((
+                "input_gain".into(),
+                format!(
+                    "the true gain {b} is outside the modelled 1 ± {delta_b} (input_gain_bound)"
+                ),
+            ));
+        }
+        Ok(())
     }
 
     fn validate(&self, lo: &[f64], hi: &[f64]) -> Result<(), (String, String)> {
@@ -148,37 +169,47 @@ impl Flight {
     }
 }
 
-/// A cylinder-like obstacle `‖H(r − c)‖ ≥ radius` with `H = diag(shape)`.
-#[derive(Clone, Copy, Debug, Deserialize, serde::Serialize, PartialEq)]
+/// An obstacle `‖H(r − c)‖ ≥ radius` with `H = diag(shape)`, in the space of the plan's `M`
+/// position outputs: an interval (`M = 1`), a circle (`M = 2`), a sphere (`M = 3`,
+/// `shape = [1, 1, 1]`) or a vertical cylinder (`M = 3`, `shape = [1, 1, 0]`, the default
+/// there). A zero entry of `shape` makes the obstacle extend along that axis.
+#[derive(Clone, Debug, Deserialize, serde::Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Obstacle {
-    /// Centre `p_c` (m).
-    pub center: [f64; 3],
+    /// Centre `p_c` (m), one entry per position output.
+    pub center: Vec<f64>,
     /// Radius `r_o` (m).
     pub radius: f64,
-    /// Diagonal of `H` (e.g. `[1, 1, 0]` for a vertical cylinder).
-    #[serde(default = "vertical_cylinder")]
-    pub shape: [f64; 3],
+    /// Diagonal of `H`, one entry per position output (default: a vertical cylinder
+    /// `[1, 1, 0]` in three outputs, all ones — an interval or a circle — in one or two).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shape: Option<Vec<f64>>,
 }
 
 impl Obstacle {
-    /// `‖H(p − p_c)‖`: the distance of `p` from the obstacle's axis in the metric of `H`
-    /// (the left side of Corollary 1's `‖H(r* − p_c)‖ ≥ r_o + ‖HΩ‖`).
-    pub fn distance_from_center(&self, p: [f64; 3]) -> f64 {
-        (0..3)
-            .map(|j| (self.shape[j] * (p[j] - self.center[j])).powi(2))
+    /// The diagonal of `H` ([`Obstacle::shape`] or its default for the obstacle's dimension).
+    pub fn shape(&self) -> Vec<f64> {
+        match &self.shape {
+            Some(s) => s.clone(),
+            None if self.center.len() == 3 => vec![1.0, 1.0, 0.0],
+            None => vec![1.0; self.center.len()],
+        }
+    }
+
+    /// `‖H(p − p_c)‖`: the distance of `p` from the obstacle's centre (or axis) in the metric
+    /// of `H` (the left side of Corollary 1's `‖H(r* − p_c)‖ ≥ r_o + ‖HΩ‖`).
+    pub fn distance_from_center(&self, p: &[f64]) -> f64 {
+        let h = self.shape();
+        (0..self.center.len())
+            .map(|j| (h[j] * (p.get(j).copied().unwrap_or(0.0) - self.center[j])).powi(2))
             .sum::<f64>()
             .sqrt()
     }
 
     /// `‖H(p − p_c)‖ − r_o`: the distance of `p` from the obstacle's surface.
-    pub fn surface_distance(&self, p: [f64; 3]) -> f64 {
+    pub fn surface_distance(&self, p: &[f64]) -> f64 {
         self.distance_from_center(p) - self.radius
     }
-}
-
-fn vertical_cylinder() -> [f64; 3] {
-    [1.0, 1.0, 0.0]
 }
 
 /// How the planner bounds the drag model error along the nominal trajectory.
@@ -192,20 +223,22 @@ pub enum UncertaintyKind {
     Constant,
 }
 
-/// Collision avoidance with the drag model (thesis Problem 6, Table 4.1; SPEC §8).
+/// Collision avoidance with the drag model (thesis Problem 6, Table 4.1; SPEC §8), for a
+/// vehicle with `M` position outputs (`M = 1, 2, 3`): every per-output array has `M`
+/// entries, and the number of entries of `r0` sets `M`.
 #[derive(Clone, Debug, Deserialize, serde::Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct CollisionScenario {
     /// Start position.
-    pub r0: [f64; 3],
+    pub r0: Vec<f64>,
     /// Final position.
-    pub rf: [f64; 3],
+    pub rf: Vec<f64>,
     /// Start velocity.
-    pub v0: [f64; 3],
+    pub v0: Vec<f64>,
     /// Final velocity.
-    pub vf: [f64; 3],
+    pub vf: Vec<f64>,
     /// Gravity (m/s²).
-    pub gravity: [f64; 3],
+    pub gravity: Vec<f64>,
     /// `C_d` box lower bound.
     pub cd_lo: f64,
     /// `C_d` box upper bound.
@@ -215,6 +248,11 @@ pub struct CollisionScenario {
     pub uncertainty: UncertaintyKind,
     /// Disturbance bound `D` per axis (m/s²).
     pub disturbance_bound: f64,
+    /// Input-gain uncertainty `Δ_B` on every axis (thesis Assumption 3, SPEC §1:
+    /// `B = (I + B̃)B̂`, `|B̃| ≤ Δ_B I`), in `[0, 1)`; `0` (the default) for a known gain.
+    /// A fixed box: SMID widens its slabs by it and does not identify it.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub input_gain_bound: f64,
     /// `η`.
     pub eta: f64,
     /// `λ`.
@@ -233,9 +271,9 @@ pub struct CollisionScenario {
     /// Speed limit `ṙ_max` per axis.
     pub speed_max: f64,
     /// `Φ(t0)` per axis.
-    pub phi0: [f64; 3],
+    pub phi0: Vec<f64>,
     /// `Ω(t0)` per axis.
-    pub omega0: [f64; 3],
+    pub omega0: Vec<f64>,
     /// Horizon (s).
     pub t_final: f64,
     /// Plan grid intervals.
@@ -257,6 +295,17 @@ pub struct CollisionScenario {
     /// Receding horizon (thesis Fig. 4-3): obstacles are revealed within a sensing range.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub receding_horizon: Option<RecedingHorizon>,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+impl CollisionScenario {
+    /// The number of position outputs `M` (the length of `r0`).
+    pub fn outputs(&self) -> usize {
+        self.r0.len()
+    }
 }
 
 /// Receding-horizon settings (thesis Fig. 4-3).
@@ -314,6 +363,11 @@ pub struct WingRockScenario {
     pub theta_hi: [f64; 4],
     /// Disturbance bound `D` (rad/s²).
     pub disturbance_bound: f64,
+    /// Input-gain uncertainty `Δ_B` (thesis Assumption 3, SPEC §1: `B = (1 + b̃)B̂`,
+    /// `|b̃| ≤ Δ_B`), in `[0, 1)`; `0` (the default) for a known gain. A fixed bound: SMID
+    /// widens its slabs by it and does not identify it.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub input_gain_bound: f64,
     /// Attraction margin `η` (rad/s²).
     pub eta: f64,
     /// Sliding slope `λ` (1/s).
@@ -432,18 +486,27 @@ impl Scenario {
         Ok(t)
     }
 
-    /// The simulated truth `θ*` (`[truth].theta`), or an error naming the missing table.
-    pub fn truth(&self) -> Result<&[f64], ScenarioError> {
+    /// The simulated plant's input gain `b` (`[truth].input_gain`; `1` when absent).
+    pub fn input_gain_truth(&self) -> f64 {
         self.truth
             .as_ref()
-            .map(|t| t.theta.as_slice())
-            .ok_or_else(|| ScenarioError {
-                file: self.name.clone(),
-                key: String::new(),
-                reason:
-                    "no [truth] table (the simulated plant's parameters, e.g. `theta = [0.15]`)"
-                        .into(),
-            })
+            .and_then(|t| t.input_gain)
+            .unwrap_or(1.0)
+    }
+
+    /// The simulated truth `θ*` (`[truth].theta`), or an error naming the missing table.
+    pub fn truth(&self) -> Result<&[f64], ScenarioError> {
+        self.truth_table().map(|t| t.theta.as_slice())
+    }
+
+    /// The `[truth]` table (`θ*` and the true input gain), or an error naming it.
+    pub fn truth_table(&self) -> Result<&Truth, ScenarioError> {
+        self.truth.as_ref().ok_or_else(|| ScenarioError {
+            file: self.name.clone(),
+            key: String::new(),
+            reason: "no [truth] table (the simulated plant's parameters, e.g. `theta = [0.15]`)"
+                .into(),
+        })
     }
 
     /// Reads and validates a scenario file. A file may start from another one with
@@ -553,20 +616,21 @@ impl Scenario {
         self.flight
             .validate()
             .map_err(|(k, r)| (format!("flight.{k}"), r))?;
-        let (lo, hi) = match &self.problem {
+        let (lo, hi, delta_b) = match &self.problem {
             Problem::WingRock(w) => {
                 w.validate()
                     .map_err(|(k, r)| (format!("wing_rock.{k}"), r))?;
-                (w.theta_lo.to_vec(), w.theta_hi.to_vec())
+                (w.theta_lo.to_vec(), w.theta_hi.to_vec(), w.input_gain_bound)
             }
             Problem::Collision(c) => {
                 c.validate()
                     .map_err(|(k, r)| (format!("collision.{k}"), r))?;
-                (vec![c.cd_lo], vec![c.cd_hi])
+                (vec![c.cd_lo], vec![c.cd_hi], c.input_gain_bound)
             }
         };
         if let Some(t) = &self.truth {
             t.validate(&lo, &hi)
+                .and_then(|()| t.validate_gain(delta_b))
                 .map_err(|(k, r)| (format!("truth.{k}"), r))?;
         }
         Ok(())
@@ -643,6 +707,18 @@ fn tube_parameters(
     nonnegative("alpha_rate_max", alpha_rate_max)
 }
 
+/// `Δ_B ∈ [0, 1)`: below 1, so the gain's sign is known and `(I − Δ_B)⁻¹` exists (SPEC §2).
+fn input_gain_bound(v: f64) -> Result<(), (String, String)> {
+    nonnegative("input_gain_bound", v)?;
+    if v >= 1.0 {
+        return Err((
+            "input_gain_bound".into(),
+            format!("must be below 1 (the gain's sign must be known), got {v}"),
+        ));
+    }
+    Ok(())
+}
+
 impl WingRockScenario {
     fn validate(&self) -> Result<(), (String, String)> {
         for j in 0..4 {
@@ -662,6 +738,7 @@ impl WingRockScenario {
             (self.disturbance_bound, self.eta, self.lambda),
             (self.alpha_lo, self.alpha_hi, self.alpha_rate_max),
         )?;
+        input_gain_bound(self.input_gain_bound)?;
         finite("alpha0", self.alpha0)?;
         if self.alpha0 < self.alpha_lo || self.alpha0 > self.alpha_hi {
             return Err((
@@ -724,14 +801,31 @@ impl WingRockScenario {
 
 impl CollisionScenario {
     fn validate(&self) -> Result<(), (String, String)> {
+        let m = self.r0.len();
+        if !(1..=3).contains(&m) {
+            return Err((
+                "r0".into(),
+                format!("1, 2 or 3 position outputs are planned, got {m} entries"),
+            ));
+        }
         for (name, v) in [
-            ("r0", self.r0),
-            ("rf", self.rf),
-            ("v0", self.v0),
-            ("vf", self.vf),
-            ("gravity", self.gravity),
-            ("omega0", self.omega0),
+            ("r0", &self.r0),
+            ("rf", &self.rf),
+            ("v0", &self.v0),
+            ("vf", &self.vf),
+            ("gravity", &self.gravity),
+            ("phi0", &self.phi0),
+            ("omega0", &self.omega0),
         ] {
+            if v.len() != m {
+                return Err((
+                    name.into(),
+                    format!(
+                        "{} entries, but r0 has {m} (one per position output)",
+                        v.len()
+                    ),
+                ));
+            }
             for (j, x) in v.iter().enumerate() {
                 finite(&format!("{name}[{j}]"), *x)?;
             }
@@ -750,6 +844,7 @@ impl CollisionScenario {
                 format!("cd_lo = {} is above cd_hi = {}", self.cd_lo, self.cd_hi),
             ));
         }
+        input_gain_bound(self.input_gain_bound)?;
         tube_parameters(
             (self.disturbance_bound, self.eta, self.lambda),
             (self.alpha_lo, self.alpha_hi, self.alpha_rate_max),
@@ -782,25 +877,25 @@ impl CollisionScenario {
         nonnegative("weight_effort", self.weight_effort)?;
         nonnegative("weight_alpha", self.weight_alpha)?;
         nonnegative("weight_alpha_final", self.weight_alpha_final)?;
-        if let Some(m) = self.minimum_time {
-            positive("minimum_time.t_min", m.t_min)?;
-            positive("minimum_time.tolerance", m.tolerance)?;
-            if m.replan_iterations == Some(0) {
+        if let Some(mt) = self.minimum_time {
+            positive("minimum_time.t_min", mt.t_min)?;
+            positive("minimum_time.tolerance", mt.tolerance)?;
+            if mt.replan_iterations == Some(0) {
                 return Err((
                     "minimum_time.replan_iterations".into(),
                     "a re-plan needs at least one iteration".into(),
                 ));
             }
-            if m.t_min >= self.t_final {
+            if mt.t_min >= self.t_final {
                 return Err((
                     "minimum_time.t_min".into(),
                     format!(
                         "t_min = {} must be below t_final = {}",
-                        m.t_min, self.t_final
+                        mt.t_min, self.t_final
                     ),
                 ));
             }
-            if self.certify_dt > m.t_min / self.intervals as f64 {
+            if self.certify_dt > mt.t_min / self.intervals as f64 {
                 return Err((
                     "minimum_time.t_min".into(),
                     "the plan grid at t_min would be coarser than certify_dt".into(),
@@ -817,12 +912,31 @@ impl CollisionScenario {
             }
         }
         for (i, o) in self.obstacles.iter().enumerate() {
-            for j in 0..3 {
-                finite(&format!("obstacles[{i}].center[{j}]"), o.center[j])?;
-                nonnegative(&format!("obstacles[{i}].shape[{j}]"), o.shape[j])?;
+            if o.center.len() != m {
+                return Err((
+                    format!("obstacles[{i}].center"),
+                    format!("{} entries, but r0 has {m}", o.center.len()),
+                ));
+            }
+            let shape = o.shape();
+            if shape.len() != m {
+                return Err((
+                    format!("obstacles[{i}].shape"),
+                    format!("{} entries, but r0 has {m}", shape.len()),
+                ));
+            }
+            for (j, (c, h)) in o.center.iter().zip(&shape).enumerate() {
+                finite(&format!("obstacles[{i}].center[{j}]"), *c)?;
+                nonnegative(&format!("obstacles[{i}].shape[{j}]"), *h)?;
+            }
+            if shape.iter().all(|h| *h == 0.0) {
+                return Err((
+                    format!("obstacles[{i}].shape"),
+                    "all zero: the obstacle would fill the whole space".into(),
+                ));
             }
             positive(&format!("obstacles[{i}].radius"), o.radius)?;
-            for (name, p) in [("r0", self.r0), ("rf", self.rf)] {
+            for (name, p) in [("r0", &self.r0), ("rf", &self.rf)] {
                 let d = o.distance_from_center(p);
                 if d <= o.radius {
                     return Err((

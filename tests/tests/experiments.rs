@@ -87,14 +87,14 @@ fn top_view_draws_obstacles_tube_sections_and_reference() {
     };
     let obstacles = vec![
         host_planner::scenario::Obstacle {
-            center: [1.0, 2.0, 0.0],
+            center: vec![1.0, 2.0, 0.0],
             radius: 0.5,
-            shape: [1.0, 1.0, 0.0],
+            shape: Some(vec![1.0, 1.0, 0.0]),
         },
         host_planner::scenario::Obstacle {
-            center: [-1.0, 3.0, 0.0],
+            center: vec![-1.0, 3.0, 0.0],
             radius: 0.4,
-            shape: [1.0, 1.0, 0.0],
+            shape: Some(vec![1.0, 1.0, 0.0]),
         },
     ];
     let stem = std::env::temp_dir().join("dtmpc-top-view-test");

@@ -22,9 +22,9 @@ fn collision(noise_over_d: f64, faults: FaultConfig) -> HilSummary {
         record_trace: false,
         clock: harness::hil::Clock::LockStep,
     };
-    let s = collision_hil(
+    let s = collision_hil::<3>(
         sc.collision().unwrap(),
-        sc.truth().unwrap(),
+        sc.truth_table().unwrap(),
         &opts,
         NodeSite::InProcess,
         |l| eprintln!("{l}"),
@@ -164,7 +164,7 @@ fn adtmpc_wing_rock_identifies_the_coefficients_and_keeps_the_tube() {
     };
     let run = wing_rock_hil(
         sc.wing_rock().unwrap(),
-        sc.truth().unwrap(),
+        sc.truth_table().unwrap(),
         &opts,
         NodeSite::InProcess,
         |l| eprintln!("{l}"),
@@ -273,7 +273,7 @@ impl<const M: usize, Mi: harness::hil::Mission<M>> harness::hil::Mission<M> for 
 fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_latency() {
     use harness::hil::missions::{fly_wing_rock, WingRockMission};
     let file = scenario("wing-rock-dtmpc.toml");
-    let truth = file.truth().unwrap().to_vec();
+    let truth = file.truth_table().unwrap().clone();
     let sc = file.into_wing_rock().unwrap();
     let speed = 4.0;
     let opts = HilOptions {
@@ -332,7 +332,7 @@ fn on_the_wall_clock_a_late_re_plan_is_discarded_and_the_next_one_leads_by_its_l
 fn on_the_wall_clock_missed_bounds_are_re_planned_once_more() {
     use harness::hil::missions::{fly_wing_rock, WingRockMission};
     let file = scenario("wing-rock-dtmpc.toml");
-    let truth = file.truth().unwrap().to_vec();
+    let truth = file.truth_table().unwrap().clone();
     let sc = file.into_wing_rock().unwrap();
     let opts = HilOptions {
         noise_over_d: 0.0,

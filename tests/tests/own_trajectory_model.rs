@@ -76,7 +76,7 @@ impl<T: Real> Model<T, 3, 3> for FreeFlyer {
     }
 }
 
-impl TrajectoryModel<3> for FreeFlyer {
+impl TrajectoryModel<3, 3> for FreeFlyer {
     /// `F̂_i = −κ(r_i − c_i) − θ̂_i v_i` varies by at most `κ Ω_i + |θ̂_i| e_i` over the tube,
     /// and `Δ_F,i = θ̃_i |v_i|` by at most `θ̃_i e_i`.
     fn drift_variation(
@@ -159,8 +159,8 @@ fn a_user_model_is_planned_through_the_obstacles_and_flown_inside_its_tube() {
         };
         let r0 = reference.sample(0.0);
         // Start on the tube's edge: |ỹ| = Ω0/2, s = ±0.9 Φ0.
-        let e0 = Vector3::from(sc.omega0) * 0.5;
-        let s0 = Vector3::from(sc.phi0) * if n % 2 == 0 { 0.9 } else { -0.9 };
+        let e0 = Vector3::from_column_slice(&sc.omega0) * 0.5;
+        let s0 = Vector3::from_column_slice(&sc.phi0) * if n % 2 == 0 { 0.9 } else { -0.9 };
         let flight = Flight {
             model: FreeFlyer,
             plant: FreeFlyerPlant { theta: truth },
@@ -238,7 +238,7 @@ fn a_model_with_a_non_unit_input_gain_is_refused() {
             Some(v / 2.0)
         }
     }
-    impl TrajectoryModel<3> for Doubled {
+    impl TrajectoryModel<3, 3> for Doubled {
         fn drift_variation(
             &self,
             theta: &ParamBox<f64, 3>,
@@ -252,7 +252,7 @@ fn a_model_with_a_non_unit_input_gain_is_refused() {
     }
     let err = CollisionProblem::with_model(Doubled, theta_box(), &scenario()).unwrap_err();
     assert!(
-        matches!(&err, host_planner::Error::UnsupportedModel(why) if why.contains("unit input gain")),
+        matches!(&err, host_planner::Error::UnsupportedModel(why) if why.contains("unit nominal input gain")),
         "{err}"
     );
     // Constant uncertainty needs the model's bound over the speed box, which it lacks.
@@ -380,7 +380,7 @@ fn the_user_model_re_plans_as_obstacles_are_sensed() {
     assert!(segments.len() >= 2, "no obstacle was ever sensed");
     let last = segments.last().unwrap();
     let goal = last.iterate.as_ref().unwrap().r.last().copied().unwrap();
-    assert!((goal - Vector3::from(sc.rf)).norm() < 1e-6);
+    assert!((goal - Vector3::from_column_slice(&sc.rf)).norm() < 1e-6);
     // Each segment starts where the previous one switched.
     for w in segments.windows(2) {
         let (a, b) = (&w[0], &w[1]);

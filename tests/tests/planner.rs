@@ -294,8 +294,8 @@ mod collision {
         }
         // Boundary conditions.
         let last = it.r.len() - 1;
-        assert!((it.r[0] - nalgebra::Vector3::from(sc.r0)).norm() < 1e-6);
-        assert!((it.r[last] - nalgebra::Vector3::from(sc.rf)).norm() < 1e-6);
+        assert!((it.r[0] - nalgebra::Vector3::from_column_slice(&sc.r0)).norm() < 1e-6);
+        assert!((it.r[last] - nalgebra::Vector3::from_column_slice(&sc.rf)).norm() < 1e-6);
     }
 
     /// Thesis Fig. 4-1: the optimised bandwidth is higher near obstacles than in open space.
@@ -534,7 +534,9 @@ mod collision {
         }
         let last = segments.last().unwrap();
         let it = last.iterate.as_ref().unwrap();
-        assert!((it.r[it.r.len() - 1] - nalgebra::Vector3::from(sc.rf)).norm() < 1e-6);
+        assert!(
+            (it.r[it.r.len() - 1] - nalgebra::Vector3::from_column_slice(&sc.rf)).norm() < 1e-6
+        );
     }
 
     #[test]

@@ -8,19 +8,19 @@
 use crate::experiments::montecarlo::FloatKind;
 use crate::sim::closed_loop::{run, LogRow, LoopConfig, RunSummary, Scenario};
 use crate::sim::disturbance::{Disturbance, DisturbanceKind};
-use crate::sim::plant::Drag3dPlant;
+use crate::sim::plant::DragPlant;
 use crate::sim::scenarios::{drag_timing, wing_rock_plan_flight};
 use crate::sim::sensor::{AccelSensor, NoiseMode};
 use crate::Error;
 use firmware_core::model::OutputState;
-use firmware_core::models::Drag3d;
+use firmware_core::models::Drag;
 use firmware_core::Real;
 use host_planner::plan::Plan;
 use host_planner::problems::collision::CollisionProblem;
 use host_planner::problems::wing_rock::WingRockProblem;
 use host_planner::scenario::{CollisionScenario, Problem, WingRockScenario};
 use host_planner::trajectory::{BandwidthProfile, CubicSpline, Trajectory};
-use nalgebra::{Matrix3, Vector1, Vector3};
+use nalgebra::{SMatrix, SVector, Vector1};
 use serde::Serialize;
 
 /// The conditions of a flight.
@@ -147,6 +147,8 @@ pub fn fly_plan(
         Some(t) => t.clone(),
         None => sc.truth()?.to_vec(),
     };
+    // The true input gain `b` (`B = bI`): the scenario's `[truth]`, else known (`b = 1`).
+    let gain = sc.input_gain_truth();
     spec.disturbance.check()?;
     if !(spec.noise_over_d.is_finite() && spec.noise_over_d >= 0.0) {
         return Err(Error::Invalid(format!(
@@ -155,15 +157,20 @@ pub fn fly_plan(
         )));
     }
     match &sc.problem {
-        Problem::Collision(c) => fly_collision(c, plan, &truth, spec),
+        Problem::Collision(c) => match c.outputs() {
+            1 => fly_collision::<1>(c, plan, (&truth, gain), spec),
+            2 => fly_collision::<2>(c, plan, (&truth, gain), spec),
+            3 => fly_collision::<3>(c, plan, (&truth, gain), spec),
+            m => Err(Error::Invalid(format!("{m} position outputs"))),
+        },
         Problem::WingRock(w) => fly_wing_rock(w, plan, &truth, spec),
     }
 }
 
-fn fly_collision(
+fn fly_collision<const M: usize>(
     sc: &CollisionScenario,
     plan: &Plan,
-    truth: &[f64],
+    (truth, gain): (&[f64], f64),
     spec: &FlightSpec,
 ) -> Result<FlightRecord, Error> {
     let &[drag] = truth else {
@@ -171,14 +178,15 @@ fn fly_collision(
             "the drag truth is [C_d], not {truth:?}"
         )));
     };
-    let problem = CollisionProblem::new(sc)?;
+    let problem = CollisionProblem::<_, M, 1>::drag(sc)?;
     let theta = &problem.uncertainty().theta;
     host_planner::scenario::Truth {
         theta: truth.to_vec(),
+        input_gain: None,
     }
     .check(theta.lo().as_slice(), theta.hi().as_slice())?;
-    // Checks the plan has three outputs with a value at every knot before reading them.
-    let alpha = plan.bandwidth_profile::<3>()?;
+    // Checks the plan has M outputs with a value at every knot before reading them.
+    let alpha = plan.bandwidth_profile::<M>()?;
     if plan.outputs.iter().any(|o| {
         [&o.y, &o.ydot, &o.yddot]
             .iter()
@@ -190,7 +198,7 @@ fn fly_collision(
     }
     let knots = |f: fn(&host_planner::plan::OutputPlan) -> &Vec<f64>| {
         (0..plan.t.len())
-            .map(|k| Vector3::from_fn(|i, _| f(&plan.outputs[i])[k]))
+            .map(|k| SVector::<f64, M>::from_fn(|i, _| f(&plan.outputs[i])[k]))
             .collect::<Vec<_>>()
     };
     let reference = CubicSpline::new(
@@ -205,43 +213,44 @@ fn fly_collision(
         cfg.log_every = 1;
     }
     let r0 = Trajectory::sample(&reference, 0.0);
-    let d = Vector3::repeat(sc.disturbance_bound);
+    let d = SVector::<f64, M>::repeat(sc.disturbance_bound);
     let (disturbance, sensor, x0) = (
         Disturbance::new(spec.disturbance, d, horizon + 1.0, spec.seed),
         AccelSensor::new(d * spec.noise_over_d, NoiseMode::Uniform, spec.seed),
         OutputState::new(r0.y, r0.ydot),
     );
-    let path = (reference, Box::new(alpha) as Box<dyn BandwidthProfile<3>>);
+    let path = (reference, Box::new(alpha) as Box<dyn BandwidthProfile<M>>);
     Ok(match spec.float {
-        FloatKind::F32 => record::<f32, 3, 1, _, _>(
-            drag_flight(&problem, path, drag, disturbance, sensor, x0)?,
+        FloatKind::F32 => record::<f32, M, 1, _, _>(
+            drag_flight(&problem, path, (drag, gain), disturbance, sensor, x0)?,
             &cfg,
         ),
-        FloatKind::F64 => record::<f64, 3, 1, _, _>(
-            drag_flight(&problem, path, drag, disturbance, sensor, x0)?,
+        FloatKind::F64 => record::<f64, M, 1, _, _>(
+            drag_flight(&problem, path, (drag, gain), disturbance, sensor, x0)?,
             &cfg,
         ),
     })
 }
 
-/// The closed loop of the drag plant (true `C_d` `drag`) flying `(reference, alpha)` from
-/// `x0`, with the problem's own uncertainty, gains, bandwidth limits and initial tube, and
-/// the firmware's drag model in `T` (the flight's float type).
-pub(crate) fn drag_flight<T: Real>(
-    problem: &CollisionProblem,
-    (reference, alpha): (CubicSpline<3>, Box<dyn BandwidthProfile<3>>),
-    drag: f64,
-    disturbance: Disturbance<3>,
-    sensor: AccelSensor<3>,
-    x0: OutputState<f64, 3>,
-) -> Result<Scenario<3, 1, Drag3d<T>, Drag3dPlant>, Error> {
-    let gravity = Vector3::from(problem.scenario().gravity);
+/// The closed loop of the drag plant (true `C_d` and true input gain `b`, `B = bI`, of
+/// `(drag, gain)`) flying `(reference, alpha)` from `x0`, with the problem's own
+/// uncertainty (its `Δ_B` included), gains, bandwidth limits and initial tube, and the
+/// firmware's drag model in `T` (the flight's float type).
+pub(crate) fn drag_flight<T: Real, const M: usize>(
+    problem: &CollisionProblem<Drag<f64, M>, M, 1>,
+    (reference, alpha): (CubicSpline<M>, Box<dyn BandwidthProfile<M>>),
+    (drag, gain): (f64, f64),
+    disturbance: Disturbance<M>,
+    sensor: AccelSensor<M>,
+    x0: OutputState<f64, M>,
+) -> Result<Scenario<M, 1, Drag<T, M>, DragPlant<M>>, Error> {
+    let gravity = problem.model().gravity;
     Ok(Scenario {
-        model: Drag3d::new(gravity.map(T::lit)),
-        plant: Drag3dPlant {
+        model: Drag::new(gravity.map(T::lit)),
+        plant: DragPlant {
             drag,
             gravity,
-            input_gain: Matrix3::identity(),
+            input_gain: SMatrix::identity() * gain,
         },
         true_theta: Vector1::new(drag),
         uncertainty: *problem.uncertainty(),
@@ -270,6 +279,7 @@ fn fly_wing_rock(
     let problem = WingRockProblem::new(sc)?;
     host_planner::scenario::Truth {
         theta: truth.to_vec(),
+        input_gain: None,
     }
     .check(&sc.theta_lo, &sc.theta_hi)?;
     let (mut scenario, mut cfg) = wing_rock_plan_flight(

@@ -164,14 +164,15 @@ pub fn run_scenario(
                 flight.noise_over_d,
                 flight.seed
             ));
-            let run = fixed_plan_hil(
-                c,
-                sc.truth()?,
-                planned.plan.clone(),
-                &opts,
-                NodeSite::InProcess,
-                |l| say(&format!("  {l}")),
-            )?;
+            let truth = sc.truth_table()?;
+            let log = |l: &str| say(&format!("  {l}"));
+            let plan = planned.plan.clone();
+            let site = NodeSite::InProcess;
+            let run = match c.outputs() {
+                1 => fixed_plan_hil::<1>(c, truth, plan, &opts, site, log)?,
+                2 => fixed_plan_hil::<2>(c, truth, plan, &opts, site, log)?,
+                _ => fixed_plan_hil::<3>(c, truth, plan, &opts, site, log)?,
+            };
             (planned, Some(run))
         } else {
             (planned, None)

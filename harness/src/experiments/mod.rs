@@ -119,12 +119,12 @@ fn fly(
 ) -> Result<(f64, crate::sim::closed_loop::RunSummary), Error> {
     // The plan's own uncertainty, gains, limits and tube.
     let problem = CollisionProblem::new(sc)?;
-    let g = Vector3::from(sc.gravity);
+    let g = problem.model().gravity;
     let r0 = host_planner::trajectory::Trajectory::sample(reference, 0.0);
-    let scenario = flight::drag_flight::<f32>(
+    let scenario = flight::drag_flight::<f32, 3>(
         &problem,
         (reference.clone(), alpha),
-        drag,
+        (drag, 1.0),
         disturbance,
         AccelSensor::new(Vector3::repeat(noise), NoiseMode::Uniform, noise_seed),
         OutputState::new(r0.y + offset.0, r0.ydot + offset.1),

@@ -6,7 +6,7 @@ use crate::hil::{HostPlan, Mission, ReplanJob};
 use crate::Error;
 use firmware_core::model::Model;
 use firmware_core::model::ParamBox;
-use firmware_core::models::Drag3d;
+use firmware_core::models::Drag;
 use firmware_core::models::WingRock;
 use firmware_core::protocol::ModelKind;
 use host_planner::plan::{Plan, PlanStatus};
@@ -16,7 +16,7 @@ use host_planner::problems::collision::{
 };
 use host_planner::problems::trajectory_model::TrajectoryModel;
 use host_planner::problems::wing_rock::WingRockProblem;
-use host_planner::scenario::{CollisionScenario, Obstacle, WingRockScenario};
+use host_planner::scenario::{CollisionScenario, Obstacle, Truth, WingRockScenario};
 use host_planner::scp::ScpSettings;
 use host_planner::trajectory::{MinJerkSteps, Trajectory};
 use nalgebra::SVector;
@@ -78,35 +78,48 @@ fn outward(lo: &[f64], hi: &[f64]) -> (Vec<f32>, Vec<f32>) {
     (lo.iter().map(down).collect(), hi.iter().map(up).collect())
 }
 
-/// `sc` with its `C_d` box rounded outward to `f32` values: the box the node can hold
-/// exactly, so a plan made with it is certified for the box the node flies with.
+/// `sc` with its `C_d` box rounded outward and its `Δ_B` rounded up to `f32` values: what
+/// the node can hold exactly, so a plan made with it is certified for the uncertainty the
+/// node flies with.
 pub fn with_f32_box(sc: &CollisionScenario) -> CollisionScenario {
     let (lo, hi) = outward(&[sc.cd_lo], &[sc.cd_hi]);
+    let (_, gain) = outward(&[], &[sc.input_gain_bound]);
     let mut s = sc.clone();
     s.cd_lo = lo.first().map_or(sc.cd_lo, |v| f64::from(*v));
     s.cd_hi = hi.first().map_or(sc.cd_hi, |v| f64::from(*v));
+    s.input_gain_bound = gain.first().map_or(sc.input_gain_bound, |v| f64::from(*v));
     s
 }
 
 /// How far inside the nearest obstacle `y` is (`None` when clear).
-fn penetration(obstacles: &[Obstacle], y: &SVector<f64, 3>) -> Option<f64> {
+fn penetration<const M: usize>(obstacles: &[Obstacle], y: &SVector<f64, M>) -> Option<f64> {
     let d = obstacles
         .iter()
-        .map(|o| o.surface_distance([y.x, y.y, y.z]))
+        .map(|o| o.surface_distance(y.as_slice()))
         .fold(f64::INFINITY, f64::min);
     (d < 0.0).then_some(-d)
 }
 
+/// How the drag node in `M` outputs announces itself: [`ModelKind::Drag3d`] with three
+/// outputs, else a user model ([`firmware_core::presets::drag_model_id`]).
+fn drag_kind<const M: usize>() -> (ModelKind, u16) {
+    let c = firmware_core::presets::drag_adtmpc::<f32, M>(0.0);
+    c.map_or(
+        (ModelKind::User, firmware_core::presets::drag_model_id(M)),
+        |c| (c.kind, c.model_id),
+    )
+}
+
 /// DTMPC: one certified collision plan flown as it is (no re-plans; the node's SMID still
 /// runs and reports, and the host logs the boxes).
-pub struct FixedPlanMission {
+pub struct FixedPlanMission<const M: usize = 3> {
     plan: Plan,
     obstacles: Vec<Obstacle>,
     theta: (Vec<f32>, Vec<f32>),
     flown: Vec<FlownPlan>,
 }
 
-impl FixedPlanMission {
+impl<const M: usize> FixedPlanMission<M> {
     /// A mission flying `plan` (planned with the scenario's box) among the scenario's
     /// obstacles. The plan's knots must be uniform (every planner here makes them so).
     pub fn new(sc: &CollisionScenario, plan: Plan) -> Result<Self, Error> {
@@ -135,15 +148,18 @@ impl FixedPlanMission {
     }
 }
 
-impl Mission<3> for FixedPlanMission {
+impl<const M: usize> Mission<M> for FixedPlanMission<M> {
     type Candidate = ();
     fn kind(&self) -> ModelKind {
-        ModelKind::Drag3d
+        drag_kind::<M>().0
     }
-    fn first_plan(&mut self) -> Result<HostPlan<3>, Error> {
+    fn model_id(&self) -> u16 {
+        drag_kind::<M>().1
+    }
+    fn first_plan(&mut self) -> Result<HostPlan<M>, Error> {
         Ok(host_plan(&self.plan, 0, 0.0, &self.theta.0, &self.theta.1))
     }
-    fn replan_job(&self, _: f64, _: &[f32], _: &[f32]) -> Result<Option<ReplanJob<3, ()>>, Error> {
+    fn replan_job(&self, _: f64, _: &[f32], _: &[f32]) -> Result<Option<ReplanJob<M, ()>>, Error> {
         Ok(None)
     }
     fn adopt(&mut self, (): ()) {}
@@ -157,7 +173,7 @@ impl Mission<3> for FixedPlanMission {
         }
     }
     fn reject(&mut self) {}
-    fn penetration(&self, y: &SVector<f64, 3>) -> Option<f64> {
+    fn penetration(&self, y: &SVector<f64, M>) -> Option<f64> {
         penetration(&self.obstacles, y)
     }
     fn describe_candidate(&self) -> String {
@@ -203,7 +219,11 @@ impl MissionRun {
 /// prior box, re-planned from a knot ahead with every identified box
 /// ([`adaptive_replan_of`]). The drag model's is [`CollisionMission::new`]; a user's model
 /// gets the same mission from [`CollisionMission::with_model`].
-pub struct CollisionMission<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize = 1> {
+pub struct CollisionMission<
+    Mo: TrajectoryModel<M, P> = Drag<f64, 3>,
+    const M: usize = 3,
+    const P: usize = 1,
+> {
     kind: ModelKind,
     model_id: u16,
     model: Mo,
@@ -212,31 +232,39 @@ pub struct CollisionMission<Mo: TrajectoryModel<P> = Drag3d<f64>, const P: usize
     sc: CollisionScenario,
     settings: ScpSettings,
     /// The flown plan and its start on the mission clock.
-    current: Option<(MinimumTimePlan<Mo, P>, f64)>,
-    candidate: Option<(MinimumTimePlan<Mo, P>, f64)>,
+    current: Option<(MinimumTimePlan<Mo, M, P>, f64)>,
+    candidate: Option<(MinimumTimePlan<Mo, M, P>, f64)>,
     flown: Vec<FlownPlan>,
 }
 
 impl CollisionMission {
-    /// A mission for a minimum-time collision scenario of the drag model.
+    /// A mission for a minimum-time collision scenario of the thesis's vehicle (the drag
+    /// model in three outputs; [`CollisionMission::drag`] for any number).
     pub fn new(sc: &CollisionScenario, settings: ScpSettings) -> Result<Self, Error> {
+        Self::drag(sc, settings)
+    }
+}
+
+impl<const M: usize> CollisionMission<Drag<f64, M>, M, 1> {
+    /// A mission for a minimum-time collision scenario of the drag model in `M` outputs.
+    pub fn drag(sc: &CollisionScenario, settings: ScpSettings) -> Result<Self, Error> {
         // `with_model` plans with the box the node holds (f32, rounded outward).
         let theta = ParamBox::new(
             nalgebra::Vector1::new(sc.cd_lo),
             nalgebra::Vector1::new(sc.cd_hi),
         )?;
-        let gravity = SVector::from(sc.gravity);
-        Self::with_model(
-            (ModelKind::Drag3d, 0),
-            Drag3d::new(gravity),
-            theta,
-            sc,
-            settings,
-        )
+        if sc.outputs() != M {
+            return Err(Error::Invalid(format!(
+                "the scenario has {} position outputs, the mission {M}",
+                sc.outputs()
+            )));
+        }
+        let gravity = SVector::from_fn(|i, _| sc.gravity[i]);
+        Self::with_model(drag_kind::<M>(), Drag::new(gravity), theta, sc, settings)
     }
 }
 
-impl<Mo: TrajectoryModel<P>, const P: usize> CollisionMission<Mo, P> {
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionMission<Mo, M, P> {
     /// A mission for `model` (announced as `kind` with `model_id`) with the prior box
     /// `theta` on a minimum-time collision scenario (its `cd_lo`, `cd_hi` and `gravity`
     /// unused, [`CollisionProblem::with_model`]). The box is planned as the f32 node holds
@@ -263,7 +291,7 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionMission<Mo, P> {
             model_id,
             model,
             theta,
-            sc: sc.clone(),
+            sc: with_f32_box(sc),
             settings,
             current: None,
             candidate: None,
@@ -279,18 +307,18 @@ impl<Mo: TrajectoryModel<P>, const P: usize> CollisionMission<Mo, P> {
     }
 }
 
-impl<Mo: TrajectoryModel<P> + Send + 'static, const P: usize> Mission<3>
-    for CollisionMission<Mo, P>
+impl<Mo: TrajectoryModel<M, P> + Send + 'static, const M: usize, const P: usize> Mission<M>
+    for CollisionMission<Mo, M, P>
 {
     /// The re-plan and its start on the mission clock.
-    type Candidate = (MinimumTimePlan<Mo, P>, f64);
+    type Candidate = (MinimumTimePlan<Mo, M, P>, f64);
     fn kind(&self) -> ModelKind {
         self.kind
     }
     fn model_id(&self) -> u16 {
         self.model_id
     }
-    fn first_plan(&mut self) -> Result<HostPlan<3>, Error> {
+    fn first_plan(&mut self) -> Result<HostPlan<M>, Error> {
         let clock = std::time::Instant::now();
         let problem = CollisionProblem::with_model(self.model.clone(), self.theta, &self.sc)?;
         let m = minimum_time_of(problem, None, None, &self.settings)?;
@@ -310,7 +338,7 @@ impl<Mo: TrajectoryModel<P> + Send + 'static, const P: usize> Mission<3>
         t_earliest: f64,
         theta_lo: &[f32],
         theta_hi: &[f32],
-    ) -> Result<Option<ReplanJob<3, Self::Candidate>>, Error> {
+    ) -> Result<Option<ReplanJob<M, Self::Candidate>>, Error> {
         let Some((cur, offset)) = &self.current else {
             return Ok(None);
         };
@@ -360,7 +388,7 @@ impl<Mo: TrajectoryModel<P> + Send + 'static, const P: usize> Mission<3>
     fn reject(&mut self) {
         self.candidate = None;
     }
-    fn penetration(&self, y: &SVector<f64, 3>) -> Option<f64> {
+    fn penetration(&self, y: &SVector<f64, M>) -> Option<f64> {
         penetration(self.obstacles(), y)
     }
     /// The plan in flight stopped at an iteration budget (the scenario's
@@ -599,11 +627,11 @@ pub const NODE_SMID_WINDOW: usize = 32;
 /// The node's plan buffer (segments).
 pub const NODE_SEGMENTS: usize = 8;
 
-/// The collision node: `f32`, drag model, window 32, 8 segments.
-pub type CollisionNode = firmware_core::node::Node<
+/// The collision node: `f32`, drag model in `M` outputs, window 32, 8 segments.
+pub type CollisionNode<const M: usize = 3> = firmware_core::node::Node<
     f32,
-    firmware_core::models::Drag3d<f32>,
-    3,
+    firmware_core::models::Drag<f32, M>,
+    M,
     1,
     NODE_SMID_WINDOW,
     NODE_SEGMENTS,
@@ -622,26 +650,31 @@ fn f32v<const N: usize>(v: [f64; N]) -> SVector<f32, N> {
     SVector::from(v.map(|x| x as f32))
 }
 
-/// The node configuration of a collision mission: [`firmware_core::presets::drag3d_adtmpc`]
-/// with the scenario's `λ`, `η`, `D`, prior box (rounded outward to `f32`) and bandwidth
-/// limits.
-pub fn collision_node_config(
+/// The node configuration of a collision mission: [`firmware_core::presets::drag_adtmpc`]
+/// in the scenario's `M` outputs with its `λ`, `η`, `D`, `Δ_B` (rounded up to `f32`), prior
+/// box (rounded outward to `f32`) and bandwidth limits.
+pub fn collision_node_config<const M: usize>(
     sc: &CollisionScenario,
     noise: f64,
-) -> Result<firmware_core::node::NodeConfig<f32, 3, 1>, Error> {
+) -> Result<firmware_core::node::NodeConfig<f32, M, 1>, Error> {
     use firmware_core::boundary_layer::SlidingGains;
     use firmware_core::model::Uncertainty;
     use firmware_core::tube::BandwidthLimits;
+    use firmware_core::Real;
     let theta = firmware_core::presets::outward_box([sc.cd_lo], [sc.cd_hi])?;
     Ok(firmware_core::node::NodeConfig {
-        gains: SlidingGains::new(f32v([sc.lambda; 3]), f32v([sc.eta; 3]))?,
-        prior: Uncertainty::new(theta, f32v([sc.disturbance_bound; 3]))?,
+        gains: SlidingGains::new(f32v([sc.lambda; M]), f32v([sc.eta; M]))?,
+        prior: Uncertainty::with_input_gain(
+            theta,
+            f32v([sc.disturbance_bound; M]),
+            nalgebra::SMatrix::identity() * f32::lit_up(sc.input_gain_bound),
+        )?,
         limits: BandwidthLimits::new(
             sc.alpha_lo as f32,
             sc.alpha_hi as f32,
             sc.alpha_rate_max as f32,
         )?,
-        ..firmware_core::presets::drag3d_adtmpc(noise)?
+        ..firmware_core::presets::drag_adtmpc(noise)?
     })
 }
 
@@ -655,10 +688,15 @@ pub fn wing_rock_node_config(
     use firmware_core::boundary_layer::SlidingGains;
     use firmware_core::model::Uncertainty;
     use firmware_core::tube::BandwidthLimits;
+    use firmware_core::Real;
     let theta = firmware_core::presets::outward_box(sc.theta_lo, sc.theta_hi)?;
     Ok(firmware_core::node::NodeConfig {
         gains: SlidingGains::new(f32v([sc.lambda]), f32v([sc.eta]))?,
-        prior: Uncertainty::new(theta, f32v([sc.disturbance_bound]))?,
+        prior: Uncertainty::with_input_gain(
+            theta,
+            f32v([sc.disturbance_bound]),
+            nalgebra::SMatrix::identity() * f32::lit_up(sc.input_gain_bound),
+        )?,
         limits: BandwidthLimits::new(
             sc.alpha_lo as f32,
             sc.alpha_hi as f32,
@@ -752,13 +790,15 @@ trait RecordsFlights {
     fn into_flown(self) -> Vec<FlownPlan>;
 }
 
-impl RecordsFlights for FixedPlanMission {
+impl<const M: usize> RecordsFlights for FixedPlanMission<M> {
     fn into_flown(self) -> Vec<FlownPlan> {
         self.flown
     }
 }
 
-impl<Mo: TrajectoryModel<P>, const P: usize> RecordsFlights for CollisionMission<Mo, P> {
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> RecordsFlights
+    for CollisionMission<Mo, M, P>
+{
     fn into_flown(self) -> Vec<FlownPlan> {
         self.flown
     }
@@ -798,73 +838,82 @@ fn require_preset(
 }
 
 /// Flies the ADTMPC collision mission: true `C_d` `truth` (the scenario's `[truth]`), a
-/// 0.5 Hz sinusoidal disturbance reaching `±D` on every axis, noise `N = noise_over_d · D`.
-pub fn collision_hil(
+/// 0.5 Hz sinusoidal disturbance reaching `±D` on every axis, noise `N = noise_over_d · D`,
+/// in the scenario's `M` outputs.
+pub fn collision_hil<const M: usize>(
     sc: &CollisionScenario,
-    truth: &[f64],
+    truth: &Truth,
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, Error> {
-    run_mission(CollisionMission::new(sc, ScpSettings::default())?, |m| {
-        fly_collision(m, sc, truth, opts, site, log)
-    })
+    run_mission(
+        CollisionMission::<_, M, 1>::drag(sc, ScpSettings::default())?,
+        |m| fly_collision(m, sc, truth, opts, site, log),
+    )
 }
 
 /// Flies one certified DTMPC collision plan host-in-the-loop ([`FixedPlanMission`]), with
 /// the plant, disturbance and noise of [`collision_hil`].
-pub fn fixed_plan_hil(
+pub fn fixed_plan_hil<const M: usize>(
     sc: &CollisionScenario,
-    truth: &[f64],
+    truth: &Truth,
     plan: Plan,
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, Error> {
-    run_mission(FixedPlanMission::new(sc, plan)?, |m| {
+    run_mission(FixedPlanMission::<M>::new(sc, plan)?, |m| {
         fly_collision(m, sc, truth, opts, site, log)
     })
 }
 
-/// Flies any collision mission (its plans and re-plans) on the drag plant (true `C_d`
-/// `truth = [C_d]`) and the node of `site`, with the disturbance and noise of
-/// [`collision_hil`].
-pub fn fly_collision(
-    mission: &mut impl Mission<3>,
+/// Flies any collision mission (its plans and re-plans) on the drag plant in `M` outputs
+/// (true `C_d` `truth = [C_d]`, true input gain the scenario's `[truth] input_gain`) and
+/// the node of `site`, with the disturbance and noise of [`collision_hil`]. A node image
+/// (an external site) runs the three-output preset only.
+pub fn fly_collision<const M: usize>(
+    mission: &mut impl Mission<M>,
     sc: &CollisionScenario,
-    truth: &[f64],
+    truth: &Truth,
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<crate::hil::HilSummary, Error> {
     let noise = opts.noise_over_d * sc.disturbance_bound;
-    let cfg = collision_node_config(sc, noise)?;
-    let model = firmware_core::models::Drag3d::new(f32v(sc.gravity));
+    let cfg = collision_node_config::<M>(sc, noise)?;
+    let gravity: [f64; M] = std::array::from_fn(|i| sc.gravity.get(i).copied().unwrap_or(0.0));
+    let model = Drag::<f32, M>::new(f32v(gravity));
     require_preset(
         &site,
         || {
-            Ok(cfg == firmware_core::presets::drag3d_adtmpc::<f32>(noise)?
-                && model == firmware_core::presets::drag3d_model())
+            Ok(M == 3
+                && cfg == firmware_core::presets::drag_adtmpc::<f32, M>(noise)?
+                && model.gravity.as_slice()
+                    == firmware_core::presets::drag3d_model::<f32>()
+                        .gravity
+                        .as_slice())
         },
         "drag3d_adtmpc",
     )?;
-    let &[drag] = truth else {
+    let &[drag] = truth.theta.as_slice() else {
         return Err(Error::Invalid(format!(
-            "the drag truth is [C_d], not {truth:?}"
+            "the drag truth is [C_d], not {:?}",
+            truth.theta
         )));
     };
-    let plant = crate::sim::plant::Drag3dPlant {
+    let plant = crate::sim::plant::DragPlant {
         drag,
-        gravity: SVector::from(sc.gravity),
-        input_gain: nalgebra::SMatrix::identity(),
+        gravity: SVector::from(gravity),
+        input_gain: nalgebra::SMatrix::identity() * truth.input_gain.unwrap_or(1.0),
     };
     fly_mission(
         mission,
         site,
-        || Ok(CollisionNode::new(cfg, model)?),
+        || Ok(CollisionNode::<M>::new(cfg, model)?),
         &plant,
         (sc.disturbance_bound, sc.t_final + 5.0, noise),
-        truth,
+        &truth.theta,
         2e-3,
         opts,
         log,
@@ -875,7 +924,7 @@ pub fn fly_collision(
 /// `[truth]`), a 0.5 Hz sinusoidal disturbance reaching `±D`, noise `N = noise_over_d · D`.
 pub fn wing_rock_hil(
     sc: &WingRockScenario,
-    truth: &[f64],
+    truth: &Truth,
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
@@ -890,7 +939,7 @@ pub fn wing_rock_hil(
 pub fn fly_wing_rock(
     mission: &mut impl Mission<1>,
     sc: &WingRockScenario,
-    truth: &[f64],
+    truth: &Truth,
     opts: &HilOptions,
     site: NodeSite<'_>,
     log: impl FnMut(&str),
@@ -902,14 +951,15 @@ pub fn fly_wing_rock(
         || Ok(cfg == firmware_core::presets::wing_rock_adtmpc::<f32>(noise)?),
         "wing_rock_adtmpc",
     )?;
-    let coefficients: [f64; 4] = truth.try_into().map_err(|_| {
+    let coefficients: [f64; 4] = truth.theta.as_slice().try_into().map_err(|_| {
         Error::Invalid(format!(
-            "the wing-rock truth is [a1, a2, a3, a4], not {truth:?}"
+            "the wing-rock truth is [a1, a2, a3, a4], not {:?}",
+            truth.theta
         ))
     })?;
     let plant = crate::sim::plant::WingRockPlant {
         coefficients,
-        input_gain: 1.0,
+        input_gain: truth.input_gain.unwrap_or(1.0),
     };
     fly_mission(
         mission,
@@ -917,7 +967,7 @@ pub fn fly_wing_rock(
         || Ok(WingRockNode::new(cfg, firmware_core::models::WingRock)?),
         &plant,
         (sc.disturbance_bound, sc.t_final + 5.0, noise),
-        truth,
+        &truth.theta,
         1e-3,
         opts,
         log,
@@ -950,10 +1000,15 @@ pub fn scenario_hil(
     site: NodeSite<'_>,
     log: impl FnMut(&str),
 ) -> Result<MissionRun, Error> {
-    let truth = sc.truth()?;
+    let truth = sc.truth_table()?;
     opts.check()?;
     match &sc.problem {
-        host_planner::scenario::Problem::Collision(c) => collision_hil(c, truth, opts, site, log),
+        host_planner::scenario::Problem::Collision(c) => match c.outputs() {
+            1 => collision_hil::<1>(c, truth, opts, site, log),
+            2 => collision_hil::<2>(c, truth, opts, site, log),
+            3 => collision_hil::<3>(c, truth, opts, site, log),
+            m => Err(Error::Invalid(format!("{m} position outputs"))),
+        },
         host_planner::scenario::Problem::WingRock(w) => wing_rock_hil(w, truth, opts, site, log),
     }
 }

@@ -17,24 +17,27 @@ pub trait Plant<const M: usize>: Sync {
     ) -> SVector<f64, M>;
 }
 
-/// `r̈ = g − C_d ‖ṙ‖ ṙ + (I + B̃) u + d` (thesis 4.1).
+/// `r̈ = g − C_d ‖ṙ‖ ṙ + (I + B̃) u + d` (thesis 4.1), in `M` position outputs.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Drag3dPlant {
+pub struct DragPlant<const M: usize> {
     /// True drag coefficient.
     pub drag: f64,
     /// Gravity.
-    pub gravity: SVector<f64, 3>,
+    pub gravity: SVector<f64, M>,
     /// True input gain `I + B̃`.
-    pub input_gain: SMatrix<f64, 3, 3>,
+    pub input_gain: SMatrix<f64, M, M>,
 }
 
-impl Plant<3> for Drag3dPlant {
+/// The thesis's vehicle, `r ∈ R³`.
+pub type Drag3dPlant = DragPlant<3>;
+
+impl<const M: usize> Plant<M> for DragPlant<M> {
     fn accel(
         &self,
-        x: &OutputState<f64, 3>,
-        u: &SVector<f64, 3>,
-        d: &SVector<f64, 3>,
-    ) -> SVector<f64, 3> {
+        x: &OutputState<f64, M>,
+        u: &SVector<f64, M>,
+        d: &SVector<f64, M>,
+    ) -> SVector<f64, M> {
         let v = x.ydot;
         self.gravity - v * (self.drag * v.norm()) + self.input_gain * u + d
     }

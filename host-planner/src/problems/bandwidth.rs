@@ -857,6 +857,12 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
                 disturbance: sc.disturbance_bound.to_vec(),
                 eta: sc.eta.to_vec(),
                 lambda: sc.lambda.to_vec(),
+                input_gain: self
+                    .unc
+                    .input_gain
+                    .row_iter()
+                    .map(|r| r.iter().copied().collect())
+                    .collect(),
             },
             phi0: sc.phi0.to_vec(),
             omega0: sc.omega0.to_vec(),

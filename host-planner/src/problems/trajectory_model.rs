@@ -2,12 +2,14 @@
 //! §4–§5) needs from a model beyond the node's [`Model`]: its model error, its effort and a
 //! bound of its drift's variation over a tube, each with the derivatives the SCP linearises.
 //!
-//! The planner's class of systems: three outputs `y = r ∈ ℝ³` (positions in the space of
-//! the obstacles) with `ÿ = F0(x) + φ(x)ᵀθ + u + d`, `x = (r, ṙ)`, `θ` in a box, **unit input
-//! gain** (`B̂ = I`, no input-gain uncertainty: the planner's rows state `u* = ÿ* − F̂(x*)`),
-//! and `P` parameters. The drag double integrator ([`Drag3d`]) is one instance, with analytic
-//! forms; any other model implements [`TrajectoryModel::drift_variation`] (the one bound the
-//! planner cannot derive from [`Model`]) and takes the defaults for the rest.
+//! The planner's class of systems: `M` outputs `y = r ∈ ℝ^M` (positions in the space of
+//! the obstacles; `M = 1, 2, 3`) with `ÿ = F0(x) + φ(x)ᵀθ + B u + d`, `x = (r, ṙ)`, `θ` in a
+//! box, a **unit nominal input gain** `B̂ = I` (the planner's rows state `u* = ÿ* − F̂(x*)`)
+//! that may be uncertain, `B = (I + B̃)`, `|B̃| ≤ Δ_B` (the problem's `Δ_B`, SPEC §1), and `P`
+//! parameters. The drag double integrator ([`Drag`], in two or three outputs) is one
+//! instance, with analytic forms; any other model implements
+//! [`TrajectoryModel::drift_variation`] (the one bound the planner cannot derive from
+//! [`Model`]) and takes the defaults for the rest.
 //!
 //! # Derivatives: central differences
 //!
@@ -33,19 +35,22 @@
 //! iterations when the position dependence is strong.
 
 use firmware_core::model::{model_error_bound, nominal_drift, Model, OutputState, ParamBox};
-use firmware_core::models::Drag3d;
-use nalgebra::{Matrix3, Vector3};
+use firmware_core::models::Drag;
+use nalgebra::{SMatrix, SVector};
 
-type V3 = Vector3<f64>;
+type V<const M: usize> = SVector<f64, M>;
 
 /// The central-difference step for a variable of value `x` (see the module docs).
 fn step(x: f64) -> f64 {
     1e-6 * (1.0 + x.abs())
 }
 
-/// A model the trajectory-and-tube planner can plan (module docs: three position outputs,
-/// unit input gain). `theta` is the plan's parameter box `Θ` (estimate `θ̂`, half width `θ̃`).
-pub trait TrajectoryModel<const P: usize>: Model<f64, 3, P> + Clone + core::fmt::Debug {
+/// A model the trajectory-and-tube planner can plan (module docs: `M` position outputs,
+/// unit nominal input gain). `theta` is the plan's parameter box `Θ` (estimate `θ̂`, half
+/// width `θ̃`).
+pub trait TrajectoryModel<const M: usize, const P: usize>:
+    Model<f64, M, P> + Clone + core::fmt::Debug
+{
     /// The model error `Δ_F,i(x) = |φ_i(x)| θ̃` of output `axis` (SPEC §1) at position `r`,
     /// velocity `v`, given `m ≥ |v_axis|` (the planner's speed-magnitude variable, which the
     /// planner drives to `|v_axis|`), with its gradients in `v` and in `m`.
@@ -57,14 +62,14 @@ pub trait TrajectoryModel<const P: usize>: Model<f64, 3, P> + Clone + core::fmt:
     fn model_error(
         &self,
         theta: &ParamBox<f64, P>,
-        r: &V3,
-        v: &V3,
+        r: &V<M>,
+        v: &V<M>,
         m: f64,
         axis: usize,
-    ) -> (f64, V3, f64) {
+    ) -> (f64, V<M>, f64) {
         let _ = m;
-        let at = |v: &V3| model_error_bound(self, &OutputState::new(*r, *v), theta)[axis];
-        let grad = V3::from_fn(|j, _| {
+        let at = |v: &V<M>| model_error_bound(self, &OutputState::new(*r, *v), theta)[axis];
+        let grad = V::<M>::from_fn(|j, _| {
             let h = step(v[j]);
             let mut hi = *v;
             let mut lo = *v;
@@ -79,7 +84,7 @@ pub trait TrajectoryModel<const P: usize>: Model<f64, 3, P> + Clone + core::fmt:
     /// position): the constant-uncertainty variant of the problem
     /// ([`crate::scenario::UncertaintyKind::Constant`], thesis Fig. 4-2). `None` (the
     /// default) says the model gives none, and the planner refuses that variant.
-    fn model_error_over_speeds(&self, theta: &ParamBox<f64, P>, speed_max: f64) -> Option<V3> {
+    fn model_error_over_speeds(&self, theta: &ParamBox<f64, P>, speed_max: f64) -> Option<V<M>> {
         let _ = (theta, speed_max);
         None
     }
@@ -87,7 +92,7 @@ pub trait TrajectoryModel<const P: usize>: Model<f64, 3, P> + Clone + core::fmt:
     /// The effort's drift `c(x)`: the planner's effort is `e = ÿ* + c(x*)`, the quantity its
     /// cost weighs (`Q‖e‖²`) and its actuator limit bounds (`‖e‖ + ū_fb ≤ u_max`). Default:
     /// `−F̂(x)`, so that `e = u*` ([`nominal_drift`]).
-    fn effort_drift(&self, theta: &ParamBox<f64, P>, r: &V3, v: &V3) -> V3 {
+    fn effort_drift(&self, theta: &ParamBox<f64, P>, r: &V<M>, v: &V<M>) -> V<M> {
         -nominal_drift(self, &OutputState::new(*r, *v), theta)
     }
 
@@ -97,11 +102,11 @@ pub trait TrajectoryModel<const P: usize>: Model<f64, 3, P> + Clone + core::fmt:
     fn effort_drift_linearisation(
         &self,
         theta: &ParamBox<f64, P>,
-        r: &V3,
-        v: &V3,
-    ) -> (Matrix3<f64>, V3) {
-        let mut jac = Matrix3::zeros();
-        for j in 0..3 {
+        r: &V<M>,
+        v: &V<M>,
+    ) -> (SMatrix<f64, M, M>, V<M>) {
+        let mut jac = SMatrix::<f64, M, M>::zeros();
+        for j in 0..M {
             let h = step(v[j]);
             let mut hi = *v;
             let mut lo = *v;
@@ -114,10 +119,12 @@ pub trait TrajectoryModel<const P: usize>: Model<f64, 3, P> + Clone + core::fmt:
         (jac, self.effort_drift(theta, r, v) - jac * v)
     }
 
-    /// The command `u*` of an effort `e` (the plan's feedforward). Default: `e` itself (the
-    /// default effort is the command).
-    fn command_of_effort(&self, e: &V3) -> V3 {
-        *e
+    /// The offset `c₀` between the effort and the feedforward command: `u* = e − c₀`, where
+    /// `u* = ÿ* − F̂(x*)` (`B̂ = I`). The effort's drift [`Self::effort_drift`] must therefore
+    /// be `−F̂(x) + c₀` for a constant `c₀`. Default: `0` (the default effort is the
+    /// command).
+    fn effort_offset(&self) -> V<M> {
+        V::zeros()
     }
 
     /// A sound bound, per output `i`, of the drift's variation over the tube:
@@ -128,7 +135,9 @@ pub trait TrajectoryModel<const P: usize>: Model<f64, 3, P> + Clone + core::fmt:
     ///
     /// for every state `x` with `|r_j − r*_j| ≤ omega_j` and `|ṙ_j − v_j| ≤ velocity_error_j`
     /// (every `j`), where `x* = (r, v)` is the reference state and `m ≥ |v|` the planner's
-    /// speed magnitudes (equal to `|v|` at its optimum). The planner's bound of the feedback
+    /// speed magnitudes (equal to `|v|` at its optimum); where the model error falls
+    /// (`Δ_F,i(x) < Δ_F,i(x*)`) the bound must still cover `|F̂_i(x) − F̂_i(x*)|` alone, i.e.
+    /// it bounds `|F̂_i(x) − F̂_i(x*)| + [Δ_F,i(x) − Δ_F,i(x*)]⁺`. The planner's bound of the feedback
     /// command is `b_i = (this)_i + λ e_i + α_i Φ_i` with `e = Φ + λΩ`
     /// ([`super::collision::CollisionProblem::feedback_bound`], SPEC §4); the certificate
     /// checks the actuator limit with it, so it must be a bound, not an estimate.
@@ -141,21 +150,21 @@ pub trait TrajectoryModel<const P: usize>: Model<f64, 3, P> + Clone + core::fmt:
     fn drift_variation(
         &self,
         theta: &ParamBox<f64, P>,
-        reference: (&V3, &V3),
-        m: &V3,
-        omega: &V3,
-        velocity_error: &V3,
-    ) -> V3;
+        reference: (&V<M>, &V<M>),
+        m: &V<M>,
+        omega: &V<M>,
+        velocity_error: &V<M>,
+    ) -> V<M>;
 }
 
 /// Smoothing of `‖v‖` in the drag model's error (m/s): `‖v‖ ≤ √(‖v‖² + ε²)`, so that its
 /// gradient exists at rest. (`|v_i|` needs none: it enters through `m_i ≥ |v_i|`, exactly.)
 const NORM_SMOOTHING: f64 = 1e-3;
 
-/// The drag double integrator `r̈ = g − C_d‖ṙ‖ṙ + u + d` (thesis §4.1), with analytic forms.
-/// Its effort is the net command `e = u + g = a + Ĉ‖v‖v` (the thrust the actuator limit
-/// bounds, SPEC §9.5).
-impl TrajectoryModel<1> for Drag3d<f64> {
+/// The drag double integrator `r̈ = g − C_d‖ṙ‖ṙ + u + d` (thesis §4.1) in `M` outputs, with
+/// analytic forms. Its effort is the net command `e = u + g = a + Ĉ‖v‖v` (the thrust the
+/// actuator limit bounds, SPEC §9.5).
+impl<const M: usize> TrajectoryModel<M, 1> for Drag<f64, M> {
     /// `Δ_F,i = θ̃‖v‖m` with the smoothed norm `n = √(‖v‖² + ε²)` (`ε = 10⁻³` m/s): the
     /// forcing grows with `m`, so `m = |v_i|` at the planner's optimum and the kink of
     /// `|v_i|` at 0 (the vertical axis, the turns of a slalom) is modelled exactly instead of
@@ -163,25 +172,25 @@ impl TrajectoryModel<1> for Drag3d<f64> {
     fn model_error(
         &self,
         theta: &ParamBox<f64, 1>,
-        _r: &V3,
-        v: &V3,
+        _r: &V<M>,
+        v: &V<M>,
         m: f64,
         _axis: usize,
-    ) -> (f64, V3, f64) {
+    ) -> (f64, V<M>, f64) {
         let c_tilde = theta.half_width()[0];
         let n = (v.norm_squared() + NORM_SMOOTHING * NORM_SMOOTHING).sqrt();
         (c_tilde * n * m, v * (c_tilde * m / n), c_tilde * n)
     }
 
-    /// `θ̃‖v‖|v_i| ≤ θ̃ √3 ṙ_max²` over the speed box.
-    fn model_error_over_speeds(&self, theta: &ParamBox<f64, 1>, speed_max: f64) -> Option<V3> {
-        Some(V3::repeat(
-            theta.half_width()[0] * 3f64.sqrt() * speed_max.powi(2),
+    /// `θ̃‖v‖|v_i| ≤ θ̃ √M ṙ_max²` over the speed box.
+    fn model_error_over_speeds(&self, theta: &ParamBox<f64, 1>, speed_max: f64) -> Option<V<M>> {
+        Some(V::<M>::repeat(
+            theta.half_width()[0] * (M as f64).sqrt() * speed_max.powi(2),
         ))
     }
 
     /// `c(v) = Ĉ‖v‖v` (the net command `u + g`).
-    fn effort_drift(&self, theta: &ParamBox<f64, 1>, _r: &V3, v: &V3) -> V3 {
+    fn effort_drift(&self, theta: &ParamBox<f64, 1>, _r: &V<M>, v: &V<M>) -> V<M> {
         v * (theta.estimate()[0] * v.norm())
     }
 
@@ -189,22 +198,22 @@ impl TrajectoryModel<1> for Drag3d<f64> {
     fn effort_drift_linearisation(
         &self,
         theta: &ParamBox<f64, 1>,
-        _r: &V3,
-        vb: &V3,
-    ) -> (Matrix3<f64>, V3) {
+        _r: &V<M>,
+        vb: &V<M>,
+    ) -> (SMatrix<f64, M, M>, V<M>) {
         let c_hat = theta.estimate()[0];
         let nv = vb.norm().max(1e-9);
-        let jac = Matrix3::identity() * nv + vb * vb.transpose() / nv;
+        let jac = SMatrix::<f64, M, M>::identity() * nv + vb * vb.transpose() / nv;
         let drag = vb * nv;
         (
-            Matrix3::from_fn(|i, j| c_hat * jac[(i, j)]),
-            V3::from_fn(|i, _| c_hat * (drag[i] - (jac.row(i) * vb).x)),
+            SMatrix::<f64, M, M>::from_fn(|i, j| c_hat * jac[(i, j)]),
+            V::<M>::from_fn(|i, _| c_hat * (drag[i] - (jac.row(i) * vb).x)),
         )
     }
 
-    /// `u = e − g`.
-    fn command_of_effort(&self, e: &V3) -> V3 {
-        e - self.known_part(&OutputState::new(V3::zeros(), V3::zeros()))
+    /// `u = e − g`: the offset is gravity.
+    fn effort_offset(&self) -> V<M> {
+        self.gravity
     }
 
     /// Derivation. `F̂(x) = g − Ĉ‖v‖v`, so the drift varies by `Ĉ(‖v‖v_i − ‖v*‖v*_i)` and
@@ -216,31 +225,31 @@ impl TrajectoryModel<1> for Drag3d<f64> {
     /// |‖v‖v_i − ‖v*‖v*_i| ≤ β_i := (‖v*‖ + ‖e‖) e_i + ‖e‖ |v*_i|,
     /// ```
     ///
-    /// and likewise `‖v‖|v_i| − ‖v*‖|v*_i| ≤ β_i` (the same split with
-    /// `|v_i| − |v*_i| ≤ |δ_i|`): the variation is at most `(Ĉ + θ̃) β_i`, with `m_i` for
-    /// `|v*_i|`. No position dependence (`omega` unused). The drift enters once per axis,
+    /// and likewise `|‖v‖|v_i| − ‖v*‖|v*_i|| ≤ β_i` (the same split with
+    /// `||v_i| − |v*_i|| ≤ |δ_i|`): the variation is at most `(Ĉ + θ̃) β_i` (also where the
+    /// model error falls), with `m_i` for `|v*_i|`. No position dependence (`omega` unused). The drift enters once per axis,
     /// through its own component: `‖β‖ ≤ 2(‖v*‖ + ‖e‖)‖e‖`, never looser than the
     /// whole-vector Lipschitz bound `2Ĉ(‖v*‖ + ‖e‖)‖e‖` added once — and tighter than adding
-    /// that to every axis, which counted it up to `√3` times (issue 14: `ū_fb` 11.63 → 9.19
-    /// at collision-dtmpc's binding point).
+    /// that to every axis, which counted it up to `√M` times.
     fn drift_variation(
         &self,
         theta: &ParamBox<f64, 1>,
-        (_r, v): (&V3, &V3),
-        m: &V3,
-        _omega: &V3,
-        ev: &V3,
-    ) -> V3 {
+        (_r, v): (&V<M>, &V<M>),
+        m: &V<M>,
+        _omega: &V<M>,
+        ev: &V<M>,
+    ) -> V<M> {
         let (nv, ne) = (v.norm(), ev.norm());
         let c = theta.estimate()[0] + theta.half_width()[0];
-        V3::from_fn(|i, _| c * ((nv + ne) * ev[i] + ne * m[i]))
+        V::<M>::from_fn(|i, _| c * ((nv + ne) * ev[i] + ne * m[i]))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{SMatrix, SVector, Vector1};
+    use firmware_core::models::Drag3d;
+    use nalgebra::{SMatrix, SVector, Vector1, Vector3 as V3};
 
     /// The drag model with none of its analytic forms: every method but the drift variation
     /// is the trait's default.
@@ -248,41 +257,41 @@ mod tests {
     struct Defaults(Drag3d<f64>);
 
     impl Model<f64, 3, 1> for Defaults {
-        fn known_part(&self, x: &OutputState<f64, 3>) -> V3 {
+        fn known_part(&self, x: &OutputState<f64, 3>) -> V<3> {
             self.0.known_part(x)
         }
         fn regressor(&self, x: &OutputState<f64, 3>) -> SMatrix<f64, 3, 1> {
             self.0.regressor(x)
         }
-        fn regressor_magnitude_bound(&self, y: &V3, v: &V3) -> SMatrix<f64, 3, 1> {
+        fn regressor_magnitude_bound(&self, y: &V<3>, v: &V<3>) -> SMatrix<f64, 3, 1> {
             self.0.regressor_magnitude_bound(y, v)
         }
-        fn known_part_magnitude_bound(&self, y: &V3, v: &V3) -> V3 {
+        fn known_part_magnitude_bound(&self, y: &V<3>, v: &V<3>) -> V<3> {
             self.0.known_part_magnitude_bound(y, v)
         }
-        fn regressor_rate_bound(&self, y: &V3, v: &V3, a: &V3) -> SMatrix<f64, 3, 1> {
+        fn regressor_rate_bound(&self, y: &V<3>, v: &V<3>, a: &V<3>) -> SMatrix<f64, 3, 1> {
             self.0.regressor_rate_bound(y, v, a)
         }
-        fn known_part_rate_bound(&self, y: &V3, v: &V3, a: &V3) -> V3 {
+        fn known_part_rate_bound(&self, y: &V<3>, v: &V<3>, a: &V<3>) -> V<3> {
             self.0.known_part_rate_bound(y, v, a)
         }
-        fn input_matrix(&self, x: &OutputState<f64, 3>) -> Matrix3<f64> {
+        fn input_matrix(&self, x: &OutputState<f64, 3>) -> SMatrix<f64, 3, 3> {
             self.0.input_matrix(x)
         }
-        fn solve_input(&self, x: &OutputState<f64, 3>, v: &V3) -> Option<V3> {
+        fn solve_input(&self, x: &OutputState<f64, 3>, v: &V<3>) -> Option<V<3>> {
             self.0.solve_input(x, v)
         }
     }
 
-    impl TrajectoryModel<1> for Defaults {
+    impl TrajectoryModel<3, 1> for Defaults {
         fn drift_variation(
             &self,
             theta: &ParamBox<f64, 1>,
-            reference: (&V3, &V3),
-            m: &V3,
-            omega: &V3,
-            e: &V3,
-        ) -> V3 {
+            reference: (&V<3>, &V<3>),
+            m: &V<3>,
+            omega: &V<3>,
+            e: &V<3>,
+        ) -> V<3> {
             self.0.drift_variation(theta, reference, m, omega, e)
         }
     }
@@ -320,8 +329,8 @@ mod tests {
             worst = worst.max((ja - jb).amax() / (1.0 + jb.amax()));
             assert!((ba - (bb + g)).amax() <= 1e-8, "{ba} vs {bb}");
             let e: SVector<f64, 3> = V3::new(0.3, -0.2, 9.9);
-            assert_eq!(drag.command_of_effort(&e), e - g);
-            assert_eq!(plain.command_of_effort(&e), e);
+            assert_eq!(e - drag.effort_offset(), e - g);
+            assert_eq!(plain.effort_offset(), V3::zeros());
         }
         println!("largest relative gradient difference {worst:.1e}");
         assert!(worst <= 1e-6, "{worst}");
