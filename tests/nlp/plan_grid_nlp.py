@@ -12,8 +12,9 @@ optional diagonal input-gain bound.
 
     python3 plan_grid_nlp.py problem.json solution.json
 
-problem.json: the scenario's values, the planner's local tightening per knot, and a start
-(the planner's iterate, so that IPOPT stays on the same side of every obstacle).
+problem.json: the scenario's values, the planner's local tightening per knot, a start (the
+planner's iterate, so that IPOPT stays on the same side of every obstacle) and "local" (true:
+the optimum of the start's own basin, IPOPT started with a tiny barrier parameter).
 solution.json: {"success", "status", "cost", "iterations", "r", "v", "a", "alpha"}.
 """
 import json
@@ -100,8 +101,8 @@ def solve(p):
             for j in (k, k + 1):
                 opti.subject_to(OM[i, k + 1] >= el * OM[i, k] + gl * PHI[i, j])
     # The speed magnitudes, the input-gain term's command magnitudes.
-    opti.subject_to(MAG >= V)
-    opti.subject_to(MAG >= -V)
+    opti.subject_to(ca.vec(MAG) >= ca.vec(V))
+    opti.subject_to(ca.vec(MAG) >= -ca.vec(V))
     if Q is not None:
         for k in range(n1):
             u = effort(k) - ca.DM(g)
@@ -109,11 +110,14 @@ def solve(p):
             opti.subject_to(Q[:, k] >= -u)
     # Bandwidth.
     if p.get("alpha_fixed") is not None:
-        opti.subject_to(AL == p["alpha_fixed"])
+        opti.subject_to(ca.vec(AL) == p["alpha_fixed"])
     else:
-        opti.subject_to(opti.bounded(lo, AL, hi))
+        opti.subject_to(opti.bounded(lo, ca.vec(AL), hi))
+        # The rate a millionth inside its limit: IPOPT meets constraints to its tolerance
+        # (1e-8), and the certificate checks the limit itself.
+        step = rate * dt * (1 - 1e-6)
         for k in range(n):
-            opti.subject_to(opti.bounded(-rate * dt, AL[:, k + 1] - AL[:, k], rate * dt))
+            opti.subject_to(opti.bounded(-step, AL[:, k + 1] - AL[:, k], step))
         if p.get("alpha0") is not None:
             opti.subject_to(AL[:, 0] == p["alpha0"])
     # Speed (Corollary 2) with the bump and the neighbours' tube; actuator with the
@@ -155,7 +159,14 @@ def solve(p):
     opti.set_initial(B, 2.0)
     if Q is not None:
         opti.set_initial(Q, 10.0)
-    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "tol": 1e-9, "max_iter": 3000, "sb": "yes"})
+    # "local": the optimum of the start's own basin — IPOPT from the start with a barrier
+    # parameter too small to push it away (the default, 0.1, moves the start into the
+    # interior first, and from there IPOPT may reach another local optimum).
+    extra = {}
+    if p.get("local"):
+        push = {k: 1e-9 for k in ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")}
+        extra = {"mu_init": 1e-6, **push}
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "tol": 1e-9, "max_iter": 3000, "sb": "yes", **extra})
     try:
         sol = opti.solve()
         ok = True

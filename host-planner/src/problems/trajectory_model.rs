@@ -159,7 +159,7 @@ pub trait TrajectoryModel<const M: usize, const P: usize>:
 
 /// Smoothing of `‖v‖` in the drag model's error (m/s): `‖v‖ ≤ √(‖v‖² + ε²)`, so that its
 /// gradient exists at rest. (`|v_i|` needs none: it enters through `m_i ≥ |v_i|`, exactly.)
-const NORM_SMOOTHING: f64 = 1e-3;
+pub const NORM_SMOOTHING: f64 = 1e-3;
 
 /// The drag double integrator `r̈ = g − C_d‖ṙ‖ṙ + u + d` (thesis §4.1) in `M` outputs, with
 /// analytic forms. Its effort is the net command `e = u + g = a + Ĉ‖v‖v` (the thrust the
