@@ -268,6 +268,8 @@ impl Subproblem {
         };
         let solver = &mut solver.0;
         solver.solve();
+        cache.ipm_iterations += solver.solution.iterations as usize;
+
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Solution {
                 x: solver.solution.x.clone(),
@@ -318,6 +320,8 @@ pub struct SolverCache {
     pub built: usize,
     /// Solves that updated the kept solver's data.
     pub reused: usize,
+    /// Interior-point iterations over every solve.
+    pub ipm_iterations: usize,
 }
 
 impl std::fmt::Debug for SolverCache {
