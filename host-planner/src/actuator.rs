@@ -10,7 +10,10 @@
 //! Φ̇ = −α Φ + Δ_F(x*) + D + η   (no input-gain uncertainty),
 //! ```
 //!
-//! so `0 ≤ K ≤ Δ_F(x) + α Φ` (as `Δ_F(x*) ≥ 0`). Inside the tube `|s| ≤ Φ`, `|ỹ| ≤ Ω`, hence
+//! so `0 ≤ K ≤ Δ_F(x) + α Φ` (as `Δ_F(x*) ≥ 0`); with an uncertain input gain `Δ_B`,
+//! `K = (I − Δ_B)⁻¹[Δ_F(x) + Δ_B|ÿ_r − F̂(x)| + D + η − Φ̇]⁺` and `Φ̇ ≥ −αΦ + D + η`, so
+//! `0 ≤ K ≤ (I − Δ_B)⁻¹(Δ_F(x) + Δ_B|ÿ_r − F̂(x)| + αΦ)` ((3.23) with the corrected gain of
+//! [`firmware_core::boundary_layer`]). Inside the tube `|s| ≤ Φ`, `|ỹ| ≤ Ω`, hence
 //! `|ė| = |s − λỹ| ≤ Φ + λΩ`, and the state lies in the box `|y| ≤ |y*| + Ω`,
 //! `|ẏ| ≤ |ẏ*| + Φ + λΩ`. Over that box the model's magnitude bounds give `|φ(x)| ≤ φ̄`,
 //! `|F0(x)| ≤ F̄0` and `|B̂(x)⁻¹| ≤ B̄` (element-wise), so `|F̂(x)| ≤ F̄0 + φ̄ |θ̂|`,
@@ -20,8 +23,15 @@
 //! |u| ≤ B̄ ( F̄0 + φ̄ (|θ̂| + θ̃) + |ÿ*| + λ (Φ + λΩ) + α Φ )      (element-wise).
 //! ```
 //!
-//! The bound holds for every `θ` in the box and every state in the tube; it is an upper
-//! bound of `|u*| + ū_fb` of SPEC §4 (it bounds the feedforward's drift with the same box).
+//! With `Δ_B`, `|ÿ_r − F̂(x)| ≤ c := F̄0 + φ̄|θ̂| + |ÿ*| + λ(Φ + λΩ)`, and
+//!
+//! ```text
+//! |u| ≤ B̄ ( c + (I − Δ_B)⁻¹ (φ̄ θ̃ + Δ_B c + α Φ) ),
+//! ```
+//!
+//! the bound above when `Δ_B = 0`. The bound holds for every `θ` in the box and every state
+//! in the tube; it is an upper bound of `|u*| + ū_fb` of SPEC §4 (it bounds the
+//! feedforward's drift with the same box).
 //!
 //! Its premise is that the controller's `Φ` is within the planned one. The node propagates
 //! `Φ` itself; in a period whose held-command excess `E` is positive
@@ -37,9 +47,8 @@ use nalgebra::SVector;
 
 /// The element-wise bound of `|u|` above for a reference within `bounds`, a tube of at most
 /// `phi`, `omega` and a bandwidth of at most `alpha` (all per output), with the slope `λ` of
-/// `gains`.
-/// `None` when the model gives no `|B̂⁻¹|` bound ([`Model::input_inverse_bound`]) or the box
-/// has an uncertain input gain (not covered by the derivation).
+/// `gains`; with an uncertain input gain `Δ_B` the robust gain's bound of the module docs.
+/// `None` when the model gives no `|B̂⁻¹|` bound ([`Model::input_inverse_bound`]).
 pub fn command_bound<const M: usize, const P: usize>(
     model: &impl Model<f64, M, P>,
     unc: &Uncertainty<f64, M, P>,
@@ -47,9 +56,6 @@ pub fn command_bound<const M: usize, const P: usize>(
     bounds: &ReferenceBounds<f64, M>,
     (phi, omega, alpha): (&SVector<f64, M>, &SVector<f64, M>, &SVector<f64, M>),
 ) -> Option<SVector<f64, M>> {
-    if unc.input_gain.iter().any(|d| *d != 0.0) {
-        return None;
-    }
     let lambda = gains.lambda();
     let e_rate = phi + lambda.component_mul(omega);
     let y_abs = bounds.y_abs + omega;
@@ -57,10 +63,19 @@ pub fn command_bound<const M: usize, const P: usize>(
     let b_inv = model.input_inverse_bound(&y_abs, &ydot_abs)?;
     let phi_abs = model.regressor_magnitude_bound(&y_abs, &ydot_abs);
     let theta = &unc.theta;
-    let drift = model.known_part_magnitude_bound(&y_abs, &ydot_abs)
-        + phi_abs * (theta.estimate().abs() + theta.half_width());
-    let v = drift + bounds.yddot_abs + lambda.component_mul(&e_rate) + alpha.component_mul(phi);
-    Some(b_inv.abs() * v)
+    // |F̂(x)| ≤ F̄ and |ÿ_r − F̂(x)| ≤ F̄ + |ÿ*| + λ(Φ + λΩ) =: c over the tube.
+    let f_hat =
+        model.known_part_magnitude_bound(&y_abs, &ydot_abs) + phi_abs * theta.estimate().abs();
+    let c = f_hat + bounds.yddot_abs + lambda.component_mul(&e_rate);
+    // K ≤ (I − Δ_B)⁻¹ (φ̄θ̃ + Δ_B c + αΦ).
+    let forcing = phi_abs * theta.half_width() + alpha.component_mul(phi);
+    let gain = if unc.has_input_gain_uncertainty() {
+        (nalgebra::SMatrix::<f64, M, M>::identity() - unc.input_gain).try_inverse()?
+            * (forcing + unc.input_gain * c)
+    } else {
+        forcing
+    };
+    Some(b_inv.abs() * (c + gain))
 }
 
 #[cfg(test)]
@@ -75,15 +90,26 @@ mod tests {
 
     /// The bound holds for the controller's actual command: wing rock, random references,
     /// tubes, bandwidths, states inside the tube and parameter boxes (seeded), with `Φ̇`
-    /// from the reference's own forcing as the node computes it.
+    /// from the reference's own forcing as the node computes it; half the cases with an
+    /// uncertain input gain `Δ_B ∈ [0, 0.5)`.
     #[test]
     fn the_command_bound_holds_for_commands_inside_the_tube() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(15);
-        let mut worst = 0.0f64;
-        for _ in 0..20_000 {
+        let (mut worst, mut worst_gain) = (0.0f64, 0.0f64);
+        for case in 0..20_000 {
             let lo = Vector4::new(-35.0, 1.0, -7.0, 0.05);
             let hi = lo + Vector4::from_fn(|_, _| rng.random_range(0.01..4.0));
-            let unc = Uncertainty::new(ParamBox::new(lo, hi).unwrap(), Vector1::new(1.0)).unwrap();
+            let delta_b = if case % 2 == 0 {
+                0.0
+            } else {
+                rng.random_range(0.0..0.5)
+            };
+            let unc = Uncertainty::with_input_gain(
+                ParamBox::new(lo, hi).unwrap(),
+                Vector1::new(1.0),
+                nalgebra::SMatrix::<f64, 1, 1>::new(delta_b),
+            )
+            .unwrap();
             let gains = SlidingGains::new(Vector1::new(2.0), Vector1::new(0.1)).unwrap();
             let r = Reference {
                 y: Vector1::new(rng.random_range(-1.0..1.0)),
@@ -111,14 +137,22 @@ mod tests {
             let bound =
                 command_bound(&WingRock, &unc, &gains, &bounds, (&phi, &omega, &alpha)).unwrap();
             assert!(u.x.abs() <= bound.x * (1.0 + 1e-12), "{u} > {bound}");
-            worst = worst.max(u.x.abs() / bound.x);
+            if delta_b > 0.0 {
+                worst_gain = worst_gain.max(u.x.abs() / bound.x);
+            } else {
+                worst = worst.max(u.x.abs() / bound.x);
+            }
         }
-        println!("largest |u| / bound = {worst:.3}");
+        println!("largest |u| / bound = {worst:.3}, with an uncertain input gain {worst_gain:.3}");
         assert!(worst > 0.5, "the bound is needlessly loose: {worst}");
+        assert!(
+            worst_gain > 0.5,
+            "the bound is needlessly loose with Δ_B: {worst_gain}"
+        );
     }
 
-    /// Without a `|B̂⁻¹|` bound from the model, or with an uncertain input gain, there is
-    /// no bound.
+    /// Without a `|B̂⁻¹|` bound from the model there is no bound; with an uncertain input
+    /// gain there is one, larger than with the gain known.
     #[test]
     fn a_model_without_an_input_bound_gets_none() {
         struct NoBound;
@@ -191,6 +225,8 @@ mod tests {
             nalgebra::SMatrix::<f64, 1, 1>::new(0.1),
         )
         .unwrap();
-        assert!(command_bound(&WingRock, &gain, &gains, &b, (&one, &one, &one)).is_none());
+        let known = command_bound(&WingRock, &unc, &gains, &b, (&one, &one, &one)).unwrap();
+        let uncertain = command_bound(&WingRock, &gain, &gains, &b, (&one, &one, &one)).unwrap();
+        assert!(uncertain.x > known.x, "{uncertain} vs {known}");
     }
 }

@@ -2,7 +2,7 @@
 """The collision planner's plan-grid problem as one NLP, solved by IPOPT (through CasADi):
 the independent reference optimum of `tests/tests/plan_grid_optimum.rs`.
 
-Written from the problem's statement (docs/theory.md, "The trajectory-and-tube planner"),
+Written from the problem's statement (the module docs of host_planner::problems::collision),
 not from the planner's code: the same rows on the same grid, each stated exactly instead of
 linearised — the drag effort, the tube's sound exponential step at the four corners of each
 interval, the speed rows with the velocity bump and the neighbours' tube, the actuator row

@@ -370,3 +370,51 @@ fn on_the_wall_clock_missed_bounds_are_re_planned_once_more() {
         assert!(plans[j..].iter().filter(same).count() <= 2, "{plans:?}");
     }
 }
+
+/// Issue 27 items 2 and 3, host in the loop: the planar vehicle (two position outputs,
+/// `planar-drag.toml`) and the vehicle with an uncertain input gain (`adtmpc-input-gain.toml`,
+/// `Δ_B = 0.05`, true gain 0.96) fly their ADTMPC missions safely with re-plans on the
+/// identified boxes; and wing rock with `Δ_B = 0.02` and a true gain of 1.015 (the bandwidth
+/// planner and its mission with an uncertain gain).
+#[test]
+fn the_planar_vehicle_and_uncertain_input_gains_fly_adtmpc_safely() {
+    let opts = HilOptions {
+        noise_over_d: 0.5,
+        seed: 3,
+        faults: FaultConfig::default(),
+        record_trace: false,
+        clock: harness::hil::Clock::LockStep,
+    };
+    for name in ["planar-drag.toml", "adtmpc-input-gain.toml"] {
+        let sc = scenario(name);
+        let run = harness::hil::missions::scenario_hil(&sc, &opts, NodeSite::InProcess, |_| {})
+            .unwrap();
+        let s = &run.summary;
+        eprintln!("{name}: {}", serde_json::to_string(s).unwrap());
+        assert_safe(s);
+        assert!(s.replans >= 1, "{name}: {:?}", s.plans);
+        let flown: Vec<_> = s.plans.iter().filter(|p| p.outcome == "flown").collect();
+        for p in &flown[1..] {
+            assert!(p.t_end <= p.replaced_end + 1e-6, "{name}: {p:?}");
+        }
+    }
+    let mut sc = scenario("wing-rock-dtmpc.toml");
+    if let host_planner::scenario::Problem::WingRock(w) = &mut sc.problem {
+        w.input_gain_bound = 0.02;
+    }
+    if let Some(t) = sc.truth.as_mut() {
+        t.input_gain = Some(1.015);
+    }
+    let run = wing_rock_hil(
+        sc.wing_rock().unwrap(),
+        sc.truth_table().unwrap(),
+        &opts,
+        NodeSite::InProcess,
+        |_| {},
+    )
+    .unwrap();
+    eprintln!("wing rock, Δ_B = 0.02: {}", serde_json::to_string(&run.summary).unwrap());
+    assert_safe(&run.summary);
+    assert!(run.summary.replans >= 1);
+    assert!(run.plans.iter().all(|p| p.plan.model.input_gain == vec![vec![0.02]]));
+}

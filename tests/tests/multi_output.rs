@@ -119,6 +119,7 @@ fn spec() -> BandwidthSpec<3, 2> {
         certify_dt: 1e-3,
         weight_alpha: 0.1,
         u_max: None,
+        input_gain_bound: [[0.0; 2]; 2],
     }
 }
 

@@ -75,6 +75,7 @@ pub fn spec() -> BandwidthSpec<2> {
         certify_dt: 1e-3,
         weight_alpha: 0.1,
         u_max: None,
+        input_gain_bound: [[0.0]],
     }
 }
 

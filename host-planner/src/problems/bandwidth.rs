@@ -103,6 +103,11 @@ pub struct BandwidthSpec<const P: usize, const M: usize = 1> {
     /// ([`crate::actuator::command_bound`]; `None`: no limit). Needs the model's
     /// [`Model::input_inverse_bound`].
     pub u_max: Option<[f64; M]>,
+    /// Input-gain uncertainty `Δ_B` (thesis Assumption 3, SPEC §1: `B = (I + B̃)B̂`,
+    /// `|B̃| ≤ Δ_B` element-wise; row `i` is output `i`'s), non-negative with every row sum
+    /// below 1; all zero for a known gain. It enters the tube's forcing
+    /// ([`firmware_core::tube::forcing_bound`]) and the command bound as in the controller.
+    pub input_gain_bound: [[f64; M]; M],
 }
 
 impl<const P: usize, const M: usize> BandwidthSpec<P, M> {
@@ -110,7 +115,11 @@ impl<const P: usize, const M: usize> BandwidthSpec<P, M> {
     /// loop and the node: the same values the plan used).
     pub fn uncertainty(&self) -> Result<Uncertainty<f64, M, P>, InputError> {
         let theta = ParamBox::new(SVector::from(self.theta_lo), SVector::from(self.theta_hi))?;
-        Uncertainty::new(theta, SVector::from(self.disturbance_bound))
+        Uncertainty::with_input_gain(
+            theta,
+            SVector::from(self.disturbance_bound),
+            nalgebra::SMatrix::from_fn(|i, j| self.input_gain_bound[i][j]),
+        )
     }
     /// `λ`, `η` as the firmware's [`SlidingGains`].
     pub fn gains(&self) -> Result<SlidingGains<f64, M>, InputError> {
@@ -203,6 +212,14 @@ impl<const P: usize, const M: usize> BandwidthSpec<P, M> {
                     "u_max must be a positive number, not {u}"
                 )));
             }
+        }
+        let gain = &self.input_gain_bound;
+        if gain.iter().any(|row| {
+            row.iter().any(|d| !(d.is_finite() && *d >= 0.0)) || row.iter().sum::<f64>() >= 1.0
+        }) {
+            return Err(Error::InvalidInput(format!(
+                "input_gain_bound must be non-negative with every row sum below 1, not {gain:?}"
+            )));
         }
         if self.certify_dt > self.dt || self.dt > self.t_final {
             return Err(Error::InvalidInput(
@@ -1148,6 +1165,7 @@ mod tests {
             certify_dt: 1e-3,
             weight_alpha: 0.1,
             u_max: None,
+            input_gain_bound: [[0.0; M]; M],
         }
     }
 

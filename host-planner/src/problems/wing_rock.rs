@@ -32,6 +32,7 @@ impl From<&WingRockScenario> for BandwidthSpec<4> {
             certify_dt: sc.certify_dt,
             weight_alpha: sc.weight_alpha,
             u_max: sc.u_max.map(|u| [u]),
+            input_gain_bound: [[sc.input_gain_bound]],
         }
     }
 }

@@ -63,81 +63,90 @@ fn a_chord_with_ends_outside_by_the_chord_clearance_stays_outside_the_circle() {
 /// `ū_fb` bounds the controller's feedback: at sampled references (speeds 0–2.5 m/s,
 /// axis-aligned and oblique, bandwidths and tubes over the scenario ranges) and states
 /// inside the tube (`|ỹ| ≤ Ω`, `|s| ≤ Φ`, corners and interior), the boundary-layer
-/// controller's command stays within `ū_fb` of the feedforward; and the per-axis bound is
-/// never looser than the whole-vector drift bound added once (SPEC §4).
+/// controller's command stays within `ū_fb` of the feedforward, with a known input gain and
+/// with `Δ_B = 0.2` (the controller's `(I − Δ_B)⁻¹` gain); and with a known gain the
+/// per-axis bound is never looser than the whole-vector drift bound added once (SPEC §4).
 #[test]
 fn the_feedback_bound_holds_for_commands_inside_the_tube() {
     use firmware_core::boundary_layer::BoundaryLayerController;
     use firmware_core::model::OutputState;
     use firmware_core::reference::Reference;
-    let p = problem("collision-dtmpc.toml");
-    let ctrl = BoundaryLayerController::new(p.gains);
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut uniform = move || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (seed >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let (mut worst, mut checked) = (0.0f64, 0usize);
-    for case in 0..400 {
-        let mut v = V3::from_fn(|_, _| 2.0 * uniform() - 1.0);
-        if case % 4 == 0 {
-            v = V3::new(0.0, v.y, 0.0);
-        }
-        if case % 7 == 0 {
-            v = V3::zeros();
-        }
-        let v = v * (2.5 * uniform() / v.norm().max(1.0));
-        let a = V3::from_fn(|_, _| 4.0 * uniform() - 2.0);
-        let phi = V3::from_fn(|_, _| 0.02 + 0.5 * uniform());
-        let omega = V3::from_fn(|_, _| 0.01 + 0.3 * uniform());
-        let alpha = V3::from_fn(|_, _| 0.5 + 3.5 * uniform());
-        let y = V3::new(0.0, 5.0, 1.0);
-        let r = Reference::new(y, v, a);
-        let u_ff = p.command(&p.effort(&a, &y, &v));
-        let bound = p.feedback_bound(&y, &v, &phi, &omega, &alpha);
-        let (c_hat, c_tilde) = (p.unc.theta.estimate()[0], p.unc.theta.half_width()[0]);
-        let lam = p.sc.lambda;
-        let ev = phi + omega * lam;
-        let (nv, ne) = (v.norm(), ev.norm());
-        let rest = V3::from_fn(|i, _| {
-            c_tilde * ((nv + ne) * ev[i] + ne * v[i].abs()) + lam * ev[i] + alpha[i] * phi[i]
-        });
-        assert!(
-            bound <= 2.0 * c_hat * (nv + ne) * ne + rest.norm() + 1e-12,
-            "looser than the whole-vector bound"
-        );
-        for j in 0..40 {
-            // Tube coordinates: corners for the first 8 samples, then the interior.
-            let pick = |b: usize, w: f64, u: f64| {
-                if j < 8 {
-                    if (j >> b) & 1 == 1 {
-                        w
-                    } else {
-                        -w
-                    }
-                } else {
-                    w * (2.0 * u - 1.0)
-                }
-            };
-            let e = V3::from_fn(|i, _| pick(i, omega[i], uniform()));
-            let s = V3::from_fn(|i, _| pick((i + 1) % 3, phi[i], uniform()));
-            // s = ė + λ e  ⇒  ė = s − λ e.
-            let x = OutputState::new(y + e, v + s - e * lam);
-            let out = ctrl
-                .command(&p.model, &p.unc, &x, &r, &phi, &alpha)
-                .unwrap();
-            let dev = (out.u - u_ff).norm();
+    let mut sc = shipped("collision-dtmpc.toml").into_collision().unwrap();
+    for delta_b in [0.0, 0.2] {
+        sc.input_gain_bound = delta_b;
+        let p = CollisionProblem::new(&sc).unwrap();
+        let ctrl = BoundaryLayerController::new(p.gains);
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut worst, mut checked) = (0.0f64, 0usize);
+        for case in 0..400 {
+            let mut v = V3::from_fn(|_, _| 2.0 * uniform() - 1.0);
+            if case % 4 == 0 {
+                v = V3::new(0.0, v.y, 0.0);
+            }
+            if case % 7 == 0 {
+                v = V3::zeros();
+            }
+            let v = v * (2.5 * uniform() / v.norm().max(1.0));
+            let a = V3::from_fn(|_, _| 4.0 * uniform() - 2.0);
+            let phi = V3::from_fn(|_, _| 0.02 + 0.5 * uniform());
+            let omega = V3::from_fn(|_, _| 0.01 + 0.3 * uniform());
+            let alpha = V3::from_fn(|_, _| 0.5 + 3.5 * uniform());
+            let y = V3::new(0.0, 5.0, 1.0);
+            let r = Reference::new(y, v, a);
+            let u_ff = p.command(&p.effort(&a, &y, &v));
+            let bound = p.feedback_bound(&y, &v, &phi, &omega, &alpha);
+            let (c_hat, c_tilde) = (p.unc.theta.estimate()[0], p.unc.theta.half_width()[0]);
+            let lam = p.sc.lambda;
+            let ev = phi + omega * lam;
+            let (nv, ne) = (v.norm(), ev.norm());
+            let rest = V3::from_fn(|i, _| {
+                c_tilde * ((nv + ne) * ev[i] + ne * v[i].abs()) + lam * ev[i] + alpha[i] * phi[i]
+            });
             assert!(
-                dev <= bound * (1.0 + 1e-12),
-                "case {case}: feedback {dev} above the bound {bound}"
+                delta_b > 0.0 || bound <= 2.0 * c_hat * (nv + ne) * ne + rest.norm() + 1e-12,
+                "looser than the whole-vector bound"
             );
-            worst = worst.max(dev / bound);
-            checked += 1;
+            for j in 0..40 {
+                // Tube coordinates: corners for the first 8 samples, then the interior.
+                let pick = |b: usize, w: f64, u: f64| {
+                    if j < 8 {
+                        if (j >> b) & 1 == 1 {
+                            w
+                        } else {
+                            -w
+                        }
+                    } else {
+                        w * (2.0 * u - 1.0)
+                    }
+                };
+                let e = V3::from_fn(|i, _| pick(i, omega[i], uniform()));
+                let s = V3::from_fn(|i, _| pick((i + 1) % 3, phi[i], uniform()));
+                // s = ė + λ e  ⇒  ė = s − λ e.
+                let x = OutputState::new(y + e, v + s - e * lam);
+                let out = ctrl
+                    .command(&p.model, &p.unc, &x, &r, &phi, &alpha)
+                    .unwrap();
+                let dev = (out.u - u_ff).norm();
+                assert!(
+                    dev <= bound * (1.0 + 1e-12),
+                    "case {case}: feedback {dev} above the bound {bound}"
+                );
+                worst = worst.max(dev / bound);
+                checked += 1;
+            }
         }
+        println!("Δ_B = {delta_b}: {checked} commands, largest feedback / ū_fb = {worst:.3}");
+        assert!(
+            worst > 0.5,
+            "Δ_B = {delta_b}: ū_fb needlessly loose ({worst})"
+        );
     }
-    println!("{checked} commands, largest feedback / ū_fb = {worst:.3}");
 }
 
 /// A failed interval tightens its own two knots only, by 1.5× its excess plus 1 mm (a
