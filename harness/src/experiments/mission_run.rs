@@ -42,10 +42,9 @@ pub struct RunReport {
 
 /// Output names of a scenario's problem.
 fn output_names(sc: &Scenario) -> Vec<&'static str> {
-    if sc.wing_rock().is_some() {
-        vec!["roll"]
-    } else {
-        vec!["x", "y", "z"]
+    match sc.collision() {
+        None => vec!["roll"],
+        Some(c) => ["x", "y", "z"].into_iter().take(c.outputs()).collect(),
     }
 }
 
