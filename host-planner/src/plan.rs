@@ -269,6 +269,28 @@ pub struct PlanModel {
     pub input_gain: Vec<Vec<f64>>,
 }
 
+impl PlanModel {
+    /// The model of a plan made with `unc` and `gains`.
+    pub fn of<const M: usize, const P: usize>(
+        unc: &firmware_core::model::Uncertainty<f64, M, P>,
+        gains: &firmware_core::boundary_layer::SlidingGains<f64, M>,
+    ) -> Self {
+        let list = |v: &nalgebra::SVector<f64, M>| v.iter().copied().collect();
+        Self {
+            theta_hat: unc.theta.estimate().iter().copied().collect(),
+            theta_tilde: unc.theta.half_width().iter().copied().collect(),
+            disturbance: list(&unc.disturbance),
+            eta: list(gains.eta()),
+            lambda: list(gains.lambda()),
+            input_gain: unc
+                .input_gain
+                .row_iter()
+                .map(|r| r.iter().copied().collect())
+                .collect(),
+        }
+    }
+}
+
 /// What certification checked, on a grid at least as fine as the control rate.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Certificate {

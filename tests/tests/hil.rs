@@ -387,8 +387,8 @@ fn the_planar_vehicle_and_uncertain_input_gains_fly_adtmpc_safely() {
     };
     for name in ["planar-drag.toml", "adtmpc-input-gain.toml"] {
         let sc = scenario(name);
-        let run = harness::hil::missions::scenario_hil(&sc, &opts, NodeSite::InProcess, |_| {})
-            .unwrap();
+        let run =
+            harness::hil::missions::scenario_hil(&sc, &opts, NodeSite::InProcess, |_| {}).unwrap();
         let s = &run.summary;
         eprintln!("{name}: {}", serde_json::to_string(s).unwrap());
         assert_safe(s);
@@ -413,8 +413,14 @@ fn the_planar_vehicle_and_uncertain_input_gains_fly_adtmpc_safely() {
         |_| {},
     )
     .unwrap();
-    eprintln!("wing rock, Δ_B = 0.02: {}", serde_json::to_string(&run.summary).unwrap());
+    eprintln!(
+        "wing rock, Δ_B = 0.02: {}",
+        serde_json::to_string(&run.summary).unwrap()
+    );
     assert_safe(&run.summary);
     assert!(run.summary.replans >= 1);
-    assert!(run.plans.iter().all(|p| p.plan.model.input_gain == vec![vec![0.02]]));
+    assert!(run
+        .plans
+        .iter()
+        .all(|p| p.plan.model.input_gain == vec![vec![0.02]]));
 }

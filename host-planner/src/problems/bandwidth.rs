@@ -868,19 +868,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
         Plan {
             t: self.t.clone(),
             outputs: outs,
-            model: PlanModel {
-                theta_hat: self.unc.theta.estimate().iter().copied().collect(),
-                theta_tilde: self.unc.theta.half_width().iter().copied().collect(),
-                disturbance: sc.disturbance_bound.to_vec(),
-                eta: sc.eta.to_vec(),
-                lambda: sc.lambda.to_vec(),
-                input_gain: self
-                    .unc
-                    .input_gain
-                    .row_iter()
-                    .map(|r| r.iter().copied().collect())
-                    .collect(),
-            },
+            model: PlanModel::of(&self.unc, &self.gains),
             phi0: sc.phi0.to_vec(),
             omega0: sc.omega0.to_vec(),
             status,

@@ -11,7 +11,7 @@
 //! true merit within that tolerance of what the model predicted (the next model, exact
 //! there, would promise no more).
 
-use super::families::{actuator, cost, obstacles, speed, trust_region, Rows};
+use super::families::{cost, trust_region, Rows};
 use super::horizon::FreeTime;
 use super::iterate::Iterate;
 use super::layout::Layout;
@@ -46,18 +46,18 @@ impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionProblem
         rho: f64,
     ) -> Subproblem {
         let lay = self.layout(it.r.len());
-        let c = Rows::new(self, &lay, it, tube, rho);
+        let rows = Rows::new(self, &lay, it, tube, rho);
         let mut sp = Subproblem::new(lay.columns());
-        super::families::cost::rows(&c, &mut sp);
-        super::horizon::rows(&c, &mut sp);
-        super::families::bandwidth::rows(&c, &mut sp);
-        super::families::trust_region::rows(&c, &mut sp);
-        super::families::speed::rows(&c, &mut sp);
-        super::families::tube::rows(&c, &mut sp);
-        super::families::dynamics::rows(&c, &mut sp);
-        super::families::actuator::rows(&c, &mut sp);
-        super::families::obstacles::rows(&c, &mut sp);
-        super::families::cost::slack_rows(&c, &mut sp);
+        rows.cost(&mut sp);
+        rows.horizon(&mut sp);
+        rows.bandwidth(&mut sp);
+        rows.trust_region(&mut sp);
+        rows.speed(&mut sp);
+        rows.tube(&mut sp);
+        rows.dynamics(&mut sp);
+        rows.actuator(&mut sp);
+        rows.obstacles(&mut sp);
+        rows.slacks(&mut sp);
         sp
     }
 
@@ -81,9 +81,9 @@ impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionProblem
         k: usize,
     ) -> [f64; 3] {
         [
-            speed::violation(self, it, tube, k).max(0.0),
-            actuator::violation(self, it, tube, k),
-            obstacles::violation(self, it, tube.1, k),
+            self.speed_violation(it, tube, k).max(0.0),
+            self.actuator_violation(it, tube, k),
+            self.obstacle_violation(it, tube.1, k),
         ]
     }
 

@@ -44,30 +44,30 @@ pub(super) fn time_radius(dt: f64, rho: f64) -> f64 {
     TIME_TRUST_REGION * rho / 3.0 * dt
 }
 
-/// With a free horizon: the horizon's cost `N T_0`, the spacing's range (an equality when
-/// pinned, the polish) and the chain `T_{k+1} = T_k`.
-pub(super) fn rows<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize>(
-    c: &Rows<'_, Mo, M, P>,
-    sp: &mut Subproblem,
-) {
-    let (Some(ft), Some(t0)) = (c.p.free_time, c.lay.time(0)) else {
-        return;
-    };
-    let n1 = c.knots();
-    sp.add_linear(t0, (n1 - 1) as f64);
-    if ft.dt_lo == ft.dt_hi {
-        sp.equal(vec![(t0, 1.0)], ft.dt_lo);
-    } else {
-        let radius = time_radius(c.it.dt, c.rho);
-        sp.bounds(
-            t0,
-            ft.dt_lo.max(c.it.dt - radius),
-            ft.dt_hi.min(c.it.dt + radius),
-        );
-    }
-    for k in 0..n1 - 1 {
-        if let (Some(a), Some(b)) = (c.lay.time(k + 1), c.lay.time(k)) {
-            sp.equal(vec![(a, 1.0), (b, -1.0)], 0.0);
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> Rows<'_, Mo, M, P> {
+    /// With a free horizon: the horizon's cost `N T_0`, the spacing's range (an equality when
+    /// pinned, the polish) and the chain `T_{k+1} = T_k`.
+    pub(super) fn horizon(&self, sp: &mut Subproblem) {
+        let c = self;
+        let (Some(ft), Some(t0)) = (c.p.free_time, c.lay.time(0)) else {
+            return;
+        };
+        let n1 = c.knots();
+        sp.add_linear(t0, (n1 - 1) as f64);
+        if ft.dt_lo == ft.dt_hi {
+            sp.equal(vec![(t0, 1.0)], ft.dt_lo);
+        } else {
+            let radius = time_radius(c.it.dt, c.rho);
+            sp.bounds(
+                t0,
+                ft.dt_lo.max(c.it.dt - radius),
+                ft.dt_hi.min(c.it.dt + radius),
+            );
+        }
+        for k in 0..n1 - 1 {
+            if let (Some(a), Some(b)) = (c.lay.time(k + 1), c.lay.time(k)) {
+                sp.equal(vec![(a, 1.0), (b, -1.0)], 0.0);
+            }
         }
     }
 }

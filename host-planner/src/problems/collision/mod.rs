@@ -528,19 +528,7 @@ impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionProblem
         Plan {
             t,
             outputs,
-            model: PlanModel {
-                theta_hat: self.unc.theta.estimate().iter().copied().collect(),
-                theta_tilde: self.unc.theta.half_width().iter().copied().collect(),
-                disturbance: self.unc.disturbance.iter().copied().collect(),
-                eta: self.gains.eta().iter().copied().collect(),
-                lambda: self.gains.lambda().iter().copied().collect(),
-                input_gain: self
-                    .unc
-                    .input_gain
-                    .row_iter()
-                    .map(|r| r.iter().copied().collect())
-                    .collect(),
-            },
+            model: PlanModel::of(&self.unc, &self.gains),
             phi0: self.phi0.iter().copied().collect(),
             omega0: self.omega0.iter().copied().collect(),
             status,

@@ -21,31 +21,27 @@ use crate::subproblem::Subproblem;
 /// left to the solver.
 pub(in crate::problems::collision) const EFFORT_REGULARISATION: f64 = 1e-2;
 
-/// The cost's rows: `½ x ᵀ P x + qᵀx` entries of the effort and the bandwidth at every knot
-/// (and the horizon's, when it is free: [`super::super::horizon::rows`]).
-pub(in crate::problems::collision) fn rows<
-    Mo: TrajectoryModel<M, P>,
-    const M: usize,
-    const P: usize,
->(
-    c: &Rows<'_, Mo, M, P>,
-    sp: &mut Subproblem,
-) {
-    let sc = &c.p.sc;
-    let weight = scenario_weight(c.p);
-    let (n1, dt) = (c.knots(), c.it.dt);
-    for k in 0..n1 {
-        // R Δt at every knot, and the terminal R_f at the last.
-        let wk = sc.weight_alpha * dt
-            + if k + 1 == n1 {
-                sc.weight_alpha_final
-            } else {
-                0.0
-            };
-        for i in 0..M {
-            sp.add_square(c.lay.effort(k, i), 2.0 * weight * sc.weight_effort * dt);
-            sp.add_square(c.lay.alpha(k, i), 2.0 * weight * wk);
-            sp.add_linear(c.lay.alpha(k, i), -2.0 * weight * wk * sc.alpha_lo);
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> Rows<'_, Mo, M, P> {
+    /// The cost's rows: `½ x ᵀ P x + qᵀx` entries of the effort and the bandwidth at every knot
+    /// (and the horizon's, when it is free: [`super::super::horizon::rows`]).
+    pub(in crate::problems::collision) fn cost(&self, sp: &mut Subproblem) {
+        let c = self;
+        let sc = &c.p.sc;
+        let weight = scenario_weight(c.p);
+        let (n1, dt) = (c.knots(), c.it.dt);
+        for k in 0..n1 {
+            // R Δt at every knot, and the terminal R_f at the last.
+            let wk = sc.weight_alpha * dt
+                + if k + 1 == n1 {
+                    sc.weight_alpha_final
+                } else {
+                    0.0
+                };
+            for i in 0..M {
+                sp.add_square(c.lay.effort(k, i), 2.0 * weight * sc.weight_effort * dt);
+                sp.add_square(c.lay.alpha(k, i), 2.0 * weight * wk);
+                sp.add_linear(c.lay.alpha(k, i), -2.0 * weight * wk * sc.alpha_lo);
+            }
         }
     }
 }
@@ -154,20 +150,16 @@ pub(in crate::problems::collision) fn model_violation(
         .sum()
 }
 
-/// Every slack of every knot: non-negative, priced at [`PENALTY`] (SCvx's virtual
-/// constraint relaxation, L1-penalised).
-pub(in crate::problems::collision) fn slack_rows<
-    Mo: TrajectoryModel<M, P>,
-    const M: usize,
-    const P: usize,
->(
-    c: &Rows<'_, Mo, M, P>,
-    sp: &mut Subproblem,
-) {
-    for k in 0..c.knots() {
-        for j in c.lay.slacks(k) {
-            sp.bounds(j, 0.0, f64::INFINITY);
-            sp.add_linear(j, PENALTY);
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> Rows<'_, Mo, M, P> {
+    /// Every slack of every knot: non-negative, priced at [`PENALTY`] (SCvx's virtual
+    /// constraint relaxation, L1-penalised).
+    pub(in crate::problems::collision) fn slacks(&self, sp: &mut Subproblem) {
+        let c = self;
+        for k in 0..c.knots() {
+            for j in c.lay.slacks(k) {
+                sp.bounds(j, 0.0, f64::INFINITY);
+                sp.add_linear(j, PENALTY);
+            }
         }
     }
 }

@@ -14,55 +14,51 @@ use super::Rows;
 use crate::problems::trajectory_model::TrajectoryModel;
 use crate::subproblem::Subproblem;
 
-/// The knot rows of every interval, then the boundary states.
-pub(in crate::problems::collision) fn rows<
-    Mo: TrajectoryModel<M, P>,
-    const M: usize,
-    const P: usize,
->(
-    c: &Rows<'_, Mo, M, P>,
-    sp: &mut Subproblem,
-) {
-    let (it, lay, dt) = (c.it, c.lay, c.it.dt);
-    for k in 0..c.knots() - 1 {
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> Rows<'_, Mo, M, P> {
+    /// The knot rows of every interval, then the boundary states.
+    pub(in crate::problems::collision) fn dynamics(&self, sp: &mut Subproblem) {
+        let c = self;
+        let (it, lay, dt) = (c.it, c.lay, c.it.dt);
+        for k in 0..c.knots() - 1 {
+            for i in 0..M {
+                let (ak, ak1) = (it.a[k][i], it.a[k + 1][i]);
+                let (form, rhs) = c.with_time(
+                    k,
+                    vec![
+                        (lay.position(k + 1, i), 1.0),
+                        (lay.position(k, i), -1.0),
+                        (lay.velocity(k, i), -dt),
+                        (lay.acceleration(k, i), -dt * dt / 3.0),
+                        (lay.acceleration(k + 1, i), -dt * dt / 6.0),
+                    ],
+                    0.0,
+                    -(it.v[k][i] + dt * (2.0 * ak + ak1) / 3.0),
+                );
+                sp.equal(form, rhs);
+                let (form, rhs) = c.with_time(
+                    k,
+                    vec![
+                        (lay.velocity(k + 1, i), 1.0),
+                        (lay.velocity(k, i), -1.0),
+                        (lay.acceleration(k, i), -dt / 2.0),
+                        (lay.acceleration(k + 1, i), -dt / 2.0),
+                    ],
+                    0.0,
+                    -(ak + ak1) / 2.0,
+                );
+                sp.equal(form, rhs);
+            }
+        }
+        let p = c.p;
+        let last = c.knots() - 1;
         for i in 0..M {
-            let (ak, ak1) = (it.a[k][i], it.a[k + 1][i]);
-            let (form, rhs) = c.with_time(
-                k,
-                vec![
-                    (lay.position(k + 1, i), 1.0),
-                    (lay.position(k, i), -1.0),
-                    (lay.velocity(k, i), -dt),
-                    (lay.acceleration(k, i), -dt * dt / 3.0),
-                    (lay.acceleration(k + 1, i), -dt * dt / 6.0),
-                ],
-                0.0,
-                -(it.v[k][i] + dt * (2.0 * ak + ak1) / 3.0),
-            );
-            sp.equal(form, rhs);
-            let (form, rhs) = c.with_time(
-                k,
-                vec![
-                    (lay.velocity(k + 1, i), 1.0),
-                    (lay.velocity(k, i), -1.0),
-                    (lay.acceleration(k, i), -dt / 2.0),
-                    (lay.acceleration(k + 1, i), -dt / 2.0),
-                ],
-                0.0,
-                -(ak + ak1) / 2.0,
-            );
-            sp.equal(form, rhs);
+            sp.equal(vec![(lay.position(0, i), 1.0)], p.r0[i]);
+            if let Some((_, a0)) = p.start {
+                sp.equal(vec![(lay.acceleration(0, i), 1.0)], a0[i]);
+            }
+            sp.equal(vec![(lay.velocity(0, i), 1.0)], p.v0[i]);
+            sp.equal(vec![(lay.position(last, i), 1.0)], p.rf[i]);
+            sp.equal(vec![(lay.velocity(last, i), 1.0)], p.vf[i]);
         }
-    }
-    let p = c.p;
-    let last = c.knots() - 1;
-    for i in 0..M {
-        sp.equal(vec![(lay.position(0, i), 1.0)], p.r0[i]);
-        if let Some((_, a0)) = p.start {
-            sp.equal(vec![(lay.acceleration(0, i), 1.0)], a0[i]);
-        }
-        sp.equal(vec![(lay.velocity(0, i), 1.0)], p.v0[i]);
-        sp.equal(vec![(lay.position(last, i), 1.0)], p.rf[i]);
-        sp.equal(vec![(lay.velocity(last, i), 1.0)], p.vf[i]);
     }
 }

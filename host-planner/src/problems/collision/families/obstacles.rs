@@ -79,67 +79,62 @@ pub(in crate::problems::collision) fn chord_clearance(rho: f64, chord: f64) -> f
     (rho * rho + chord * chord / 4.0).sqrt() - rho
 }
 
-/// One cone per obstacle and knot.
-pub(in crate::problems::collision) fn rows<
-    Mo: TrajectoryModel<M, P>,
-    const M: usize,
-    const P: usize,
->(
-    c: &Rows<'_, Mo, M, P>,
-    sp: &mut Subproblem,
-) {
-    let (p, it, lay) = (c.p, c.it, c.lay);
-    for k in 0..c.knots() {
-        for (oi, o) in p.obstacles.iter().enumerate() {
-            let d = o.shape.component_mul(&(it.r[k] - o.center));
-            let nd = d.norm();
-            let first = o.shape.iter().position(|h| *h != 0.0).unwrap_or(0);
-            let nh = if nd < 1e-9 {
-                o.shape
-                    .component_mul(&V::from_fn(|i, _| f64::from(u8::from(i == first))))
-            } else {
-                o.shape.component_mul(&(d / nd))
-            };
-            let mut t_form: Linear = vec![(lay.obstacle_slack(k, oi), 1.0)];
-            for j in 0..M {
-                t_form.push((lay.position(k, j), nh[j]));
-            }
-            let mut entries = vec![(
-                t_form,
-                -nh.dot(&o.center)
-                    - o.radius
-                    - p.tightening.clearance[k]
-                    - o.chord_sag(it, k, &c.omega[k]),
-            )];
-            for j in 0..M {
-                if o.shape[j] != 0.0 {
-                    entries.push((vec![(lay.omega(k, j), o.shape[j])], 0.0));
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> Rows<'_, Mo, M, P> {
+    /// One cone per obstacle and knot.
+    pub(in crate::problems::collision) fn obstacles(&self, sp: &mut Subproblem) {
+        let c = self;
+        let (p, it, lay) = (c.p, c.it, c.lay);
+        for k in 0..c.knots() {
+            for (oi, o) in p.obstacles.iter().enumerate() {
+                let d = o.shape.component_mul(&(it.r[k] - o.center));
+                let nd = d.norm();
+                let first = o.shape.iter().position(|h| *h != 0.0).unwrap_or(0);
+                let nh = if nd < 1e-9 {
+                    o.shape
+                        .component_mul(&V::from_fn(|i, _| f64::from(u8::from(i == first))))
+                } else {
+                    o.shape.component_mul(&(d / nd))
+                };
+                let mut t_form: Linear = vec![(lay.obstacle_slack(k, oi), 1.0)];
+                for j in 0..M {
+                    t_form.push((lay.position(k, j), nh[j]));
                 }
+                let mut entries = vec![(
+                    t_form,
+                    -nh.dot(&o.center)
+                        - o.radius
+                        - p.tightening.clearance[k]
+                        - o.chord_sag(it, k, &c.omega[k]),
+                )];
+                for j in 0..M {
+                    if o.shape[j] != 0.0 {
+                        entries.push((vec![(lay.omega(k, j), o.shape[j])], 0.0));
+                    }
+                }
+                sp.second_order_cone(entries);
             }
-            sp.second_order_cone(entries);
         }
     }
 }
 
-/// Knot `k`'s violation of its obstacle rows, summed over the obstacles (positive parts).
-pub(in crate::problems::collision) fn violation<
-    Mo: TrajectoryModel<M, P>,
-    const M: usize,
-    const P: usize,
->(
-    p: &CollisionProblem<Mo, M, P>,
-    it: &Iterate<M>,
-    omega: &[V<M>],
-    k: usize,
-) -> f64 {
-    p.obstacles
-        .iter()
-        .map(|o| {
-            (p.tightening.clearance[k]
-                + o.chord_sag(it, k, &omega[k])
-                + o.shape.component_mul(&omega[k]).norm()
-                - o.surface_distance(&it.r[k]))
-            .max(0.0)
-        })
-        .sum()
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionProblem<Mo, M, P> {
+    /// Knot `k`'s violation of its obstacle rows, summed over the obstacles (positive parts).
+    pub(in crate::problems::collision) fn obstacle_violation(
+        &self,
+        it: &Iterate<M>,
+        omega: &[V<M>],
+        k: usize,
+    ) -> f64 {
+        let p = self;
+        p.obstacles
+            .iter()
+            .map(|o| {
+                (p.tightening.clearance[k]
+                    + o.chord_sag(it, k, &omega[k])
+                    + o.shape.component_mul(&omega[k]).norm()
+                    - o.surface_distance(&it.r[k]))
+                .max(0.0)
+            })
+            .sum()
+    }
 }

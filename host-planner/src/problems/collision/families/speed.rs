@@ -19,51 +19,47 @@ use crate::problems::collision::{iterate::Iterate, CollisionProblem, V};
 use crate::problems::trajectory_model::TrajectoryModel;
 use crate::subproblem::Subproblem;
 
-/// `m ≥ |v|`, the bumps and the paired speed rows of every knot.
-pub(in crate::problems::collision) fn rows<
-    Mo: TrajectoryModel<M, P>,
-    const M: usize,
-    const P: usize,
->(
-    c: &Rows<'_, Mo, M, P>,
-    sp: &mut Subproblem,
-) {
-    let (p, lay, n1, dt) = (c.p, c.lay, c.knots(), c.it.dt);
-    for k in 0..n1 {
-        let vmax = p.sc.speed_max - p.tightening.speed[k];
-        for i in 0..M {
-            let lam = p.gains.lambda()[i];
-            for sign in [1.0, -1.0] {
-                sp.at_most(
-                    vec![(lay.velocity(k, i), sign), (lay.speed(k, i), -1.0)],
-                    0.0,
-                );
-            }
-            for j in [k.checked_sub(1), Some(k)].into_iter().flatten() {
-                if j + 1 < n1 {
-                    for sign in [1.0, -1.0] {
-                        sp.at_most(
-                            vec![
-                                (lay.acceleration(j + 1, i), sign * dt / 8.0),
-                                (lay.acceleration(j, i), -sign * dt / 8.0),
-                                (lay.bump(k, i), -1.0),
-                            ],
-                            0.0,
-                        );
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> Rows<'_, Mo, M, P> {
+    /// `m ≥ |v|`, the bumps and the paired speed rows of every knot.
+    pub(in crate::problems::collision) fn speed(&self, sp: &mut Subproblem) {
+        let c = self;
+        let (p, lay, n1, dt) = (c.p, c.lay, c.knots(), c.it.dt);
+        for k in 0..n1 {
+            let vmax = p.sc.speed_max - p.tightening.speed[k];
+            for i in 0..M {
+                let lam = p.gains.lambda()[i];
+                for sign in [1.0, -1.0] {
+                    sp.at_most(
+                        vec![(lay.velocity(k, i), sign), (lay.speed(k, i), -1.0)],
+                        0.0,
+                    );
+                }
+                for j in [k.checked_sub(1), Some(k)].into_iter().flatten() {
+                    if j + 1 < n1 {
+                        for sign in [1.0, -1.0] {
+                            sp.at_most(
+                                vec![
+                                    (lay.acceleration(j + 1, i), sign * dt / 8.0),
+                                    (lay.acceleration(j, i), -sign * dt / 8.0),
+                                    (lay.bump(k, i), -1.0),
+                                ],
+                                0.0,
+                            );
+                        }
                     }
                 }
-            }
-            for l in neighbours(k, n1) {
-                sp.at_most(
-                    vec![
-                        (lay.speed(k, i), 1.0),
-                        (lay.bump(k, i), 1.0),
-                        (lay.phi(l, i), 1.0),
-                        (lay.omega(l, i), lam),
-                        (lay.speed_slack(k), -1.0),
-                    ],
-                    vmax,
-                );
+                for l in neighbours(k, n1) {
+                    sp.at_most(
+                        vec![
+                            (lay.speed(k, i), 1.0),
+                            (lay.bump(k, i), 1.0),
+                            (lay.phi(l, i), 1.0),
+                            (lay.omega(l, i), lam),
+                            (lay.speed_slack(k), -1.0),
+                        ],
+                        vmax,
+                    );
+                }
             }
         }
     }
@@ -85,26 +81,25 @@ pub(in crate::problems::collision) fn bump<const M: usize>(
         .fold(0.0, f64::max)
 }
 
-/// Knot `k`'s violation of its speed rows (the positive part of the worst), by an iterate
-/// with the (re-propagated) tube `phi`, `omega`.
-pub(in crate::problems::collision) fn violation<
-    Mo: TrajectoryModel<M, P>,
-    const M: usize,
-    const P: usize,
->(
-    p: &CollisionProblem<Mo, M, P>,
-    it: &Iterate<M>,
-    (phi, omega): (&[V<M>], &[V<M>]),
-    k: usize,
-) -> f64 {
-    let vmax = p.sc.speed_max - p.tightening.speed[k];
-    let mut worst: f64 = 0.0;
-    for i in 0..M {
-        let lam = p.gains.lambda()[i];
-        let v = it.v[k][i].abs() + bump(it, k, i);
-        for l in neighbours(k, it.r.len()) {
-            worst = worst.max(v + phi[l][i] + lam * omega[l][i] - vmax);
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionProblem<Mo, M, P> {
+    /// Knot `k`'s violation of its speed rows (the positive part of the worst), by an iterate
+    /// with the (re-propagated) tube `phi`, `omega`.
+    pub(in crate::problems::collision) fn speed_violation(
+        &self,
+        it: &Iterate<M>,
+        (phi, omega): (&[V<M>], &[V<M>]),
+        k: usize,
+    ) -> f64 {
+        let p = self;
+        let vmax = p.sc.speed_max - p.tightening.speed[k];
+        let mut worst: f64 = 0.0;
+        for i in 0..M {
+            let lam = p.gains.lambda()[i];
+            let v = it.v[k][i].abs() + bump(it, k, i);
+            for l in neighbours(k, it.r.len()) {
+                worst = worst.max(v + phi[l][i] + lam * omega[l][i] - vmax);
+            }
         }
+        worst
     }
-    worst
 }

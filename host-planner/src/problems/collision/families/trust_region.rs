@@ -18,21 +18,17 @@ pub(in crate::problems::collision) fn radii(
     (2.0 * rho, rho, rho * alpha / alpha_hi)
 }
 
-/// The position and velocity boxes of every knot.
-pub(in crate::problems::collision) fn rows<
-    Mo: TrajectoryModel<M, P>,
-    const M: usize,
-    const P: usize,
->(
-    c: &Rows<'_, Mo, M, P>,
-    sp: &mut Subproblem,
-) {
-    let it = c.it;
-    for k in 0..c.knots() {
-        for i in 0..M {
-            let (rr, rv, _) = radii(it.alpha[k][i], c.p.sc.alpha_hi, c.rho);
-            sp.bounds(c.lay.position(k, i), it.r[k][i] - rr, it.r[k][i] + rr);
-            sp.bounds(c.lay.velocity(k, i), it.v[k][i] - rv, it.v[k][i] + rv);
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> Rows<'_, Mo, M, P> {
+    /// The position and velocity boxes of every knot.
+    pub(in crate::problems::collision) fn trust_region(&self, sp: &mut Subproblem) {
+        let c = self;
+        let it = c.it;
+        for k in 0..c.knots() {
+            for i in 0..M {
+                let (rr, rv, _) = radii(it.alpha[k][i], c.p.sc.alpha_hi, c.rho);
+                sp.bounds(c.lay.position(k, i), it.r[k][i] - rr, it.r[k][i] + rr);
+                sp.bounds(c.lay.velocity(k, i), it.v[k][i] - rv, it.v[k][i] + rv);
+            }
         }
     }
 }

@@ -19,22 +19,18 @@ use crate::problems::trajectory_model::TrajectoryModel;
 use crate::scp::exponential_step;
 use crate::subproblem::{Linear, Subproblem};
 
-/// The forcing rows (and the command magnitudes with input-gain uncertainty), the steps of
-/// `Φ` and `Ω` over every interval, and the initial tube.
-pub(in crate::problems::collision) fn rows<
-    Mo: TrajectoryModel<M, P>,
-    const M: usize,
-    const P: usize,
->(
-    c: &Rows<'_, Mo, M, P>,
-    sp: &mut Subproblem,
-) {
-    forcing(c, sp);
-    steps(c, sp);
-    let p = c.p;
-    for i in 0..M {
-        sp.equal(vec![(c.lay.phi(0, i), 1.0)], p.phi0[i]);
-        sp.equal(vec![(c.lay.omega(0, i), 1.0)], p.omega0[i]);
+impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> Rows<'_, Mo, M, P> {
+    /// The forcing rows (and the command magnitudes with input-gain uncertainty), the steps of
+    /// `Φ` and `Ω` over every interval, and the initial tube.
+    pub(in crate::problems::collision) fn tube(&self, sp: &mut Subproblem) {
+        let c = self;
+        forcing(c, sp);
+        steps(c, sp);
+        let p = c.p;
+        for i in 0..M {
+            sp.equal(vec![(c.lay.phi(0, i), 1.0)], p.phi0[i]);
+            sp.equal(vec![(c.lay.omega(0, i), 1.0)], p.omega0[i]);
+        }
     }
 }
 
