@@ -12,10 +12,12 @@
 //! Run: `cargo bench -p host-planner --bench planner`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use host_planner::firmware_core::model::ParamBox;
 use host_planner::problems::collision::{adaptive_replan, minimum_time, CollisionProblem};
 use host_planner::problems::wing_rock::WingRockProblem;
 use host_planner::scenario::Scenario;
 use host_planner::scp::ScpSettings;
+use nalgebra::Vector1;
 use std::path::Path;
 
 fn load(name: &str) -> Scenario {
@@ -71,16 +73,18 @@ fn minimum_time_search(c: &mut Criterion) {
     let mut first = None;
     for name in ["adtmpc-min-time", "adtmpc-min-time-shrunk"] {
         let sc = load(&format!("{name}.toml")).into_collision().unwrap();
-        let m = minimum_time(&sc, &settings).unwrap_or_else(|e| panic!("{e}"));
+        let m = minimum_time(CollisionProblem::new(&sc).unwrap(), &settings)
+            .unwrap_or_else(|e| panic!("{e}"));
         println!(
             "{name}: t_f {:?} s, {} SCP iterations, {:?}",
             m.t_min_feasible, m.plan.scp_iterations, m.plan.status
         );
         g.bench_function(format!("{}_minimum_time", name.replace('-', "_")), |b| {
-            b.iter(|| minimum_time(&sc, &settings))
+            b.iter(|| minimum_time(CollisionProblem::new(&sc).unwrap(), &settings))
         });
         first.get_or_insert(m);
     }
+    let shrunk = ParamBox::new(Vector1::new(0.1), Vector1::new(0.2)).unwrap();
     if let Some(flown) = first {
         // The scenario's re-plan (its `replan_iterations` budget) and the same re-plan run to
         // convergence.
@@ -88,19 +92,19 @@ fn minimum_time_search(c: &mut Criterion) {
         if let Some(m) = sc.minimum_time.as_mut() {
             m.replan_iterations = None;
         }
-        let converging = minimum_time(&sc, &settings).unwrap_or_else(|e| panic!("{e}"));
+        let converging = minimum_time(CollisionProblem::new(&sc).unwrap(), &settings)
+            .unwrap_or_else(|e| panic!("{e}"));
         for (name, flown) in [
             ("adtmpc_warm_replan", &flown),
             ("adtmpc_warm_replan_converged", &converging),
         ] {
-            let re =
-                adaptive_replan(flown, 4, 0.1, 0.2, &settings).unwrap_or_else(|e| panic!("{e}"));
+            let re = adaptive_replan(flown, 4, shrunk, &settings).unwrap_or_else(|e| panic!("{e}"));
             println!(
                 "{name} from knot 4 with [0.1, 0.2]: t_f {:?} s, {} SCP iterations, {:?}",
                 re.t_min_feasible, re.plan.scp_iterations, re.plan.status
             );
             g.bench_function(name, |b| {
-                b.iter(|| adaptive_replan(flown, 4, 0.1, 0.2, &settings))
+                b.iter(|| adaptive_replan(flown, 4, shrunk, &settings))
             });
         }
     }

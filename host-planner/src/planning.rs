@@ -3,7 +3,7 @@
 
 use crate::plan::{Constraint, Plan};
 use crate::problems::collision::{
-    minimum_time_of, receding_horizon_of, stitch, CollisionProblem, Proximity,
+    minimum_time, receding_horizon, stitch, CollisionProblem, Proximity,
 };
 use crate::problems::wing_rock::WingRockProblem;
 use crate::scenario::CollisionScenario;
@@ -140,8 +140,7 @@ fn plan_collision<const M: usize>(
 ) -> Result<Planned, Error> {
     let planned = Planned::of;
     if c.receding_horizon.is_some() {
-        let p = CollisionProblem::<_, M, 1>::drag(c)?;
-        let segments = receding_horizon_of(p.model(), p.uncertainty().theta, c, settings)?;
+        let segments = receding_horizon(&CollisionProblem::<_, M, 1>::drag(c)?, c, settings)?;
         for s in &segments {
             log(&format!(
                 "t = {:6.2} s: plan with obstacles {:?}: {:?}, certified {} ({} SCP iterations, {:.0} ms), flown to knot {}",
@@ -178,7 +177,7 @@ fn plan_collision<const M: usize>(
         return Ok(p);
     }
     if c.minimum_time.is_some() {
-        let m = minimum_time_of(CollisionProblem::<_, M, 1>::drag(c)?, None, None, settings)?;
+        let m = minimum_time(CollisionProblem::<_, M, 1>::drag(c)?, settings)?;
         for a in &m.attempts {
             log(&format!(
                 "t_f = {:7.3} s: {} ({} SCP iterations, {:.0} ms)",

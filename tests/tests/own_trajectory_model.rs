@@ -365,11 +365,15 @@ fn the_user_model_flies_adtmpc_minimum_time_host_in_the_loop() {
 /// knot; every segment is certified and the last reaches the goal.
 #[test]
 fn the_user_model_re_plans_as_obstacles_are_sensed() {
-    use host_planner::problems::collision::receding_horizon_of;
+    use host_planner::problems::collision::receding_horizon;
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/collision-receding.toml");
     let sc = Scenario::load(&path).unwrap().into_collision().unwrap();
-    let segments =
-        receding_horizon_of(&FreeFlyer, theta_box(), &sc, &ScpSettings::default()).unwrap();
+    let segments = receding_horizon(
+        &CollisionProblem::with_model(FreeFlyer, theta_box(), &sc).unwrap(),
+        &sc,
+        &ScpSettings::default(),
+    )
+    .unwrap();
     for s in &segments {
         println!(
             "from {:.2} s knowing {:?}: {:?}, certified {}, switch at knot {}",

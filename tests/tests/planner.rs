@@ -399,7 +399,11 @@ mod collision {
     /// Minimum time in one SCP run (the horizon a decision, SPEC §5), as the files ship.
     fn min_time(file: &str) -> host_planner::problems::collision::MinimumTimePlan {
         use host_planner::problems::collision::minimum_time;
-        let m = minimum_time(&named(file), &ScpSettings::default()).unwrap();
+        let m = minimum_time(
+            CollisionProblem::new(&named(file)).unwrap(),
+            &ScpSettings::default(),
+        )
+        .unwrap();
         println!(
             "{file}: t_f {:?}, {} SCP iterations, {:?}",
             m.t_min_feasible, m.plan.scp_iterations, m.plan.status
@@ -429,7 +433,12 @@ mod collision {
         use host_planner::problems::collision::adaptive_replan;
         let flown = min_time("adtmpc-min-time.toml");
         let k = 4;
-        let re = adaptive_replan(&flown, k, 0.1, 0.2, &ScpSettings::default()).unwrap();
+        let shrunk = host_planner::firmware_core::model::ParamBox::new(
+            nalgebra::Vector1::new(0.1),
+            nalgebra::Vector1::new(0.2),
+        )
+        .unwrap();
+        let re = adaptive_replan(&flown, k, shrunk, &ScpSettings::default()).unwrap();
         assert!(re.plan.certificate.certified, "{:?}", re.plan.status);
         let (a, b) = (
             flown.iterate.as_ref().unwrap(),
@@ -500,7 +509,12 @@ mod collision {
     fn receding_horizon_replans_when_obstacles_appear_and_clears_them_all() {
         use host_planner::problems::collision::receding_horizon;
         let sc = named("collision-receding.toml");
-        let segments = receding_horizon(&sc, &ScpSettings::default()).unwrap();
+        let segments = receding_horizon(
+            &CollisionProblem::new(&sc).unwrap(),
+            &sc,
+            &ScpSettings::default(),
+        )
+        .unwrap();
         for s in &segments {
             println!(
                 "t = {:.2} s: knows {:?}, {:?}, {} iterations, switch at knot {}",

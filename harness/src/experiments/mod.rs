@@ -145,7 +145,10 @@ fn fly(
 /// as a flyable reference and bandwidth profile.
 fn flyable(sc: &CollisionScenario) -> Result<Flyable, Error> {
     let (plan, reference) = if sc.minimum_time.is_some() {
-        let m = host_planner::problems::collision::minimum_time(sc, &ScpSettings::default())?;
+        let m = host_planner::problems::collision::minimum_time(
+            CollisionProblem::new(sc)?,
+            &ScpSettings::default(),
+        )?;
         let it = m
             .iterate
             .as_ref()

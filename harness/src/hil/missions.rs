@@ -12,7 +12,7 @@ use firmware_core::protocol::ModelKind;
 use host_planner::plan::{Plan, PlanStatus};
 use host_planner::problems::bandwidth::{BandwidthProblem, BandwidthSpec};
 use host_planner::problems::collision::{
-    adaptive_replan_of, minimum_time_of, CollisionProblem, MinimumTimePlan,
+    adaptive_replan, minimum_time, CollisionProblem, MinimumTimePlan,
 };
 use host_planner::problems::trajectory_model::TrajectoryModel;
 use host_planner::problems::wing_rock::WingRockProblem;
@@ -217,7 +217,7 @@ impl MissionRun {
 
 /// ADTMPC collision avoidance, for any [`TrajectoryModel`]: a minimum-time plan with the
 /// prior box, re-planned from a knot ahead with every identified box
-/// ([`adaptive_replan_of`]). The drag model's is [`CollisionMission::new`]; a user's model
+/// ([`adaptive_replan`]). The drag model's is [`CollisionMission::new`]; a user's model
 /// gets the same mission from [`CollisionMission::with_model`].
 pub struct CollisionMission<
     Mo: TrajectoryModel<M, P> = Drag<f64, 3>,
@@ -321,7 +321,7 @@ impl<Mo: TrajectoryModel<M, P> + Send + 'static, const M: usize, const P: usize>
     fn first_plan(&mut self) -> Result<HostPlan<M>, Error> {
         let clock = std::time::Instant::now();
         let problem = CollisionProblem::with_model(self.model.clone(), self.theta, &self.sc)?;
-        let m = minimum_time_of(problem, None, None, &self.settings)?;
+        let m = minimum_time(problem, &self.settings)?;
         if !usable(&m.plan) {
             return Err(Error::no_certified_plan("first plan", &m.plan.status));
         }
@@ -363,7 +363,7 @@ impl<Mo: TrajectoryModel<M, P> + Send + 'static, const M: usize, const P: usize>
         let (cur, t0, settings) = (cur.clone(), offset + cur.plan.t[k], self.settings);
         Ok(Some(Box::new(move || {
             let clock = std::time::Instant::now();
-            let new = adaptive_replan_of(&cur, k, theta, &settings)?;
+            let new = adaptive_replan(&cur, k, theta, &settings)?;
             if !usable(&new.plan) {
                 return Ok(None);
             }

@@ -19,7 +19,6 @@ use crate::subproblem::Subproblem;
 use crate::Error;
 use firmware_core::model::ParamBox;
 use firmware_core::models::Drag;
-use nalgebra::Vector1;
 
 /// Free final time: the knot spacing `Δt` is a decision in `[dt_lo, dt_hi]` with its own
 /// trust region, and the cost is the horizon `NΔt` plus [`EFFORT_REGULARISATION`] × the
@@ -142,43 +141,27 @@ pub struct MinimumTimePlan<
     pub attempts: Vec<HorizonAttempt>,
 }
 
-/// Minimum-time collision avoidance (thesis Problem 9, SPEC §5) in one SCP run: the horizon
-/// is a decision in `[t_min, t_final]` ([`CollisionProblem::free_final_time`]) with its own
-/// trust region, each round polished at the horizon found and certified there; a failed
-/// certificate tightens the intervals that failed and the horizon stays free, so it can
-/// grow to make room. The SCP stops when the model promises less than `tolerance` seconds.
-/// Each horizon keeps the scenario's number of intervals. Errors are the scenario's (no
-/// `minimum_time` table, or a problem that cannot be built). The drag model in three
-/// outputs; any number of outputs or any model by [`minimum_time_of`] (e.g. with
-/// `CollisionProblem::<_, 2, 1>::drag(&sc)?`).
-pub fn minimum_time(
-    sc: &CollisionScenario,
+/// Minimum-time collision avoidance (thesis Problem 9, SPEC §5) in one SCP run, for a problem
+/// of any model ([`CollisionProblem::new`] for the thesis's vehicle,
+/// [`CollisionProblem::drag`] for the drag model in `M` outputs,
+/// [`CollisionProblem::with_model`] for a model of your own): the horizon is a decision in
+/// `[t_min, t_final]` ([`CollisionProblem::free_final_time`]) with its own trust region, each
+/// round polished at the horizon found and certified there; a failed certificate tightens the
+/// intervals that failed and the horizon stays free, so it can grow to make room. The SCP
+/// stops when the model promises less than the scenario's `tolerance` seconds. Each horizon
+/// keeps the scenario's number of intervals. Errors: no `minimum_time` table.
+pub fn minimum_time<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize>(
+    problem: CollisionProblem<Mo, M, P>,
     settings: &ScpSettings,
-) -> Result<MinimumTimePlan, Error> {
-    minimum_time_from(sc, None, None, settings)
+) -> Result<MinimumTimePlan<Mo, M, P>, Error> {
+    continued_minimum_time(problem, None, None, settings)
 }
 
-/// [`minimum_time`] for a plan of the drag model in `M` outputs that continues another: with
-/// `start = (α, a)` the bandwidth and acceleration at the first knot are fixed
-/// ([`CollisionProblem::continue_from`]); with `warm` the SCP starts there (the rest of the
-/// flown plan, on the same number of intervals) instead of from the straight line.
-pub fn minimum_time_from<const M: usize>(
-    sc: &CollisionScenario,
-    start: Option<(V<M>, V<M>)>,
-    warm: Option<Iterate<M>>,
-    settings: &ScpSettings,
-) -> Result<MinimumTimePlan<Drag<f64, M>, M, 1>, Error> {
-    minimum_time_of(
-        CollisionProblem::<_, M, 1>::drag(sc)?,
-        start,
-        warm,
-        settings,
-    )
-}
-
-/// [`minimum_time_from`] for a problem of any model ([`CollisionProblem::with_model`]; its
-/// scenario's `minimum_time` table sets `t_min` and the tolerance).
-pub fn minimum_time_of<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize>(
+/// [`minimum_time`] for a plan that continues another: with `start = (α, a)` the bandwidth
+/// and acceleration at the first knot are fixed ([`CollisionProblem::continue_from`]); with
+/// `warm` the SCP starts there (the rest of the flown plan, on the same number of intervals)
+/// instead of from the straight line.
+fn continued_minimum_time<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize>(
     mut problem: CollisionProblem<Mo, M, P>,
     start: Option<(V<M>, V<M>)>,
     warm: Option<Iterate<M>>,
@@ -223,7 +206,7 @@ pub fn minimum_time_of<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize
 }
 
 /// The ADTMPC re-plan (thesis Problem 9 inside Algorithm 3, SPEC §7): from knot `k` of a
-/// flown minimum-time plan, with the identified box `[cd_lo, cd_hi]` (inside the plan's),
+/// flown minimum-time plan, with the identified box `theta` (inside the plan's),
 /// search the shortest remaining horizon again. The new plan starts at the knot's position,
 /// velocity, acceleration and bandwidth with `Φ0`, `Ω0` the flown plan's certified tube
 /// there, keeps the remaining number of intervals, and its search starts from the flown
@@ -233,21 +216,8 @@ pub fn minimum_time_of<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize
 /// converged within them is [`PlanStatus::Solved`], one the budget stopped
 /// [`PlanStatus::IterationLimit`]; a failed certificate cannot be repaired without
 /// iterations left and ends as [`PlanStatus::CertificationFailed`] (not usable: the plan in
-/// flight stays). The drag model; any model by [`adaptive_replan_of`].
-pub fn adaptive_replan<const M: usize>(
-    flown: &MinimumTimePlan<Drag<f64, M>, M, 1>,
-    k: usize,
-    cd_lo: f64,
-    cd_hi: f64,
-    settings: &ScpSettings,
-) -> Result<MinimumTimePlan<Drag<f64, M>, M, 1>, Error> {
-    let theta = ParamBox::new(Vector1::new(cd_lo), Vector1::new(cd_hi))?;
-    adaptive_replan_of(flown, k, theta, settings)
-}
-
-/// [`adaptive_replan`] for a plan of any model, with the identified box `theta` (inside the
-/// plan's).
-pub fn adaptive_replan_of<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize>(
+/// flight stays). Any model.
+pub fn adaptive_replan<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize>(
     flown: &MinimumTimePlan<Mo, M, P>,
     k: usize,
     theta: ParamBox<f64, P>,
@@ -300,7 +270,7 @@ pub fn adaptive_replan_of<Mo: TrajectoryModel<M, P>, const M: usize, const P: us
     };
     let problem = CollisionProblem::with_model(flown.problem.model.clone(), theta, &s)?
         .with_input_gain(flown.problem.unc.input_gain)?;
-    minimum_time_of(
+    continued_minimum_time(
         problem,
         Some((it.alpha[k], it.a[k])),
         Some(it.from_knot(k)),
@@ -347,25 +317,15 @@ pub struct Segment<const M: usize = 3> {
 /// the plan knot by knot, and when the reference position at a knot senses a new obstacle
 /// re-plans from that knot — its position, velocity, acceleration and bandwidth, and its
 /// certified `Φ`, `Ω` as `Φ0`, `Ω0` (SPEC §7) — to the goal over the remaining time, on
-/// the same grid step. Stops at the goal or at the first plan without a certificate. The
-/// drag model in three outputs; any number of outputs or any model by
-/// [`receding_horizon_of`].
-pub fn receding_horizon(
-    sc: &CollisionScenario,
-    settings: &ScpSettings,
-) -> Result<Vec<Segment>, Error> {
-    let p = CollisionProblem::new(sc)?;
-    receding_horizon_of(p.model(), p.uncertainty().theta, sc, settings)
-}
-
-/// [`receding_horizon`] for any model with the parameter box `theta`
-/// ([`CollisionProblem::with_model`]).
-pub fn receding_horizon_of<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize>(
-    model: &Mo,
-    theta: ParamBox<f64, P>,
+/// the same grid step, each plan built like `first` (its model, box and input-gain bound) on
+/// the scenario `sc` with the obstacles known by then. Stops at the goal or at the first
+/// plan without a certificate. Any model; `first` may be the problem of `sc` itself.
+pub fn receding_horizon<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize>(
+    first: &CollisionProblem<Mo, M, P>,
     sc: &CollisionScenario,
     settings: &ScpSettings,
 ) -> Result<Vec<Segment<M>>, Error> {
+    let (model, theta, delta_b) = (&first.model, first.unc.theta, first.unc.input_gain);
     let range = sc
         .receding_horizon
         .ok_or(Error::MissingTable("[collision.receding_horizon]"))?
@@ -380,7 +340,8 @@ pub fn receding_horizon_of<Mo: TrajectoryModel<M, P>, const M: usize, const P: u
     let (mut t_start, mut segments) = (0.0, Vec::new());
     loop {
         s.obstacles = known.iter().map(|&j| sc.obstacles[j].clone()).collect();
-        let mut problem = CollisionProblem::with_model(model.clone(), theta, &s)?;
+        let mut problem =
+            CollisionProblem::with_model(model.clone(), theta, &s)?.with_input_gain(delta_b)?;
         if let Some((a, acc)) = start {
             problem.continue_from(a, acc);
         }

@@ -44,8 +44,8 @@ mod tests;
 
 pub use certify::{Certified, Margins, Tightening};
 pub use horizon::{
-    adaptive_replan, adaptive_replan_of, minimum_time, minimum_time_from, minimum_time_of,
-    receding_horizon, receding_horizon_of, stitch, HorizonAttempt, MinimumTimePlan, Segment,
+    adaptive_replan, minimum_time, receding_horizon, stitch, HorizonAttempt, MinimumTimePlan,
+    Segment,
 };
 pub use iterate::Iterate;
 

@@ -13,6 +13,11 @@ use nalgebra::Vector3;
 type V3 = Vector3<f64>;
 use crate::scenario::shipped;
 
+/// The SMID-shrunk `C_d` box of `adtmpc-min-time-shrunk.toml`, `[0.1, 0.2]`.
+fn box_01_02() -> ParamBox<f64, 1> {
+    ParamBox::new(Vector1::new(0.1), Vector1::new(0.2)).unwrap()
+}
+
 fn problem(name: &str) -> CollisionProblem {
     CollisionProblem::new(&shipped(name).into_collision().unwrap()).unwrap()
 }
@@ -283,12 +288,16 @@ fn the_convex_model_matches_the_true_merit_at_its_linearisation_point() {
 fn a_skipped_polish_would_have_stopped_without_a_step() {
     let settings = ScpSettings::default();
     let sc = shipped("adtmpc-min-time.toml").into_collision().unwrap();
-    let flown = minimum_time(&sc, &settings).unwrap();
+    let flown = minimum_time(CollisionProblem::new(&sc).unwrap(), &settings).unwrap();
     let shrunk = shipped("adtmpc-min-time-shrunk.toml")
         .into_collision()
         .unwrap();
-    let replan = adaptive_replan(&flown, 4, 0.1, 0.2, &settings).unwrap();
-    for m in [minimum_time(&shrunk, &settings).unwrap(), flown, replan] {
+    let replan = adaptive_replan(&flown, 4, box_01_02(), &settings).unwrap();
+    for m in [
+        minimum_time(CollisionProblem::new(&shrunk).unwrap(), &settings).unwrap(),
+        flown,
+        replan,
+    ] {
         let it = m.iterate.clone().unwrap();
         let mut p = m.problem;
         let ft = p.free_time.unwrap();
@@ -326,9 +335,9 @@ fn a_skipped_polish_would_have_stopped_without_a_step() {
 fn the_rest_of_a_flown_plan_is_on_the_rows_of_its_replan() {
     let settings = ScpSettings::default();
     let sc = shipped("adtmpc-min-time.toml").into_collision().unwrap();
-    let flown = minimum_time(&sc, &settings).unwrap();
+    let flown = minimum_time(CollisionProblem::new(&sc).unwrap(), &settings).unwrap();
     let it = flown.iterate.as_ref().unwrap();
-    let replan = adaptive_replan(&flown, 4, 0.1, 0.2, &settings).unwrap();
+    let replan = adaptive_replan(&flown, 4, box_01_02(), &settings).unwrap();
     let mut p = replan.problem;
     assert!(p.on_rows(&it.from_knot(4)));
     assert!(!p.on_rows(&p.initial_guess()));
@@ -349,9 +358,9 @@ fn a_budgeted_replan_is_one_certified_iteration_no_longer_than_the_flown_rest() 
     let settings = ScpSettings::default();
     let sc = shipped("adtmpc-min-time.toml").into_collision().unwrap();
     assert_eq!(sc.minimum_time.unwrap().replan_iterations, Some(1));
-    let flown = minimum_time(&sc, &settings).unwrap();
+    let flown = minimum_time(CollisionProblem::new(&sc).unwrap(), &settings).unwrap();
     let rest = flown.plan.t.last().unwrap() - flown.plan.t[4];
-    let budgeted = adaptive_replan(&flown, 4, 0.1, 0.2, &settings).unwrap();
+    let budgeted = adaptive_replan(&flown, 4, box_01_02(), &settings).unwrap();
     assert_eq!(budgeted.plan.scp_iterations, 1);
     assert_eq!(budgeted.plan.status, PlanStatus::IterationLimit);
     assert!(budgeted.plan.certificate.certified);
@@ -359,8 +368,8 @@ fn a_budgeted_replan_is_one_certified_iteration_no_longer_than_the_flown_rest() 
     assert!(t_budgeted <= rest, "{t_budgeted} > {rest}");
     let mut free = sc.clone();
     free.minimum_time.as_mut().unwrap().replan_iterations = None;
-    let converging = minimum_time(&free, &settings).unwrap();
-    let full = adaptive_replan(&converging, 4, 0.1, 0.2, &settings).unwrap();
+    let converging = minimum_time(CollisionProblem::new(&free).unwrap(), &settings).unwrap();
+    let full = adaptive_replan(&converging, 4, box_01_02(), &settings).unwrap();
     assert_eq!(full.plan.status, PlanStatus::Solved);
     assert!(full.plan.scp_iterations > 1);
     let t_full = full.t_min_feasible.unwrap();
@@ -378,7 +387,7 @@ fn a_budgeted_replan_is_one_certified_iteration_no_longer_than_the_flown_rest() 
     let mut statuses = vec![];
     for _ in 0..8 {
         let start = arrival - plan.plan.t.last().unwrap() + plan.plan.t[1];
-        plan = adaptive_replan(&plan, 1, 0.1, 0.2, &settings).unwrap();
+        plan = adaptive_replan(&plan, 1, box_01_02(), &settings).unwrap();
         assert!(plan.plan.certificate.certified && plan.plan.scp_iterations == 1);
         let next = start + plan.t_min_feasible.unwrap();
         assert!(next <= arrival + 1e-9, "{next} after {arrival}");
