@@ -440,3 +440,66 @@ fn the_certificate_checks_the_last_knots_bandwidth() {
         assert!(p.certify(&fast).unwrap().margins.bandwidth < 0.0);
     }
 }
+
+/// Issue 27 item 2, every output count and obstacle shape: a rail vehicle (one output, the
+/// drag model on a line) that must stop short of a wall (an interval obstacle beyond its
+/// goal), and the thesis's field with spheres instead of vertical cylinders: both plan,
+/// certify and keep their tubes clear, on the sphere field in three dimensions.
+#[test]
+fn one_output_with_an_interval_and_three_with_spheres_plan_and_certify() {
+    let mut sc = shipped("collision-dtmpc.toml").into_collision().unwrap();
+    let spheres = sc.clone();
+    sc.r0 = vec![0.0];
+    sc.rf = vec![10.0];
+    sc.v0 = vec![0.0];
+    sc.vf = vec![0.0];
+    sc.gravity = vec![0.0];
+    sc.phi0 = vec![0.3];
+    sc.omega0 = vec![0.1];
+    sc.obstacles = vec![crate::scenario::Obstacle {
+        center: vec![11.5],
+        radius: 1.0,
+        shape: None,
+    }];
+    let mut rail = CollisionProblem::<_, 1, 1>::drag(&sc).unwrap();
+    let (plan, it) = rail.solve(&ScpSettings::default());
+    assert!(
+        plan.status.is_usable() && plan.certificate.certified,
+        "{:?}",
+        plan.status
+    );
+    let it = it.unwrap();
+    let cert = rail.certify(&it).unwrap();
+    assert!(cert.margins.obstacle >= 0.0);
+    // The wall is at 10.5: the tube's edge stays short of it on the fine grid.
+    let reach = (0..it.r.len())
+        .map(|k| it.r[k][0] + plan.outputs[0].omega_max[k])
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!(reach <= 10.5 + 1e-9, "{reach}");
+    let (rail_iterations, rail_cost) = (plan.scp_iterations, plan.cost);
+    let mut sc = spheres;
+    for o in &mut sc.obstacles {
+        o.shape = Some(vec![1.0, 1.0, 1.0]);
+        o.center[2] = 1.0;
+    }
+    let mut field = CollisionProblem::new(&sc).unwrap();
+    let (plan, it) = field.solve(&ScpSettings::default());
+    assert!(
+        plan.status.is_usable() && plan.certificate.certified,
+        "{:?}",
+        plan.status
+    );
+    let it = it.unwrap();
+    for (k, r) in it.r.iter().enumerate() {
+        for o in &sc.obstacles {
+            let d = (r - V3::from_column_slice(&o.center)).norm() - o.radius;
+            let om = V3::from_fn(|i, _| plan.outputs[i].omega[k]).norm();
+            assert!(d >= om - 1e-9, "knot {k}: {d} < {om}");
+        }
+    }
+    println!(
+        "rail: {rail_iterations} SCP iterations, cost {rail_cost:.4}, reach {reach:.3}; spheres: {} iterations, cost {:.4}",
+        plan.scp_iterations,
+        plan.cost
+    );
+}
