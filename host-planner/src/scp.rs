@@ -54,6 +54,10 @@ pub struct ScpSettings {
     /// gap is within the solver's accuracy and counts as none (wing rock, whose optimal cost
     /// may be `0`).
     pub solver_tolerance: f64,
+    /// Solve each subproblem after the first of a pattern from the last one's solution
+    /// (the warm-started method of `crate::ipm`, Clarabel when it does not converge);
+    /// `false`: every subproblem by Clarabel from its own start (the reference path).
+    pub warm_start: bool,
 }
 
 impl Default for ScpSettings {
@@ -67,6 +71,7 @@ impl Default for ScpSettings {
             feasibility_tol: 2e-2,
             certification_rounds: 4,
             solver_tolerance: 1e-3,
+            warm_start: true,
         }
     }
 }

@@ -224,6 +224,11 @@ impl Subproblem {
                 && q.cones == keys
                 && q.tolerance == tolerance.to_bits()
         });
+        if cache.warm_start && reusable {
+            if let Some(solution) = self.solve_warm(&p, &a, &b, &cones, tolerance, cache) {
+                return Ok(solution);
+            }
+        }
         let solver = match (reusable, cache.solver.take()) {
             (true, Some((mut solver, pattern))) => match solver.update_data(&p, &self.q, &a, &b) {
                 Ok(()) => {
@@ -256,6 +261,10 @@ impl Subproblem {
                 let solver = DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings)
                     .map_err(|e| SolveFailure::Setup(format!("{e:?}")))?;
                 cache.built += 1;
+                // A new pattern: the warm start and the warm solver's KKT system are of the
+                // old one.
+                cache.last = None;
+                cache.kkt = None;
                 // The pattern is copied only when a solver is built.
                 let pattern = Pattern {
                     p: (p.colptr, p.rowval),
@@ -269,28 +278,76 @@ impl Subproblem {
         let solver = &mut solver.0;
         solver.solve();
         cache.ipm_iterations += solver.solution.iterations as usize;
-
         match solver.solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Solution {
-                x: solver.solution.x.clone(),
-                objective: solver.solution.obj_val,
-                iterations: solver.solution.iterations,
-                inequality_duals: solver
-                    .solution
-                    .z
-                    .iter()
-                    .skip(self.eq.len())
-                    .take(self.ineq.len())
-                    .copied()
-                    .collect(),
-            }),
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                let sol = &solver.solution;
+                cache.last = Some((sol.x.clone(), sol.s.clone(), sol.z.clone()));
+                Ok(Solution {
+                    x: sol.x.clone(),
+                    objective: sol.obj_val,
+                    iterations: sol.iterations,
+                    inequality_duals: self.inequality_duals(&sol.z),
+                })
+            }
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                 Err(SolveFailure::Infeasible)
             }
             other => Err(SolveFailure::Solver(other)),
         }
     }
+
+    /// The multipliers of the `a·x ≤ b` rows in a dual vector of all rows.
+    fn inequality_duals(&self, z: &[f64]) -> Vec<f64> {
+        z.iter()
+            .skip(self.eq.len())
+            .take(self.ineq.len())
+            .copied()
+            .collect()
+    }
+
+    /// The warm-started solve ([`crate::ipm`]) from the last solution of the same pattern in
+    /// `cache`, or `None` (no warm start kept, or it did not converge within
+    /// [`WARM_ITERATIONS`]: the caller solves with Clarabel).
+    fn solve_warm(
+        &self,
+        p: &CscMatrix<f64>,
+        a: &CscMatrix<f64>,
+        b: &[f64],
+        cones: &[SupportedConeT<f64>],
+        tolerance: f64,
+        cache: &mut SolverCache,
+    ) -> Option<Solution> {
+        let (x, s, z) = cache.last.take()?;
+        let product = crate::ipm::Cones::new(cones)?;
+        if cache.kkt.is_none() {
+            cache.kkt = crate::ipm::Kkt::new(p, a, &product);
+        }
+        let kkt = cache.kkt.as_mut()?;
+        let w = crate::ipm::solve_warm(
+            kkt,
+            (p, &self.q),
+            (a, b),
+            &product,
+            (&x, &s, &z),
+            tolerance,
+            WARM_ITERATIONS,
+        )?;
+        cache.warm_solves += 1;
+        cache.ipm_iterations += w.iterations as usize;
+        let solution = Solution {
+            x: w.x.clone(),
+            objective: w.objective,
+            iterations: w.iterations,
+            inequality_duals: self.inequality_duals(&w.z),
+        };
+        cache.last = Some((w.x, w.s, w.z));
+        Some(solution)
+    }
 }
+
+/// The iteration limit of a warm-started solve: beyond it the start was not close enough,
+/// and Clarabel solves the subproblem from its own start.
+const WARM_ITERATIONS: u32 = 30;
 
 /// What must match for a kept solver to take new data.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -312,7 +369,10 @@ fn cone_key(c: &SupportedConeT<f64>) -> (u8, usize) {
 }
 
 /// A Clarabel solver kept between the subproblems of one SCP run
-/// ([`Subproblem::solve_reusing`]), with counts of how often it was built and reused.
+/// ([`Subproblem::solve_reusing`]), with counts of how often it was built and reused; and,
+/// with `warm_start`, the last solution of its pattern, from which the next subproblem of
+/// that pattern is solved by the warm-started method of [`crate::ipm`] (Clarabel when that
+/// does not converge).
 #[derive(Default)]
 pub struct SolverCache {
     solver: Option<(DefaultSolver<f64>, Pattern)>,
@@ -322,6 +382,23 @@ pub struct SolverCache {
     pub reused: usize,
     /// Interior-point iterations over every solve.
     pub ipm_iterations: usize,
+    /// Warm-start a subproblem of the kept pattern from the last solution.
+    pub warm_start: bool,
+    /// Solves made warm.
+    pub warm_solves: usize,
+    last: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
+    kkt: Option<crate::ipm::Kkt>,
+}
+
+impl SolverCache {
+    /// An empty cache; with `warm_start`, each subproblem after the first of a pattern is
+    /// solved from the last one's solution ([`crate::scp::ScpSettings::warm_start`]).
+    pub fn new(warm_start: bool) -> Self {
+        Self {
+            warm_start,
+            ..Self::default()
+        }
+    }
 }
 
 impl std::fmt::Debug for SolverCache {
@@ -510,5 +587,73 @@ mod tests {
         sp.bounds(0, f64::NEG_INFINITY, 0.0);
         sp.bounds(1, f64::NEG_INFINITY, 0.0);
         assert_eq!(sp.solve(), Err(SolveFailure::Infeasible));
+    }
+
+    /// A chain of nearby problems of one pattern, as an SCP makes them (a moving target and
+    /// moving bounds; an equality, inequalities, a second-order cone, fixed seed): each
+    /// after the first is solved warm from the last one's solution, and each warm answer is
+    /// the reference's (Clarabel from its own start, the same tolerance) — objective,
+    /// point and inequality multipliers — in fewer interior-point iterations.
+    #[test]
+    fn warm_solves_of_a_chain_of_nearby_problems_match_the_reference() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(27);
+        let n = 6;
+        let problem = |target: &[f64], shift: f64| {
+            let mut sp = Subproblem::new(n);
+            for (j, &t) in target.iter().enumerate() {
+                sp.add_square(j, 1.0 + j as f64 * 0.1);
+                sp.add_linear(j, -(1.0 + j as f64 * 0.1) * t);
+            }
+            sp.equal(vec![(0, 1.0), (1, -1.0), (5, 0.5)], 0.2 + shift);
+            sp.at_most(vec![(0, 1.0), (1, 1.0), (2, 1.0)], 1.5 - shift);
+            sp.at_most(vec![(3, -1.0), (4, 2.0)], 0.8);
+            sp.bounds(2, -0.5, 0.5 + shift);
+            sp.bounds(4, -1.0, 1.0);
+            // ‖(x3, x4 + 0.1)‖ ≤ 1 + x5 / 4.
+            sp.second_order_cone(vec![
+                (vec![(5, 0.25)], 1.0),
+                (vec![(3, 1.0)], 0.0),
+                (vec![(4, 1.0)], 0.1),
+            ]);
+            sp
+        };
+        let mut cache = SolverCache::new(true);
+        let mut target: Vec<f64> = (0..n).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let (mut warm_iterations, mut cold_iterations) = (0, 0);
+        for step in 0..12 {
+            let shift = 0.02 * step as f64;
+            let sp = problem(&target, shift);
+            let warm = sp.solve_reusing(1e-8, &mut cache).unwrap();
+            let cold = sp.solve_to(1e-8).unwrap();
+            let scale = cold.objective.abs().max(1.0);
+            assert!(
+                (warm.objective - cold.objective).abs() <= 1e-6 * scale,
+                "step {step}: {} vs {}",
+                warm.objective,
+                cold.objective
+            );
+            for (a, b) in warm
+                .x
+                .iter()
+                .zip(&cold.x)
+                .chain(warm.inequality_duals.iter().zip(&cold.inequality_duals))
+            {
+                assert!((a - b).abs() <= 1e-4, "step {step}: {warm:?} vs {cold:?}");
+            }
+            if step > 0 {
+                warm_iterations += warm.iterations;
+                cold_iterations += cold.iterations;
+            }
+            for t in &mut target {
+                *t += rng.random_range(-0.05..0.05);
+            }
+        }
+        assert_eq!(cache.built, 1);
+        assert_eq!(cache.warm_solves, 11, "every solve after the first warm");
+        assert!(
+            warm_iterations < cold_iterations,
+            "{warm_iterations} warm against {cold_iterations} cold iterations"
+        );
     }
 }

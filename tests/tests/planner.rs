@@ -368,31 +368,93 @@ mod collision {
         }
     }
 
-    /// Issue 14 item 3, local certification on finer grids: `collision-dtmpc` at 80 and 100
-    /// intervals is certified in at most 8 SCP iterations at a cost within 1 % of the exact
-    /// plan-grid optimum of the same problem (6.0429 at 81 knots, 5.9267 at 101: the issue's
-    /// IPOPT solutions of an NLP written apart from the project). The certificate checks
-    /// every control-rate point, so a plan below the plan-grid optimum is allowed (this one's
-    /// `ū_fb` is tighter, item 4).
+    /// Local certification on finer grids: `collision-dtmpc` at 80 and 100 intervals is
+    /// certified in at most 8 SCP iterations. (How close these plans are to the exact
+    /// optimum of the same plan-grid problem is measured against IPOPT in the same run, by
+    /// `plan_grid_optimum.rs`: that reference is an NLP solve, not a number kept here.)
     #[test]
-    fn finer_grids_certify_in_few_iterations_near_the_exact_optimum() {
-        for (intervals, optimum) in [(80, 6.0429), (100, 5.9267)] {
+    fn finer_grids_certify_in_few_iterations() {
+        for intervals in [80, 100] {
             let mut sc = scenario();
             sc.intervals = intervals;
             let (p, _) = CollisionProblem::new(&sc)
                 .unwrap()
                 .solve(&ScpSettings::default());
             println!(
-                "{intervals} intervals: {:?}, {} SCP iterations, cost {:.4} ({:+.2} %)",
-                p.status,
-                p.scp_iterations,
-                p.cost,
-                100.0 * (p.cost / optimum - 1.0)
+                "{intervals} intervals: {:?}, {} SCP iterations, cost {:.4}",
+                p.status, p.scp_iterations, p.cost
             );
             assert_eq!(p.status, PlanStatus::Solved, "{intervals} intervals");
             assert!(p.certificate.certified, "{intervals} intervals");
             assert!(p.scp_iterations <= 8, "{intervals}: {}", p.scp_iterations);
-            assert!(p.cost <= 1.01 * optimum, "{intervals}: cost {}", p.cost);
+        }
+    }
+
+    /// The warm-started subproblem solver against the reference path (every subproblem by
+    /// Clarabel from its own start, `warm_start: false`) on every shipped scenario with a
+    /// distinct plan: the same outcome (usable and certified, or not), and the warm plan's
+    /// cost at most 0.5 % above the reference's (minimum time: its horizon within the
+    /// scenario's tolerance of the reference's or shorter).
+    #[test]
+    fn warm_started_plans_match_the_reference_solver() {
+        for file in [
+            "collision-dtmpc.toml",
+            "collision-fixed-alpha.toml",
+            "collision-receding.toml",
+            "collision-constant-bound.toml",
+            "adtmpc-min-time.toml",
+            "adtmpc-min-time-shrunk.toml",
+            "adtmpc-input-gain.toml",
+            "planar-drag.toml",
+            "wing-rock-dtmpc.toml",
+            "wing-rock-adtmpc.toml",
+        ] {
+            let sc = Scenario::load(&scenarios_dir().join(file)).unwrap();
+            let run = |warm_start: bool| {
+                let settings = ScpSettings {
+                    warm_start,
+                    ..ScpSettings::default()
+                };
+                host_planner::planning::plan_scenario(&sc, &settings, |_| {})
+                    .unwrap()
+                    .plan
+            };
+            let (warm, reference) = (run(true), run(false));
+            println!(
+                "{file}: warm {:?} cost {:.4} t_f {:.3}, reference {:?} cost {:.4} t_f {:.3}",
+                warm.status,
+                warm.cost,
+                warm.t.last().unwrap(),
+                reference.status,
+                reference.cost,
+                reference.t.last().unwrap()
+            );
+            let usable = |p: &Plan| p.status.is_usable() && p.certificate.certified;
+            assert_eq!(usable(&warm), usable(&reference), "{file}");
+            if !usable(&reference) {
+                continue;
+            }
+            let horizon = |p: &Plan| *p.t.last().unwrap();
+            let tolerance = match &sc.problem {
+                host_planner::scenario::Problem::Collision(c) => {
+                    c.minimum_time.map(|m| m.tolerance)
+                }
+                host_planner::scenario::Problem::WingRock(_) => None,
+            };
+            match tolerance {
+                Some(tolerance) => assert!(
+                    horizon(&warm) <= horizon(&reference) + tolerance,
+                    "{file}: t_f {} against {}",
+                    horizon(&warm),
+                    horizon(&reference)
+                ),
+                None => assert!(
+                    warm.cost <= 1.005 * reference.cost + 1e-9,
+                    "{file}: cost {} against {}",
+                    warm.cost,
+                    reference.cost
+                ),
+            }
         }
     }
 

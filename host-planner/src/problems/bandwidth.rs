@@ -660,7 +660,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
             problem: self,
             margin: 0.0,
             actuator_margin: 0.0,
-            cache: SolverCache::default(),
+            cache: SolverCache::new(settings.warm_start),
         };
         let out = scp::solve(&mut run, self.initial_guess(), settings);
         let (tube, certificate) = match out.certified {

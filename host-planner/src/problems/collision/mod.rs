@@ -456,7 +456,10 @@ impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionProblem
         let mut run = CollisionRun {
             problem: self,
             st,
-            caches: [SolverCache::default(), SolverCache::default()],
+            caches: [
+                SolverCache::new(settings.warm_start),
+                SolverCache::new(settings.warm_start),
+            ],
         };
         let out = scp::solve(&mut run, it, settings);
         let elapsed = start.elapsed().as_secs_f64() * 1e3;
