@@ -387,7 +387,6 @@ impl Kkt {
         }
         let mut colptr = vec![0usize];
         let (mut rowval, mut nzval) = (Vec::new(), Vec::new());
-        let mut index = std::collections::HashMap::new();
         for (c, col) in cols.iter_mut().enumerate() {
             col.sort_by_key(|e| e.0);
             for &(r, v) in col.iter() {
@@ -397,7 +396,6 @@ impl Kkt {
                     }
                     continue;
                 }
-                index.insert((r, c), rowval.len());
                 rowval.push(r);
                 nzval.push(v);
             }
@@ -406,8 +404,10 @@ impl Kkt {
         let w2 = pairs
             .iter()
             .map(|&(r1, r2, soc)| {
+                let c = n + r2;
+                let rows = &rowval[colptr[c]..colptr[c + 1]];
                 Some(ScalingEntry {
-                    index: *index.get(&(n + r1, n + r2))?,
+                    index: colptr[c] + rows.binary_search(&(n + r1)).ok()?,
                     row: r2,
                     soc,
                 })

@@ -9,7 +9,7 @@
 //! | [`trajectory`] | reference trajectories with jerk bounds, `α(t)` profiles | §8 |
 //! | [`scenario`] | TOML scenario files, validated with errors naming file and key | — |
 //! | [`subproblem`] | the convex subproblem, assembled for Clarabel | §5 |
-//! | `ipm` | a warm-started interior-point method for that subproblem's conic form (beside Clarabel) | §5 |
+//! | [`ipm`] | a warm-started interior-point method for that subproblem's conic form (beside Clarabel) | §5 |
 //! | [`scp`] | sequential convex programming: the driver over a problem trait, settings, linearisations | §5 |
 //! | [`actuator`] | a sound bound of the controller's command over a tube, for any model | §4 |
 //! | [`certify`] | sound re-propagation of a plan's tube on a fine grid | §3, §4 |
@@ -22,7 +22,7 @@
 pub mod actuator;
 pub mod certify;
 pub mod error;
-pub(crate) mod ipm;
+pub mod ipm;
 pub mod plan;
 pub mod planning;
 pub mod problems;

@@ -54,9 +54,11 @@ pub struct ScpSettings {
     /// gap is within the solver's accuracy and counts as none (wing rock, whose optimal cost
     /// may be `0`).
     pub solver_tolerance: f64,
-    /// Solve each subproblem after the first of a pattern from the last one's solution
-    /// (the warm-started method of `crate::ipm`, Clarabel when it does not converge);
-    /// `false`: every subproblem by Clarabel from its own start (the reference path).
+    /// Collision planner: solve each subproblem after the first of a pattern from the last
+    /// one's solution (the warm-started interior-point method of [`crate::ipm`],
+    /// Clarabel when that does not converge); `false`: every subproblem by Clarabel from its
+    /// own start (the reference path). The bandwidth planner always uses Clarabel alone (its
+    /// two solves gain nothing warm).
     pub warm_start: bool,
 }
 

@@ -660,7 +660,10 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
             problem: self,
             margin: 0.0,
             actuator_margin: 0.0,
-            cache: SolverCache::new(settings.warm_start),
+            // Clarabel alone: this problem's second solve is no faster warm (12 iterations of
+            // 0.12 ms each against Clarabel's ≈ 1 ms, measured on wing rock), and the warm
+            // method's own KKT setup would come on top.
+            cache: SolverCache::default(),
         };
         let out = scp::solve(&mut run, self.initial_guess(), settings);
         let (tube, certificate) = match out.certified {

@@ -146,7 +146,7 @@ pub trait TrajectoryModel<const M: usize, const P: usize>:
     /// non-decreasing in `m_i`, `omega` and `velocity_error`. The planner linearises it by
     /// central differences. For a drift Lipschitz in the velocity with constants `L_ij`, a
     /// bound is `Σ_j L_ij velocity_error_j` (plus the position terms); the drag model's
-    /// derivation is in [`Drag3d`]'s implementation.
+    /// derivation is in [`crate::firmware_core::models::Drag3d`]'s implementation.
     fn drift_variation(
         &self,
         theta: &ParamBox<f64, P>,

@@ -5,7 +5,7 @@
 //! With a free horizon every knot holds a copy `T_k` of the spacing, `T_{k+1} = T_k` (one
 //! shared column would be dense — every dynamics and tube row — and fill Clarabel's
 //! factorisation; the chain keeps it banded), `T ∈ [t_min/N, t_f/N]` within its own trust
-//! region, and the cost is `N T` plus [`EFFORT_REGULARISATION`] × the scenario's.
+//! region, and the cost is `N T` plus `1e-2` × the scenario's (the effort regularisation).
 
 use super::families::cost::{self, EFFORT_REGULARISATION};
 use super::families::Rows;

@@ -19,11 +19,11 @@
 //!      n̂_kᵀH(r_k − p_c) − r_o − s(chord) ≥ ‖HΩ_k‖                              (obstacles)
 //! ```
 //!
-//! One module per part: [`layout`] names the subproblem's columns, [`families`] holds one
+//! One module per part: `layout` names the subproblem's columns, `families` holds one
 //! function per constraint family (its rows, and its true violation for the merit),
-//! [`descent`] the SCvx descent, [`certify`] the fine-grid certificate and the local
+//! `descent` the SCvx descent, [`certify`] the fine-grid certificate and the local
 //! tightening, [`horizon`] minimum time, the ADTMPC re-plan and receding horizon, and
-//! [`terms`] what the rows need from the model (forcing, effort, `ū_fb`). The non-convex
+//! `terms` what the rows need from the model (forcing, effort, `ū_fb`). The non-convex
 //! parts — the drift in `e`, the forcing, the products `αΦ`, `ū_fb`, the obstacle normals —
 //! are linearised about the last iterate; the SCP ([`crate::scp`]) accepts a step on the true
 //! merit and the plan is certified on the fine grid against every constraint

@@ -55,7 +55,8 @@ impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionProblem
 
     /// Sound bound `ū_fb ≥ ‖u − u*‖` of the feedback part of the command over the tube (SPEC
     /// §4), at a reference state `x* = (r, v)` with bandwidth `α` and tube `Φ`, `Ω`:
-    /// `‖b‖` with the per-axis terms of [`Self::feedback_terms`].
+    /// `‖b‖` with the per-axis terms of SPEC §4 (each axis's `|ΔF̂| + [ΔΔ_F]⁺` drift
+    /// variation, the gain terms and, with `Δ_B`, the `(I − Δ_B)⁻¹` gain).
     pub fn feedback_bound(
         &self,
         r: &V<M>,
