@@ -4,7 +4,7 @@
 //!
 //! Why a second solver beside Clarabel: Clarabel 0.11 cannot be started from a given point,
 //! and every SCP iteration of the collision planner solves a subproblem close to the last
-//! one. From its own start Clarabel spends about half of its ≈ 20 iterations getting near
+//! one. From its own start Clarabel spends about half of its ≈ 19 iterations getting near
 //! the central path (measured on `collision-dtmpc`: objective −1.6·10⁶ at the start, steps
 //! of 0.3–0.6 for ten iterations). This method starts from the last subproblem's solution
 //! instead, pushed a little into the cones' interiors, and uses the same sparse `LDLᵀ`
@@ -26,10 +26,9 @@
 //!
 //! first with `d_s = −λ∘λ` (the affine direction, step `α_a`), then with
 //! `d_s = −λ∘λ − (W⁻¹Δs_a)∘(WΔz_a) + σμe`, `σ = (1 − α_a)³`, and steps 0.99 of the way to the
-//! cones' boundary. Zero-cone rows (equalities) have `s = 0` and a zero block. It stops when
-//! the residuals and the duality gap meet the tolerance as the caller's Clarabel settings
-//! state it (primal `‖r_z‖∞ ≤ tol · max(1, ‖b‖∞)`, dual `‖r_x‖∞ ≤ tol · max(1, ‖q‖∞)`,
-//! gap `|pobj − dobj| ≤ tol · max(1, min(|pobj|, |dobj|))`).
+//! cones' boundary. Zero-cone rows (equalities) have `s = 0` and a zero block. It stops by
+//! Clarabel's own tests at the caller's tolerance ([`solve_warm`]), so a warm solution is as
+//! accurate as Clarabel's would be — though not the same point inside that tolerance.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::qdldl::{QDLDLFactorisation, QDLDLSettingsBuilder};
@@ -488,8 +487,17 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+/// `‖a‖∞` (NaN if any entry is).
 fn inf_norm(a: &[f64]) -> f64 {
-    a.iter().fold(0.0, |m, x| m.max(x.abs()))
+    a.iter().fold(
+        0.0,
+        |m: f64, x| if x.is_nan() { f64::NAN } else { m.max(x.abs()) },
+    )
+}
+
+/// `‖a‖₂`.
+fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
 }
 
 /// The entries `(row, value)` of column `c` of a CSC matrix.
@@ -530,10 +538,15 @@ fn mul_sym(p: &CscMatrix<f64>, x: &[f64], y: &mut [f64]) {
 }
 
 /// Solves from `start = (x, s, z)` (the last subproblem's solution) to the tolerance `tol`
-/// in at most `max_iterations`; `None` when it does not converge (the caller solves cold):
-/// the iteration limit, a step of no length, a scaling that leaves the cones, or divergence
-/// (the complementarity `μ` grown a hundredfold over the start's, or the primal residual
-/// tenfold: a start too far from the new problem's solution).
+/// in at most `max_iterations`, stopping by Clarabel 0.11's own tests (without
+/// equilibration, as the caller runs it):
+/// `‖r_z‖₂ ≤ tol · max(1, ‖b‖∞ + ‖x‖₂ + ‖s‖₂)`, `‖r_x‖₂ ≤ tol · max(1, ‖q‖∞ + ‖x‖₂ + ‖z‖₂)`
+/// and a duality gap `|pobj − dobj|` below `tol` absolutely or relative to
+/// `max(1, min(|pobj|, |dobj|))`. `Err(iterations spent)` when it does not converge (the
+/// caller solves cold): the iteration limit, a step of no length, a value that is not
+/// finite, a scaling that leaves the cones, or divergence (the complementarity `μ` grown a
+/// hundredfold over the start's, or the primal residual tenfold: a start too far from the
+/// new problem's solution).
 pub(crate) fn solve_warm(
     kkt: &mut Kkt,
     (p, q): (&CscMatrix<f64>, &[f64]),
@@ -542,7 +555,7 @@ pub(crate) fn solve_warm(
     start: (&[f64], &[f64], &[f64]),
     tol: f64,
     max_iterations: u32,
-) -> Option<WarmSolution> {
+) -> Result<WarmSolution, u32> {
     let (n, m) = (a.n, a.m);
     if start.0.len() != n
         || start.1.len() != m
@@ -550,14 +563,14 @@ pub(crate) fn solve_warm(
         || cones.rows != m
         || kkt.matrix.n != n + m
     {
-        return None;
+        return Err(0);
     }
     kkt.load(p, a);
     let (mut x, mut s, mut z) = (start.0.to_vec(), start.1.to_vec(), start.2.to_vec());
     into_interior(cones, &mut s, WARM_MARGIN, true);
     into_interior(cones, &mut z, WARM_MARGIN, false);
     let nu = cones.degree.max(1) as f64;
-    let (bnorm, qnorm) = (inf_norm(b).max(1.0), inf_norm(q).max(1.0));
+    let (bnorm, qnorm) = (inf_norm(b), inf_norm(q));
     let mut first: Option<(f64, f64)> = None;
     let mut rhs = vec![0.0; n + m];
     for iteration in 0..=max_iterations {
@@ -572,12 +585,18 @@ pub(crate) fn solve_warm(
         let pobj = 0.5 * xpx + dot(q, &x);
         let dobj = -0.5 * xpx - dot(b, &z);
         let mu = dot(&s, &z) / nu;
-        let pres = inf_norm(&rz) / bnorm;
-        if pres <= tol
-            && inf_norm(&rx) <= tol * qnorm
-            && (pobj - dobj).abs() <= tol * pobj.abs().min(dobj.abs()).max(1.0)
+        let (xn, sn, zn) = (norm(&x), norm(&s), norm(&z));
+        let pres = norm(&rz) / (bnorm + xn + sn).max(1.0);
+        let dres = norm(&rx) / (qnorm + xn + zn).max(1.0);
+        let gap = (pobj - dobj).abs();
+        if ![pres, dres, gap, mu].iter().all(|v| v.is_finite()) {
+            return Err(iteration);
+        }
+        if pres < tol
+            && dres < tol
+            && (gap < tol || gap / pobj.abs().min(dobj.abs()).max(1.0) < tol)
         {
-            return Some(WarmSolution {
+            return Ok(WarmSolution {
                 x,
                 s,
                 z,
@@ -587,12 +606,12 @@ pub(crate) fn solve_warm(
         }
         let (mu0, pres0) = *first.get_or_insert((mu, pres));
         let diverging = mu > 100.0 * mu0 || pres > 10.0 * pres0.max(tol);
-        if iteration == max_iterations || !mu.is_finite() || !pobj.is_finite() || diverging {
-            return None;
+        if iteration == max_iterations || diverging {
+            return Err(iteration);
         }
-        let w = Scaling::new(cones, &s, &z)?;
+        let w = Scaling::new(cones, &s, &z).ok_or(iteration)?;
         let lambda = w.apply(cones, &z, false);
-        kkt.refactor(&w)?;
+        kkt.refactor(&w).ok_or(iteration)?;
         // The direction for a complementarity target d_s.
         let mut direction = |ds: &[f64]| -> (Vec<f64>, Vec<f64>, Vec<f64>) {
             let quo = quotient(cones, &lambda, ds);
@@ -638,7 +657,7 @@ pub(crate) fn solve_warm(
         let (dx, ds, dz) = direction(&ds_comb);
         let alpha = (STEP_FRACTION * longest(&ds, &dz, f64::INFINITY)).min(1.0);
         if alpha.is_nan() || alpha <= 1e-10 {
-            return None;
+            return Err(iteration + 1);
         }
         for (v, d) in x.iter_mut().zip(&dx) {
             *v += alpha * d;
@@ -650,7 +669,7 @@ pub(crate) fn solve_warm(
             *v += alpha * d;
         }
     }
-    None
+    Err(max_iterations)
 }
 
 #[cfg(test)]

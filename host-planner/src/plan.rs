@@ -311,6 +311,33 @@ impl Certificate {
     }
 }
 
+/// How a plan's subproblems were solved ([`crate::subproblem::Subproblem::solve_reusing`]):
+/// by Clarabel from its own start, or warm by [`crate::ipm`] from the last subproblem's
+/// solution (the collision planner with [`crate::scp::ScpSettings::warm_start`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct SolveCounts {
+    /// Subproblems solved by Clarabel (from its own start).
+    pub clarabel: usize,
+    /// Subproblems solved warm.
+    pub warm: usize,
+    /// Warm attempts given up (each subproblem then solved by Clarabel, counted above).
+    pub warm_abandoned: usize,
+    /// Interior-point iterations over every solve, the abandoned attempts' included.
+    pub interior_point_iterations: usize,
+}
+
+impl std::ops::Add for SolveCounts {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self {
+            clarabel: self.clarabel + o.clarabel,
+            warm: self.warm + o.warm,
+            warm_abandoned: self.warm_abandoned + o.warm_abandoned,
+            interior_point_iterations: self.interior_point_iterations + o.interior_point_iterations,
+        }
+    }
+}
+
 /// A plan.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Plan {
@@ -328,6 +355,8 @@ pub struct Plan {
     pub status: PlanStatus,
     /// SCP iterations.
     pub scp_iterations: usize,
+    /// How its subproblems were solved.
+    pub solves: SolveCounts,
     /// Wall time of the solve (ms).
     pub solve_ms: f64,
     /// Final cost.

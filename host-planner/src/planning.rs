@@ -78,6 +78,7 @@ impl Planned {
             "status": plan.status,
             "certified": plan.certificate.certified,
             "scp_iterations": plan.scp_iterations,
+            "solves": plan.solves,
             "solve_ms": plan.solve_ms,
             "cost": plan.cost,
             "mean_alpha": plan.mean_alpha(),

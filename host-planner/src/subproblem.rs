@@ -14,6 +14,7 @@
 //! depends only on the problem's structure. Clarabel runs without iterative refinement and
 //! without equilibration (see [`Subproblem::solve_reusing`]).
 
+use crate::plan::SolveCounts;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
@@ -277,7 +278,8 @@ impl Subproblem {
         };
         let solver = &mut solver.0;
         solver.solve();
-        cache.ipm_iterations += solver.solution.iterations as usize;
+        cache.counts.clarabel += 1;
+        cache.counts.interior_point_iterations += solver.solution.iterations as usize;
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
                 let sol = &solver.solution;
@@ -331,9 +333,17 @@ impl Subproblem {
             (&x, &s, &z),
             tolerance,
             WARM_ITERATIONS,
-        )?;
-        cache.warm_solves += 1;
-        cache.ipm_iterations += w.iterations as usize;
+        );
+        let w = match w {
+            Ok(w) => w,
+            Err(spent) => {
+                cache.counts.warm_abandoned += 1;
+                cache.counts.interior_point_iterations += spent as usize;
+                return None;
+            }
+        };
+        cache.counts.warm += 1;
+        cache.counts.interior_point_iterations += w.iterations as usize;
         let solution = Solution {
             x: w.x.clone(),
             objective: w.objective,
@@ -380,12 +390,10 @@ pub struct SolverCache {
     pub built: usize,
     /// Solves that updated the kept solver's data.
     pub reused: usize,
-    /// Interior-point iterations over every solve.
-    pub ipm_iterations: usize,
+    /// How the subproblems were solved.
+    pub counts: SolveCounts,
     /// Warm-start a subproblem of the kept pattern from the last solution.
     pub warm_start: bool,
-    /// Solves made warm.
-    pub warm_solves: usize,
     last: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
     kkt: Option<crate::ipm::Kkt>,
 }
@@ -406,6 +414,7 @@ impl std::fmt::Debug for SolverCache {
         f.debug_struct("SolverCache")
             .field("built", &self.built)
             .field("reused", &self.reused)
+            .field("counts", &self.counts)
             .finish()
     }
 }
@@ -590,14 +599,16 @@ mod tests {
     }
 
     /// A chain of nearby problems of one pattern, as an SCP makes them (a moving target and
-    /// moving bounds; an equality, inequalities, a second-order cone, fixed seed): each
-    /// after the first is solved warm from the last one's solution, and each warm answer is
-    /// the reference's (Clarabel from its own start, the same tolerance) — objective,
-    /// point and inequality multipliers — in fewer interior-point iterations.
+    /// moving bounds; an equality, inequalities, bounds and a second-order cone that binds,
+    /// fixed seed): each after the first is solved warm from the last one's solution. At a
+    /// tight tolerance each warm answer is the reference's (Clarabel from its own start) —
+    /// objective, point and inequality multipliers — and the chain takes fewer
+    /// interior-point iterations; at the planner's 1e-3 the warm objective is within the
+    /// tolerance of the reference's and the point meets every row to it. A new row (a new
+    /// pattern, from step 8 on) goes back to Clarabel, and the next solve is warm again.
     #[test]
     fn warm_solves_of_a_chain_of_nearby_problems_match_the_reference() {
         use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(27);
         let n = 6;
         let problem = |target: &[f64], shift: f64| {
             let mut sp = Subproblem::new(n);
@@ -610,50 +621,97 @@ mod tests {
             sp.at_most(vec![(3, -1.0), (4, 2.0)], 0.8);
             sp.bounds(2, -0.5, 0.5 + shift);
             sp.bounds(4, -1.0, 1.0);
-            // ‖(x3, x4 + 0.1)‖ ≤ 1 + x5 / 4.
+            // ‖(x3, x4 + 0.1)‖ ≤ 0.6 + x5 / 4: binds (the targets of x3, x4 lie outside it).
             sp.second_order_cone(vec![
-                (vec![(5, 0.25)], 1.0),
+                (vec![(5, 0.25)], 0.6),
                 (vec![(3, 1.0)], 0.0),
                 (vec![(4, 1.0)], 0.1),
             ]);
             sp
         };
-        let mut cache = SolverCache::new(true);
-        let mut target: Vec<f64> = (0..n).map(|_| rng.random_range(-2.0..2.0)).collect();
-        let (mut warm_iterations, mut cold_iterations) = (0, 0);
-        for step in 0..12 {
-            let shift = 0.02 * step as f64;
-            let sp = problem(&target, shift);
-            let warm = sp.solve_reusing(1e-8, &mut cache).unwrap();
-            let cold = sp.solve_to(1e-8).unwrap();
-            let scale = cold.objective.abs().max(1.0);
-            assert!(
-                (warm.objective - cold.objective).abs() <= 1e-6 * scale,
-                "step {step}: {} vs {}",
-                warm.objective,
-                cold.objective
+        for tolerance in [1e-8, 1e-3] {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(27);
+            let mut cache = SolverCache::new(true);
+            let mut target: Vec<f64> = (0..n).map(|_| rng.random_range(-2.0..2.0)).collect();
+            target[3] = 1.5;
+            target[4] = -1.2;
+            let (mut warm_iterations, mut cold_iterations) = (0, 0);
+            for step in 0..12 {
+                let shift = 0.02 * step as f64;
+                let mut sp = problem(&target, shift);
+                if step >= 8 {
+                    sp.at_most(vec![(0, 1.0)], 5.0);
+                }
+                let warm = sp.solve_reusing(tolerance, &mut cache).unwrap();
+                let cold = sp.solve_to(tolerance).unwrap();
+                let scale = cold.objective.abs().max(1.0);
+                let close = if tolerance < 1e-6 {
+                    1e-6
+                } else {
+                    2.0 * tolerance
+                };
+                assert!(
+                    (warm.objective - cold.objective).abs() <= close * scale,
+                    "tolerance {tolerance}, step {step}: {} vs {}",
+                    warm.objective,
+                    cold.objective
+                );
+                // The cone binds at the warm point.
+                let (x3, x4, x5) = (warm.x[3], warm.x[4] + 0.1, warm.x[5]);
+                assert!(
+                    ((x3 * x3 + x4 * x4).sqrt() - (0.6 + x5 / 4.0)).abs() < 1e-2,
+                    "{warm:?}"
+                );
+                // Every row met to the tolerance (the equality, the inequalities, the cone).
+                let x = &warm.x;
+                let slack = 2.0 * tolerance * 10.0;
+                assert!(
+                    (x[0] - x[1] + 0.5 * x[5] - 0.2 - shift).abs() <= slack,
+                    "{x:?}"
+                );
+                assert!(x[0] + x[1] + x[2] <= 1.5 - shift + slack, "{x:?}");
+                assert!(-x[3] + 2.0 * x[4] <= 0.8 + slack, "{x:?}");
+                assert!(
+                    (-0.5 - slack..=0.5 + shift + slack).contains(&x[2]),
+                    "{x:?}"
+                );
+                assert!(
+                    (x3 * x3 + x4 * x4).sqrt() <= 0.6 + x5 / 4.0 + slack,
+                    "{x:?}"
+                );
+                if tolerance < 1e-6 {
+                    for (a, b) in warm
+                        .x
+                        .iter()
+                        .zip(&cold.x)
+                        .chain(warm.inequality_duals.iter().zip(&cold.inequality_duals))
+                    {
+                        assert!((a - b).abs() <= 1e-4, "step {step}: {warm:?} vs {cold:?}");
+                    }
+                }
+                if step > 0 && step != 8 {
+                    warm_iterations += warm.iterations;
+                    cold_iterations += cold.iterations;
+                }
+                for t in &mut target {
+                    *t += rng.random_range(-0.05..0.05);
+                }
+            }
+            // Steps 0 and 8 (a new pattern) by Clarabel, the other ten warm.
+            assert_eq!(cache.built, 2);
+            assert_eq!(
+                (
+                    cache.counts.warm,
+                    cache.counts.clarabel,
+                    cache.counts.warm_abandoned
+                ),
+                (10, 2, 0),
+                "tolerance {tolerance}"
             );
-            for (a, b) in warm
-                .x
-                .iter()
-                .zip(&cold.x)
-                .chain(warm.inequality_duals.iter().zip(&cold.inequality_duals))
-            {
-                assert!((a - b).abs() <= 1e-4, "step {step}: {warm:?} vs {cold:?}");
-            }
-            if step > 0 {
-                warm_iterations += warm.iterations;
-                cold_iterations += cold.iterations;
-            }
-            for t in &mut target {
-                *t += rng.random_range(-0.05..0.05);
-            }
+            assert!(
+                warm_iterations < cold_iterations,
+                "tolerance {tolerance}: {warm_iterations} warm against {cold_iterations} cold iterations"
+            );
         }
-        assert_eq!(cache.built, 1);
-        assert_eq!(cache.warm_solves, 11, "every solve after the first warm");
-        assert!(
-            warm_iterations < cold_iterations,
-            "{warm_iterations} warm against {cold_iterations} cold iterations"
-        );
     }
 }

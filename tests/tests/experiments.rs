@@ -81,6 +81,7 @@ fn top_view_draws_obstacles_tube_sections_and_reference() {
         omega0: vec![0.1; 3],
         status: PlanStatus::Solved,
         scp_iterations: 1,
+        solves: Default::default(),
         solve_ms: 0.0,
         cost: 0.0,
         certificate: Certificate::default(),

@@ -391,10 +391,12 @@ mod collision {
     }
 
     /// The warm-started subproblem solver against the reference path (every subproblem by
-    /// Clarabel from its own start, `warm_start: false`) on every shipped scenario with a
-    /// distinct plan: the same outcome (usable and certified, or not), and the warm plan's
-    /// cost at most 0.5 % above the reference's (minimum time: its horizon within the
-    /// scenario's tolerance of the reference's or shorter).
+    /// Clarabel from its own start, `warm_start: false`) on every shipped collision scenario
+    /// with a distinct plan (the `adtmpc-noise-*` files plan `adtmpc-min-time`'s; the wing-rock
+    /// planner is Clarabel's alone): the warm path was taken (and not by the reference), the
+    /// same outcome (usable and certified, or not), and the warm plan's cost at most 0.5 %
+    /// above the reference's (minimum time: its horizon within the scenario's tolerance of the
+    /// reference's or shorter).
     #[test]
     fn warm_started_plans_match_the_reference_solver() {
         for file in [
@@ -406,8 +408,6 @@ mod collision {
             "adtmpc-min-time-shrunk.toml",
             "adtmpc-input-gain.toml",
             "planar-drag.toml",
-            "wing-rock-dtmpc.toml",
-            "wing-rock-adtmpc.toml",
         ] {
             let sc = Scenario::load(&scenarios_dir().join(file)).unwrap();
             let run = |warm_start: bool| {
@@ -421,14 +421,19 @@ mod collision {
             };
             let (warm, reference) = (run(true), run(false));
             println!(
-                "{file}: warm {:?} cost {:.4} t_f {:.3}, reference {:?} cost {:.4} t_f {:.3}",
+                "{file}: warm {:?} cost {:.4} t_f {:.3} {:?}, reference {:?} cost {:.4} t_f {:.3} {:?}",
                 warm.status,
                 warm.cost,
                 warm.t.last().unwrap(),
+                warm.solves,
                 reference.status,
                 reference.cost,
-                reference.t.last().unwrap()
+                reference.t.last().unwrap(),
+                reference.solves
             );
+            assert!(warm.solves.warm > 0, "{file}: {:?}", warm.solves);
+            assert_eq!(reference.solves.warm, 0, "{file}");
+            assert_eq!(reference.solves.warm_abandoned, 0, "{file}");
             let usable = |p: &Plan| p.status.is_usable() && p.certificate.certified;
             assert_eq!(usable(&warm), usable(&reference), "{file}");
             if !usable(&reference) {

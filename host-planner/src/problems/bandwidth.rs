@@ -34,7 +34,8 @@
 use crate::actuator::command_bound;
 use crate::certify::{certify_tube, CertifiedTube};
 use crate::plan::{
-    Certificate, Constraint, Infeasibility, OutputPlan, Plan, PlanModel, PlanStatus, SolverFailure,
+    Certificate, Constraint, Infeasibility, OutputPlan, Plan, PlanModel, PlanStatus, SolveCounts,
+    SolverFailure,
 };
 use crate::scp::{self, exponential_step, ScpProblem, ScpSettings};
 use crate::subproblem::{SolveFailure, SolverCache, Subproblem};
@@ -670,14 +671,16 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
             Some((tube, certificate, _)) => (Some(tube), certificate),
             None => (None, Certificate::default()),
         };
-        self.plan(
+        let mut plan = self.plan(
             &out.iterate,
             tube.as_ref(),
             out.status,
             out.iterations,
             start.elapsed().as_secs_f64() * 1e3,
             certificate,
-        )
+        );
+        plan.solves = run.cache.counts;
+        plan
     }
 
     /// One descent from `alpha` with `Ω` capped at `cap`: a step is accepted when the
@@ -876,6 +879,7 @@ impl<Mo: Model<f64, M, P>, R: Trajectory<M>, const P: usize, const M: usize>
             omega0: sc.omega0.to_vec(),
             status,
             scp_iterations,
+            solves: SolveCounts::default(),
             solve_ms,
             cost: self.cost(alpha),
             certificate,

@@ -50,7 +50,7 @@ pub use horizon::{
 pub use iterate::Iterate;
 
 use super::trajectory_model::TrajectoryModel;
-use crate::plan::{Certificate, Constraint, OutputPlan, Plan, PlanModel, PlanStatus};
+use crate::plan::{Certificate, Constraint, OutputPlan, Plan, PlanModel, PlanStatus, SolveCounts};
 use crate::scenario::{CollisionScenario, UncertaintyKind};
 use crate::scp::{self, ScpSettings};
 use crate::subproblem::SolverCache;
@@ -463,13 +463,15 @@ impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionProblem
         };
         let out = scp::solve(&mut run, it, settings);
         let elapsed = start.elapsed().as_secs_f64() * 1e3;
-        let plan = self.plan(
+        let solves = run.caches[0].counts + run.caches[1].counts;
+        let mut plan = self.plan(
             &out.iterate,
             out.certified.as_ref(),
             out.status,
             out.iterations,
             elapsed,
         );
+        plan.solves = solves;
         (plan, Some(out.iterate))
     }
 
@@ -536,6 +538,7 @@ impl<Mo: TrajectoryModel<M, P>, const M: usize, const P: usize> CollisionProblem
             omega0: self.omega0.iter().copied().collect(),
             status,
             scp_iterations,
+            solves: SolveCounts::default(),
             solve_ms,
             cost: self.scenario_cost(it),
             certificate,
