@@ -329,19 +329,37 @@ struct ScalingEntry {
     soc: Option<(usize, usize, usize)>,
 }
 
-/// The KKT matrix `[P + εI, Aᵀ; A, −W² − εI]` (upper triangle) of a problem's pattern, with
-/// the positions of the `−W²` entries in its values, and its factorisation (kept between the
-/// solves of one pattern: the ordering and the symbolic factorisation are done once).
+/// The KKT matrix `[P + εI, Aᵀ; A, −W² − εI]` (upper triangle) of a problem's pattern and
+/// cones, with where each entry of `P`, `A` and `−W²` sits in its values, and its
+/// factorisation (kept between the solves of one pattern: the ordering and the symbolic
+/// factorisation are done once).
 pub(crate) struct Kkt {
-    matrix: CscMatrix<f64>,
-    /// The entries of the `z` block, in cone order: their index in the matrix's values.
+    cones: Cones,
+    /// Columns of `A` (`x`) and rows of `A` (`z`).
+    n: usize,
+    m: usize,
+    system: System,
+}
+
+/// The factorised KKT matrix and where its data sit in its values.
+struct System {
+    /// Per entry of `P` in its upper triangle, then per entry of `A` (in CSC order): its
+    /// index in the matrix's values.
+    data: Vec<usize>,
+    /// The entries of the `z` block, in cone order.
     w2: Vec<ScalingEntry>,
     factor: QDLDLFactorisation<f64>,
 }
 
 impl Kkt {
-    /// The KKT system of `P`, `A` and the cones, or `None` if it cannot be factorised.
-    pub(crate) fn new(p: &CscMatrix<f64>, a: &CscMatrix<f64>, cones: &Cones) -> Option<Self> {
+    /// The KKT system of `P`, `A` and the cones (in Clarabel's order), or `None` for a cone
+    /// this method does not handle or a matrix it cannot factorise.
+    pub(crate) fn new(
+        p: &CscMatrix<f64>,
+        a: &CscMatrix<f64>,
+        cones: &[SupportedConeT<f64>],
+    ) -> Option<Self> {
+        let cones = Cones::new(cones)?;
         let (n, m) = (a.n, a.m);
         // Column lists of the upper triangle: x columns (P's upper part, diagonal forced),
         // then z columns (A's row, then the W² block above the diagonal).
@@ -400,55 +418,59 @@ impl Kkt {
             }
             colptr.push(rowval.len());
         }
+        let at = |r: usize, c: usize| {
+            let rows = &rowval[colptr[c]..colptr[c + 1]];
+            rows.binary_search(&r).ok().map(|i| colptr[c] + i)
+        };
         let w2 = pairs
             .iter()
             .map(|&(r1, r2, soc)| {
-                let c = n + r2;
-                let rows = &rowval[colptr[c]..colptr[c + 1]];
                 Some(ScalingEntry {
-                    index: colptr[c] + rows.binary_search(&(n + r1)).ok()?,
+                    index: at(n + r1, n + r2)?,
                     row: r2,
                     soc,
                 })
             })
             .collect::<Option<Vec<_>>>()?;
+        let mut data = Vec::with_capacity(p.nzval.len() + a.nzval.len());
+        for c in 0..n {
+            for &r in p.rowval[p.colptr[c]..p.colptr[c + 1]]
+                .iter()
+                .filter(|&&r| r <= c)
+            {
+                data.push(at(r, c)?);
+            }
+        }
+        for c in 0..n {
+            for &r in &a.rowval[a.colptr[c]..a.colptr[c + 1]] {
+                data.push(at(c, n + r)?);
+            }
+        }
         let matrix = CscMatrix::new(n + m, n + m, colptr, rowval, nzval);
         let mut signs = vec![1i8; n];
         signs.extend(std::iter::repeat_n(-1i8, m));
         let settings = QDLDLSettingsBuilder::default().Dsigns(signs).build().ok()?;
         let factor = QDLDLFactorisation::new(&matrix, Some(settings)).ok()?;
-        Some(Self { matrix, w2, factor })
+        Some(Self {
+            cones,
+            n,
+            m,
+            system: System { data, w2, factor },
+        })
     }
+}
 
+impl System {
     /// Takes the values of `P` and `A` of another problem with the same pattern.
     fn load(&mut self, p: &CscMatrix<f64>, a: &CscMatrix<f64>) {
-        let n = a.n;
-        let (mut idx, mut val) = (Vec::new(), Vec::new());
-        let find = |r: usize, c: usize, m: &CscMatrix<f64>| -> Option<usize> {
-            let rows = &m.rowval[m.colptr[c]..m.colptr[c + 1]];
-            rows.binary_search(&r).ok().map(|i| m.colptr[c] + i)
-        };
-        for c in 0..n {
-            for k in p.colptr[c]..p.colptr[c + 1] {
-                let r = p.rowval[k];
-                if r <= c {
-                    if let Some(i) = find(r, c, &self.matrix) {
-                        idx.push(i);
-                        val.push(p.nzval[k] + if r == c { REGULARISATION } else { 0.0 });
-                    }
-                }
-            }
-            for k in a.colptr[c]..a.colptr[c + 1] {
-                if let Some(i) = find(c, n + a.rowval[k], &self.matrix) {
-                    idx.push(i);
-                    val.push(a.nzval[k]);
-                }
+        let mut values = Vec::with_capacity(self.data.len());
+        for c in 0..p.n {
+            for (r, v) in column(p, c).filter(|&(r, _)| r <= c) {
+                values.push(v + if r == c { REGULARISATION } else { 0.0 });
             }
         }
-        for (&i, &v) in idx.iter().zip(&val) {
-            self.matrix.nzval[i] = v;
-        }
-        self.factor.update_values(&idx, &val);
+        values.extend_from_slice(&a.nzval);
+        self.factor.update_values(&self.data, &values);
     }
 
     /// Refactors with the scaling `W`: the `z` block is `−W² − εI`.
@@ -551,7 +573,6 @@ pub(crate) fn solve_warm(
     kkt: &mut Kkt,
     (p, q): (&CscMatrix<f64>, &[f64]),
     (a, b): (&CscMatrix<f64>, &[f64]),
-    cones: &Cones,
     start: (&[f64], &[f64], &[f64]),
     tol: f64,
     max_iterations: u32,
@@ -560,12 +581,14 @@ pub(crate) fn solve_warm(
     if start.0.len() != n
         || start.1.len() != m
         || start.2.len() != m
-        || cones.rows != m
-        || kkt.matrix.n != n + m
+        || (kkt.n, kkt.m) != (n, m)
+        || a.nzval.len() + p.nzval.len() < kkt.system.data.len()
     {
         return Err(0);
     }
-    kkt.load(p, a);
+    let Kkt { cones, system, .. } = kkt;
+    let cones = &*cones;
+    system.load(p, a);
     let (mut x, mut s, mut z) = (start.0.to_vec(), start.1.to_vec(), start.2.to_vec());
     into_interior(cones, &mut s, WARM_MARGIN, true);
     into_interior(cones, &mut z, WARM_MARGIN, false);
@@ -611,7 +634,7 @@ pub(crate) fn solve_warm(
         }
         let w = Scaling::new(cones, &s, &z).ok_or(iteration)?;
         let lambda = w.apply(cones, &z, false);
-        kkt.refactor(&w).ok_or(iteration)?;
+        system.refactor(&w).ok_or(iteration)?;
         // The direction for a complementarity target d_s.
         let mut direction = |ds: &[f64]| -> (Vec<f64>, Vec<f64>, Vec<f64>) {
             let quo = quotient(cones, &lambda, ds);
@@ -622,7 +645,7 @@ pub(crate) fn solve_warm(
             for ((r, v), t) in rhs[n..].iter_mut().zip(&rz).zip(&wq) {
                 *r = -v - t;
             }
-            kkt.solve(&mut rhs);
+            system.solve(&mut rhs);
             let (dx, dz) = (rhs[..n].to_vec(), rhs[n..].to_vec());
             let wdz = w.apply(cones, &dz, false);
             let diff: Vec<f64> = quo.iter().zip(&wdz).map(|(a, b)| a - b).collect();

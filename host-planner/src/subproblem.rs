@@ -283,7 +283,9 @@ impl Subproblem {
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
                 let sol = &solver.solution;
-                cache.last = Some((sol.x.clone(), sol.s.clone(), sol.z.clone()));
+                if cache.warm_start {
+                    cache.last = Some((sol.x.clone(), sol.s.clone(), sol.z.clone()));
+                }
                 Ok(Solution {
                     x: sol.x.clone(),
                     objective: sol.obj_val,
@@ -320,16 +322,14 @@ impl Subproblem {
         cache: &mut SolverCache,
     ) -> Option<Solution> {
         let (x, s, z) = cache.last.take()?;
-        let product = crate::ipm::Cones::new(cones)?;
         if cache.kkt.is_none() {
-            cache.kkt = crate::ipm::Kkt::new(p, a, &product);
+            cache.kkt = crate::ipm::Kkt::new(p, a, cones);
         }
         let kkt = cache.kkt.as_mut()?;
         let w = crate::ipm::solve_warm(
             kkt,
             (p, &self.q),
             (a, b),
-            &product,
             (&x, &s, &z),
             tolerance,
             WARM_ITERATIONS,
